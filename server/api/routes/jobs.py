@@ -1,0 +1,74 @@
+"""Jobs: launch, follow, cancel. Admins only (training and robot jobs are theirs)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query, status
+from sqlalchemy import func, select
+
+from server.api.deps import AdminUser, SessionDep
+from server.api.schemas import JobCreate, JobDetail, JobOut, Page
+from server.models import Job, JobKind, JobLog, JobStatus, utcnow
+from server.queue import BrokerUnavailable, launch_job
+
+router = APIRouter(prefix="/api/jobs", tags=["jobs"])
+
+# Kinds whose worker side exists; the others arrive with their issues.
+LAUNCHABLE = {JobKind.selftest}
+
+
+@router.get("", response_model=Page[JobOut])
+def list_jobs(
+    admin: AdminUser,
+    db: SessionDep,
+    kind: JobKind | None = None,
+    status_: Annotated[JobStatus | None, Query(alias="status")] = None,
+    limit: int = 50,
+    offset: int = 0,
+) -> dict:
+    limit, offset = max(1, min(limit, 500)), max(0, offset)
+    q = select(Job)
+    if kind is not None:
+        q = q.where(Job.kind == kind)
+    if status_ is not None:
+        q = q.where(Job.status == status_)
+    total = db.scalar(select(func.count()).select_from(q.subquery()))
+    rows = db.execute(q.order_by(Job.id.desc()).limit(limit).offset(offset)).scalars()
+    return {"items": list(rows), "total": total, "limit": limit, "offset": offset}
+
+
+@router.post("", response_model=JobOut, status_code=status.HTTP_201_CREATED)
+def create_job(body: JobCreate, admin: AdminUser, db: SessionDep) -> Job:
+    if body.kind not in LAUNCHABLE:
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            f"Jobs of kind {body.kind.value!r} cannot be launched yet; launchable: "
+            + ", ".join(sorted(k.value for k in LAUNCHABLE)),
+        )
+    try:
+        return launch_job(db, body.kind, body.params, admin)
+    except BrokerUnavailable as e:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, str(e)) from e
+
+
+@router.get("/{job_id}", response_model=JobDetail)
+def get_job(job_id: int, admin: AdminUser, db: SessionDep) -> Job:
+    job = db.get(Job, job_id)
+    if job is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"No job {job_id}")
+    return job
+
+
+@router.post("/{job_id}/cancel", response_model=JobOut)
+def cancel_job(job_id: int, admin: AdminUser, db: SessionDep) -> Job:
+    job = db.get(Job, job_id)
+    if job is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"No job {job_id}")
+    if job.status.finished:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"Job {job_id} already {job.status.value}")
+    job.status = JobStatus.cancelled
+    job.finished_at = utcnow()
+    db.add(JobLog(job_id=job.id, message=f"cancelled by {admin.username}"))
+    db.commit()
+    return job

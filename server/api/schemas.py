@@ -1,0 +1,177 @@
+"""Request and response bodies of the API."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Generic, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from server.models import DemoStatus, JobKind, JobStatus, Role, StageStatus, Task, Verdict
+
+T = TypeVar("T")
+
+Username = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Page(BaseModel, Generic[T]):
+    items: list[T]
+    total: int
+    limit: int
+    offset: int
+
+
+class UserOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    username: str
+    role: Role
+    is_active: bool
+    created_at: datetime
+
+
+class LoginIn(Strict):
+    username: str = Field(min_length=1, max_length=64)
+    password: str = Field(min_length=1, max_length=1024)
+
+
+class UserCreate(Strict):
+    username: str = Username
+    role: Role
+    password: str | None = Field(default=None, min_length=8, max_length=1024)
+
+
+class UserUpdate(Strict):
+    role: Role | None = None
+    is_active: bool | None = None
+    password: str | None = Field(default=None, min_length=8, max_length=1024)
+
+
+class TokenCreate(Strict):
+    name: str = Field(default="", max_length=100)
+
+
+class TokenOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    name: str
+    created_at: datetime
+    last_used_at: datetime | None
+    revoked_at: datetime | None
+
+
+class TokenIssued(TokenOut):
+    token: str = Field(description="The secret; shown only once")
+
+
+class StageOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    name: str
+    status: StageStatus
+    progress: float
+    attempts: int
+    error: str | None
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class DemoOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    owner_id: int
+    task: Task
+    scene: str
+    objects: list[Any]
+    notes: str
+    status: DemoStatus
+    filename: str
+    size_bytes: int | None
+    sha256: str | None
+    video: dict[str, Any]
+    failed_stage: str | None
+    failure_reason: str | None
+    quality: dict[str, Any]
+    scale: float | None
+    created_at: datetime
+    updated_at: datetime
+
+
+class DemoDetail(DemoOut):
+    stages: list[StageOut]
+
+
+class ReviewIn(Strict):
+    verdict: Verdict
+    reason: str = Field(default="", max_length=64)
+    comment: str = Field(default="", max_length=2000)
+
+
+class ReviewOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    demo_id: int
+    reviewer_id: int
+    verdict: Verdict
+    reason: str
+    comment: str
+    created_at: datetime
+    undone_at: datetime | None
+
+
+class JobCreate(Strict):
+    kind: JobKind
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class JobLogOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    at: datetime
+    level: str
+    message: str
+
+
+class JobOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    kind: JobKind
+    params: dict[str, Any]
+    status: JobStatus
+    progress: float
+    message: str
+    result: dict[str, Any]
+    error: str | None
+    queue: str
+    worker: str | None
+    launched_by_id: int | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class JobDetail(JobOut):
+    logs: list[JobLogOut]
+
+
+class CheckOut(BaseModel):
+    ok: bool
+    detail: str = ""
+
+
+class WorkerOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    hostname: str
+    queues: list[Any]
+    last_seen: datetime
+
+
+class HealthOut(BaseModel):
+    status: str
+    database: CheckOut
+    broker: CheckOut
+    storage: CheckOut
+    workers: CheckOut
+    live_workers: list[WorkerOut]

@@ -1,0 +1,296 @@
+"""The data model: users and their credentials, demos and their stages, jobs, reviews, workers.
+
+Enumerations are stored as strings with CHECK constraints (``native_enum=False``) so the same
+migrations run on SQLite and PostgreSQL and new values need no ``ALTER TYPE``. Later issues add
+labels, datasets, models, robots and episodes as their own tables pointing at these.
+"""
+
+from __future__ import annotations
+
+import enum
+from datetime import datetime, timezone
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    DateTime,
+    Enum,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.types import TypeDecorator
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+
+def utcnow() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+class UTCDateTime(TypeDecorator):
+    """Timezone-aware UTC datetimes on every backend (SQLite hands back naive ones)."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect) -> datetime | None:
+        if value is not None and value.tzinfo is None:
+            value = value.replace(tzinfo=timezone.utc)
+        return value.astimezone(timezone.utc) if value is not None else None
+
+    def process_result_value(self, value: datetime | None, dialect) -> datetime | None:
+        if value is not None and value.tzinfo is None:
+            value = value.replace(tzinfo=timezone.utc)
+        return value
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}
+
+
+def _enum(cls: type[enum.Enum], name: str) -> Enum:
+    return Enum(
+        cls,
+        name=name,
+        native_enum=False,
+        create_constraint=True,
+        length=32,
+        values_callable=lambda e: [m.value for m in e],
+        validate_strings=True,
+    )
+
+
+class Role(str, enum.Enum):
+    demonstrator = "demonstrator"
+    annotator = "annotator"
+    admin = "admin"
+
+    @property
+    def rank(self) -> int:
+        return ROLE_RANK[self]
+
+
+# Higher ranks may do everything lower ones may (an admin also annotates and uploads).
+ROLE_RANK = {Role.demonstrator: 0, Role.annotator: 1, Role.admin: 2}
+
+
+class TokenKind(str, enum.Enum):
+    session = "session"  # browser login, carried in a cookie
+    api = "api"  # Authorization: Bearer, for scripts and phones
+
+
+class Task(str, enum.Enum):
+    push = "push"
+    stack = "stack"
+
+
+class DemoStatus(str, enum.Enum):
+    uploading = "uploading"
+    uploaded = "uploaded"
+    rejected = "rejected"  # could not be a demonstration (bad file); the attempt is kept
+    processing = "processing"
+    failed = "failed"  # a pipeline stage failed; inputs kept, can be retried
+    needs_review = "needs_review"
+    accepted = "accepted"
+    discarded = "discarded"
+
+
+class StageStatus(str, enum.Enum):
+    pending = "pending"
+    running = "running"
+    done = "done"
+    failed = "failed"
+    skipped = "skipped"
+
+
+class JobKind(str, enum.Enum):
+    selftest = "selftest"  # proves the API → broker → worker → database round trip
+    process_demo = "process_demo"
+    train_fingers = "train_fingers"
+    train_policy = "train_policy"
+    deploy_policy = "deploy_policy"
+
+
+class JobStatus(str, enum.Enum):
+    queued = "queued"
+    running = "running"
+    succeeded = "succeeded"
+    failed = "failed"
+    cancelled = "cancelled"
+
+    @property
+    def finished(self) -> bool:
+        return self in (JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled)
+
+
+class Verdict(str, enum.Enum):
+    accept = "accept"
+    discard = "discard"
+
+
+class User(Base):
+    __tablename__ = "users"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    username: Mapped[str] = mapped_column(String(64), unique=True)
+    role: Mapped[Role] = mapped_column(_enum(Role, "user_role"))
+    password_hash: Mapped[str | None] = mapped_column(String(255))
+    is_active: Mapped[bool] = mapped_column(default=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+    tokens: Mapped[list[AuthToken]] = relationship(back_populates="user", cascade="all, delete-orphan")
+
+
+class AuthToken(Base):
+    """A bearer credential. Only the SHA-256 of the secret is stored."""
+
+    __tablename__ = "auth_tokens"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"), index=True)
+    kind: Mapped[TokenKind] = mapped_column(_enum(TokenKind, "token_kind"))
+    name: Mapped[str] = mapped_column(String(100), default="")
+    secret_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    expires_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    last_used_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    revoked_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+    user: Mapped[User] = relationship(back_populates="tokens")
+
+
+class Demo(Base):
+    """One uploaded demonstration video and what the pipeline made of it."""
+
+    __tablename__ = "demos"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    owner_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    task: Mapped[Task] = mapped_column(_enum(Task, "demo_task"))
+    scene: Mapped[str] = mapped_column(String(200), default="")
+    objects: Mapped[list[Any]] = mapped_column(default=list)
+    notes: Mapped[str] = mapped_column(Text, default="")
+    status: Mapped[DemoStatus] = mapped_column(_enum(DemoStatus, "demo_status"), default=DemoStatus.uploading)
+
+    filename: Mapped[str] = mapped_column(String(255), default="")
+    content_type: Mapped[str] = mapped_column(String(100), default="")
+    size_bytes: Mapped[int | None] = mapped_column(BigInteger)
+    # SHA-256 of the original bytes: the same video uploaded twice is the same demo.
+    sha256: Mapped[str | None] = mapped_column(String(64), unique=True)
+    original_key: Mapped[str | None] = mapped_column(String(500))
+    video: Mapped[dict[str, Any]] = mapped_column(default=dict)  # probe: codec, fps, size, rotation
+
+    failed_stage: Mapped[str | None] = mapped_column(String(32))
+    failure_reason: Mapped[str | None] = mapped_column(Text)
+    quality: Mapped[dict[str, Any]] = mapped_column(default=dict)  # metrics and flags
+    scale: Mapped[float | None] = mapped_column(Float)  # per-trajectory translation scale
+
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, index=True)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, onupdate=utcnow)
+
+    owner: Mapped[User] = relationship()
+    stages: Mapped[list[DemoStage]] = relationship(
+        back_populates="demo", cascade="all, delete-orphan", order_by="DemoStage.position"
+    )
+    reviews: Mapped[list[Review]] = relationship(
+        back_populates="demo", cascade="all, delete-orphan", order_by="Review.created_at"
+    )
+
+    __table_args__ = (Index("ix_demos_status_created", "status", "created_at"),)
+
+
+class DemoStage(Base):
+    """Progress of one pipeline stage of one demo; re-runs skip stages that are done."""
+
+    __tablename__ = "demo_stages"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    demo_id: Mapped[int] = mapped_column(ForeignKey("demos.id", ondelete="CASCADE"))
+    name: Mapped[str] = mapped_column(String(32))
+    position: Mapped[int] = mapped_column(Integer)
+    status: Mapped[StageStatus] = mapped_column(_enum(StageStatus, "stage_status"), default=StageStatus.pending)
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    error: Mapped[str | None] = mapped_column(Text)
+    outputs: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+    demo: Mapped[Demo] = relationship(back_populates="stages")
+
+    __table_args__ = (UniqueConstraint("demo_id", "name", name="uq_demo_stage"),)
+
+
+class Job(Base):
+    """A long-running job launched by a person: training, deployment, reprocessing, self-test."""
+
+    __tablename__ = "jobs"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    kind: Mapped[JobKind] = mapped_column(_enum(JobKind, "job_kind"))
+    params: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    status: Mapped[JobStatus] = mapped_column(_enum(JobStatus, "job_status"), default=JobStatus.queued, index=True)
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    message: Mapped[str] = mapped_column(Text, default="")
+    result: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    error: Mapped[str | None] = mapped_column(Text)
+    queue: Mapped[str] = mapped_column(String(32), default="cpu")
+    celery_task_id: Mapped[str | None] = mapped_column(String(64))
+    worker: Mapped[str | None] = mapped_column(String(200))
+    launched_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, index=True)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+    launched_by: Mapped[User | None] = relationship()
+    logs: Mapped[list[JobLog]] = relationship(
+        back_populates="job", cascade="all, delete-orphan", order_by="JobLog.id"
+    )
+
+
+class JobLog(Base):
+    __tablename__ = "job_logs"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    level: Mapped[str] = mapped_column(String(10), default="info")
+    message: Mapped[str] = mapped_column(Text)
+
+    job: Mapped[Job] = relationship(back_populates="logs")
+
+
+class Review(Base):
+    """An annotator's verdict on a demo. Never deleted: undo marks it, so the audit trail stays."""
+
+    __tablename__ = "reviews"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    demo_id: Mapped[int] = mapped_column(ForeignKey("demos.id", ondelete="CASCADE"), index=True)
+    reviewer_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    verdict: Mapped[Verdict] = mapped_column(_enum(Verdict, "review_verdict"))
+    reason: Mapped[str] = mapped_column(String(64), default="")
+    comment: Mapped[str] = mapped_column(Text, default="")
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    undone_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+    demo: Mapped[Demo] = relationship(back_populates="reviews")
+    reviewer: Mapped[User] = relationship()
+
+
+class Worker(Base):
+    """A Celery worker's heartbeat, so health can count live workers with any broker."""
+
+    __tablename__ = "workers"
+
+    hostname: Mapped[str] = mapped_column(String(200), primary_key=True)
+    queues: Mapped[list[Any]] = mapped_column(default=list)
+    pid: Mapped[int | None] = mapped_column(Integer)
+    started_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    last_seen: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    stopped_at: Mapped[datetime | None] = mapped_column(UTCDateTime())

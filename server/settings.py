@@ -1,0 +1,84 @@
+"""One settings object, read from ``DEMOAT_*`` environment variables and an optional ``.env``.
+
+The defaults are the embedded ones: everything lives under one data directory (SQLite database,
+SQLite-backed Celery broker, local blob store), so ``demoat up`` needs no server installed.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="DEMOAT_", env_file=".env", extra="ignore")
+
+    data_dir: Path = Path("demoat-data")
+    database_url: str = ""
+    broker_url: str = ""
+    result_backend: str = ""
+    storage_dir: Path | None = None
+    public_base_url: str = "http://127.0.0.1:8000"
+    secret_key: str = ""
+
+    # Request body limits. Uploads have their own, larger one.
+    max_request_bytes: int = 1 * 1024 * 1024
+    max_upload_bytes: int = 2 * 1024 * 1024 * 1024
+
+    session_hours: float = 24 * 7
+    # A worker whose heartbeat is older than this is not counted as live.
+    worker_stale_seconds: float = 30.0
+    worker_heartbeat_seconds: float = 5.0
+    log_json: bool = True
+    log_level: str = "INFO"
+
+    # Celery limits: the longest task (training) bounds the visibility timeout.
+    task_time_limit_s: int = Field(default=6 * 3600)
+    task_soft_time_limit_s: int = Field(default=6 * 3600 - 60)
+
+    @model_validator(mode="after")
+    def _fill_embedded_defaults(self) -> "Settings":
+        data = self.data_dir.expanduser().resolve()
+        self.data_dir = data
+        if not self.database_url:
+            self.database_url = f"sqlite:///{data / 'demoat.sqlite'}"
+        if not self.broker_url:
+            self.broker_url = f"sqla+sqlite:///{data / 'broker.sqlite'}"
+        if not self.result_backend:
+            if self.broker_url.startswith("redis"):
+                self.result_backend = self.broker_url
+            else:
+                self.result_backend = f"db+sqlite:///{data / 'results.sqlite'}"
+        if self.storage_dir is None:
+            self.storage_dir = data / "blobs"
+        return self
+
+    @property
+    def is_embedded(self) -> bool:
+        return self.database_url.startswith("sqlite")
+
+    @property
+    def cookie_secure(self) -> bool:
+        return self.public_base_url.startswith("https://")
+
+    def resolved_secret_key(self) -> str:
+        """The configured secret, or one generated once and kept in the data directory."""
+        if self.secret_key:
+            return self.secret_key
+        path = self.data_dir / "secret_key"
+        if not path.exists():
+            self.data_dir.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            with os.fdopen(fd, "w") as f:
+                f.write(secrets.token_urlsafe(48))
+        return path.read_text().strip()
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

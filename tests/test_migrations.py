@@ -1,0 +1,50 @@
+"""Migrations upgrade, downgrade and upgrade again on SQLite and PostgreSQL, and match the models."""
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+from sqlalchemy import inspect
+
+from server.db import make_engine
+from server.migrate import downgrade, upgrade
+from server.models import Base
+from tests.conftest import RUN_ID, create_pg_database, drop_pg_database
+
+EXPECTED = {t.name for t in Base.metadata.sorted_tables}
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database_url(request, tmp_path):
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'm.sqlite'}"
+    else:
+        name = f"demoat_mig_{RUN_ID}"
+        url = create_pg_database(name)
+        yield url
+        drop_pg_database(name)
+
+
+def tables(url: str) -> set[str]:
+    eng = make_engine(url, pooled=False)
+    try:
+        return set(inspect(eng).get_table_names()) - {"alembic_version"}
+    finally:
+        eng.dispose()
+
+
+def test_round_trip(database_url):
+    upgrade(database_url)
+    assert tables(database_url) == EXPECTED
+    downgrade(database_url, "base")
+    assert tables(database_url) == set()
+    upgrade(database_url)
+    assert tables(database_url) == EXPECTED
+
+
+def test_models_and_migrations_agree(database_url):
+    upgrade(database_url)
+    eng = make_engine(database_url, pooled=False)
+    with eng.connect() as conn:
+        diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+    eng.dispose()
+    assert diff == [], f"models changed without a migration: {diff}"

@@ -1,0 +1,91 @@
+"""The permission matrix: every API route, without credentials and with each role.
+
+ROUTES must list every route of the app: a new route without an entry here fails the test, so
+nobody adds an endpoint without saying who may call it.
+"""
+
+import pytest
+
+from server.app import create_app
+
+PUBLIC = "public"
+ANY = "demonstrator"  # any logged-in user
+ANNOTATOR = "annotator"
+ADMIN = "admin"
+RANK = {ANY: 0, ANNOTATOR: 1, ADMIN: 2}
+
+# (method, path) -> least role; with a body that passes validation, so auth is what is tested.
+ROUTES = {
+    ("GET", "/api/health"): (PUBLIC, None),
+    ("POST", "/api/auth/login"): (PUBLIC, {"username": "x", "password": "y"}),
+    ("POST", "/api/auth/logout"): (ANY, None),
+    ("GET", "/api/auth/me"): (ANY, None),
+    ("GET", "/api/auth/tokens"): (ANY, None),
+    ("POST", "/api/auth/tokens"): (ANY, {"name": "t"}),
+    ("DELETE", "/api/auth/tokens/{token_id}"): (ANY, None),
+    ("GET", "/api/users"): (ADMIN, None),
+    ("POST", "/api/users"): (ADMIN, {"username": "newbie", "role": "demonstrator"}),
+    ("GET", "/api/users/{user_id}"): (ADMIN, None),
+    ("PATCH", "/api/users/{user_id}"): (ADMIN, {"is_active": True}),
+    ("POST", "/api/users/{user_id}/tokens"): (ADMIN, {"name": "t"}),
+    ("GET", "/api/demos"): (ANY, None),
+    ("GET", "/api/demos/{demo_id}"): (ANY, None),
+    ("GET", "/api/demos/{demo_id}/reviews"): (ANNOTATOR, None),
+    ("POST", "/api/demos/{demo_id}/reviews"): (ANNOTATOR, {"verdict": "accept"}),
+    ("POST", "/api/demos/{demo_id}/reviews/undo"): (ANNOTATOR, None),
+    ("GET", "/api/jobs"): (ADMIN, None),
+    ("POST", "/api/jobs"): (ADMIN, {"kind": "selftest", "params": {"n": 3}}),
+    ("GET", "/api/jobs/{job_id}"): (ADMIN, None),
+    ("POST", "/api/jobs/{job_id}/cancel"): (ADMIN, None),
+}
+
+
+def app_routes() -> set[tuple[str, str]]:
+    spec = create_app().openapi()
+    return {(m.upper(), p) for p, ops in spec["paths"].items() for m in ops}
+
+
+def test_every_route_is_in_the_matrix():
+    assert app_routes() == set(ROUTES), "update ROUTES in tests/test_permissions.py"
+
+
+def concrete(path: str) -> str:
+    return path.replace("{token_id}", "999999").replace("{user_id}", "999999").replace(
+        "{demo_id}", "999999").replace("{job_id}", "999999")
+
+
+def call(client, method, path, body, headers=None):
+    return client.request(method, concrete(path), json=body, headers=headers or {})
+
+
+@pytest.mark.parametrize("route", sorted(ROUTES), ids=lambda r: f"{r[0]} {r[1]}")
+def test_route_permissions(client, people, route):
+    method, path = route
+    need, body = ROUTES[route]
+    if need == PUBLIC:
+        r = call(client, method, path, body)
+        assert r.status_code not in (403,), r.text
+        return
+    r = call(client, method, path, body)
+    assert r.status_code == 401, f"no credentials: {r.status_code} {r.text}"
+    assert "detail" in r.json()
+    r = call(client, method, path, body, {"Authorization": "Bearer dat_not-a-real-token"})
+    assert r.status_code == 401
+    for role, person in people.items():
+        r = call(client, method, path, body, person.headers)
+        if RANK[role] < RANK[need]:
+            assert r.status_code == 403, f"{role}: {r.status_code} {r.text}"
+            assert need in r.json()["detail"]
+        else:
+            assert r.status_code not in (401, 403), f"{role}: {r.status_code} {r.text}"
+            assert r.status_code < 500, r.text
+
+
+def test_deactivated_user_is_locked_out(client, people):
+    admin, demo = people["admin"], people["demonstrator"]
+    assert client.get("/api/auth/me", headers=demo.headers).status_code == 200
+    r = client.patch(f"/api/users/{demo.id}", json={"is_active": False}, headers=admin.headers)
+    assert r.status_code == 200
+    assert client.get("/api/auth/me", headers=demo.headers).status_code == 401
+    r = client.post("/api/auth/login", json={"username": demo.username, "password": demo.password})
+    assert r.status_code == 401

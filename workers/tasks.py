@@ -1,0 +1,53 @@
+"""Celery tasks: thin wrappers that record job status and call plain functions."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import redis.exceptions
+import sqlalchemy.exc
+from celery import Task
+
+from workers import heartbeat  # noqa: F401  (connects the worker signals)
+from workers import selftest as selftest_stage
+from workers.celery_app import app
+from workers.jobs import JobReporter, fail_job, finish_job, start_job
+
+# Only these are worth a retry: the work itself is deterministic, so anything else would fail again.
+TRANSIENT_ERRORS = (
+    sqlalchemy.exc.OperationalError,
+    sqlalchemy.exc.InterfaceError,
+    redis.exceptions.ConnectionError,
+    ConnectionError,
+    TimeoutError,
+)
+
+
+class JobTask(Task):
+    autoretry_for = TRANSIENT_ERRORS
+    retry_backoff = 2
+    retry_backoff_max = 60
+    retry_jitter = True
+    max_retries = 5
+
+
+def run_job(task: Task, job_id: int, work) -> dict[str, Any] | None:
+    params = start_job(job_id, task.request.id)
+    if params is None:
+        return None
+    try:
+        result = work(params, JobReporter(job_id))
+    except TRANSIENT_ERRORS as exc:
+        if task.request.retries >= task.max_retries:
+            fail_job(job_id, exc)  # out of retries: this one is final
+        raise  # autoretry_for schedules the retry
+    except BaseException as exc:
+        fail_job(job_id, exc)
+        raise
+    finish_job(job_id, result)
+    return result
+
+
+@app.task(name="demoat.selftest", bind=True, base=JobTask)
+def selftest(self: Task, job_id: int) -> dict[str, Any] | None:
+    return run_job(self, job_id, selftest_stage.run)
