@@ -7,8 +7,10 @@ heavy dependencies. Workers load ``workers.tasks`` through ``include``.
 from __future__ import annotations
 
 from celery import Celery
+from celery.signals import setup_logging
 from kombu import Queue
 
+from server.logs import configure_logging
 from server.settings import Settings, get_settings
 
 CPU_QUEUE = "cpu"  # pipeline stages, self-tests
@@ -69,3 +71,10 @@ def make_celery(settings: Settings | None = None) -> Celery:
 
 
 app = make_celery()
+
+
+@setup_logging.connect
+def _worker_logging(**_kw) -> None:
+    # Workers log like the API: structured JSON lines (Celery leaves the root logger alone).
+    settings = get_settings()
+    configure_logging(settings.log_level, settings.log_json)
