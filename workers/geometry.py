@@ -1,0 +1,285 @@
+"""Pose and action conventions (DESIGN.md), NumPy only, shared by the pipeline, sim and robot.
+
+- Poses are camera-to-world ``T_wc = [R_wc | c]`` with the OpenCV camera frame (x right, y down,
+  z forward).
+- The action at step t is the motion from frame t to t+1 in camera frame t:
+  ``dx_t = R_wc(t)^T (c_{t+1} - c_t)``, ``dR_t = R_wc(t)^T R_wc(t+1)``.
+- Rotations as 6D are the first two columns of ``dR``, flattened ``[r11, r21, r31, r12, r22, r32]``.
+- Quaternion order is named at every boundary: ``wxyz`` (COLMAP, MuJoCo) or ``xyzw`` (scipy, TUM).
+
+Example::
+
+    >>> import numpy as np
+    >>> R = rot_z(0.1); c = np.array([1.0, 2.0, 3.0])
+    >>> q = quat_xyzw_from_matrix(R)
+    >>> bool(np.allclose(matrix_from_quat_xyzw(q), R))
+    True
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+# --- rotations --------------------------------------------------------------------------------
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=float)
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]], dtype=float)
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=float)
+
+
+def axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues: rotation by ``angle`` (radians) about ``axis``."""
+    axis = np.asarray(axis, dtype=float)
+    n = np.linalg.norm(axis)
+    if n < 1e-12 or abs(angle) < 1e-15:
+        return np.eye(3)
+    k = axis / n
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * (K @ K)
+
+
+def rotvec(R: np.ndarray) -> np.ndarray:
+    """Axis times angle of a rotation matrix (the inverse of :func:`axis_angle`)."""
+    cos = np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)
+    angle = np.arccos(cos)
+    if angle < 1e-8:
+        return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2
+    if np.pi - angle < 1e-6:
+        # near 180°: axis from the symmetric part
+        M = (R + np.eye(3)) / 2
+        axis = M[np.argmax(np.diag(M))]
+        return axis / np.linalg.norm(axis) * angle
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return w / (2 * np.sin(angle)) * angle
+
+
+def rotation_angle(R: np.ndarray) -> float:
+    """Angle (radians) of a rotation matrix."""
+    return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+
+
+def project_to_so3(M: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(M)
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        U[:, -1] *= -1
+        R = U @ Vt
+    return R
+
+
+# --- quaternions (order named) ----------------------------------------------------------------
+
+
+def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion ``[w, x, y, z]`` with ``w >= 0`` (Shepperd's method)."""
+    R = np.asarray(R, dtype=float)
+    t = np.trace(R)
+    if t > 0:
+        s = np.sqrt(t + 1.0) * 2
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
+        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif R[1, 1] > R[2, 2]:
+        s = np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
+    q = np.array(q)
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def matrix_from_quat_wxyz(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    return np.asarray(q)[..., [1, 2, 3, 0]]
+
+
+def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
+    return np.asarray(q)[..., [3, 0, 1, 2]]
+
+
+def quat_xyzw_from_matrix(R: np.ndarray) -> np.ndarray:
+    return wxyz_to_xyzw(quat_wxyz_from_matrix(R))
+
+
+def matrix_from_quat_xyzw(q: np.ndarray) -> np.ndarray:
+    return matrix_from_quat_wxyz(xyzw_to_wxyz(q))
+
+
+# --- poses ------------------------------------------------------------------------------------
+
+
+def pose_matrix(R: np.ndarray, c: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, c
+    return T
+
+
+def camera_to_world_from_colmap(qvec_wxyz: np.ndarray, tvec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """COLMAP's ``cam_from_world`` (``R_cw``, ``t_cw``) to camera-to-world ``(R_wc, c)``.
+
+    ``R_wc = R_cw^T`` and ``c = -R_cw^T t_cw`` (not ``tvec`` itself: that is not the centre).
+    """
+    R_cw = matrix_from_quat_wxyz(qvec_wxyz)
+    return R_cw.T, -R_cw.T @ np.asarray(tvec, dtype=float)
+
+
+# --- actions ----------------------------------------------------------------------------------
+
+
+def relative_motion(R_t: np.ndarray, c_t: np.ndarray, R_t1: np.ndarray, c_t1: np.ndarray):
+    """Action from pose t to t+1, in camera frame t: ``(dx, dR)``."""
+    return R_t.T @ (c_t1 - c_t), R_t.T @ R_t1
+
+
+def apply_motion(R_t: np.ndarray, c_t: np.ndarray, dx: np.ndarray, dR: np.ndarray):
+    """The pose reached by applying action ``(dx, dR)`` at pose t (inverse of :func:`relative_motion`)."""
+    return R_t @ dR, c_t + R_t @ dx
+
+
+def rot6d_from_matrix(R: np.ndarray) -> np.ndarray:
+    """``[r11, r21, r31, r12, r22, r32]``: the first two columns (Zhou et al., CVPR 2019)."""
+    R = np.asarray(R)
+    return np.concatenate([R[..., :, 0], R[..., :, 1]], axis=-1)
+
+
+def matrix_from_rot6d(r6: np.ndarray) -> np.ndarray:
+    """Gram–Schmidt on the two columns; works on a batch ``(..., 6)``."""
+    r6 = np.asarray(r6, dtype=float)
+    a1, a2 = r6[..., 0:3], r6[..., 3:6]
+    b1 = a1 / np.linalg.norm(a1, axis=-1, keepdims=True)
+    a2 = a2 - np.sum(b1 * a2, axis=-1, keepdims=True) * b1
+    b2 = a2 / np.linalg.norm(a2, axis=-1, keepdims=True)
+    b3 = np.cross(b1, b2)
+    return np.stack([b1, b2, b3], axis=-1)
+
+
+FLIP = np.diag([-1.0, 1.0, 1.0])
+
+
+def flip_action(dx: np.ndarray, dR: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The action seen in a horizontally mirrored image: ``F dx`` and ``F dR F``."""
+    return FLIP @ dx, FLIP @ dR @ FLIP
+
+
+@dataclass
+class Actions:
+    """Per-step actions of one trajectory segment, translations divided by ``scale``."""
+
+    dx: np.ndarray  # (N, 3), normalised
+    rot6d: np.ndarray  # (N, 6)
+    scale: float  # metric step = dx * scale (in the trajectory's units)
+
+
+def actions_from_poses(R: np.ndarray, c: np.ndarray) -> Actions:
+    """Actions between consecutive poses ``R (N+1,3,3)``, ``c (N+1,3)``.
+
+    The scale is the largest step norm (as the original code did), so normalised steps lie in
+    the unit ball; it is stored so metric motion can be recovered when the true scale is known.
+    """
+    dxs, dRs = [], []
+    for t in range(len(c) - 1):
+        dx, dR = relative_motion(R[t], c[t], R[t + 1], c[t + 1])
+        dxs.append(dx)
+        dRs.append(dR)
+    dx = np.array(dxs).reshape(-1, 3)
+    norms = np.linalg.norm(dx, axis=1)
+    scale = float(norms.max()) if len(norms) and norms.max() > 0 else 1.0
+    return Actions(dx=dx / scale, rot6d=rot6d_from_matrix(np.array(dRs).reshape(-1, 3, 3)), scale=scale)
+
+
+# --- TUM trajectory files ---------------------------------------------------------------------
+
+
+@dataclass
+class Trajectory:
+    """Camera-to-world poses with time stamps."""
+
+    stamps: np.ndarray  # (N,)
+    R: np.ndarray  # (N, 3, 3)
+    c: np.ndarray  # (N, 3)
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+
+def tum_lines(traj: Trajectory) -> list[str]:
+    """``stamp tx ty tz qx qy qz qw`` lines (quaternion xyzw, as TUM and evo expect)."""
+    out = []
+    for s, R, c in zip(traj.stamps, traj.R, traj.c, strict=True):
+        q = quat_xyzw_from_matrix(R)
+        out.append(
+            f"{s:.6f} {c[0]:.9f} {c[1]:.9f} {c[2]:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}"
+        )
+    return out
+
+
+def write_tum(path: Path | str, traj: Trajectory) -> None:
+    Path(path).write_text("\n".join(tum_lines(traj)) + "\n")
+
+
+def read_tum(path: Path | str) -> Trajectory:
+    rows = []
+    for line in Path(path).read_text().splitlines():
+        line = line.strip()
+        if line and not line.startswith("#"):
+            rows.append([float(v) for v in line.split()])
+    a = np.array(rows, dtype=float).reshape(-1, 8)
+    R = np.array([matrix_from_quat_xyzw(q) for q in a[:, 4:8]]).reshape(-1, 3, 3)
+    return Trajectory(stamps=a[:, 0], R=R, c=a[:, 1:4])
+
+
+# --- evaluation -------------------------------------------------------------------------------
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True):
+    """Similarity ``(s, R, t)`` minimising ``||dst - (s R src + t)||`` (Umeyama 1991)."""
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    xs, xd = src - mu_s, dst - mu_d
+    cov = xd.T @ xs / len(src)
+    U, D, Vt = np.linalg.svd(cov)
+    S = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[2, 2] = -1
+    R = U @ S @ Vt
+    var_s = (xs**2).sum() / len(src)
+    s = float(np.trace(np.diag(D) @ S) / var_s) if with_scale else 1.0
+    t = mu_d - s * R @ mu_s
+    return s, R, t
+
+
+def path_length(c: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(c, axis=0), axis=1).sum()) if len(c) > 1 else 0.0
+
+
+def ate_rmse(est_c: np.ndarray, gt_c: np.ndarray) -> tuple[float, tuple]:
+    """RMSE of camera centres after Sim(3) alignment of the estimate onto ground truth."""
+    s, R, t = umeyama(est_c, gt_c)
+    aligned = (s * (R @ est_c.T)).T + t
+    return float(np.sqrt(np.mean(np.sum((aligned - gt_c) ** 2, axis=1)))), (s, R, t)
