@@ -155,8 +155,13 @@ def _tool_xml() -> str:
             f'<site name="tip_{side}" pos="0 0 {TIP_Z - FINGER_CENTRE_Z:.4f}" size="0.002"/>'
             "</body>"
         )
+    # The hand is a mocap body; the tool is a free body welded to it. (Children of a mocap body
+    # move without velocity, so contacts would get no friction and grasps would slip.)
     return (
-        '<body name="tool" mocap="true" pos="0 -0.5 1.1">'
+        '<body name="hand" mocap="true" pos="0 -0.5 1.1"/>'
+        '<body name="tool" pos="0 -0.5 1.1" gravcomp="1">'
+        '<freejoint name="tool_free"/>'
+        '<inertial pos="0 0.03 0.1" mass="0.4" diaginertia="0.004 0.004 0.0005"/>'
         '<camera name="grabber" pos="0 0 0" xyaxes="1 0 0 0 -1 0" fovy="%.2f"/>' % FOVY_DEG
         + f'<geom name="stick" type="capsule" fromto="0 {STICK_Y} {STICK_FROM_Z} 0 {STICK_Y} {STICK_TO_Z}" size="{STICK_RADIUS}" '
         'rgba="0.55 0.56 0.6 1" contype="0" conaffinity="0"/>'
@@ -257,6 +262,9 @@ def build_mjcf(spec: SceneSpec, *, timestep: float, width: int, height: int, sam
     {objects_xml}
     {_tool_xml()}
   </worldbody>
+  <equality>
+    <weld name="grip" body1="tool" body2="hand" relpose="0 0 0 1 0 0 0" solref="0.005 1" solimp="0.95 0.99 0.001"/>
+  </equality>
   <actuator>
     <position name="finger_left" joint="finger_left" kp="300" kv="8" ctrlrange="0 {FINGER_TRAVEL}" forcerange="-25 25"/>
     <position name="finger_right" joint="finger_right" kp="300" kv="8" ctrlrange="0 {FINGER_TRAVEL}" forcerange="-25 25"/>

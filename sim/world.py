@@ -47,7 +47,10 @@ class World:
         self.intrinsics = Intrinsics.for_size(width, height)
         self.renderer = mujoco.Renderer(self.model, height, width)
         m = self.model
-        self._tool = m.body("tool").mocapid[0]
+        self._hand = m.body("hand").mocapid[0]
+        self._tool_body = m.body("tool").id
+        self._tool_qpos = m.joint("tool_free").qposadr[0]
+        self._tool_dof = m.joint("tool_free").dofadr[0]
         self._tips = [m.site("tip_left").id, m.site("tip_right").id]
         self._finger_bodies = [m.body("finger_left").id, m.body("finger_right").id]
         self._finger_qpos = [m.joint("finger_left").qposadr[0], m.joint("finger_right").qposadr[0]]
@@ -59,9 +62,14 @@ class World:
     # --- the tool ------------------------------------------------------------------------------
 
     def set_tool_pose(self, R_wc: np.ndarray, c: np.ndarray) -> None:
-        """Place the tool at once (at the start of an episode)."""
-        self.data.mocap_pos[self._tool] = c
-        self.data.mocap_quat[self._tool] = _quat_wxyz(R_wc)
+        """Place hand and tool at once, at rest (at the start of an episode)."""
+        q = _quat_wxyz(R_wc)
+        self.data.mocap_pos[self._hand] = c
+        self.data.mocap_quat[self._hand] = q
+        a = self._tool_qpos
+        self.data.qpos[a:a + 3] = c
+        self.data.qpos[a + 3:a + 7] = q
+        self.data.qvel[self._tool_dof:self._tool_dof + 6] = 0
         self._set_fingers_now()
         mujoco.mj_forward(self.model, self.data)
 
@@ -73,29 +81,33 @@ class World:
 
     def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Camera-to-world ``(R_wc, c)`` of the tool now (the camera is at the tool's origin)."""
-        q = self.data.mocap_quat[self._tool]
+        b = self._tool_body
+        return self.data.xmat[b].reshape(3, 3).copy(), self.data.xpos[b].copy()
+
+    def hand_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where the hand (the mocap target the tool is welded to) is."""
         R = np.empty(9)
-        mujoco.mju_quat2Mat(R, q)
-        return R.reshape(3, 3), self.data.mocap_pos[self._tool].copy()
+        mujoco.mju_quat2Mat(R, self.data.mocap_quat[self._hand])
+        return R.reshape(3, 3), self.data.mocap_pos[self._hand].copy()
 
     def advance(self, R_wc: np.ndarray, c: np.ndarray, gripper_closed: bool) -> None:
         """Move the tool to ``(R_wc, c)`` over one video frame, stepping physics in between."""
         self.gripper_closed = bool(gripper_closed)
         self.data.ctrl[:] = 0.0 if self.gripper_closed else FINGER_TRAVEL
-        p0 = self.data.mocap_pos[self._tool].copy()
-        q0 = self.data.mocap_quat[self._tool].copy()
+        p0 = self.data.mocap_pos[self._hand].copy()
+        q0 = self.data.mocap_quat[self._hand].copy()
         q1 = _quat_wxyz(R_wc)
         for k in range(1, self.substeps + 1):
             t = k / self.substeps
-            self.data.mocap_pos[self._tool] = p0 + t * (np.asarray(c) - p0)
-            self.data.mocap_quat[self._tool] = _slerp(q0, q1, t)
+            self.data.mocap_pos[self._hand] = p0 + t * (np.asarray(c) - p0)
+            self.data.mocap_quat[self._hand] = _slerp(q0, q1, t)
             mujoco.mj_step(self.model, self.data)
         # mj_step leaves positions one integration ahead of the kinematics; sync for rendering.
         mujoco.mj_forward(self.model, self.data)
         self.time_frames += 1
 
     def settle(self, frames: int) -> None:
-        R, c = self.tool_pose()
+        R, c = self.hand_pose()
         for _ in range(frames):
             self.advance(R, c, self.gripper_closed)
 
@@ -104,6 +116,26 @@ class World:
     def render(self) -> np.ndarray:
         self.renderer.update_scene(self.data, camera=self._cam)
         return self.renderer.render()
+
+    def render_blurred(self, since: tuple[np.ndarray, np.ndarray], samples: int = 6) -> np.ndarray:
+        """Motion blur: the mean of renders along the motion from pose ``since`` to now.
+
+        Only the tool's pose is swept (kinematics, no physics), then restored.
+        """
+        a = self._tool_qpos
+        saved = self.data.qpos[a:a + 7].copy()
+        q0, q1 = _quat_wxyz(since[0]), saved[3:7].copy()
+        acc = np.zeros((self.intrinsics.height, self.intrinsics.width, 3))
+        for k in range(samples):
+            t = (k + 1) / samples
+            self.data.qpos[a:a + 3] = since[1] + t * (saved[:3] - since[1])
+            self.data.qpos[a + 3:a + 7] = _slerp(q0, q1, t)
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_camlight(self.model, self.data)
+            acc += self.render()
+        self.data.qpos[a:a + 7] = saved
+        mujoco.mj_forward(self.model, self.data)
+        return (acc / samples).astype(np.uint8)
 
     def render_segmentation(self) -> np.ndarray:
         """Per-pixel geom id (-1 for none)."""

@@ -1,0 +1,231 @@
+"""Scripted demonstrators for push and stack that handle the grabber the way people do.
+
+Each script is a generator of frames that looks at the world between moves (people watch what
+they do): it re-aims a push that drifts, notices a missed grasp and grasps again, and corrects
+where it holds the object before placing it. Paths, speeds, pauses and tremor vary per episode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.hand import Frame, Hand, ToolPose
+from sim.scene import TABLE_TOP, TARGET_RADIUS
+from sim.world import World
+
+# Below this TCP height the finger ends would scrape the table.
+MIN_TCP_HEIGHT = 0.03
+
+
+@dataclass
+class Plan:
+    """What the demonstrator will do, drawn from the episode's seed."""
+
+    regrasp: bool = False  # first grasp misses on purpose, as people's sometimes do
+    give_up_after_s: float | None = None  # an aberrant demonstrator who stops half-way
+    swing_at_s: float | None = None  # an aberrant careless fast swing
+
+
+def start_pose(rng: np.random.Generator) -> ToolPose:
+    return ToolPose(
+        tcp=np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.36, -0.26), TABLE_TOP + rng.uniform(0.16, 0.26)]),
+        yaw=np.pi / 2 + rng.uniform(-0.25, 0.25),
+        pitch=np.radians(rng.uniform(32, 45)),
+        roll=rng.uniform(-0.06, 0.06),
+    )
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(1e-9, float(np.linalg.norm(v)))
+
+
+class GaveUp(Exception):
+    pass
+
+
+class Script:
+    def __init__(self, world: World, hand: Hand, rng: np.random.Generator, plan: Plan) -> None:
+        self.world, self.hand, self.rng, self.plan = world, hand, rng, plan
+        self._swung = False
+
+    def _watch(self, frames: Iterator[Frame]) -> Iterator[Frame]:
+        """Pass frames through, inserting the plan's aberrations at their times."""
+        for f in frames:
+            yield f
+            t = self.hand.frame_index / self.hand.fps
+            if self.plan.swing_at_s is not None and not self._swung and t >= self.plan.swing_at_s:
+                self._swung = True
+                yield from self.hand.swing()
+            if self.plan.give_up_after_s is not None and t >= self.plan.give_up_after_s:
+                raise GaveUp()
+
+    def move(self, goal: ToolPose, **kw) -> Iterator[Frame]:
+        yield from self._watch(self.hand.move(goal, **kw))
+
+    def pause(self, seconds: float) -> Iterator[Frame]:
+        yield from self._watch(self.hand.pause(seconds))
+
+    def grip(self, closed: bool) -> Iterator[Frame]:
+        yield from self._watch(self.hand.grip(closed))
+
+    def human_pause(self) -> Iterator[Frame]:
+        if self.rng.random() < 0.4:
+            yield from self.pause(self.rng.uniform(0.1, 0.6))
+
+    def run(self) -> Iterator[Frame]:
+        try:
+            yield from self.pause(self.rng.uniform(0.3, 0.8))
+            yield from self.task()
+            yield from self.retreat()
+        except GaveUp:
+            yield from self.hand.grip(False) if self.hand.gripper_closed else iter(())
+            away = self.hand.pose.moved(tcp=self.hand.pose.tcp + np.array([0, -0.15, 0.12]))
+            yield from self.hand.move(away)
+            yield from self.hand.pause(0.5)
+
+    def retreat(self) -> Iterator[Frame]:
+        p = self.hand.pose
+        back = -np.array([np.cos(p.yaw), np.sin(p.yaw), 0.0]) * self.rng.uniform(0.05, 0.12)
+        yield from self.move(p.moved(tcp=p.tcp + back + np.array([0, 0, self.rng.uniform(0.08, 0.14)]),
+                                     pitch=p.pitch - self.rng.uniform(0.0, 0.2)))
+        yield from self.pause(self.rng.uniform(0.3, 0.7))
+
+    def task(self) -> Iterator[Frame]:
+        raise NotImplementedError
+
+
+class PushScript(Script):
+    """Slide object 0 into the red circle with the closed fingers, re-aiming as it drifts."""
+
+    def __init__(self, *a, **kw) -> None:
+        super().__init__(*a, **kw)
+        spec = self.world.spec
+        self.target = np.array(spec.target)
+        self.radius = spec.objects[0].footprint_radius
+        self.pitch = np.radians(self.rng.uniform(45, 55))
+        self.height = TABLE_TOP + MIN_TCP_HEIGHT + self.rng.uniform(0.0, 0.006)
+
+    def _object_xy(self) -> np.ndarray:
+        return self.world.object_position(0)[:2]
+
+    def _behind(self, o: np.ndarray, d: np.ndarray, gap: float) -> np.ndarray:
+        return o - d * (self.radius + gap)
+
+    def task(self) -> Iterator[Frame]:
+        yield from self.grip(True)  # people push with the jaws shut
+        for _approach in range(6):
+            o = self._object_xy()
+            if np.linalg.norm(self.target - o) < 0.012:
+                return
+            d = _unit(self.target - o)
+            yaw = float(np.arctan2(d[1], d[0]))
+            xy = self._behind(o, d, 0.04)
+            yield from self.move(ToolPose(np.array([*xy, self.height + 0.09]), yaw, self.pitch, self.hand.pose.roll))
+            yield from self.human_pause()
+            yield from self.move(ToolPose(np.array([*xy, self.height]), yaw, self.pitch, 0.0), speed=0.12)
+            for _leg in range(12):
+                o = self._object_xy()
+                rem = self.target - o
+                dist = float(np.linalg.norm(rem))
+                if dist < 0.012:
+                    break
+                dn = rem / dist
+                tcp = self.hand.pose.tcp[:2]
+                # how far the object sits off the line the pusher is moving along
+                heading = np.array([np.cos(self.hand.pose.yaw), np.sin(self.hand.pose.yaw)])
+                off = abs(float(np.cross(heading, o - tcp)))
+                if off > 0.012 or float(heading @ dn) < np.cos(np.radians(25)):
+                    break  # drifted: lift and come at it again
+                step = min(0.045, dist + 0.002)
+                nyaw = float(np.arctan2(dn[1], dn[0]))
+                # aim the pusher through the object's centre towards the target
+                aim = o - dn * float(np.linalg.norm(o - tcp))
+                goal_xy = aim + dn * step
+                yield from self.move(ToolPose(np.array([*goal_xy, self.height]), nyaw, self.pitch, 0.0),
+                                     speed=self.rng.uniform(0.06, 0.1), bow=0.0)
+            else:
+                pass
+            o = self._object_xy()
+            p = self.hand.pose
+            back = -np.array([np.cos(p.yaw), np.sin(p.yaw), 0.0]) * 0.03
+            yield from self.move(p.moved(tcp=p.tcp + back + np.array([0, 0, 0.05])), speed=0.15)
+            if np.linalg.norm(self.target - o) < 0.012:
+                return
+
+
+class StackScript(Script):
+    """Grasp the small object (1) and put it on the large one (0)."""
+
+    def __init__(self, *a, **kw) -> None:
+        super().__init__(*a, **kw)
+        objs = self.world.spec.objects
+        self.base, self.top = objs[0], objs[1]
+        self.pitch = np.radians(self.rng.uniform(55, 65))
+
+    def _grasp_yaw(self, index: int, spec) -> float:
+        if spec.shape != "box":
+            return np.pi / 2 + self.rng.uniform(-0.2, 0.2)
+        R = self.world.object_rotation(index)
+        obj_yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+        # close across the box's narrower side, heading as near "away from me" as possible
+        across = obj_yaw if spec.size[1] <= spec.size[0] else obj_yaw + np.pi / 2
+        candidates = [across + np.pi / 2 + k * np.pi for k in range(-2, 3)]
+        return min(candidates, key=lambda a: abs((a - np.pi / 2 + np.pi) % (2 * np.pi) - np.pi))
+
+    def task(self) -> Iterator[Frame]:
+        top_h = self.top.half_height
+        held = False
+        for attempt in range(4):
+            o = self.world.object_position(1)
+            yaw = self._grasp_yaw(1, self.top)
+            heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+            miss = heading * 0.035 if (attempt == 0 and self.plan.regrasp) else np.zeros(3)
+            grasp_z = TABLE_TOP + max(top_h, MIN_TCP_HEIGHT)
+            above = ToolPose(np.array([o[0], o[1], grasp_z + 0.1]) + miss, yaw, self.pitch, self.hand.pose.roll)
+            if self.hand.gripper_closed:
+                yield from self.grip(False)
+            yield from self.move(above)
+            yield from self.human_pause()
+            yield from self.move(above.moved(tcp=np.array([o[0], o[1], grasp_z]) + miss, roll=0.0), speed=0.1)
+            yield from self.grip(True)
+            lift_z = TABLE_TOP + 2 * self.base.half_height + 2 * top_h + 0.07
+            yield from self.move(self.hand.pose.moved(tcp=np.array([*self.hand.pose.tcp[:2], lift_z])), speed=0.15)
+            if self.world.object_position(1)[2] > TABLE_TOP + top_h + 0.03:
+                held = True
+                break
+            yield from self.pause(self.rng.uniform(0.2, 0.5))  # "missed it"
+        if not held:
+            return
+        b = self.world.object_position(0)
+        base_top = TABLE_TOP + 2 * self.base.half_height
+        # where the object hangs relative to the hand, so it lands centred on the base
+        offset = self.world.object_position(1) - self.hand.pose.tcp
+        carry = self.hand.pose.moved(tcp=np.array([b[0], b[1], lift_z]) - np.array([offset[0], offset[1], 0.0]))
+        yield from self.move(carry, speed=0.18)
+        yield from self.human_pause()
+        offset = self.world.object_position(1) - self.hand.pose.tcp
+        place_z = base_top + top_h + 0.006 - offset[2]
+        yield from self.move(carry.moved(tcp=np.array([b[0] - offset[0], b[1] - offset[1], place_z])), speed=0.08)
+        yield from self.grip(False)
+        yield from self.move(self.hand.pose.moved(tcp=self.hand.pose.tcp + np.array([0, 0, 0.06])), speed=0.12)
+
+
+def push_success(world: World) -> bool:
+    o = world.object_position(0)
+    return bool(np.linalg.norm(o[:2] - np.array(world.spec.target)) < TARGET_RADIUS)
+
+
+def stack_success(world: World) -> bool:
+    base, top = world.spec.objects[0], world.spec.objects[1]
+    b, t = world.object_position(0), world.object_position(1)
+    on_top = abs(t[2] - (TABLE_TOP + 2 * base.half_height + top.half_height)) < 0.012
+    inside = np.linalg.norm(t[:2] - b[:2]) < max(base.size[0], base.size[1]) * 0.95
+    released = not world.gripper_closed
+    return bool(on_top and inside and released and world.object_speed(1) < 0.02)
+
+
+SCRIPTS = {"push": PushScript, "stack": StackScript}
+SUCCESS = {"push": push_success, "stack": stack_success}
