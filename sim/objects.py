@@ -70,12 +70,19 @@ KINDS: tuple[ObjectKind, ...] = (
 )
 
 
-def kinds(split: str, *, graspable: bool | None = None, shapes: tuple[str, ...] | None = None) -> list[ObjectKind]:
+def pushable(kind: ObjectKind) -> bool:
+    """Low enough that the grabber's slanted fingers meet its side, not its top edge."""
+    return kind.size_hi[2] <= 0.04
+
+
+def kinds(split: str, *, graspable: bool | None = None, shapes: tuple[str, ...] | None = None,
+          push: bool = False) -> list[ObjectKind]:
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, not {split!r}")
     return [
         k for k in KINDS
-        if k.split == split and (graspable is None or k.graspable == graspable) and (shapes is None or k.shape in shapes)
+        if k.split == split and (graspable is None or k.graspable == graspable)
+        and (shapes is None or k.shape in shapes) and (not push or pushable(k))
     ]
 
 

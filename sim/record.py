@@ -18,6 +18,7 @@ import numpy as np
 from sim.demonstrators import SCRIPTS, SUCCESS, Plan, start_pose
 from sim.hand import Hand
 from sim.tasks import task_scene
+from sim.textures import png_bytes
 from sim.tool import TCP, TIP_Z, FINGER_Y
 from sim.world import World
 from workers.geometry import Trajectory, write_tum
@@ -113,6 +114,7 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
     script = SCRIPTS[cfg.task](world, hand, rs["script"], plan)
     first = hand.current()
     world.set_tool_pose(first.R_wc, first.c)
+    (out / "tool_mask.png").write_bytes(png_bytes(np.where(world.tool_mask(), 0, 255).astype(np.uint8)[..., None].repeat(3, 2)))
 
     writer = VideoWriter(out / "video.mp4", cfg.fps, cfg.width, cfg.height)
     stamps, Rs, cs, per_frame = [], [], [], []
@@ -176,7 +178,8 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
         "target_radius": 0.05 if spec.target else None,
         "success": success,
         "aberrant": cfg.aberrant,
-        "tool": {"tcp_camera_frame": TCP.tolist(), "fingertip_depth": TIP_Z, "finger_y": FINGER_Y},
+        "tool": {"tcp_camera_frame": TCP.tolist(), "fingertip_depth": TIP_Z, "finger_y": FINGER_Y,
+                 "mask": "tool_mask.png"},
         "frames": per_frame,
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")

@@ -15,7 +15,7 @@ def task_scene(rng: np.random.Generator, task: str, split: str, *, textureless: 
         raise ValueError(f"task must be one of {TASKS}, not {task!r}")
     spec = random_scene(rng, split, textureless=textureless)
     if task == "push":
-        kind = rng.choice(kinds(split, shapes=("box", "cylinder", "mug")))
+        kind = rng.choice(kinds(split, push=True))
         obj = draw(rng, kind, "object")
         obj.xy = [float(rng.uniform(-0.08, 0.08)), float(rng.uniform(-0.06, 0.02))]
         obj.yaw = float(rng.uniform(0, np.pi))

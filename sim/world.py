@@ -147,6 +147,34 @@ class World:
             self.renderer.disable_segmentation_rendering()
         return seg
 
+    def tool_mask(self, dilate_px: int = 6) -> np.ndarray:
+        """Where the grabber shows in the image, open or closed (True), grown by ``dilate_px``.
+
+        The tool moves with the camera, so this is one static mask per tool and camera; structure
+        from motion must ignore these pixels or the fingers would drag the geometry along.
+        """
+        tool_bodies = {self._tool_body, *self._finger_bodies}
+        saved = self.data.qpos[self._finger_qpos].copy()
+        mask = np.zeros((self.intrinsics.height, self.intrinsics.width), dtype=bool)
+        for q in (0.0, FINGER_TRAVEL / 2, FINGER_TRAVEL):
+            self.data.qpos[self._finger_qpos] = q
+            mujoco.mj_kinematics(self.model, self.data)
+            seg = self.render_segmentation()
+            valid = seg >= 0
+            hit = np.zeros_like(mask)
+            hit[valid] = np.isin(self.model.geom_bodyid[seg[valid]], list(tool_bodies))
+            mask |= hit
+        self.data.qpos[self._finger_qpos] = saved
+        mujoco.mj_forward(self.model, self.data)
+        if dilate_px > 0:
+            grown = mask.copy()
+            for dy in range(-dilate_px, dilate_px + 1):
+                for dx in range(-dilate_px, dilate_px + 1):
+                    if dx * dx + dy * dy <= dilate_px * dilate_px:
+                        grown |= np.roll(np.roll(mask, dy, 0), dx, 1)
+            mask = grown
+        return mask
+
     def project(self, points_world: np.ndarray) -> np.ndarray:
         R, c = self.tool_pose()
         return self.intrinsics.project((np.atleast_2d(points_world) - c) @ R)

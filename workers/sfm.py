@@ -1,0 +1,138 @@
+"""Structure from motion with pycolmap: SIFT with the grabber masked out, one shared camera,
+sequential matching, incremental or global mapping; the largest model is kept."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pycolmap
+
+from workers.geometry import camera_to_world_from_colmap
+
+
+@dataclass
+class SfmOptions:
+    # Known intrinsics (a calibrated device) as PINHOLE fx fy cx cy; else self-calibration.
+    camera_model: str = "SIMPLE_RADIAL"
+    camera_params: list[float] | None = None
+    refine_intrinsics: bool = True
+    max_image_size: int = 1024
+    max_num_features: int = 4096
+    overlap: int = 10  # sequential matching window
+    quadratic_overlap: bool = True
+    mapper: str = "incremental"  # or "global"
+    mask_path: Path | None = None  # one mask for the camera: black pixels get no features
+    num_threads: int = -1
+    random_seed: int = 0
+
+
+@dataclass
+class SfmResult:
+    image_names: list[str]
+    poses: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (R_wc, c) for registered images
+    camera: dict
+    points: np.ndarray  # (P, 3)
+    colors: np.ndarray  # (P, 3) uint8
+    mean_reprojection_error: float
+    mean_track_length: float
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def registered_ratio(self) -> float:
+        return len(self.poses) / max(1, len(self.image_names))
+
+
+def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, options: SfmOptions | None = None,
+                progress: Callable[[float, str], None] | None = None) -> SfmResult:
+    """Reconstruct the images ``image_names`` (in sequence order) under ``image_dir``."""
+    import time
+
+    opts = options or SfmOptions()
+    report = progress or (lambda _f, _m: None)
+    work_dir = Path(work_dir)
+    if work_dir.exists():
+        shutil.rmtree(work_dir)  # a re-run starts clean: the stage is idempotent
+    work_dir.mkdir(parents=True)
+    db = work_dir / "database.db"
+    seconds: dict[str, float] = {}
+
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = opts.camera_model
+    if opts.camera_params is not None:
+        reader.camera_params = ",".join(f"{v:.6f}" for v in opts.camera_params)
+    if opts.mask_path is not None:
+        reader.camera_mask_path = str(opts.mask_path)
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.max_image_size = opts.max_image_size
+    extraction.num_threads = opts.num_threads
+    extraction.sift.max_num_features = opts.max_num_features
+    t = time.perf_counter()
+    report(0.05, "extracting features")
+    pycolmap.extract_features(db, image_dir, image_names=image_names, camera_mode=pycolmap.CameraMode.SINGLE,
+                              reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
+    seconds["features"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    report(0.3, "matching")
+    pairing = pycolmap.SequentialPairingOptions()
+    pairing.overlap = opts.overlap
+    pairing.quadratic_overlap = opts.quadratic_overlap
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = opts.num_threads
+    pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu)
+    seconds["matching"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    report(0.55, f"{opts.mapper} mapping")
+    out = work_dir / "sparse"
+    out.mkdir()
+    if opts.mapper == "global":
+        gopts = pycolmap.GlobalPipelineOptions()
+        gopts.random_seed = opts.random_seed
+        gopts.num_threads = opts.num_threads
+        models = pycolmap.global_mapping(db, image_dir, out, gopts)
+    elif opts.mapper == "incremental":
+        iopts = pycolmap.IncrementalPipelineOptions()
+        iopts.num_threads = opts.num_threads
+        iopts.random_seed = opts.random_seed
+        iopts.ba_refine_focal_length = opts.refine_intrinsics
+        iopts.ba_refine_extra_params = opts.refine_intrinsics
+        models = pycolmap.incremental_mapping(db, image_dir, out, iopts)
+    else:
+        raise ValueError(f"mapper must be 'incremental' or 'global', not {opts.mapper!r}")
+    seconds["mapping"] = time.perf_counter() - t
+    report(0.95, "collecting the model")
+    return _result(models, image_names, seconds)
+
+
+def _result(models: dict, image_names: list[str], seconds: dict[str, float]) -> SfmResult:
+    if not models:
+        return SfmResult(image_names, {}, {}, np.zeros((0, 3)), np.zeros((0, 3), np.uint8), float("nan"), 0.0, seconds)
+    rec = max(models.values(), key=lambda r: r.num_reg_images())
+    poses = {}
+    for image in rec.images.values():
+        if not image.has_pose:
+            continue
+        cfw = image.cam_from_world()
+        q_xyzw = np.asarray(cfw.rotation.quat)  # Eigen order: x, y, z, w
+        q_wxyz = q_xyzw[[3, 0, 1, 2]]
+        poses[image.name] = camera_to_world_from_colmap(q_wxyz, np.asarray(cfw.translation))
+    pts = rec.points3D
+    xyz = np.array([p.xyz for p in pts.values()]).reshape(-1, 3)
+    rgb = np.array([p.color for p in pts.values()], dtype=np.uint8).reshape(-1, 3)
+    tracks = [p.track.length() for p in pts.values()]
+    cam = next(iter(rec.cameras.values()))
+    return SfmResult(
+        image_names=image_names,
+        poses=poses,
+        camera={"model": cam.model.name, "width": cam.width, "height": cam.height, "params": list(map(float, cam.params))},
+        points=xyz,
+        colors=rgb,
+        mean_reprojection_error=float(rec.compute_mean_reprojection_error()),
+        mean_track_length=float(np.mean(tracks)) if tracks else 0.0,
+        seconds=seconds,
+    )

@@ -1,0 +1,75 @@
+"""Reading demonstration videos with PyAV: probing and frame sampling."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import av
+import numpy as np
+
+
+class VideoError(ValueError):
+    """The file cannot be used as a demonstration video; the message says why."""
+
+
+@dataclass
+class VideoInfo:
+    container: str
+    codec: str
+    width: int
+    height: int
+    fps: float
+    duration_s: float
+    frames: int | None
+    rotation: int  # degrees clockwise that a player applies (phones record sideways)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def probe(path: Path | str) -> VideoInfo:
+    try:
+        with av.open(str(path)) as c:
+            if not c.streams.video:
+                raise VideoError("the file has no video stream")
+            s = c.streams.video[0]
+            cc = s.codec_context
+            fps = float(s.average_rate or s.guessed_rate or 0)
+            if s.duration is not None and s.time_base is not None:
+                duration = float(s.duration * s.time_base)
+            elif c.duration is not None:
+                duration = c.duration / av.time_base
+            else:
+                duration = 0.0
+            rotation = 0
+            try:
+                rotation = int(round(float(s.side_data.get("DISPLAYMATRIX", 0) or 0)))
+            except Exception:
+                rotation = int(s.metadata.get("rotate", 0) or 0)
+            return VideoInfo(
+                container=c.format.name,
+                codec=cc.name,
+                width=cc.width,
+                height=cc.height,
+                fps=fps,
+                duration_s=duration,
+                frames=s.frames or None,
+                rotation=rotation % 360,
+            )
+    except VideoError:
+        raise
+    except (av.error.InvalidDataError, av.error.FileNotFoundError, av.error.ValueError) as e:
+        raise VideoError(f"not a readable video: {e}") from e
+
+
+def frames(path: Path | str, every: int = 1) -> Iterator[tuple[int, float, np.ndarray]]:
+    """``(index, presentation time in s, RGB image)`` for every ``every``-th decoded frame."""
+    with av.open(str(path)) as c:
+        s = c.streams.video[0]
+        s.thread_type = "AUTO"
+        for i, f in enumerate(c.decode(s)):
+            if i % every == 0:
+                stamp = float(f.pts * f.time_base) if f.pts is not None else i / float(s.average_rate or 30)
+                yield i, stamp, f.to_ndarray(format="rgb24")
