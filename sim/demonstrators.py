@@ -136,7 +136,8 @@ class PushScript(Script):
                 tcp = self.hand.pose.tcp[:2]
                 # how far the object sits off the line the pusher is moving along
                 heading = np.array([np.cos(self.hand.pose.yaw), np.sin(self.hand.pose.yaw)])
-                off = abs(float(np.cross(heading, o - tcp)))
+                rel = o - tcp
+                off = abs(float(heading[0] * rel[1] - heading[1] * rel[0]))
                 if off > 0.012 or float(heading @ dn) < np.cos(np.radians(25)):
                     break  # drifted: lift and come at it again
                 step = min(0.045, dist + 0.002)

@@ -71,8 +71,8 @@ KINDS: tuple[ObjectKind, ...] = (
 
 
 def pushable(kind: ObjectKind) -> bool:
-    """Low enough that the grabber's slanted fingers meet its side, not its top edge."""
-    return kind.size_hi[2] <= 0.04
+    """Low enough that the slanted fingers meet its side, small enough not to spin off the pusher."""
+    return kind.size_hi[2] <= 0.04 and max(kind.size_hi[:2]) <= 0.04
 
 
 def kinds(split: str, *, graspable: bool | None = None, shapes: tuple[str, ...] | None = None,

@@ -142,6 +142,7 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
                     "stamp": round(index / cfg.fps, 6),
                     "gripper": int(world.gripper_closed),
                     "opening_m": round(world.finger_opening(), 6),
+                    "finger_travel_m": [round(q, 7) for q in world.finger_travel()],
                     "fingertips": [
                         {"u": round(t["u"], 3), "v": round(t["v"], 3), "visibility": t["visibility"]}
                         for t in world.fingertips()

@@ -165,7 +165,7 @@ def _tool_xml() -> str:
         '<camera name="grabber" pos="0 0 0" xyaxes="1 0 0 0 -1 0" fovy="%.2f"/>' % FOVY_DEG
         + f'<geom name="stick" type="capsule" fromto="0 {STICK_Y} {STICK_FROM_Z} 0 {STICK_Y} {STICK_TO_Z}" size="{STICK_RADIUS}" '
         'rgba="0.55 0.56 0.6 1" contype="0" conaffinity="0"/>'
-        f'<geom name="jaw" type="box" pos="0 {FINGER_Y - 0.004} {STICK_TO_Z}" size="0.03 0.008 0.012" rgba="0.2 0.2 0.22 1" '
+        f'<geom name="jaw" type="box" pos="0 {FINGER_Y + 0.002} {STICK_TO_Z}" size="0.03 0.006 0.012" rgba="0.2 0.2 0.22 1" '
         'contype="0" conaffinity="0"/>'
         '<site name="tcp" pos="0 0.055 0.36" size="0.002"/>'
         + "".join(fingers)

@@ -15,7 +15,7 @@ import numpy as np
 
 FOVY_DEG = 50.0  # vertical field of view: a phone's main camera in landscape (~64° horizontal)
 
-STICK_Y = 0.05  # the stick runs 5 cm below the optical axis
+STICK_Y = 0.056  # the stick runs below the optical axis, under the line of sight to the fingertips
 STICK_FROM_Z, STICK_TO_Z = -0.20, 0.30
 STICK_RADIUS = 0.007
 FINGER_Y = 0.055

@@ -203,6 +203,16 @@ class World:
             return -1
         return int(self.model.geom_bodyid[geom[0]])
 
+    def finger_travel(self) -> list[float]:
+        """How far each finger (left, right) has slid out from closed, metres."""
+        return [float(self.data.qpos[a]) for a in self._finger_qpos]
+
+    def set_finger_travel(self, travel: list[float]) -> None:
+        """Pose the fingers at once (kinematics only), e.g. to re-render a recorded frame."""
+        for a, q in zip(self._finger_qpos, travel, strict=True):
+            self.data.qpos[a] = q
+        mujoco.mj_forward(self.model, self.data)
+
     def finger_opening(self) -> float:
         """Distance between the finger pads' inner faces, metres."""
         from sim.tool import FINGER_GAP0, FINGER_HALF

@@ -73,3 +73,24 @@ def frames(path: Path | str, every: int = 1) -> Iterator[tuple[int, float, np.nd
             if i % every == 0:
                 stamp = float(f.pts * f.time_base) if f.pts is not None else i / float(s.average_rate or 30)
                 yield i, stamp, f.to_ndarray(format="rgb24")
+
+
+@dataclass
+class SampledFrame:
+    name: str  # file name under the output folder
+    index: int  # decoded frame index
+    stamp: float  # presentation time, seconds
+
+
+def write_frames(path: Path | str, out_dir: Path | str, every: int = 1, quality: int = 95) -> list[SampledFrame]:
+    """Decode every ``every``-th frame to ``out_dir/<index>.jpg`` (full resolution)."""
+    import cv2
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for i, stamp, img in frames(path, every):
+        name = f"{i:06d}.jpg"
+        cv2.imwrite(str(out / name), img[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+        written.append(SampledFrame(name, i, stamp))
+    return written

@@ -1,0 +1,245 @@
+"""The simulated world: ground truth that agrees with the renderer, the action convention
+through the closed-loop environment, determinism, aberrations and the recorder's CLI."""
+
+import json
+import subprocess
+import sys
+
+import av
+import numpy as np
+import pytest
+
+from sim.env import Action, GrabberEnv, SafetyLimits
+from sim.objects import KINDS
+from sim.record import ABERRATIONS, EpisodeConfig, record_episode
+from sim.scene import ROOMS, TABLE_TOP, TARGET_RADIUS
+from sim.tool import TCP
+from workers.geometry import read_tum, relative_motion, rotation_angle
+from tests.conftest import ROOT
+
+SEED = 11
+
+
+@pytest.fixture(scope="module")
+def push_episode(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim") / "push"
+    result = record_episode(EpisodeConfig(task="push", seed=SEED, width=320, height=240), out)
+    return out, result, json.loads((out / "meta.json").read_text()), read_tum(out / "groundtruth.txt")
+
+
+def test_episode_files(push_episode):
+    out, result, meta, gt = push_episode
+    assert result.success and meta["success"] is True and meta["aberrant"] is None
+    assert len(gt) == len(meta["frames"]) == result.frames > 60
+    with av.open(str(out / "video.mp4")) as c:
+        s = c.streams.video[0]
+        assert s.codec_context.name == "h264" and (s.codec_context.width, s.codec_context.height) == (320, 240)
+        stamps = [float(f.pts * f.time_base) for f in c.decode(s)]
+    assert np.allclose(stamps, gt.stamps, atol=1e-6)
+    assert np.allclose(gt.stamps, [f["stamp"] for f in meta["frames"]])
+    line = (out / "groundtruth.txt").read_text().splitlines()[0].split()
+    assert len(line) == 8
+    K = meta["intrinsics"]
+    assert K["cx"] == pytest.approx(159.5) and K["fx"] == pytest.approx(K["fy"])
+    assert {f["gripper"] for f in meta["frames"]} == {0, 1}  # pushing with the jaws shut
+    mask = (out / "tool_mask.png").read_bytes()
+    assert mask.startswith(b"\x89PNG")
+
+
+def _poly_centroid(p):
+    x, y = p[:, 0], p[:, 1]
+    x1, y1 = np.roll(x, -1), np.roll(y, -1)
+    cross = x * y1 - x1 * y
+    area = cross.sum() / 2
+    return np.array([((x + x1) * cross).sum(), ((y + y1) * cross).sum()]) / (6 * area), abs(area)
+
+
+def test_ground_truth_projects_onto_rendered_pixels(push_episode):
+    """The target disc's outline, projected with the recorded pose and intrinsics, encloses the
+    same pixels the renderer draws (centroids within a quarter pixel)."""
+    _out, _r, meta, gt = push_episode
+    K = meta["intrinsics"]
+    env = GrabberEnv("push", width=meta["width"], height=meta["height"])
+    env.reset(SEED, start=(gt.R[0], gt.c[0]))
+    w = env.world
+    target_geom = w.model.geom("target").id
+    centre = np.array([*meta["target"], TABLE_TOP + 0.0008])
+    th = np.linspace(0, 2 * np.pi, 1500, endpoint=False)
+    rim = centre + TARGET_RADIUS * np.stack([np.cos(th), np.sin(th), 0 * th], axis=1)
+    checked = 0
+    for t in range(0, len(gt), 5):
+        w.set_tool_pose(gt.R[t], gt.c[t])
+        X = (rim - gt.c[t]) @ gt.R[t]  # world -> camera with the recorded pose
+        if (X[:, 2] <= 0).any():
+            continue
+        uv = np.stack([K["fx"] * X[:, 0] / X[:, 2] + K["cx"], K["fy"] * X[:, 1] / X[:, 2] + K["cy"]], axis=1)
+        if uv.min() < 2 or uv[:, 0].max() > meta["width"] - 3 or uv[:, 1].max() > meta["height"] - 3:
+            continue
+        expected, area = _poly_centroid(uv)
+        vv, uu = np.nonzero(w.render_segmentation() == target_geom)
+        if area < 300 or len(uu) < 0.99 * area:  # partly hidden behind the object or the tool
+            continue
+        assert np.abs(np.array([uu.mean(), vv.mean()]) - expected).max() < 0.25, t
+        checked += 1
+    env.close()
+    assert checked >= 3
+
+
+def test_fingertips_match_the_rendered_fingers(push_episode):
+    _out, _r, meta, gt = push_episode
+    env = GrabberEnv("push", width=meta["width"], height=meta["height"])
+    env.reset(SEED, start=(gt.R[0], gt.c[0]))
+    w = env.world
+    finger_bodies = [w.model.body("finger_left").id, w.model.body("finger_right").id]
+    seen = {"visible": 0, "occluded": 0}
+    for t in range(0, len(gt), 7):
+        rec = meta["frames"][t]
+        w.set_tool_pose(gt.R[t], gt.c[t])
+        w.set_finger_travel(rec["finger_travel_m"])
+        tips = w.fingertips()
+        seg = w.render_segmentation()
+        for body, tip, recorded in zip(finger_bodies, tips, rec["fingertips"], strict=True):
+            assert abs(tip["u"] - recorded["u"]) < 0.01 and abs(tip["v"] - recorded["v"]) < 0.01
+            assert tip["visibility"] == recorded["visibility"]
+            if recorded["visibility"] == "out_of_frame":
+                continue
+            u, v = int(round(recorded["u"])), int(round(recorded["v"]))
+            hit = seg[v, u]
+            on_finger = hit >= 0 and w.model.geom_bodyid[hit] == body
+            assert on_finger == (recorded["visibility"] == "visible"), (t, recorded)
+            seen[recorded["visibility"]] += 1
+    env.close()
+    assert seen["visible"] > 5
+    # the tips move apart when the jaws open: pixel spread follows the opening
+    spread = [abs(f["fingertips"][1]["u"] - f["fingertips"][0]["u"]) for f in meta["frames"]]
+    opening = [f["opening_m"] for f in meta["frames"]]
+    assert np.corrcoef(spread, opening)[0, 1] > 0.99
+
+
+def test_actions_from_ground_truth_replay_the_trajectory(push_episode):
+    _out, result, meta, gt = push_episode
+    env = GrabberEnv("push", width=160, height=120)
+    env.reset(SEED, start=(gt.R[0], gt.c[0]))
+    worst_pos, worst_rot = 0.0, 0.0
+    for t in range(len(gt) - 1):
+        dx, dR = relative_motion(gt.R[t], gt.c[t], gt.R[t + 1], gt.c[t + 1])
+        obs, info = env.step(Action(dx=dx, dR=dR, gripper=meta["frames"][t + 1]["gripper"]))
+        assert info["clipped"] == []
+        Rc, cc = env.commanded_pose()
+        assert np.allclose(cc, gt.c[t + 1], atol=1e-9) and np.allclose(Rc, gt.R[t + 1], atol=1e-9)
+        R, c = obs.tool_pose  # the tool follows the command through a stiff weld
+        worst_pos = max(worst_pos, float(np.linalg.norm(c - gt.c[t + 1])))
+        worst_rot = max(worst_rot, np.degrees(rotation_angle(R.T @ gt.R[t + 1])))
+    assert worst_pos < 0.006 and worst_rot < 1.0
+    assert info["success"] == result.success
+    env.close()
+
+
+def test_same_seed_same_ground_truth(push_episode, tmp_path):
+    out, _r, _m, _g = push_episode
+    again = tmp_path / "again"
+    record_episode(EpisodeConfig(task="push", seed=SEED, width=320, height=240), again)
+    assert (again / "groundtruth.txt").read_bytes() == (out / "groundtruth.txt").read_bytes()
+    assert (again / "meta.json").read_bytes() == (out / "meta.json").read_bytes()
+
+
+def _video(path):
+    with av.open(str(path)) as c:
+        return [(float(f.pts * f.time_base), f.to_ndarray(format="rgb24").astype(float)) for f in c.decode(video=0)]
+
+
+def _sharpness(img):
+    g = img.mean(axis=2)
+    return float(np.mean(np.abs(np.diff(g, axis=0))) + np.mean(np.abs(np.diff(g, axis=1))))
+
+
+@pytest.mark.parametrize("aberration", ABERRATIONS)
+def test_aberrant_episodes_carry_their_fault(aberration, tmp_path):
+    cfg = EpisodeConfig(task="push", seed=SEED, width=160, height=120, aberrant=aberration)
+    r = record_episode(cfg, tmp_path / aberration)
+    meta = json.loads((tmp_path / aberration / "meta.json").read_text())
+    assert meta["aberrant"] == aberration == r.aberrant
+    video = _video(tmp_path / aberration / "video.mp4")
+    stamps = np.array([s for s, _ in video])
+    gaps = np.diff(stamps)
+    brightness = np.array([img.mean() for _, img in video])
+    sharp = np.array([_sharpness(img) for _, img in video])
+    if aberration == "dropped_frames":
+        assert gaps.max() > 10 / cfg.fps and len(read_tum(tmp_path / aberration / "groundtruth.txt")) == len(video)
+    else:
+        assert gaps.max() < 1.5 / cfg.fps
+    if aberration == "lens_covered":
+        assert (brightness < 45).sum() >= cfg.fps  # at least a second of darkness
+    else:
+        assert (brightness < 45).sum() == 0
+    if aberration == "gave_up":
+        assert meta["success"] is False
+    if aberration == "motion_blur":
+        assert sharp.min() < 0.7 * np.median(sharp)
+    if aberration == "textureless":
+        normal = _video_sharpness_reference(tmp_path)
+        assert np.median(sharp) < 0.5 * normal
+
+
+def _video_sharpness_reference(tmp_path):
+    r = record_episode(EpisodeConfig(task="push", seed=SEED, width=160, height=120), tmp_path / "reference")
+    return float(np.median([_sharpness(img) for _, img in _video(r.path + "/video.mp4")]))
+
+
+@pytest.mark.parametrize("task,split,seed", [("push", "heldout", 201), ("stack", "train", 5), ("stack", "heldout", 202)])
+def test_demonstrators_succeed(task, split, seed, tmp_path):
+    r = record_episode(EpisodeConfig(task=task, seed=seed, split=split, width=96, height=72), tmp_path / "ep")
+    meta = json.loads((tmp_path / "ep" / "meta.json").read_text())
+    assert r.success, meta["objects"]
+    if task == "stack":
+        closes = np.diff([f["gripper"] for f in meta["frames"]])
+        assert (closes == 1).sum() >= 1 and (closes == -1).sum() >= 1  # grasped and released
+    kinds = {k.name: k.split for k in KINDS}
+    assert all(kinds[o["kind"]] == split for o in meta["objects"])
+    assert meta["room"] in ROOMS[split]
+
+
+def test_splits_do_not_overlap():
+    train = {k.name for k in KINDS if k.split == "train"}
+    held = {k.name for k in KINDS if k.split == "heldout"}
+    assert train and held and not train & held
+    assert not set(ROOMS["train"]) & set(ROOMS["heldout"])
+
+
+def test_safety_limits_cut_dangerous_actions():
+    env = GrabberEnv("push", width=96, height=72, limits=SafetyLimits(max_step_m=0.03))
+    env.reset(SEED)
+    R0, c0 = env.commanded_pose()
+    _obs, info = env.step(Action(dx=np.array([0.0, 0.0, 0.5])))
+    R1, c1 = env.commanded_pose()
+    assert "max_step_m" in info["clipped"] and np.linalg.norm(c1 - c0) == pytest.approx(0.03)
+    from workers.geometry import axis_angle
+
+    _obs, info = env.step(Action(dx=np.zeros(3), dR=axis_angle([0, 1, 0], np.radians(60))))
+    assert "max_step_rad" in info["clipped"]
+    assert np.degrees(rotation_angle(R1.T @ env.commanded_pose()[0])) == pytest.approx(15, abs=1e-6)
+    for _ in range(40):  # drive straight down into the table
+        R, _c = env.commanded_pose()
+        _obs, info = env.step(Action(dx=R.T @ np.array([0, 0, -0.03])))
+    R, c = env.commanded_pose()
+    assert "workspace" in info["clipped"]
+    assert (c + R @ TCP)[2] >= TABLE_TOP + 0.025 - 1e-9
+    env.close()
+
+
+def test_cli_records_with_a_progress_bar(tmp_path):
+    out = tmp_path / "eps"
+    run = subprocess.run(
+        [sys.executable, "-m", "server.cli", "sim", "record", "--task", "push", "--episodes", "2", "--seed", "40",
+         "--out", str(out), "--resolution", "96x72", "--aberrant-rate", "0"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "recording push" in run.stderr and "2/2" in run.stderr  # tqdm's bar
+    index = json.loads((out / "index.json").read_text())
+    assert [e["episode"] for e in index] == ["push_000040", "push_000041"]
+    for e in index:
+        assert (out / e["episode"] / "video.mp4").stat().st_size > 1000
+    bad = subprocess.run([sys.executable, "-m", "server.cli", "sim", "record", "--task", "push", "--out", str(out),
+                          "--resolution", "big"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "WIDTHxHEIGHT" in bad.stderr
