@@ -12,7 +12,7 @@ from fastapi.staticfiles import StaticFiles
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.api.routes import auth, demos, health, jobs, users
+from server.api.routes import auth, demos, devices, health, jobs, uploads, users
 from server.logs import configure_logging
 from server.metrics import registry
 from server.middleware import BodyLimitMiddleware, RequestLogMiddleware
@@ -33,7 +33,7 @@ def create_app() -> FastAPI:
         docs_url="/api/docs",
         redoc_url=None,
     )
-    for module in (health, auth, users, demos, jobs):
+    for module in (health, auth, users, demos, uploads, devices, jobs):
         app.include_router(module.router)
 
     @app.get("/metrics", include_in_schema=False)
@@ -64,6 +64,8 @@ def create_app() -> FastAPI:
         app.mount("/", StaticFiles(directory=WEB_DIR / "static", html=True), name="web")
 
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_request_bytes,
-                       max_upload_bytes=settings.max_upload_bytes)
+                       max_upload_bytes=settings.max_upload_bytes,
+                       upload_routes=(("POST", "/api/demos"), ("PATCH", "/api/uploads/"), ("POST", "/api/uploads"),
+                                      ("POST", "/api/devices")))
     app.add_middleware(RequestLogMiddleware)
     return app

@@ -38,16 +38,23 @@ class BodyTooLarge(HTTPException):
 class BodyLimitMiddleware:
     """413 for bodies over the limit, whether announced by Content-Length or streamed in chunks.
 
-    Upload routes (``/api/uploads``) get the larger upload limit.
+    Upload routes (method and path, or path prefix ending in ``/``) get the larger upload limit.
     """
 
-    def __init__(self, app: ASGIApp, max_bytes: int, max_upload_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, max_upload_bytes: int,
+                 upload_routes: tuple[tuple[str, str], ...] = ()) -> None:
         self.app, self.max_bytes, self.max_upload_bytes = app, max_bytes, max_upload_bytes
+        self.upload_routes = upload_routes
+
+    def _is_upload(self, method: str, path: str) -> bool:
+        return any(method == m and (path == p or (p.endswith("/") and path.startswith(p)))
+                   for m, p in self.upload_routes)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
-        limit = self.max_upload_bytes if scope["path"].startswith("/api/uploads") else self.max_bytes
+        upload = self._is_upload(scope["method"], scope["path"])
+        limit = self.max_upload_bytes if upload else self.max_bytes
         headers = dict(scope.get("headers") or [])
         length = headers.get(b"content-length")
         if length is not None:

@@ -164,6 +164,45 @@ class AuthToken(Base):
     user: Mapped[User] = relationship(back_populates="tokens")
 
 
+class Device(Base):
+    """A recording device: one tool and camera, with its static tool mask and, when calibrated,
+    its intrinsics. The fingers move with the camera, so one mask serves every video."""
+
+    __tablename__ = "devices"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    width: Mapped[int] = mapped_column(Integer)
+    height: Mapped[int] = mapped_column(Integer)
+    # PINHOLE fx fy cx cy at width x height; None: self-calibrate per video
+    intrinsics: Mapped[list[Any] | None] = mapped_column(JSON)
+    mask_key: Mapped[str | None] = mapped_column(String(500))  # PNG, black = tool
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class UploadStatus(str, enum.Enum):
+    receiving = "receiving"
+    complete = "complete"
+    terminated = "terminated"
+
+
+class Upload(Base):
+    """A resumable (tus) upload in progress; its bytes grow under the data directory."""
+
+    __tablename__ = "uploads"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    owner_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    length: Mapped[int] = mapped_column(BigInteger)
+    offset: Mapped[int] = mapped_column(BigInteger, default=0)
+    meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    status: Mapped[UploadStatus] = mapped_column(_enum(UploadStatus, "upload_status"), default=UploadStatus.receiving)
+    demo_id: Mapped[int | None] = mapped_column(ForeignKey("demos.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, onupdate=utcnow)
+    completed_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+
 class Demo(Base):
     """One uploaded demonstration video and what the pipeline made of it."""
 
@@ -171,6 +210,8 @@ class Demo(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     owner_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    device_id: Mapped[int | None] = mapped_column(
+        ForeignKey("devices.id", ondelete="SET NULL", name="fk_demos_device_id"))
     task: Mapped[Task] = mapped_column(_enum(Task, "demo_task"))
     scene: Mapped[str] = mapped_column(String(200), default="")
     objects: Mapped[list[Any]] = mapped_column(default=list)
@@ -194,6 +235,7 @@ class Demo(Base):
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, onupdate=utcnow)
 
     owner: Mapped[User] = relationship()
+    device: Mapped[Device | None] = relationship()
     stages: Mapped[list[DemoStage]] = relationship(
         back_populates="demo", cascade="all, delete-orphan", order_by="DemoStage.position"
     )

@@ -30,6 +30,13 @@ class Settings(BaseSettings):
     max_request_bytes: int = 1 * 1024 * 1024
     max_upload_bytes: int = 2 * 1024 * 1024 * 1024
 
+    # What can be a demonstration
+    min_video_seconds: float = 2.0
+    max_video_seconds: float = 600.0
+    video_codecs: tuple[str, ...] = ("h264", "hevc", "vp9", "av1", "mpeg4", "vp8", "prores")
+    # Pipeline: frames sampled per second of video for reconstruction
+    frames_fps: float = 10.0
+
     session_hours: float = 24 * 7
     # A worker whose heartbeat is older than this is not counted as live.
     worker_stale_seconds: float = 30.0
@@ -57,6 +64,16 @@ class Settings(BaseSettings):
         if self.storage_dir is None:
             self.storage_dir = data / "blobs"
         return self
+
+    @property
+    def upload_dir(self) -> Path:
+        """Partial uploads, outside the blob store until they are complete and checked."""
+        return self.data_dir / "uploads"
+
+    @property
+    def work_dir(self) -> Path:
+        """Scratch space for pipeline stages on this machine."""
+        return self.data_dir / "work"
 
     @property
     def is_embedded(self) -> bool:

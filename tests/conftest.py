@@ -90,6 +90,13 @@ def clean_db():
     names = ", ".join(f'"{t.name}"' for t in Base.metadata.sorted_tables if t.name != "workers")
     with get_engine().begin() as c:
         c.exec_driver_sql(f"TRUNCATE {names} RESTART IDENTITY CASCADE")
+    import shutil
+
+    from server.settings import get_settings
+
+    settings = get_settings()
+    for d in (settings.storage_dir, settings.upload_dir, settings.work_dir):
+        shutil.rmtree(d, ignore_errors=True)  # ids restart with the tables: so must the blobs
     yield
 
 
@@ -184,3 +191,41 @@ def celery_worker():
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
+
+
+@pytest.fixture(scope="session")
+def sim_videos(tmp_path_factory):
+    """Small simulated demonstrations, recorded once per test session."""
+    from sim.record import EpisodeConfig, record_episode
+
+    root = tmp_path_factory.mktemp("sim-videos")
+    out = {}
+    for name, cfg in {
+        "push": EpisodeConfig(task="push", seed=31, width=320, height=240),
+        "stack": EpisodeConfig(task="stack", seed=32, width=320, height=240),
+    }.items():
+        record_episode(cfg, root / name)
+        out[name] = root / name
+    return out
+
+
+@pytest.fixture
+def live_server(clean_db):
+    """The app on a real port (for HTTP clients such as tuspy and the browser)."""
+    import socket
+    import threading
+
+    import uvicorn
+
+    from server.app import create_app
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(create_app(), host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    wait_for(lambda: server.started, timeout=20, what="the test server")
+    yield f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    thread.join(timeout=10)

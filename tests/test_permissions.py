@@ -33,6 +33,18 @@ ROUTES = {
     ("GET", "/api/demos/{demo_id}/reviews"): (ANNOTATOR, None),
     ("POST", "/api/demos/{demo_id}/reviews"): (ANNOTATOR, {"verdict": "accept"}),
     ("POST", "/api/demos/{demo_id}/reviews/undo"): (ANNOTATOR, None),
+    ("POST", "/api/demos"): (ANY, None),
+    ("POST", "/api/demos/{demo_id}/retry"): (ADMIN, None),
+    ("GET", "/api/demos/{demo_id}/artifacts/{name}"): (ANY, None),
+    ("OPTIONS", "/api/uploads"): (PUBLIC, None),
+    ("POST", "/api/uploads"): (ANY, None),
+    ("GET", "/api/uploads"): (ANY, None),
+    ("GET", "/api/uploads/{upload_id}"): (ANY, None),
+    ("HEAD", "/api/uploads/{upload_id}"): (ANY, None),
+    ("PATCH", "/api/uploads/{upload_id}"): (ANY, None),
+    ("DELETE", "/api/uploads/{upload_id}"): (ANY, None),
+    ("GET", "/api/devices"): (ANY, None),
+    ("POST", "/api/devices"): (ADMIN, None),
     ("GET", "/api/jobs"): (ADMIN, None),
     ("POST", "/api/jobs"): (ADMIN, {"kind": "selftest", "params": {"n": 3}}),
     ("GET", "/api/jobs/{job_id}"): (ADMIN, None),
@@ -51,7 +63,8 @@ def test_every_route_is_in_the_matrix():
 
 def concrete(path: str) -> str:
     return path.replace("{token_id}", "999999").replace("{user_id}", "999999").replace(
-        "{demo_id}", "999999").replace("{job_id}", "999999")
+        "{demo_id}", "999999").replace("{job_id}", "999999").replace("{upload_id}", "0" * 32).replace(
+        "{name}", "trajectory.txt")
 
 
 def call(client, method, path, body, headers=None):
@@ -64,18 +77,18 @@ def test_route_permissions(client, people, route):
     need, body = ROUTES[route]
     if need == PUBLIC:
         r = call(client, method, path, body)
-        assert r.status_code not in (403,), r.text
+        assert r.status_code != 403 and "Log in or send an API token" not in r.text, r.text
         return
     r = call(client, method, path, body)
     assert r.status_code == 401, f"no credentials: {r.status_code} {r.text}"
-    assert "detail" in r.json()
+    assert method == "HEAD" or "detail" in r.json()
     r = call(client, method, path, body, {"Authorization": "Bearer dat_not-a-real-token"})
     assert r.status_code == 401
     for role, person in people.items():
         r = call(client, method, path, body, person.headers)
         if RANK[role] < RANK[need]:
             assert r.status_code == 403, f"{role}: {r.status_code} {r.text}"
-            assert need in r.json()["detail"]
+            assert method == "HEAD" or need in r.json()["detail"]
         else:
             assert r.status_code not in (401, 403), f"{role}: {r.status_code} {r.text}"
             assert r.status_code < 500, r.text

@@ -19,7 +19,7 @@ GPU_QUEUE = "gpu"  # training
 # Task names are part of the contract between API and workers: the API sends by name.
 TASK_QUEUES = {
     "demoat.selftest": CPU_QUEUE,
-    "demoat.process_demo": CPU_QUEUE,
+    "demoat.stage": CPU_QUEUE,
     "demoat.train_fingers": GPU_QUEUE,
     "demoat.train_policy": GPU_QUEUE,
     "demoat.deploy_policy": CPU_QUEUE,

@@ -3,6 +3,7 @@ sequential matching, incremental or global mapping; the largest model is kept.""
 
 from __future__ import annotations
 
+import os
 import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -12,6 +13,9 @@ import numpy as np
 import pycolmap
 
 from workers.geometry import camera_to_world_from_colmap
+
+# COLMAP's INFO lines drown progress bars and worker logs; warnings and errors still show.
+pycolmap.logging.minloglevel = int(os.environ.get("DEMOAT_COLMAP_LOG_LEVEL", "1"))
 
 
 @dataclass

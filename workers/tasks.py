@@ -51,3 +51,11 @@ def run_job(task: Task, job_id: int, work) -> dict[str, Any] | None:
 @app.task(name="demoat.selftest", bind=True, base=JobTask)
 def selftest(self: Task, job_id: int) -> dict[str, Any] | None:
     return run_job(self, job_id, selftest_stage.run)
+
+
+@app.task(name="demoat.stage", bind=True, base=JobTask)
+def stage(self: Task, demo_id: int, name: str) -> str:
+    """One pipeline stage of one demo (chained by the API as immutable signatures)."""
+    from workers.pipeline.service import run_stage
+
+    return run_stage(demo_id, name)

@@ -29,7 +29,9 @@ class VideoInfo:
         return asdict(self)
 
 
-def probe(path: Path | str) -> VideoInfo:
+def probe(path: Path | str, decode_one: bool = False) -> VideoInfo:
+    """Container, codec, size, rate, duration and rotation; ``decode_one`` also decodes a frame
+    (a header can look fine over corrupt data)."""
     try:
         with av.open(str(path)) as c:
             if not c.streams.video:
@@ -43,11 +45,12 @@ def probe(path: Path | str) -> VideoInfo:
                 duration = c.duration / av.time_base
             else:
                 duration = 0.0
-            rotation = 0
-            try:
-                rotation = int(round(float(s.side_data.get("DISPLAYMATRIX", 0) or 0)))
-            except Exception:
-                rotation = int(s.metadata.get("rotate", 0) or 0)
+            rotation = _rotation(s)
+            if decode_one:
+                try:
+                    next(c.decode(s))
+                except StopIteration as e:
+                    raise VideoError("the video stream holds no frames") from e
             return VideoInfo(
                 container=c.format.name,
                 codec=cc.name,
@@ -56,12 +59,26 @@ def probe(path: Path | str) -> VideoInfo:
                 fps=fps,
                 duration_s=duration,
                 frames=s.frames or None,
-                rotation=rotation % 360,
+                rotation=rotation,
             )
     except VideoError:
         raise
-    except (av.error.InvalidDataError, av.error.FileNotFoundError, av.error.ValueError) as e:
-        raise VideoError(f"not a readable video: {e}") from e
+    except av.error.FFmpegError as e:
+        raise VideoError(f"corrupt or not a video: {e}") from e
+
+
+def _rotation(stream) -> int:
+    """Display rotation in degrees (phones store it as metadata rather than turning pixels)."""
+    try:
+        rot = stream.metadata.get("rotate")
+        if rot is not None:
+            return int(rot) % 360
+        for sd in getattr(stream, "side_data", {}) or {}:
+            if "DISPLAYMATRIX" in str(sd).upper():
+                return int(round(float(stream.side_data[sd]))) % 360
+    except Exception:
+        pass
+    return 0
 
 
 def frames(path: Path | str, every: int = 1) -> Iterator[tuple[int, float, np.ndarray]]:

@@ -7,7 +7,7 @@ from typing import Any, Generic, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from server.models import DemoStatus, JobKind, JobStatus, Role, StageStatus, Task, Verdict
+from server.models import DemoStatus, JobKind, JobStatus, Role, StageStatus, Task, UploadStatus, Verdict
 
 T = TypeVar("T")
 
@@ -175,3 +175,26 @@ class HealthOut(BaseModel):
     storage: CheckOut
     workers: CheckOut
     live_workers: list[WorkerOut]
+
+
+class UploadOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: str
+    length: int
+    offset: int
+    meta: dict[str, str]
+    status: UploadStatus
+    demo_id: int | None
+    created_at: datetime
+    completed_at: datetime | None
+
+
+class DeviceOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    name: str
+    width: int
+    height: int
+    intrinsics: list[float] | None
+    mask_key: str | None
+    created_at: datetime

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import uuid
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, HTTPException, Query, status
+from fastapi import APIRouter, File, Form, HTTPException, Query, Response, UploadFile, status
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from server.api.deps import AnnotatorUser, CurrentUser, SessionDep
+from server.api.deps import AdminUser, AnnotatorUser, CurrentUser, SessionDep, SettingsDep
 from server.api.schemas import DemoDetail, DemoOut, Page, ReviewIn, ReviewOut
 from server.models import ROLE_RANK, Demo, DemoStatus, Review, Role, Task, User, Verdict, utcnow
+from server.queue import BrokerUnavailable, retry_pipeline, start_pipeline
+from server.storage import BlobNotFound, StorageError, derived_key, get_blob_store
+from server.uploads import DemoFields, UploadError, complete
 
 router = APIRouter(prefix="/api/demos", tags=["demos"])
 
@@ -102,3 +106,87 @@ def undo_review(demo_id: int, user: AnnotatorUser, db: SessionDep) -> Review:
         demo.status = DemoStatus.accepted if previous.verdict == Verdict.accept else DemoStatus.discarded
     db.commit()
     return last
+
+
+@router.post("", response_model=DemoDetail, status_code=status.HTTP_201_CREATED,
+             responses={200: {"model": DemoDetail, "description": "The same video was already uploaded"}})
+async def upload_demo(
+    response: Response,
+    user: CurrentUser,
+    db: SessionDep,
+    settings: SettingsDep,
+    file: Annotated[UploadFile, File(description="The video")],
+    task: Annotated[Task, Form()],
+    scene: Annotated[str, Form(max_length=200)] = "",
+    objects: Annotated[str, Form(max_length=2000, description="comma-separated")] = "",
+    notes: Annotated[str, Form(max_length=5000)] = "",
+    device: Annotated[str | None, Form(max_length=100)] = None,
+) -> Demo:
+    """A plain multipart upload for small files and scripts (large files: use tus, /api/uploads).
+
+    The same bytes uploaded twice return the existing demo (200). A file that cannot be a
+    demonstration is kept as a rejected demo with the reason (422 says why).
+    """
+    settings.upload_dir.mkdir(parents=True, exist_ok=True)
+    part = settings.upload_dir / f"multipart-{uuid.uuid4().hex}.part"
+    with open(part, "wb") as out:
+        while chunk := await file.read(1 << 20):
+            out.write(chunk)
+    fields = DemoFields(task=task, scene=scene, objects=[o.strip() for o in objects.split(",") if o.strip()],
+                        notes=notes, filename=file.filename or "video", content_type=file.content_type or "",
+                        device=device)
+    try:
+        demo, created = complete(db, settings, user, part, fields)
+    except UploadError as e:
+        part.unlink(missing_ok=True)
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
+    if demo.status == DemoStatus.rejected:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                            f"{demo.failure_reason} (kept as rejected demo {demo.id})")
+    if not created:
+        response.status_code = status.HTTP_200_OK
+    elif demo.status == DemoStatus.processing:
+        try:
+            start_pipeline(db, demo)
+        except BrokerUnavailable:
+            pass  # the demo records it; an admin retries
+    return demo
+
+
+@router.post("/{demo_id}/retry", response_model=DemoDetail)
+def retry_demo(demo_id: int, admin: AdminUser, db: SessionDep) -> Demo:
+    """Run the failed (or interrupted) stages again, keeping what is done."""
+    demo = visible_demo(db, admin, demo_id)
+    if demo.status == DemoStatus.rejected or demo.original_key is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"Demo {demo_id} was rejected at upload; there is nothing to run")
+    if demo.status not in (DemoStatus.failed, DemoStatus.processing):
+        raise HTTPException(status.HTTP_409_CONFLICT, f"Demo {demo_id} is {demo.status.value}; only failed or stuck "
+                            "demos are retried")
+    try:
+        retry_pipeline(db, demo)
+    except BrokerUnavailable as e:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, str(e)) from e
+    db.refresh(demo)
+    return demo
+
+
+ARTIFACTS = {
+    "trajectory.txt": "text/plain", "actions.csv": "text/csv", "quality.json": "application/json",
+    "reconstruction.json": "application/json", "frames.json": "application/json", "probe.json": "application/json",
+    "points.npz": "application/octet-stream", "gripper.json": "application/json",
+}
+
+
+@router.get("/{demo_id}/artifacts/{name:path}")
+def get_artifact(demo_id: int, name: str, user: CurrentUser, db: SessionDep, settings: SettingsDep) -> Response:
+    """A file the pipeline made for this demo: trajectory.txt, actions.csv, quality.json, frames/…"""
+    demo = visible_demo(db, user, demo_id)
+    allowed = name in ARTIFACTS or (name.startswith(("frames/full/", "frames/small/")) and name.endswith(".jpg"))
+    if not allowed or ".." in name.split("/"):
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"No artifact {name!r}")
+    store = get_blob_store(settings.storage_dir)
+    try:
+        data = store.read_bytes(derived_key(demo.id, *name.split("/")))
+    except (BlobNotFound, StorageError) as e:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"Demo {demo_id} has no {name} yet") from e
+    return Response(data, media_type=ARTIFACTS.get(name, "image/jpeg"))

@@ -1,0 +1,1 @@
+"""Robot controller service and its drivers (sim, xarm): to come with the robot issue."""

@@ -1,0 +1,51 @@
+"""``demoat reconstruct``: the pipeline's stages on a local video or image folder."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from workers.pipeline.stages import IMAGE_SUFFIXES, STAGES, StageContext
+
+
+def run_offline(source: Path, out: Path, *, frames_fps: float = 10.0, mask: Path | None = None,
+                intrinsics: list[float] | None = None, mapper: str = "incremental", bar=None) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    if source.is_dir():
+        if not any(p.suffix.lower() in IMAGE_SUFFIXES for p in source.iterdir()):
+            raise ValueError(f"{source} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
+        ctx = StageContext(out, images=source)
+    else:
+        ctx = StageContext(out, video=source)
+    ctx.frames_fps, ctx.mask, ctx.intrinsics, ctx.mapper = frames_fps, mask, intrinsics, mapper
+    seconds: dict[str, float] = {}
+    summaries: dict[str, dict] = {}
+    names = list(STAGES)
+    for k, name in enumerate(names):
+        def progress(f: float, msg: str, k=k, name=name) -> None:
+            if bar is not None:
+                bar.n = round(100 * (k + min(1.0, f)) / len(names), 1)
+                bar.set_postfix_str(f"{name}: {msg}"[:60])
+                bar.refresh()
+
+        ctx.progress = progress
+        t = time.perf_counter()
+        summaries[name] = STAGES[name](ctx)
+        seconds[name] = round(time.perf_counter() - t, 3)
+        progress(1.0, "done")
+    rec = ctx.read_json("reconstruction.json")
+    q = ctx.read_json("quality.json")
+    report = {
+        "input": str(source),
+        "frames": len(rec["names"]),
+        "registered": len(rec["poses"]),
+        "camera": rec["camera"],
+        "metrics": q["metrics"],
+        "flags": q["flags"],
+        "scale": summaries["actions"]["scale"],
+        "segments": summaries["actions"]["segments"],
+        "seconds": seconds,
+    }
+    (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+    return report

@@ -1,0 +1,150 @@
+"""Running a pipeline stage for a stored demo: the one place that writes stage status.
+
+The stage works in a local workspace (``<data>/work/demos/<id>``); inputs missing there (a fresh
+worker machine) come from the blob store, and the stage's outputs go back under the demo's
+derived prefix. A stage already done is skipped, so a redelivered or retried message finishes
+the work without duplicating it.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import structlog
+
+from server.db import session_scope
+from server.models import Demo, DemoStage, DemoStatus, StageStatus, utcnow
+from server.settings import get_settings
+from server.storage import LocalBlobStore, demo_prefix, derived_key, get_blob_store
+from workers.pipeline.stages import OUTPUTS, STAGES, StageContext
+
+log = structlog.get_logger(__name__)
+TERMINAL = (StageStatus.done, StageStatus.skipped)
+
+
+class StageFailed(Exception):
+    """A stage could not do its work (bad input); retrying without a change will not help."""
+
+
+def workspace(demo_id: int) -> Path:
+    return get_settings().work_dir / "demos" / str(demo_id)
+
+
+def _fetch_inputs(store, demo: Demo, ws: Path) -> Path:
+    """Make the original and earlier outputs available in ``ws``; return the video path."""
+    ws.mkdir(parents=True, exist_ok=True)
+    if isinstance(store, LocalBlobStore):
+        video = store.path(demo.original_key)
+    else:  # pragma: no cover - remote stores
+        video = ws / Path(demo.original_key).name
+        if not video.exists():
+            video.write_bytes(store.read_bytes(demo.original_key))
+    prefix = f"{demo_prefix(demo.id)}/derived/"
+    for key in store.list(prefix.rstrip("/")):
+        target = ws / key[len(prefix):]
+        if not target.exists():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with store.open(key) as src:
+                target.write_bytes(src.read())
+    return video
+
+
+def _publish(store, demo_id: int, ws: Path, stage: str) -> list[str]:
+    keys = []
+    for pattern in OUTPUTS[stage]:
+        for path in sorted(ws.glob(pattern)):
+            if path.is_file():
+                key = derived_key(demo_id, *path.relative_to(ws).parts)
+                with open(path, "rb") as f:
+                    store.put(key, f)
+                keys.append(key)
+    return keys
+
+
+def run_stage(demo_id: int, name: str) -> str:
+    """Run stage ``name`` of demo ``demo_id``; returns what happened (done, skipped, ...)."""
+    settings = get_settings()
+    with session_scope() as db:
+        demo = db.get(Demo, demo_id)
+        if demo is None:
+            return "missing"
+        stage = next((s for s in demo.stages if s.name == name), None)
+        if stage is None or stage.status in TERMINAL:
+            return "already done"
+        if demo.status in (DemoStatus.rejected,):
+            return "rejected"
+        stage.status, stage.progress, stage.error = StageStatus.running, 0.0, None
+        stage.attempts += 1
+        stage.started_at = utcnow()
+        demo.status = DemoStatus.processing
+        original_key = demo.original_key
+        device = demo.device
+        mask_key = device.mask_key if device else None
+        intrinsics = device.intrinsics if device else None
+        intrinsics_size = (device.width, device.height) if device else None
+
+    store = get_blob_store(settings.storage_dir)
+    ws = workspace(demo_id)
+    with session_scope() as db:
+        demo = db.get(Demo, demo_id)
+        video = _fetch_inputs(store, demo, ws)
+    mask = None
+    if mask_key:
+        mask = ws / "device_mask.png"
+        mask.write_bytes(store.read_bytes(mask_key))
+
+    last = [0.0]
+
+    def progress(fraction: float, message: str) -> None:
+        now = time.monotonic()
+        if now - last[0] < 1.0 and fraction < 1.0:
+            return  # one database write a second is plenty for a progress bar
+        last[0] = now
+        with session_scope() as db:
+            s = db.query(DemoStage).filter_by(demo_id=demo_id, name=name).one()
+            s.progress = max(0.0, min(1.0, fraction))
+
+    ctx = StageContext(ws, video=video, frames_fps=settings.frames_fps, mask=mask, intrinsics=intrinsics,
+                       intrinsics_size=intrinsics_size, progress=progress)
+    del original_key
+    started = time.perf_counter()
+    try:
+        summary = STAGES[name](ctx)
+    except Exception as e:
+        _record_failure(demo_id, name, e)
+        raise StageFailed(f"{name}: {e}") from e
+    keys = _publish(store, demo_id, ws, name)
+    with session_scope() as db:
+        demo = db.get(Demo, demo_id)
+        stage = next(s for s in demo.stages if s.name == name)
+        skipped = "skipped" in summary
+        stage.status = StageStatus.skipped if skipped else StageStatus.done
+        stage.progress = 1.0
+        stage.finished_at = utcnow()
+        stage.outputs = {"keys": len(keys), "seconds": round(time.perf_counter() - started, 3),
+                         **{k: v for k, v in summary.items() if k not in ("flags", "metrics", "video")}}
+        if name == "probe":
+            demo.video = summary["video"]
+        elif name == "actions":
+            demo.scale = summary["scale"]
+        elif name == "quality":
+            demo.quality = {"metrics": summary["metrics"], "flags": summary["flags"]}
+        if all(s.status in TERMINAL for s in demo.stages):
+            demo.status = DemoStatus.needs_review
+            demo.failed_stage = demo.failure_reason = None
+    log.info("stage.done", demo_id=demo_id, stage=name)
+    return "skipped" if skipped else "done"
+
+
+def _record_failure(demo_id: int, name: str, exc: BaseException) -> None:
+    with session_scope() as db:
+        demo = db.get(Demo, demo_id)
+        stage = next(s for s in demo.stages if s.name == name)
+        stage.status = StageStatus.failed
+        stage.error = f"{type(exc).__name__}: {exc}"
+        stage.finished_at = utcnow()
+        demo.status = DemoStatus.failed
+        demo.failed_stage = name
+        demo.failure_reason = f"{name} failed: {exc}"
+    log.warning("stage.failed", demo_id=demo_id, stage=name, error=str(exc))

@@ -1,0 +1,232 @@
+"""Pipeline stages over a workspace folder. Each reads its inputs from earlier stages' files and
+writes its own, so a stage can be re-run alone; none modifies the original.
+
+Workspace layout::
+
+    input video (any name) or images/   the original, read only
+    probe.json                          container, codec, fps, size, rotation
+    frames.json, frames/full/*.jpg      sampled frames at full resolution
+    frames/small/*.jpg                  240×240 copies for training
+    reconstruction.json, points.npz     poses of registered frames, sparse points, camera
+    gripper.json                        per-frame gripper state (finger stage)
+    trajectory.txt, actions.csv         TUM trajectory and per-step actions
+    quality.json                        metrics and flags
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+Progress = Callable[[float, str], None]
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff"}
+SMALL = 240  # the paper trains on 224 crops of 240×240 frames
+
+
+@dataclass
+class StageContext:
+    workspace: Path
+    video: Path | None = None  # the original video, or
+    images: Path | None = None  # a folder of images in sorted file-name order
+    frames_fps: float = 10.0
+    mask: Path | None = None  # static tool mask for this device (black = tool)
+    intrinsics: list[float] | None = None  # PINHOLE fx fy cx cy when the device is calibrated
+    intrinsics_size: tuple[int, int] | None = None
+    mapper: str = "incremental"
+    max_num_features: int = 4096
+    progress: Progress = field(default=lambda _f, _m: None)
+
+    def path(self, *parts: str) -> Path:
+        return self.workspace.joinpath(*parts)
+
+    def read_json(self, name: str):
+        return json.loads(self.path(name).read_text())
+
+    def write_json(self, name: str, data) -> None:
+        tmp = self.path(name + ".tmp")
+        tmp.write_text(json.dumps(data, indent=1))
+        tmp.replace(self.path(name))
+
+
+def probe(ctx: StageContext) -> dict:
+    from workers.video import probe as probe_video
+
+    if ctx.video is not None:
+        info = probe_video(ctx.video, decode_one=True).to_json()
+    else:
+        names = image_names(ctx.images)
+        if not names:
+            raise ValueError(f"no images in {ctx.images}")
+        import cv2
+
+        h, w = cv2.imread(str(ctx.images / names[0])).shape[:2]
+        info = {"container": "images", "codec": "images", "width": w, "height": h, "fps": 0.0,
+                "duration_s": 0.0, "frames": len(names), "rotation": 0}
+    ctx.write_json("probe.json", info)
+    return {"video": info}
+
+
+def image_names(folder: Path) -> list[str]:
+    return sorted(p.name for p in Path(folder).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+def frames(ctx: StageContext) -> dict:
+    """Sample frames: full resolution for reconstruction, 240×240 for training."""
+    import cv2
+
+    from workers.quality import image_stats
+    from workers.video import frames as decode
+
+    full, small = ctx.path("frames", "full"), ctx.path("frames", "small")
+    for d in (full, small):
+        if d.exists():
+            shutil.rmtree(d)
+        d.mkdir(parents=True)
+    info = ctx.read_json("probe.json")
+    rows = []
+    if ctx.video is not None:
+        every = max(1, int(round((info["fps"] or 30) / ctx.frames_fps)))
+        total = info.get("frames") or 0
+        source = ((i, stamp, img) for i, stamp, img in decode(ctx.video, every))
+    else:
+        every, names = 1, image_names(ctx.images)
+        total = len(names)
+        source = ((i, float(i), cv2.imread(str(ctx.images / n))[..., ::-1]) for i, n in enumerate(names))
+    rot = {90: cv2.ROTATE_90_CLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_COUNTERCLOCKWISE}.get(info["rotation"])
+    for i, stamp, img in source:
+        if rot is not None:
+            img = cv2.rotate(img, rot)  # upright, as the phone showed it
+        name = f"{i:06d}.jpg"
+        bgr = np.ascontiguousarray(img[..., ::-1])
+        cv2.imwrite(str(full / name), bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
+        cv2.imwrite(str(small / name), cv2.resize(bgr, (SMALL, SMALL), interpolation=cv2.INTER_AREA),
+                    [cv2.IMWRITE_JPEG_QUALITY, 92])
+        rows.append({"name": name, "index": i, "stamp": round(stamp, 6), **image_stats(img[::2, ::2])})
+        if total:
+            ctx.progress(min(1.0, i / total), f"frame {i}/{total}")
+    if len(rows) < 3:
+        raise ValueError(f"only {len(rows)} frames could be sampled; the video is too short")
+    ctx.write_json("frames.json", {"every": every, "source_fps": info["fps"], "frames": rows})
+    return {"sampled": len(rows), "every": every}
+
+
+def reconstruct(ctx: StageContext) -> dict:
+    from workers.sfm import SfmOptions, reconstruct as run_sfm
+
+    rows = ctx.read_json("frames.json")["frames"]
+    names = [r["name"] for r in rows]
+    opts = SfmOptions(mapper=ctx.mapper, mask_path=_mask_for(ctx), max_num_features=ctx.max_num_features)
+    if ctx.intrinsics is not None:
+        opts.camera_model = "PINHOLE"
+        opts.camera_params = _scaled_intrinsics(ctx)
+        opts.refine_intrinsics = False
+    result = run_sfm(ctx.path("frames", "full"), names, ctx.path("sfm"), opts,
+                     progress=lambda f, m: ctx.progress(f, m))
+    poses = {n: {"R": R.tolist(), "c": c.tolist()} for n, (R, c) in result.poses.items()}
+    ctx.write_json("reconstruction.json", {
+        "names": names, "poses": poses, "camera": result.camera,
+        "reprojection_px": result.mean_reprojection_error, "track_length": result.mean_track_length,
+        "seconds": result.seconds, "mapper": ctx.mapper,
+    })
+    keep = np.random.default_rng(0).permutation(len(result.points))[:20000]  # light enough for a browser
+    np.savez_compressed(ctx.path("points.npz"), xyz=result.points[keep].astype(np.float32),
+                        rgb=result.colors[keep])
+    shutil.rmtree(ctx.path("sfm"), ignore_errors=True)  # the database is large and rebuilt on a re-run
+    return {"registered": len(poses), "frames": len(names), "reprojection_px": result.mean_reprojection_error}
+
+
+def _mask_for(ctx: StageContext) -> Path | None:
+    """The device mask resized to the frames (COLMAP wants one mask per camera, same size)."""
+    if ctx.mask is None:
+        return None
+    import cv2
+
+    first = next(iter(sorted(ctx.path("frames", "full").iterdir())))
+    h, w = cv2.imread(str(first)).shape[:2]
+    m = cv2.imread(str(ctx.mask), cv2.IMREAD_GRAYSCALE)
+    if m.shape != (h, w):
+        m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST)
+    out = ctx.path("mask.png")
+    cv2.imwrite(str(out), np.where(m > 127, 255, 0).astype(np.uint8))
+    return out
+
+
+def _scaled_intrinsics(ctx: StageContext) -> list[float]:
+    fx, fy, cx, cy = ctx.intrinsics
+    info = ctx.read_json("probe.json")
+    if ctx.intrinsics_size is None:
+        return [fx, fy, cx, cy]
+    sx = info["width"] / ctx.intrinsics_size[0]
+    sy = info["height"] / ctx.intrinsics_size[1]
+    return [fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5]
+
+
+def fingers(ctx: StageContext) -> dict:
+    """The slot for gripper labels from the finger detector (its own issue); until a detector
+    is trained, the stage records that there are none."""
+    ctx.write_json("gripper.json", {"source": None, "frames": []})
+    return {"skipped": "no finger detector has been trained yet"}
+
+
+def _poses(ctx: StageContext):
+    rec = ctx.read_json("reconstruction.json")
+    rows = ctx.read_json("frames.json")["frames"]
+    registered = [r["name"] in rec["poses"] for r in rows]
+    R = [np.array(rec["poses"][r["name"]]["R"]) if ok else None for r, ok in zip(rows, registered, strict=True)]
+    c = [np.array(rec["poses"][r["name"]]["c"]) if ok else None for r, ok in zip(rows, registered, strict=True)]
+    return rec, rows, registered, R, c
+
+
+def actions(ctx: StageContext) -> dict:
+    from workers.trajectory import segments, write_actions, write_trajectory
+
+    _rec, rows, registered, R, c = _poses(ctx)
+    if sum(registered) < 2:
+        raise ValueError("fewer than two frames were reconstructed: no trajectory to make actions from")
+    stamps = [r["stamp"] for r in rows]
+    segs = segments(registered, R, c)
+    grip = ctx.read_json("gripper.json") if ctx.path("gripper.json").exists() else {"frames": []}
+    gripper = [f["state"] for f in grip["frames"]] if len(grip["frames"]) == len(rows) else None
+    write_trajectory(ctx.path("trajectory.txt"), stamps, R, c, registered)
+    write_actions(ctx.path("actions.csv"), segs, stamps, gripper)
+    main = max(segs, key=lambda s: len(s.indices)) if segs else None
+    return {"segments": len(segs), "steps": sum(len(s.indices) - 1 for s in segs),
+            "scale": main.actions.scale if main else None,
+            "segment_scales": [s.actions.scale for s in segs]}
+
+
+def quality(ctx: StageContext) -> dict:
+    from workers.quality import assess
+    from workers.trajectory import segments
+
+    rec, rows, registered, R, c = _poses(ctx)
+    segs = segments(registered, R, c)
+    report = assess(stamps=[r["stamp"] for r in rows], registered=registered, R=R, c=c, frame_stats=rows,
+                    reprojection_px=rec["reprojection_px"], track_length=rec["track_length"],
+                    source_fps=ctx.read_json("frames.json")["source_fps"], segments=segs)
+    ctx.write_json("quality.json", report)
+    return report
+
+
+STAGES: dict[str, Callable[[StageContext], dict]] = {
+    "probe": probe,
+    "frames": frames,
+    "reconstruct": reconstruct,
+    "fingers": fingers,
+    "actions": actions,
+    "quality": quality,
+}
+# what each stage leaves in the workspace, for the blob store
+OUTPUTS: dict[str, list[str]] = {
+    "probe": ["probe.json"],
+    "frames": ["frames.json", "frames/full/*", "frames/small/*"],
+    "reconstruct": ["reconstruction.json", "points.npz"],
+    "fingers": ["gripper.json"],
+    "actions": ["trajectory.txt", "actions.csv"],
+    "quality": ["quality.json"],
+}
