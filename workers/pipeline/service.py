@@ -8,6 +8,7 @@ the work without duplicating it.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -78,7 +79,6 @@ def run_stage(demo_id: int, name: str) -> str:
         stage.attempts += 1
         stage.started_at = utcnow()
         demo.status = DemoStatus.processing
-        original_key = demo.original_key
         device = demo.device
         mask_key = device.mask_key if device else None
         intrinsics = device.intrinsics if device else None
@@ -107,14 +107,30 @@ def run_stage(demo_id: int, name: str) -> str:
 
     ctx = StageContext(ws, video=video, frames_fps=settings.frames_fps, mask=mask, intrinsics=intrinsics,
                        intrinsics_size=intrinsics_size, progress=progress)
-    del original_key
     started = time.perf_counter()
     try:
-        summary = STAGES[name](ctx)
+        summary = _json_safe(STAGES[name](ctx))
+        keys = _publish(store, demo_id, ws, name)
+        _record_success(demo_id, name, summary, keys, time.perf_counter() - started)
     except Exception as e:
         _record_failure(demo_id, name, e)
         raise StageFailed(f"{name}: {e}") from e
-    keys = _publish(store, demo_id, ws, name)
+    log.info("stage.done", demo_id=demo_id, stage=name)
+    return "skipped" if "skipped" in summary else "done"
+
+
+def _json_safe(value):
+    """NaN and infinities become None: JSON (and PostgreSQL's json type) has no such numbers."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _record_success(demo_id: int, name: str, summary: dict, keys: list[str], seconds: float) -> None:
     with session_scope() as db:
         demo = db.get(Demo, demo_id)
         stage = next(s for s in demo.stages if s.name == name)
@@ -122,7 +138,7 @@ def run_stage(demo_id: int, name: str) -> str:
         stage.status = StageStatus.skipped if skipped else StageStatus.done
         stage.progress = 1.0
         stage.finished_at = utcnow()
-        stage.outputs = {"keys": len(keys), "seconds": round(time.perf_counter() - started, 3),
+        stage.outputs = {"keys": len(keys), "seconds": round(seconds, 3),
                          **{k: v for k, v in summary.items() if k not in ("flags", "metrics", "video")}}
         if name == "probe":
             demo.video = summary["video"]
@@ -133,8 +149,6 @@ def run_stage(demo_id: int, name: str) -> str:
         if all(s.status in TERMINAL for s in demo.stages):
             demo.status = DemoStatus.needs_review
             demo.failed_stage = demo.failure_reason = None
-    log.info("stage.done", demo_id=demo_id, stage=name)
-    return "skipped" if skipped else "done"
 
 
 def _record_failure(demo_id: int, name: str, exc: BaseException) -> None:

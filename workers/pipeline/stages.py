@@ -127,6 +127,9 @@ def reconstruct(ctx: StageContext) -> dict:
         opts.refine_intrinsics = False
     result = run_sfm(ctx.path("frames", "full"), names, ctx.path("sfm"), opts,
                      progress=lambda f, m: ctx.progress(f, m))
+    if len(result.poses) < 2:
+        raise ValueError(f"fewer than two frames were reconstructed ({len(result.poses)} of {len(names)}): "
+                         "too little texture, motion or overlap")
     poses = {n: {"R": R.tolist(), "c": c.tolist()} for n, (R, c) in result.poses.items()}
     ctx.write_json("reconstruction.json", {
         "names": names, "poses": poses, "camera": result.camera,
