@@ -1,0 +1,161 @@
+"""Reconstruction accuracy and speed on simulated episodes (with ground truth) and on the real
+posed photographs in ../shared/data/sfm, and how well quality flags catch aberrant episodes.
+
+    .venv/bin/python bench/reconstruction.py --episodes 50 --aberrant 20 --out /tmp/recon-bench
+
+Prints Markdown tables; docs/benchmarks.md records the figures with the machine they ran on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import sim  # noqa: E402,F401
+
+import numpy as np  # noqa: E402
+
+from sim.record import ABERRATIONS, EpisodeConfig, record_episode  # noqa: E402
+from workers.geometry import Trajectory, ate_rmse, path_length, read_tum, relative_motion, rotation_angle  # noqa: E402
+from workers.pipeline.offline import run_offline  # noqa: E402
+
+
+def evaluate(est: Trajectory, gt: Trajectory) -> dict:
+    """Accuracy of an estimated trajectory against ground truth at the same stamps."""
+    ate, (s, Ra, _t) = ate_rmse(est.c, gt.c)
+    length = path_length(gt.c)
+    rot_err, dir_err = [], []
+    for k in range(len(est) - 1):
+        dx_e, dR_e = relative_motion(est.R[k], est.c[k], est.R[k + 1], est.c[k + 1])
+        dx_g, dR_g = relative_motion(gt.R[k], gt.c[k], gt.R[k + 1], gt.c[k + 1])
+        rot_err.append(np.degrees(rotation_angle(dR_e.T @ dR_g)))
+        if np.linalg.norm(dx_g) > 0.002 and np.linalg.norm(dx_e) > 0:
+            cos = dx_e @ dx_g / (np.linalg.norm(dx_e) * np.linalg.norm(dx_g))
+            dir_err.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+    return {"ate_m": ate, "ate_frac": ate / max(length, 1e-9), "path_m": length,
+            "rot_med_deg": float(np.median(rot_err)) if rot_err else float("nan"),
+            "dir_med_deg": float(np.median(dir_err)) if dir_err else float("nan")}
+
+
+def matched(est_path: Path, gt: Trajectory, stamp_to_index) -> tuple[Trajectory, Trajectory]:
+    est = read_tum(est_path)
+    idx = [stamp_to_index(s) for s in est.stamps]
+    return est, Trajectory(gt.stamps[idx], gt.R[idx], gt.c[idx])
+
+
+def sim_rows(n: int, n_aberrant: int, out: Path, mapper: str) -> tuple[list[dict], list[dict]]:
+    good, bad = [], []
+    plan = [("push" if i % 2 == 0 else "stack", 20_000 + i, None) for i in range(n)]
+    plan += [("push" if i % 2 == 0 else "stack", 30_000 + i, ABERRATIONS[i % len(ABERRATIONS)]) for i in range(n_aberrant)]
+    for k, (task, seed, ab) in enumerate(plan):
+        ep = out / f"{task}_{seed}"
+        if not (ep / "meta.json").exists():
+            record_episode(EpisodeConfig(task=task, seed=seed, aberrant=ab), ep)
+        meta = json.loads((ep / "meta.json").read_text())
+        gt = read_tum(ep / "groundtruth.txt")
+        t = time.perf_counter()
+        try:
+            report = run_offline(ep / "video.mp4", ep / "recon", mask=ep / "tool_mask.png", mapper=mapper)
+        except ValueError as e:  # nothing reconstructed: a failure the annotator would see
+            report = {"frames": 0, "registered": 0, "flags": [{"flag": "failed", "reason": str(e)}], "seconds": {}}
+        secs = time.perf_counter() - t
+        row = {"task": task, "seed": seed, "aberrant": ab, "frames": report["frames"],
+               "registered": report["registered"], "flags": [f["flag"] for f in report["flags"]],
+               "seconds": secs, "video_frames": len(meta["frames"])}
+        if report["registered"] >= 2:
+            stamp_index = {round(s, 4): i for i, s in enumerate(gt.stamps)}
+            est, g = matched(ep / "recon" / "trajectory.txt", gt, lambda s: stamp_index[round(s, 4)])
+            row.update(evaluate(est, g))
+        (bad if ab else good).append(row)
+        print(f"  {k + 1}/{len(plan)} {task} {seed} {ab or 'good'}: {row['registered']}/{row['frames']} "
+              f"flags={row['flags']} {secs:.0f}s", file=sys.stderr, flush=True)
+    return good, bad
+
+
+def real_rows(mapper: str, out: Path) -> list[dict]:
+    rows = []
+    base = ROOT.parent / "shared" / "data" / "sfm"
+    if not base.exists():
+        print(f"(skipping real photographs: {base} is absent)", file=sys.stderr)
+        return rows
+    for name in ("templeRing", "fountain-P11"):
+        d = base / name
+        gt = read_tum(d / "groundtruth.txt")
+        K = json.loads((d / "intrinsics.json").read_text())
+        for known in (False, True):
+            intr = None
+            if known:
+                k = K["frames"][0]  # one camera for the whole set
+                intr = [k["fx"], k["fy"], k["cx"], k["cy"]]
+            t = time.perf_counter()
+            report = run_offline(d / "images", out / f"{name}-{'K' if known else 'self'}", mapper=mapper,
+                                 intrinsics=intr)
+            secs = time.perf_counter() - t
+            est, g = matched(out / f"{name}-{'K' if known else 'self'}" / "trajectory.txt", gt, lambda s: int(round(s)))
+            rows.append({"set": name, "intrinsics": "given" if known else "self-calibrated",
+                         "frames": report["frames"], "registered": report["registered"], "seconds": secs,
+                         **evaluate(est, g)})
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--aberrant", type=int, default=20)
+    ap.add_argument("--mapper", choices=["incremental", "global"], default="incremental")
+    ap.add_argument("--out", type=Path, default=Path("/tmp/demoat-recon-bench"))
+    ap.add_argument("--skip-sim", action="store_true")
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    print(f"machine: {platform.machine()}, python {platform.python_version()}, mapper {args.mapper}\n")
+
+    real = real_rows(args.mapper, args.out)
+    if real:
+        print("| set | intrinsics | registered | ATE | ATE / path | median rel. rotation error | "
+              "median action direction error | seconds |\n| --- | --- | --- | --- | --- | --- | --- | --- |")
+        for r in real:
+            print(f"| {r['set']} | {r['intrinsics']} | {r['registered']}/{r['frames']} | {1000 * r['ate_m']:.1f} mm | "
+                  f"{100 * r['ate_frac']:.2f} % | {r['rot_med_deg']:.3f}° | {r['dir_med_deg']:.2f}° | {r['seconds']:.0f} |")
+    if args.skip_sim:
+        return
+    good, bad = sim_rows(args.episodes, args.aberrant, args.out, args.mapper)
+    print("\n| task | episodes | fully registered | frames registered | ATE / path (median, worst) | "
+          "median rel. rotation error | median action direction error | s per sampled frame | s per video frame |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for task in ("push", "stack", "all"):
+        rows = [r for r in good if task in ("all", r["task"])]
+        if not rows:
+            continue
+        full = sum(r["registered"] == r["frames"] for r in rows)
+        reg = sum(r["registered"] for r in rows) / max(1, sum(r["frames"] for r in rows))
+        ok = [r for r in rows if "ate_frac" in r]
+        fr = np.array([r["ate_frac"] for r in ok])
+        print(f"| {task} | {len(rows)} | {full}/{len(rows)} ({100 * full / len(rows):.0f} %) | {100 * reg:.1f} % | "
+              f"{100 * np.median(fr):.3f} %, {100 * fr.max():.3f} % | {np.median([r['rot_med_deg'] for r in ok]):.3f}° | "
+              f"{np.nanmedian([r['dir_med_deg'] for r in ok]):.2f}° | "
+              f"{sum(r['seconds'] for r in rows) / sum(r['frames'] for r in rows):.2f} | "
+              f"{sum(r['seconds'] for r in rows) / sum(r['video_frames'] for r in rows):.3f} |")
+    flagged_good = [r for r in good if r["flags"]]
+    print(f"\ngood episodes flagged: {len(flagged_good)}/{len(good)} "
+          f"({', '.join(sorted({f for r in flagged_good for f in r['flags']})) or 'none'})")
+    print("\n| aberration | episodes | flagged | flags raised |\n| --- | --- | --- | --- |")
+    for ab in ABERRATIONS:
+        rows = [r for r in bad if r["aberrant"] == ab]
+        if rows:
+            n = sum(bool(r["flags"]) for r in rows)
+            print(f"| {ab} | {len(rows)} | {n}/{len(rows)} | {', '.join(sorted({f for r in rows for f in r['flags']}))} |")
+    if bad:
+        n = sum(bool(r["flags"]) for r in bad)
+        print(f"\naberrant episodes flagged: {n}/{len(bad)} ({100 * n / len(bad):.0f} %)")
+    (args.out / "rows.json").write_text(json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
