@@ -46,3 +46,9 @@ if ! { command -v docker >/dev/null 2>&1 && docker compose version >/dev/null 2>
   echo "services: installing docker-compose"
   apt_install docker-compose
 fi
+
+# Debian's Chromium for the browser tests (Playwright drives it; its own browser download fails here).
+if [ ! -x /usr/bin/chromium ]; then
+  echo "services: installing Chromium"
+  apt_install chromium
+fi

@@ -13,4 +13,10 @@ if ! .venv/bin/python -c "import torch" 2>/dev/null; then
   .venv/bin/python -m pip install --quiet "torch==${DEMOAT_TORCH_VERSION:-2.13.0}"
 fi
 .venv/bin/python -m pip install --quiet -e ".[test]"
-echo "DemoAT installed in .venv"
+# The web pages: TypeScript bundled with esbuild into web/static/dist (served locally, no CDN).
+if ! command -v npm >/dev/null 2>&1; then
+  echo "setup: npm (Node.js 18 or newer) is needed to build the web pages" >&2
+  exit 1
+fi
+(cd web && npm ci --no-audit --no-fund --loglevel=error && npm run --silent build >/dev/null)
+echo "DemoAT installed in .venv, web pages built in web/static/dist"

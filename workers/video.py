@@ -64,7 +64,8 @@ def probe(path: Path | str, decode_one: bool = False) -> VideoInfo:
     except VideoError:
         raise
     except av.error.FFmpegError as e:
-        raise VideoError(f"corrupt or not a video: {e}") from e
+        # FFmpeg's own message names server paths and errno codes: not for the person uploading
+        raise VideoError("it is corrupt, cut short, or not a video at all") from e
 
 
 def _rotation(stream) -> int:

@@ -1,0 +1,37 @@
+// The start page: log in, then links to the pages of one's role, and service health.
+import { api, currentUser, User } from "./api";
+
+const $ = (id: string) => document.getElementById(id)!;
+
+async function show(): Promise<void> {
+  const me: User | null = await currentUser();
+  $("login").hidden = !!me;
+  $("home").hidden = !me;
+  if (!me) return;
+  $("who").textContent = me.username;
+  $("role").textContent = me.role;
+  try {
+    const h = await api<{ status: string }>("/health");
+    $("health").textContent = JSON.stringify(h, null, 2);
+    $("health").className = "ok";
+  } catch (e) {
+    $("health").textContent = String(e);
+    $("health").className = "bad";
+  }
+}
+
+$("login-form").addEventListener("submit", async (ev) => {
+  ev.preventDefault();
+  const f = new FormData(ev.target as HTMLFormElement);
+  try {
+    await api("/auth/login", { method: "POST", body: JSON.stringify({ username: f.get("username"), password: f.get("password") }) });
+    $("login-error").textContent = "";
+    const next = new URLSearchParams(location.search).get("next");
+    if (next && next.startsWith("/")) { location.href = next; return; }
+  } catch (e) {
+    $("login-error").textContent = (e as Error).message;
+  }
+  show();
+});
+$("logout").addEventListener("click", async () => { await api("/auth/logout", { method: "POST" }); show(); });
+show();
