@@ -39,8 +39,10 @@ def make_video(path, seconds=3.0, codec="libx264", fps=30, size=(96, 64), fmt=No
     return path
 
 
-def blobs():
-    return sorted(get_blob_store().list("demos"))
+def originals():
+    """Stored originals (a worker may be adding derived files of other demos meanwhile)."""
+    store = get_blob_store()
+    return {k: hashlib.sha256(store.read_bytes(k)).hexdigest() for k in store.list("demos") if "/original/" in k}
 
 
 def test_tus_upload_resumes_after_a_cut_connection(live_server, people, sim_videos, db):
@@ -156,16 +158,17 @@ def test_bad_videos_are_rejected_clearly_and_nothing_else_changes(kind, client, 
     r = client.post("/api/demos", headers=person.headers, data={"task": "stack"},
                     files={"file": ("good.mp4", good.read_bytes(), "video/mp4")})
     assert r.status_code == 201, r.text
-    before_blobs, good_demo = blobs(), r.json()
+    before, good_demo = originals(), r.json()
     path = bad_file(kind, tmp_path, good)
     r = client.post("/api/demos", headers=person.headers, data={"task": "push"},
                     files={"file": (path.name, path.read_bytes(), "video/mp4")})
     assert r.status_code == 422 and BAD[kind] in r.json()["detail"], r.text
-    assert blobs() == before_blobs
+    assert originals() == before
     assert client.get(f"/api/demos/{good_demo['id']}", headers=person.headers).json()["sha256"] == good_demo["sha256"]
     rejected = db.query(Demo).filter(Demo.status == DemoStatus.rejected).all()
     if kind != "empty":
         assert len(rejected) == 1 and BAD[kind] in rejected[0].failure_reason  # the attempt is on record
+        assert not list(get_blob_store().list(f"demos/{rejected[0].id}"))
     assert not list(get_settings().upload_dir.glob("multipart-*"))
 
 
