@@ -68,8 +68,10 @@ def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, fra
         med = float(np.median(steps_a))
         jumps = []
         for k, s in enumerate(steps_a):
-            near = np.concatenate([steps_a[max(0, k - 3):k], steps_a[k + 1:k + 4]])
-            local = max(float(np.median(near)), 0.2 * med, 1e-12)
+            before, after = steps_a[max(0, k - 3):k], steps_a[k + 1:k + 4]
+            # a jump is large against both sides; a hand speeding up is large against one only
+            sides = [float(np.median(x)) for x in (before, after) if len(x)]
+            local = max(max(sides) if sides else 0.0, 0.2 * med, 1e-12)
             if s > t.step_outlier_factor * local:
                 jumps.append(step_frames[k])
         if jumps:

@@ -1,0 +1,77 @@
+"""The fingertip detector: labels round-trip as COCO; a detector trained here on simulated frames
+finds fingertips and the gripper state on other episodes; the CLI labels a video."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sim.record import EpisodeConfig, record_episode
+from tests.conftest import ROOT
+from workers.fingers import coco
+from workers.fingers.gripper import calibrate, states
+from workers.fingers.train import evaluate, save, train
+
+
+def test_coco_round_trip(tmp_path):
+    labels = [
+        coco.FingerLabel("a.jpg", 240, 240, [(10.5, 20.25, "visible"), (30.0, 40.0, "occluded")], 1, "ann1", "2026-12-14T10:00:00Z"),
+        coco.FingerLabel("b.jpg", 240, 240, [(0.0, 0.0, "out_of_frame"), (99.0, 150.0, "visible")], 0, "ann2", ""),
+    ]
+    coco.write(tmp_path / "l.json", labels)
+    data = json.loads((tmp_path / "l.json").read_text())
+    assert data["categories"][0]["keypoints"] == ["left_tip", "right_tip"]
+    assert data["annotations"][0]["keypoints"] == [10.5, 20.25, 2, 30.0, 40.0, 1]
+    assert coco.read(tmp_path / "l.json") == labels
+
+
+def test_gripper_threshold_and_hysteresis():
+    d = np.array([60, 58, 61, 59, 20, 21, 45, 19, 22, 60, 62], dtype=float)  # one bad frame at 45
+    g = np.array([0, 0, 0, 0, 1, 1, 1, 1, 1, 0, 0])
+    cal = calibrate(d, g)
+    assert 22 < cal["threshold_px"] < 58
+    s, low = states(d, np.ones(len(d)), cal, window=1)
+    assert s.tolist() == g.tolist() and not low.any()
+    with pytest.raises(ValueError, match="both states"):
+        calibrate(d[:4], g[:4])
+
+
+@pytest.fixture(scope="module")
+def detector(tmp_path_factory, sim_videos):
+    root = tmp_path_factory.mktemp("fingers")
+    labels_path = coco.from_sim_episodes([sim_videos["stack"], sim_videos["push"]], root / "train", every=4)
+    labels = coco.read(labels_path)
+    ckpt = train(labels, root / "train", steps=450, batch=12)
+    save(ckpt, root / "model.pt")
+    held_out = root / "held-out-episode"
+    record_episode(EpisodeConfig(task="stack", seed=77, split="heldout", width=320, height=240), held_out)
+    test_path = coco.from_sim_episodes([held_out], root / "test", every=3)
+    return ckpt, root, labels, coco.read(test_path), held_out
+
+
+@pytest.mark.slow
+def test_detector_beats_the_bar_on_held_out_frames(detector):
+    ckpt, root, labels, test, _ep = detector
+    assert 100 <= len(labels) <= 200 and {lab.gripper for lab in labels} == {0, 1}
+    m = evaluate(ckpt, test, root / "test")
+    assert m["pck5"] >= 0.8, m
+    assert m["gripper_accuracy"] >= 0.9, m
+
+
+@pytest.mark.slow
+def test_cli_predicts_gripper_csv(detector, tmp_path):
+    _ckpt, root, _labels, _test, ep = detector
+    run = subprocess.run([sys.executable, "-m", "server.cli", "fingers", "predict", "--model", str(root / "model.pt"),
+                          str(ep / "video.mp4"), "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr
+    rows = list(csv.DictReader(open(tmp_path / "gripper.csv")))
+    meta = json.loads((ep / "meta.json").read_text())
+    assert list(rows[0]) == ["stamp", "state", "confidence", "left_u", "left_v", "right_u", "right_v"]
+    assert len(rows) == len(meta["frames"])
+    truth = np.array([f["gripper"] for f in meta["frames"]])
+    pred = np.array([int(r["state"]) for r in rows])
+    assert np.mean(truth == pred) >= 0.9

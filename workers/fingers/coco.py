@@ -1,0 +1,103 @@
+"""Finger labels as COCO keypoints, so other tools read them.
+
+One category, ``grabber``, with keypoints ``left_tip`` and ``right_tip``; visibility ``v`` is
+COCO's: 2 visible, 1 labelled but occluded, 0 out of frame. The gripper state (1 closed, 0 open)
+travels as ``attributes.gripper`` on the annotation.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+VIS_TO_COCO = {"visible": 2, "occluded": 1, "out_of_frame": 0}
+COCO_TO_VIS = {v: k for k, v in VIS_TO_COCO.items()}
+CATEGORY = {"id": 1, "name": "grabber", "supercategory": "tool", "keypoints": ["left_tip", "right_tip"],
+            "skeleton": [[1, 2]]}
+
+
+@dataclass
+class FingerLabel:
+    file_name: str
+    width: int
+    height: int
+    tips: list[tuple[float, float, str]]  # (u, v, visibility) for left, right
+    gripper: int | None  # 1 closed, 0 open, None unknown
+    labeller: str = ""
+    labelled_at: str = ""
+
+
+def to_coco(labels: list[FingerLabel]) -> dict:
+    images, annotations = [], []
+    for i, lab in enumerate(labels, start=1):
+        images.append({"id": i, "file_name": lab.file_name, "width": lab.width, "height": lab.height})
+        kps = []
+        for u, v, vis in lab.tips:
+            kps += [round(float(u), 3), round(float(v), 3), VIS_TO_COCO[vis]]
+        xs = [kps[0], kps[3]]
+        ys = [kps[1], kps[4]]
+        annotations.append({
+            "id": i, "image_id": i, "category_id": 1, "keypoints": kps,
+            "num_keypoints": sum(1 for k in kps[2::3] if k > 0),
+            "bbox": [min(xs), min(ys), max(xs) - min(xs), max(ys) - min(ys)], "iscrowd": 0, "area": 0,
+            "attributes": {"gripper": lab.gripper, "labeller": lab.labeller, "labelled_at": lab.labelled_at},
+        })
+    return {"info": {"description": "DemoAT fingertip labels"}, "images": images, "annotations": annotations,
+            "categories": [CATEGORY]}
+
+
+def from_coco(data: dict) -> list[FingerLabel]:
+    images = {im["id"]: im for im in data["images"]}
+    out = []
+    for a in data["annotations"]:
+        if a.get("category_id") != 1:
+            continue
+        im = images[a["image_id"]]
+        k = a["keypoints"]
+        if len(k) != 6:
+            raise ValueError(f"annotation {a['id']}: expected 2 keypoints, got {len(k) // 3}")
+        attrs = a.get("attributes") or {}
+        out.append(FingerLabel(
+            file_name=im["file_name"], width=im["width"], height=im["height"],
+            tips=[(k[0], k[1], COCO_TO_VIS[k[2]]), (k[3], k[4], COCO_TO_VIS[k[5]])],
+            gripper=attrs.get("gripper"), labeller=attrs.get("labeller", ""), labelled_at=attrs.get("labelled_at", ""),
+        ))
+    return out
+
+
+def write(path: Path, labels: list[FingerLabel]) -> None:
+    Path(path).write_text(json.dumps(to_coco(labels), indent=1))
+
+
+def read(path: Path) -> list[FingerLabel]:
+    return from_coco(json.loads(Path(path).read_text()))
+
+
+def from_sim_episodes(episodes: list[Path], out_dir: Path, every: int = 3, size: int = 240) -> Path:
+    """Labelled 240×240 frames from simulated episodes (their ground truth), as COCO in ``out_dir``."""
+    import cv2
+
+    from workers.video import frames
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    labels = []
+    for ep in episodes:
+        meta = json.loads((ep / "meta.json").read_text())
+        sx, sy = size / meta["width"], size / meta["height"]
+        by_index = {f["index"]: f for f in meta["frames"]}
+        for k, (i, _stamp, img) in enumerate(frames(ep / "video.mp4")):
+            if k % every:
+                continue
+            rec = meta["frames"][k] if k < len(meta["frames"]) else by_index.get(i)
+            name = f"{ep.name}_{k:05d}.jpg"
+            small = cv2.resize(np.ascontiguousarray(img[..., ::-1]), (size, size), interpolation=cv2.INTER_AREA)
+            cv2.imwrite(str(out_dir / name), small, [cv2.IMWRITE_JPEG_QUALITY, 92])
+            tips = [((t["u"] + 0.5) * sx - 0.5, (t["v"] + 0.5) * sy - 0.5, t["visibility"]) for t in rec["fingertips"]]
+            labels.append(FingerLabel(name, size, size, tips, rec["gripper"], labeller="simulator"))
+    path = out_dir / "labels.json"
+    write(path, labels)
+    return path
+
