@@ -36,6 +36,8 @@ class Settings(BaseSettings):
     video_codecs: tuple[str, ...] = ("h264", "hevc", "vp9", "av1", "mpeg4", "vp8", "prores")
     # Pipeline: frames sampled per second of video for reconstruction
     frames_fps: float = 10.0
+    # Fingertip detector for the fingers stage (``demoat fingers train``); none: the stage is skipped
+    finger_model: Path | None = None
 
     session_hours: float = 24 * 7
     # A worker whose heartbeat is older than this is not counted as live.

@@ -57,7 +57,12 @@ def test_detector_beats_the_bar_on_held_out_frames(detector):
     ckpt, root, labels, test, _ep = detector
     assert 100 <= len(labels) <= 200 and {lab.gripper for lab in labels} == {0, 1}
     m = evaluate(ckpt, test, root / "test")
-    assert m["pck5"] >= 0.8, m
+    # a baseline that always answers the training frames' mean tip positions
+    mean = np.mean([[t[:2] for t in lab.tips] for lab in labels], axis=0)
+    visible = [(np.array(t[:2]), k) for lab in test for k, t in enumerate(lab.tips) if t[2] == "visible"]
+    baseline = np.mean([np.linalg.norm(p - mean[k]) < 5 for p, k in visible])
+    assert m["pck5"] >= max(0.7, baseline + 0.3), (m, baseline)
+    assert m["mean_error_px"] < 6.0, m
     assert m["gripper_accuracy"] >= 0.9, m
 
 
@@ -75,3 +80,32 @@ def test_cli_predicts_gripper_csv(detector, tmp_path):
     truth = np.array([f["gripper"] for f in meta["frames"]])
     pred = np.array([int(r["state"]) for r in rows])
     assert np.mean(truth == pred) >= 0.9
+
+
+@pytest.mark.slow
+def test_pipeline_fingers_stage_labels_actions(detector, tmp_path):
+    """With a detector, the fingers stage labels every sampled frame and the actions carry g_{t+1}."""
+    from workers.pipeline.stages import StageContext, fingers, frames, probe
+
+    _ckpt, root, _labels, _test, ep = detector
+    ctx = StageContext(tmp_path, video=ep / "video.mp4", finger_model=root / "model.pt")
+    probe(ctx)
+    frames(ctx)
+    summary = fingers(ctx)
+    grip = json.loads((tmp_path / "gripper.json").read_text())["frames"]
+    sampled = json.loads((tmp_path / "frames.json").read_text())["frames"]
+    assert len(grip) == len(sampled) and summary["closed"] == sum(g["state"] for g in grip)
+    meta = json.loads((ep / "meta.json").read_text())
+    truth = [meta["frames"][f["index"]]["gripper"] for f in sampled]
+    assert np.mean(np.array(truth) == np.array([g["state"] for g in grip])) >= 0.9
+    # the actions stage gives the action at t the state at t+1
+    from workers.pipeline.stages import _poses  # noqa: F401  (actions needs a reconstruction)
+    from workers.trajectory import segments, write_actions
+
+    n = len(sampled)
+    R = [np.eye(3)] * n
+    c = [np.array([0.01 * i, 0, 0]) for i in range(n)]
+    segs = segments([True] * n, R, c)
+    write_actions(tmp_path / "actions.csv", segs, [f["stamp"] for f in sampled], [g["state"] for g in grip])
+    rows = list(csv.DictReader(open(tmp_path / "actions.csv")))
+    assert [int(r["gripper"]) for r in rows] == [g["state"] for g in grip][1:]

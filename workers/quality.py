@@ -35,7 +35,7 @@ def image_stats(img: np.ndarray) -> dict[str, float]:
 
 def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, frame_stats: list[dict],
            reprojection_px: float, track_length: float, source_fps: float, segments: list,
-           t: Thresholds | None = None) -> dict:
+           low_confidence: list[bool] | None = None, t: Thresholds | None = None) -> dict:
     """Metrics and flags (``[{"flag", "reason", "frames"}]``) for one demo."""
     t = t or Thresholds()
     n = len(stamps)
@@ -102,6 +102,18 @@ def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, fra
         dropped = [int(i) + 1 for i in np.nonzero(gaps > t.gap_factor * expected)[0]]
         if dropped:
             flag("dropped_frames", f"time jumps at {len(dropped)} places", dropped)
+    if low_confidence:
+        runs, run = [], []
+        for i, lo in enumerate([*low_confidence, False]):
+            if lo:
+                run.append(i)
+            elif run:
+                runs.append(run)
+                run = []
+        spans = [r for r in runs if len(r) >= 3]
+        if spans:
+            flag("fingers_uncertain", f"the finger detector is unsure over {len(spans)} spans",
+                 [i for r in spans for i in r])
     duration = (stamps[-1] - stamps[0]) if n > 1 else 0.0
     if duration < t.min_duration_s:
         flag("too_short", f"the demonstration lasts only {duration:.1f} s")

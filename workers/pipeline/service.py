@@ -106,7 +106,7 @@ def run_stage(demo_id: int, name: str) -> str:
             s.progress = max(0.0, min(1.0, fraction))
 
     ctx = StageContext(ws, video=video, frames_fps=settings.frames_fps, mask=mask, intrinsics=intrinsics,
-                       intrinsics_size=intrinsics_size, progress=progress)
+                       intrinsics_size=intrinsics_size, finger_model=settings.finger_model, progress=progress)
     started = time.perf_counter()
     try:
         summary = _json_safe(STAGES[name](ctx))

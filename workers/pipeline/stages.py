@@ -39,6 +39,7 @@ class StageContext:
     intrinsics_size: tuple[int, int] | None = None
     mapper: str = "incremental"
     max_num_features: int = 4096
+    finger_model: Path | None = None
     progress: Progress = field(default=lambda _f, _m: None)
 
     def path(self, *parts: str) -> Path:
@@ -170,10 +171,22 @@ def _scaled_intrinsics(ctx: StageContext) -> list[float]:
 
 
 def fingers(ctx: StageContext) -> dict:
-    """The slot for gripper labels from the finger detector (its own issue); until a detector
-    is trained, the stage records that there are none."""
-    ctx.write_json("gripper.json", {"source": None, "frames": []})
-    return {"skipped": "no finger detector has been trained yet"}
+    """Gripper state per sampled frame from the fingertip detector (on the 240×240 frames).
+    Without a trained detector the stage records that there are none and is skipped."""
+    if ctx.finger_model is None or not Path(ctx.finger_model).exists():
+        ctx.write_json("gripper.json", {"source": None, "frames": []})
+        return {"skipped": "no finger detector has been trained yet"}
+    from workers.fingers.predict import predict_source
+    from workers.fingers.train import load
+
+    rows = predict_source(load(ctx.finger_model), ctx.path("frames", "small"),
+                          progress=lambda f, m: ctx.progress(f, m))
+    names = [r["name"] for r in ctx.read_json("frames.json")["frames"]]
+    frames_out = [{"name": n, "state": r["state"], "confidence": round(r["confidence"], 4),
+                   "low_confidence": r["low_confidence"], "tips": [[round(u, 2), round(v, 2)] for u, v in r["tips"]]}
+                  for n, r in zip(names, rows, strict=True)]
+    ctx.write_json("gripper.json", {"source": str(ctx.finger_model), "frames": frames_out})
+    return {"closed": sum(f["state"] for f in frames_out), "low_confidence": sum(f["low_confidence"] for f in frames_out)}
 
 
 def _poses(ctx: StageContext):
@@ -209,9 +222,11 @@ def quality(ctx: StageContext) -> dict:
 
     rec, rows, registered, R, c = _poses(ctx)
     segs = segments(registered, R, c)
+    grip = ctx.read_json("gripper.json")["frames"] if ctx.path("gripper.json").exists() else []
     report = assess(stamps=[r["stamp"] for r in rows], registered=registered, R=R, c=c, frame_stats=rows,
                     reprojection_px=rec["reprojection_px"], track_length=rec["track_length"],
-                    source_fps=ctx.read_json("frames.json")["source_fps"], segments=segs)
+                    source_fps=ctx.read_json("frames.json")["source_fps"], segments=segs,
+                    low_confidence=[bool(g["low_confidence"]) for g in grip])
     ctx.write_json("quality.json", report)
     return report
 
