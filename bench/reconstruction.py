@@ -112,7 +112,11 @@ def main() -> None:
     ap.add_argument("--mapper", choices=["incremental", "global"], default="incremental")
     ap.add_argument("--out", type=Path, default=Path("/tmp/demoat-recon-bench"))
     ap.add_argument("--skip-sim", action="store_true")
+    ap.add_argument("--reassess", action="store_true", help="only recompute flags of the run in --out")
     args = ap.parse_args()
+    if args.reassess:
+        reassess(args.out)
+        return
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {platform.machine()}, python {platform.python_version()}, mapper {args.mapper}\n")
 
@@ -142,6 +146,11 @@ def main() -> None:
               f"{np.nanmedian([r['dir_med_deg'] for r in ok]):.2f}° | "
               f"{sum(r['seconds'] for r in rows) / sum(r['frames'] for r in rows):.2f} | "
               f"{sum(r['seconds'] for r in rows) / sum(r['video_frames'] for r in rows):.3f} |")
+    print_flags(good, bad)
+    (args.out / "rows.json").write_text(json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1))
+
+
+def print_flags(good: list[dict], bad: list[dict]) -> None:
     flagged_good = [r for r in good if r["flags"]]
     print(f"\ngood episodes flagged: {len(flagged_good)}/{len(good)} "
           f"({', '.join(sorted({f for r in flagged_good for f in r['flags']})) or 'none'})")
@@ -154,7 +163,18 @@ def main() -> None:
     if bad:
         n = sum(bool(r["flags"]) for r in bad)
         print(f"\naberrant episodes flagged: {n}/{len(bad)} ({100 * n / len(bad):.0f} %)")
-    (args.out / "rows.json").write_text(json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1))
+
+
+def reassess(out: Path) -> None:
+    """Recompute the quality flags of a finished run with the current rules (no reconstruction)."""
+    from workers.pipeline.stages import StageContext, quality
+
+    rows = json.loads((out / "rows.json").read_text())
+    for r in rows["good"] + rows["aberrant"]:
+        ep = out / f"{r['task']}_{r['seed']}"
+        if (ep / "recon" / "reconstruction.json").exists() and r["registered"] >= 2:
+            r["flags"] = [f["flag"] for f in quality(StageContext(ep / "recon", video=ep / "video.mp4"))["flags"]]
+    print_flags(rows["good"], rows["aberrant"])
 
 
 if __name__ == "__main__":
