@@ -15,7 +15,7 @@ class Thresholds:
     min_registered: float = 0.9
     max_reprojection_px: float = 1.5
     min_track_length: float = 3.0
-    step_outlier_factor: float = 5.0  # a step this many times its neighbours' (a jump)
+    step_outlier_factor: float = 4.0  # a step this many times both neighbouring steps (a jump)
     max_rotation_step_deg: float = 25.0
     dark_brightness: float = 40.0  # mean grey level of a frame that sees nothing
     max_dark_share: float = 0.03
@@ -68,14 +68,14 @@ def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, fra
         med = float(np.median(steps_a))
         jumps = []
         for k, s in enumerate(steps_a):
-            before, after = steps_a[max(0, k - 3):k], steps_a[k + 1:k + 4]
-            # a jump is large against both sides; a hand speeding up is large against one only
-            sides = [float(np.median(x)) for x in (before, after) if len(x)]
+            # A jump is large against both neighbouring steps; a hand speeding up or a short
+            # quick move is large against at most one of them.
+            sides = [float(steps_a[j]) for j in (k - 1, k + 1) if 0 <= j < len(steps_a)]
             local = max(max(sides) if sides else 0.0, 0.2 * med, 1e-12)
             if s > t.step_outlier_factor * local:
                 jumps.append(step_frames[k])
         if jumps:
-            flag("step_outliers", f"{len(jumps)} steps jump over {t.step_outlier_factor:g}× their neighbours", jumps)
+            flag("step_outliers", f"{len(jumps)} steps jump over {t.step_outlier_factor:g}× both neighbours", jumps)
         spins = [step_frames[k] for k in np.nonzero(rots_a > t.max_rotation_step_deg)[0]]
         if spins:
             flag("rotation_outliers", f"{len(spins)} steps turn more than {t.max_rotation_step_deg:g}°", spins)
