@@ -30,3 +30,43 @@ def test_sfm_registers_and_tracks_a_simulated_episode(tmp_path):
     assert ate < 0.01 * length, f"ATE {ate:.4f} m on a {length:.2f} m path"
     # self-calibration finds the simulated camera's focal length
     assert result.camera["params"][0] == pytest.approx(meta["intrinsics"]["fx"], rel=0.03)
+
+
+def test_loop_pairs_cover_keyframes_beyond_the_window():
+    from workers.sfm import loop_pairs
+
+    names = [f"{i:06d}.jpg" for i in range(40)]
+    pairs = loop_pairs(names, every=5, overlap=10)
+    idx = [(int(a[:6]), int(b[:6])) for a, b in pairs]
+    assert idx and all(j - i > 10 and i % 5 == 0 and j % 5 == 0 for i, j in idx)
+    assert (0, 35) in idx and (0, 10) not in idx  # (0, 10) is inside the sequential window
+    assert loop_pairs(names, every=0, overlap=10) == []
+
+
+@pytest.mark.slow
+def test_a_revisited_view_is_matched_across_the_loop(tmp_path):
+    """Frames in order A..B..A: loop detection finds verified matches between the far-apart ends."""
+    import sqlite3
+
+    ep = tmp_path / "ep"
+    record_episode(EpisodeConfig(task="push", seed=23, width=320, height=240), ep)
+    sampled = write_frames(ep / "video.mp4", tmp_path / "frames", every=3)
+    names = [f.name for f in sampled]
+    there_and_back = names[:30] + names[:30][::-1][1:]  # the camera returns to where it started
+    import shutil
+
+    loop_dir = tmp_path / "loop"
+    loop_dir.mkdir()
+    order = []
+    for k, n in enumerate(there_and_back):
+        shutil.copy(tmp_path / "frames" / n, loop_dir / f"{k:06d}.jpg")
+        order.append(f"{k:06d}.jpg")
+    result = reconstruct(loop_dir, order, tmp_path / "sfm", SfmOptions(mask_path=ep / "tool_mask.png",
+                                                                      max_num_features=1024))
+    assert result.registered_ratio >= 0.95
+    db = sqlite3.connect(tmp_path / "sfm" / "database.db")
+    ids = dict(db.execute("SELECT name, image_id FROM images"))
+    first, last = ids[order[0]], ids[order[55]]  # keyframes 0 and 55 show frames 0 and 3: the same view
+    pair_id = min(first, last) * 2147483647 + max(first, last)
+    rows = db.execute("SELECT rows FROM two_view_geometries WHERE pair_id = ?", (pair_id,)).fetchall()
+    assert rows and rows[0][0] > 50, "keyframes 0 and 55 (the same view) were matched and verified"

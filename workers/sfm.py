@@ -28,6 +28,10 @@ class SfmOptions:
     max_num_features: int = 4096
     overlap: int = 10  # sequential matching window
     quadratic_overlap: bool = True
+    # Loop detection without a vocabulary tree (none can be downloaded here): every n-th frame is a
+    # keyframe, and keyframes further apart than the sequential window are matched too, so a
+    # demonstrator who comes back to an earlier view closes the loop. 0 turns it off.
+    loop_keyframe_every: int = 5
     mapper: str = "incremental"  # or "global"
     mask_path: Path | None = None  # one mask for the camera: black pixels get no features
     num_threads: int = -1
@@ -88,6 +92,14 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, options
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = opts.num_threads
     pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu)
+    pairs = loop_pairs(image_names, opts.loop_keyframe_every, opts.overlap)
+    if pairs:
+        report(0.45, f"loop detection: {len(pairs)} keyframe pairs")
+        pair_file = work_dir / "loop_pairs.txt"
+        pair_file.write_text("".join(f"{a} {b}\n" for a, b in pairs))
+        imported = pycolmap.ImportedPairingOptions()
+        imported.match_list_path = str(pair_file)
+        pycolmap.match_image_pairs(db, matching_options=matching, pairing_options=imported, device=pycolmap.Device.cpu)
     seconds["matching"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -111,6 +123,14 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, options
     seconds["mapping"] = time.perf_counter() - t
     report(0.95, "collecting the model")
     return _result(models, image_names, seconds)
+
+
+def loop_pairs(names: list[str], every: int, overlap: int) -> list[tuple[str, str]]:
+    """Keyframe pairs beyond the sequential window (the window's pairs are matched already)."""
+    if every <= 0:
+        return []
+    keys = list(range(0, len(names), every))
+    return [(names[i], names[j]) for a, i in enumerate(keys) for j in keys[a + 1:] if j - i > overlap]
 
 
 def _result(models: dict, image_names: list[str], seconds: dict[str, float]) -> SfmResult:
