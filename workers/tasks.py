@@ -7,6 +7,7 @@ from typing import Any
 import redis.exceptions
 import sqlalchemy.exc
 from celery import Task
+from celery.signals import worker_process_init
 
 from workers import heartbeat  # noqa: F401  (connects the worker signals)
 from workers import selftest as selftest_stage
@@ -21,6 +22,15 @@ TRANSIENT_ERRORS = (
     ConnectionError,
     TimeoutError,
 )
+
+
+@worker_process_init.connect
+def _fresh_connections(**_kw) -> None:
+    """A forked pool process must not share the parent's database connections (the parent keeps
+    using them for heartbeats): drop the inherited pool without closing the parent's sockets."""
+    from server.db import get_engine
+
+    get_engine().dispose(close=False)
 
 
 class JobTask(Task):
