@@ -20,14 +20,14 @@ import sim  # noqa: E402,F401
 
 import numpy as np  # noqa: E402
 
-from sim.record import EpisodeConfig, _streams, record_episode  # noqa: E402
+from sim.record import EpisodeConfig, random_streams, record_episode  # noqa: E402
 from sim.tasks import task_scene  # noqa: E402
 from sim.tool import camera_centre_for_tcp, tool_orientation  # noqa: E402
 from sim.world import World  # noqa: E402
 
 
 def throughput(width: int, height: int, frames: int = 150) -> dict[str, float]:
-    spec = task_scene(_streams(7)["scene"], "push", "train")
+    spec = task_scene(random_streams(7)["scene"], "push", "train")
     w = World(spec, width=width, height=height)
     R = tool_orientation(np.pi / 2, np.radians(45))
     c = camera_centre_for_tcp(R, np.array([0.0, -0.1, 0.85]))

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim.demonstrators import SUCCESS, start_pose
-from sim.record import _streams
+from sim.record import random_streams
 from sim.scene import TABLE_HALF, TABLE_TOP
 from sim.tasks import task_scene
 from sim.tool import TCP, tool_orientation, camera_centre_for_tcp
@@ -78,7 +78,7 @@ class GrabberEnv:
         """A new episode; seed ``s`` gives the same scene as ``demoat sim record`` with seed ``s``."""
         if self.world is not None:
             self.world.close()
-        rs = _streams(seed)
+        rs = random_streams(seed)
         spec = task_scene(rs["scene"], self.task, split)
         self.world = World(spec, width=self.width, height=self.height, fps=self.fps)
         self.world.settle(5)

@@ -48,7 +48,7 @@ class EpisodeResult:
     seconds_of_video: float
 
 
-def _streams(seed: int) -> dict[str, np.random.Generator]:
+def random_streams(seed: int) -> dict[str, np.random.Generator]:
     """Independent random streams, so e.g. a different aberration leaves the scene unchanged."""
     ss = np.random.SeedSequence(seed)
     names = ("scene", "plan", "hand", "script", "aberration")
@@ -92,7 +92,7 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
         raise ValueError(f"aberrant must be one of {ABERRATIONS} or None, not {cfg.aberrant!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rs = _streams(cfg.seed)
+    rs = random_streams(cfg.seed)
     spec = task_scene(rs["scene"], cfg.task, cfg.split, textureless=cfg.aberrant == "textureless")
     plan = Plan(regrasp=bool(rs["plan"].random() < 0.2))
     ab = rs["aberration"]

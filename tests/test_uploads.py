@@ -198,3 +198,10 @@ def test_multipart_duplicates_and_bad_fields(client, people, sim_videos):
     r = client.post("/api/demos", headers=p.headers, data={"task": "push", "device": "nope"},
                     files={"file": ("c.mp4", video + b"x")})
     assert r.status_code == 422 and "Unknown device" in r.json()["detail"]
+
+
+def test_the_api_and_the_workers_agree_on_the_stages():
+    from server.uploads import PIPELINE_STAGES
+    from workers.pipeline.stages import OUTPUTS, STAGES
+
+    assert PIPELINE_STAGES == tuple(STAGES) == tuple(OUTPUTS)
