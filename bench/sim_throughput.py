@@ -75,7 +75,7 @@ def main() -> None:
             print(f"  {n}/{per * 4} {task} {split} seed {seed}: success={r.success} frames={r.frames}",
                   file=sys.stderr, flush=True)
     total = time.perf_counter() - t0
-    print(f"\n| task | split | episodes | success | mean frames | seconds/episode | recorded frames/s |")
+    print("\n| task | split | episodes | success | mean frames | seconds/episode | recorded frames/s |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for (task, split), rows in stats.items():
         ok = sum(r[0] for r in rows)

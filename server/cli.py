@@ -92,6 +92,8 @@ def up(host: str, port: int, data_dir: Path | None, concurrency: int, admin_pass
 @click.option("--port", default=8000, show_default=True, type=int)
 def api(host: str, port: int) -> None:
     """Run only the API (for a multi-machine deployment); settings from DEMOAT_* variables."""
+    from server.up import api_argv
+
     os.execv(sys.executable, api_argv(host, port))
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.models import Demo, DemoStage, DemoStatus, Device, Task, Upload, User
+from server.models import Demo, DemoStage, DemoStatus, Device, Task, User
 from server.settings import Settings
 from server.storage import LocalBlobStore, get_blob_store, original_key
 

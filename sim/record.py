@@ -8,7 +8,7 @@ state and fingertips, objects, success, and the aberration if any).
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 

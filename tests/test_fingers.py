@@ -99,7 +99,6 @@ def test_pipeline_fingers_stage_labels_actions(detector, tmp_path):
     truth = [meta["frames"][f["index"]]["gripper"] for f in sampled]
     assert np.mean(np.array(truth) == np.array([g["state"] for g in grip])) >= 0.9
     # the actions stage gives the action at t the state at t+1
-    from workers.pipeline.stages import _poses  # noqa: F401  (actions needs a reconstruction)
     from workers.trajectory import segments, write_actions
 
     n = len(sampled)

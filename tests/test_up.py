@@ -101,3 +101,24 @@ def test_second_start_keeps_the_first_admin(tmp_path):
         assert [u.username for u in users] == ["admin"]
         assert verify_password("first-password", users[0].password_hash)
     engine.dispose()
+
+
+def test_api_alone_serves_for_a_multi_machine_deployment(tmp_path):
+    """`demoat api` (docker-compose's api service) starts and answers health."""
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "api", "--host", "127.0.0.1", "--port", str(port)],
+                            cwd=tmp_path, env=dict(EMBEDDED_ENV, DEMOAT_DATA_DIR=str(tmp_path / "d")),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        def answers():
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+            try:
+                return httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=5)
+            except httpx.TransportError:
+                return None
+
+        r = wait_for(answers, timeout=60, interval=0.3, what="demoat api")
+        assert r.status_code in (200, 503) and "database" in r.json()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)

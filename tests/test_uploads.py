@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from tusclient import client as tus
 
-from server.models import Demo, DemoStatus, Upload
+from server.models import Demo, DemoStatus
 from server.settings import get_settings
 from server.storage import get_blob_store
 
