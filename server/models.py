@@ -229,12 +229,20 @@ class Demo(Base):
     failed_stage: Mapped[str | None] = mapped_column(String(32))
     failure_reason: Mapped[str | None] = mapped_column(Text)
     quality: Mapped[dict[str, Any]] = mapped_column(default=dict)  # metrics and flags
+    # len(quality["flags"]), kept as a column so the review queue can serve flagged demos first
+    flag_count: Mapped[int] = mapped_column(Integer, default=0)
     scale: Mapped[float | None] = mapped_column(Float)  # per-trajectory translation scale
+
+    # The review queue's lease: who is reviewing this demo now, since when (expires after a while)
+    claimed_by_id: Mapped[int | None] = mapped_column(
+        ForeignKey("users.id", ondelete="SET NULL", name="fk_demos_claimed_by_id"))
+    claimed_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
 
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, index=True)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, onupdate=utcnow)
 
-    owner: Mapped[User] = relationship()
+    owner: Mapped[User] = relationship(foreign_keys=[owner_id])
+    claimed_by: Mapped[User | None] = relationship(foreign_keys=[claimed_by_id])
     device: Mapped[Device | None] = relationship()
     stages: Mapped[list[DemoStage]] = relationship(
         back_populates="demo", cascade="all, delete-orphan", order_by="DemoStage.position"
@@ -243,7 +251,12 @@ class Demo(Base):
         back_populates="demo", cascade="all, delete-orphan", order_by="Review.created_at"
     )
 
-    __table_args__ = (Index("ix_demos_status_created", "status", "created_at"),)
+    __table_args__ = (
+        Index("ix_demos_status_created", "status", "created_at"),
+        Index("ix_demos_queue", "status", "flag_count", "created_at"),
+        Index("ix_demos_owner_created", "owner_id", "created_at"),
+        Index("ix_demos_task_created", "task", "created_at"),
+    )
 
 
 class DemoStage(Base):
@@ -318,11 +331,67 @@ class Review(Base):
     verdict: Mapped[Verdict] = mapped_column(_enum(Verdict, "review_verdict"))
     reason: Mapped[str] = mapped_column(String(64), default="")
     comment: Mapped[str] = mapped_column(Text, default="")
-    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    # flags the demo carried when judged, so discard rates by flag survive later re-processing
+    flags: Mapped[list[Any]] = mapped_column(default=list)
+    # seconds from taking the demo off the queue (or opening it) to the verdict
+    seconds: Mapped[float | None] = mapped_column(Float)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, index=True)
     undone_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
 
     demo: Mapped[Demo] = relationship(back_populates="reviews")
     reviewer: Mapped[User] = relationship()
+
+
+class Visibility(str, enum.Enum):
+    visible = "visible"
+    occluded = "occluded"
+    out_of_frame = "out_of_frame"
+
+
+class FingerLabel(Base):
+    """An annotator's fingertip label on one sampled frame of one demo (the latest wins)."""
+
+    __tablename__ = "finger_labels"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    demo_id: Mapped[int] = mapped_column(ForeignKey("demos.id", ondelete="CASCADE"), index=True)
+    frame: Mapped[int] = mapped_column(Integer)  # index into the demo's frames.json
+    # [{"u": px, "v": px, "visibility": "visible"|"occluded"|"out_of_frame"}] for left, right tip,
+    # in full-resolution frame pixels
+    tips: Mapped[list[Any]] = mapped_column(default=list)
+    gripper: Mapped[int | None] = mapped_column(Integer)  # 1 closed, 0 open, None: from the distance
+    labelled_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    source: Mapped[str] = mapped_column(String(16), default="human")  # human | import
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, onupdate=utcnow)
+
+    demo: Mapped[Demo] = relationship()
+    labelled_by: Mapped[User | None] = relationship()
+
+    __table_args__ = (UniqueConstraint("demo_id", "frame", name="uq_finger_label_frame"),)
+
+
+class ModelStatus(str, enum.Enum):
+    trained = "trained"  # made by a job, waiting for an admin
+    accepted = "accepted"  # may be used by the pipeline (the newest accepted one is)
+    rejected = "rejected"
+
+
+class FingerModel(Base):
+    """A versioned fingertip detector made by a training job."""
+
+    __tablename__ = "finger_models"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    version: Mapped[int] = mapped_column(Integer, unique=True)
+    status: Mapped[ModelStatus] = mapped_column(_enum(ModelStatus, "model_status"), default=ModelStatus.trained)
+    key: Mapped[str] = mapped_column(String(500))  # blob key of the weights
+    metrics: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    n_labels: Mapped[int] = mapped_column(Integer, default=0)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    accepted_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    accepted_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
 
 
 class Worker(Base):

@@ -1,5 +1,5 @@
 // The start page: log in, then links to the pages of one's role, and service health.
-import { api, currentUser, User } from "./api";
+import { api, currentUser, User } from "./lib/api";
 
 const $ = (id: string) => document.getElementById(id)!;
 

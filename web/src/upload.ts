@@ -1,7 +1,7 @@
 // The phone-first upload page: record or pick a video, send it with tus (resumable across
 // dropped connections and page reloads), then follow the demo through the pipeline.
 import * as tus from "tus-js-client";
-import { api, ApiError, currentUser, Demo, el, Page, STATUS_TEXT } from "./api";
+import { api, ApiError, currentUser, Demo, el, Page, STATUS_TEXT } from "./lib/api";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
 const params = new URLSearchParams(location.search);

@@ -146,6 +146,7 @@ def _record_success(demo_id: int, name: str, summary: dict, keys: list[str], sec
             demo.scale = summary["scale"]
         elif name == "quality":
             demo.quality = {"metrics": summary["metrics"], "flags": summary["flags"]}
+            demo.flag_count = len(summary["flags"])
         if all(s.status in TERMINAL for s in demo.stages):
             demo.status = DemoStatus.needs_review
             demo.failed_stage = demo.failure_reason = None
