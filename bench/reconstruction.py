@@ -50,10 +50,11 @@ def matched(est_path: Path, gt: Trajectory, stamp_to_index) -> tuple[Trajectory,
     return est, Trajectory(gt.stamps[idx], gt.R[idx], gt.c[idx])
 
 
-def sim_rows(n: int, n_aberrant: int, out: Path, mapper: str) -> tuple[list[dict], list[dict]]:
+def sim_rows(n: int, n_aberrant: int, out: Path, mapper: str, seed_offset: int = 0) -> tuple[list[dict], list[dict]]:
     good, bad = [], []
-    plan = [("push" if i % 2 == 0 else "stack", 20_000 + i, None) for i in range(n)]
-    plan += [("push" if i % 2 == 0 else "stack", 30_000 + i, ABERRATIONS[i % len(ABERRATIONS)]) for i in range(n_aberrant)]
+    base_good, base_bad = 20_000 + seed_offset, 30_000 + seed_offset
+    plan = [("push" if i % 2 == 0 else "stack", base_good + i, None) for i in range(n)]
+    plan += [("push" if i % 2 == 0 else "stack", base_bad + i, ABERRATIONS[i % len(ABERRATIONS)]) for i in range(n_aberrant)]
     for k, (task, seed, ab) in enumerate(plan):
         ep = out / f"{task}_{seed}"
         if not (ep / "meta.json").exists():
@@ -112,13 +113,16 @@ def main() -> None:
     ap.add_argument("--mapper", choices=["incremental", "global"], default="incremental")
     ap.add_argument("--out", type=Path, default=Path("/tmp/demoat-recon-bench"))
     ap.add_argument("--skip-sim", action="store_true")
+    ap.add_argument("--seed-offset", type=int, default=0,
+                    help="shift episode seeds (good from 20000, aberrant from 30000) to measure on unseen episodes")
     ap.add_argument("--reassess", action="store_true", help="only recompute flags of the run in --out")
     args = ap.parse_args()
     if args.reassess:
         reassess(args.out)
         return
     args.out.mkdir(parents=True, exist_ok=True)
-    print(f"machine: {platform.machine()}, python {platform.python_version()}, mapper {args.mapper}\n")
+    print(f"machine: {platform.machine()}, python {platform.python_version()}, mapper {args.mapper}, "
+          f"seed offset {args.seed_offset}\n")
 
     real = real_rows(args.mapper, args.out)
     if real:
@@ -129,7 +133,7 @@ def main() -> None:
                   f"{100 * r['ate_frac']:.2f} % | {r['rot_med_deg']:.3f}° | {r['dir_med_deg']:.2f}° | {r['seconds']:.0f} |")
     if args.skip_sim:
         return
-    good, bad = sim_rows(args.episodes, args.aberrant, args.out, args.mapper)
+    good, bad = sim_rows(args.episodes, args.aberrant, args.out, args.mapper, args.seed_offset)
     print("\n| task | episodes | fully registered | frames registered | ATE / path (median, worst) | "
           "median rel. rotation error | median action direction error | s per sampled frame | s per video frame |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")

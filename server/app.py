@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import asynccontextmanager
 from pathlib import Path
 
 import structlog
@@ -12,14 +13,22 @@ from fastapi.staticfiles import StaticFiles
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.api.routes import auth, demos, devices, health, jobs, uploads, users
+from server.api.routes import auth, demos, devices, health, jobs, review, uploads, users, viewer
+from server.api.routes import finger_models, labels
 from server.logs import configure_logging
 from server.metrics import registry
 from server.middleware import BodyLimitMiddleware, RequestLogMiddleware
 from server.settings import get_settings
+from server.viewer import registry as viewer_registry
 
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
 log = structlog.get_logger("demoat.app")
+
+
+@asynccontextmanager
+async def lifespan(app: FastAPI):
+    yield
+    viewer_registry.close_all()  # the private viser servers of open 3D views
 
 
 def create_app() -> FastAPI:
@@ -32,8 +41,9 @@ def create_app() -> FastAPI:
         openapi_url="/api/openapi.json",
         docs_url="/api/docs",
         redoc_url=None,
+        lifespan=lifespan,
     )
-    for module in (health, auth, users, demos, uploads, devices, jobs):
+    for module in (health, auth, users, demos, review, viewer, uploads, devices, jobs, labels, finger_models):
         app.include_router(module.router)
 
     @app.get("/metrics", include_in_schema=False)

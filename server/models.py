@@ -251,6 +251,15 @@ class Demo(Base):
         back_populates="demo", cascade="all, delete-orphan", order_by="Review.created_at"
     )
 
+    @property
+    def verdict(self) -> dict | None:
+        """The standing (latest not undone) verdict, or None."""
+        active = [r for r in self.reviews if r.undone_at is None]
+        if not active:
+            return None
+        r = active[-1]
+        return {"verdict": r.verdict, "reason": r.reason, "comment": r.comment, "at": r.created_at}
+
     __table_args__ = (
         Index("ix_demos_status_created", "status", "created_at"),
         Index("ix_demos_queue", "status", "flag_count", "created_at"),

@@ -229,3 +229,41 @@ def live_server(clean_db):
     yield f"http://127.0.0.1:{port}"
     server.should_exit = True
     thread.join(timeout=10)
+
+
+@pytest.fixture(scope="session")
+def processed_episode(sim_videos, tmp_path_factory):
+    """The pipeline's workspace for one simulated push episode, run once per session."""
+    from workers.pipeline.offline import run_offline
+
+    ws = tmp_path_factory.mktemp("processed") / "push"
+    run_offline(sim_videos["push"] / "video.mp4", ws, mask=sim_videos["push"] / "tool_mask.png")
+    return ws
+
+
+@pytest.fixture
+def processed_demo(db, people, processed_episode):
+    """make(**fields): a demo waiting for review whose artifacts are the processed episode's,
+    published to the blob store as the pipeline publishes them."""
+    import json
+
+    from server.models import Demo, DemoStatus, Task
+    from server.settings import get_settings
+    from server.storage import get_blob_store
+    from workers.pipeline.service import publish_outputs
+    from workers.pipeline.stages import OUTPUTS
+
+    store = get_blob_store(get_settings().storage_dir)
+    quality = json.loads((processed_episode / "quality.json").read_text())
+
+    def make(owner: str = "demonstrator", flags: list[dict] | None = None, **fields) -> Demo:
+        q = {"metrics": quality["metrics"], "flags": quality["flags"] if flags is None else flags}
+        demo = Demo(owner_id=people[owner].id, task=Task.push, status=DemoStatus.needs_review, quality=q,
+                    flag_count=len(q["flags"]), filename="push.mp4", **fields)
+        db.add(demo)
+        db.commit()
+        for stage in OUTPUTS:
+            publish_outputs(store, demo.id, processed_episode, stage)
+        return demo
+
+    return make

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Generic, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AliasPath, BaseModel, ConfigDict, Field
 
 from server.models import DemoStatus, JobKind, JobStatus, Role, StageStatus, Task, UploadStatus, Verdict
 
@@ -79,10 +79,20 @@ class StageOut(BaseModel):
     finished_at: datetime | None
 
 
+class VerdictOut(BaseModel):
+    """The demo's standing verdict, as its demonstrator sees it."""
+
+    verdict: Verdict
+    reason: str
+    comment: str
+    at: datetime
+
+
 class DemoOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int
     owner_id: int
+    owner: str = Field(validation_alias=AliasPath("owner", "username"))
     task: Task
     scene: str
     objects: list[Any]
@@ -96,6 +106,10 @@ class DemoOut(BaseModel):
     failure_reason: str | None
     quality: dict[str, Any]
     scale: float | None
+    flag_count: int
+    claimed_by_id: int | None
+    claimed_at: datetime | None
+    verdict: VerdictOut | None
     created_at: datetime
     updated_at: datetime
 
@@ -106,8 +120,10 @@ class DemoDetail(DemoOut):
 
 class ReviewIn(Strict):
     verdict: Verdict
-    reason: str = Field(default="", max_length=64)
+    reason: str = Field(default="", max_length=64, description="required for a discard: GET /api/review/reasons")
     comment: str = Field(default="", max_length=2000)
+    seconds: float | None = Field(default=None, ge=0, le=86400,
+                                  description="time spent; default: since the demo was taken from the queue")
 
 
 class ReviewOut(BaseModel):
@@ -118,6 +134,8 @@ class ReviewOut(BaseModel):
     verdict: Verdict
     reason: str
     comment: str
+    flags: list[str]
+    seconds: float | None
     created_at: datetime
     undone_at: datetime | None
 

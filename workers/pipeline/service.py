@@ -51,7 +51,7 @@ def _fetch_inputs(store, demo: Demo, ws: Path) -> Path:
     return video
 
 
-def _publish(store, demo_id: int, ws: Path, stage: str) -> list[str]:
+def publish_outputs(store, demo_id: int, ws: Path, stage: str) -> list[str]:
     keys = []
     for pattern in OUTPUTS[stage]:
         for path in sorted(ws.glob(pattern)):
@@ -105,12 +105,18 @@ def run_stage(demo_id: int, name: str) -> str:
             s = db.query(DemoStage).filter_by(demo_id=demo_id, name=name).one()
             s.progress = max(0.0, min(1.0, fraction))
 
+    finger_model, finger_model_name = settings.finger_model, None
+    if name == "fingers":  # the newest accepted detector, else DEMOAT_FINGER_MODEL
+        from workers.fingers.job import model_for_pipeline
+
+        finger_model, finger_model_name = model_for_pipeline()
     ctx = StageContext(ws, video=video, frames_fps=settings.frames_fps, mask=mask, intrinsics=intrinsics,
-                       intrinsics_size=intrinsics_size, finger_model=settings.finger_model, progress=progress)
+                       intrinsics_size=intrinsics_size, finger_model=finger_model,
+                       finger_model_name=finger_model_name, progress=progress)
     started = time.perf_counter()
     try:
         summary = _json_safe(STAGES[name](ctx))
-        keys = _publish(store, demo_id, ws, name)
+        keys = publish_outputs(store, demo_id, ws, name)
         _record_success(demo_id, name, summary, keys, time.perf_counter() - started)
     except Exception as e:
         _record_failure(demo_id, name, e)

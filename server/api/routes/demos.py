@@ -6,24 +6,27 @@ import uuid
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, File, Form, HTTPException, Query, Response, UploadFile, status
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy import String, cast, func, select
+from sqlalchemy.orm import Session, selectinload
 
 from server.api.deps import AdminUser, AnnotatorUser, CurrentUser, SessionDep, SettingsDep
 from server.api.schemas import DemoDetail, DemoOut, Page, ReviewIn, ReviewOut
-from server.models import ROLE_RANK, Demo, DemoStatus, Review, Role, Task, User, Verdict, utcnow
+from server.models import ROLE_RANK, Demo, DemoStatus, Review, Role, Task, User
 from server.queue import BrokerUnavailable, retry_pipeline, start_pipeline
+from server.review import ReviewConflict, record_verdict, undo_last
 from server.storage import BlobNotFound, StorageError, derived_key, get_blob_store
+from server.timeline import TimelineMissing, load_timeline
 from server.uploads import DemoFields, UploadError, complete
 
 router = APIRouter(prefix="/api/demos", tags=["demos"])
 
-REVIEWABLE = {DemoStatus.needs_review, DemoStatus.accepted, DemoStatus.discarded}
 SORTS = {
     "created": Demo.created_at,
     "updated": Demo.updated_at,
     "status": Demo.status,
     "task": Demo.task,
+    "scene": Demo.scene,
+    "flags": Demo.flag_count,
     "id": Demo.id,
 }
 
@@ -43,7 +46,10 @@ def list_demos(
     status_: Annotated[DemoStatus | None, Query(alias="status")] = None,
     task: Task | None = None,
     owner_id: int | None = None,
-    sort: Literal["created", "updated", "status", "task", "id"] = "created",
+    scene: Annotated[str | None, Query(max_length=200)] = None,
+    flagged: bool | None = None,
+    flag: Annotated[str | None, Query(pattern=r"^[a-z_]{1,40}$", description="demos raising this flag")] = None,
+    sort: Literal["created", "updated", "status", "task", "scene", "flags", "id"] = "created",
     order: Literal["asc", "desc"] = "desc",
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0)] = 0,
@@ -57,9 +63,17 @@ def list_demos(
         q = q.where(Demo.status == status_)
     if task is not None:
         q = q.where(Demo.task == task)
+    if scene:
+        q = q.where(Demo.scene == scene)
+    if flagged is not None:
+        q = q.where(Demo.flag_count > 0 if flagged else Demo.flag_count == 0)
+    if flag:
+        # flag names are [a-z_]; the quoted name appears in the JSON only as a flag's name
+        q = q.where(Demo.flag_count > 0, cast(Demo.quality, String).like(f'%"{flag}"%'))
     total = db.scalar(select(func.count()).select_from(q.subquery()))
     col = SORTS[sort]
     q = q.order_by(col.asc() if order == "asc" else col.desc(), Demo.id.desc())
+    q = q.options(selectinload(Demo.owner), selectinload(Demo.reviews))
     rows = db.execute(q.limit(limit).offset(offset)).scalars()
     return {"items": list(rows), "total": total, "limit": limit, "offset": offset}
 
@@ -76,36 +90,33 @@ def list_reviews(demo_id: int, user: AnnotatorUser, db: SessionDep) -> list[Revi
 
 @router.post("/{demo_id}/reviews", response_model=ReviewOut, status_code=status.HTTP_201_CREATED)
 def add_review(demo_id: int, body: ReviewIn, user: AnnotatorUser, db: SessionDep) -> Review:
+    """Accept or discard (a discard needs a reason); kept in the audit trail with the demo's flags."""
     demo = visible_demo(db, user, demo_id)
-    if demo.status not in REVIEWABLE:
-        raise HTTPException(
-            status.HTTP_409_CONFLICT, f"Demo {demo_id} is {demo.status.value}, not ready for review"
-        )
-    if body.verdict == Verdict.discard and not body.reason:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, "A discard needs a reason")
-    review = Review(demo=demo, reviewer=user, verdict=body.verdict, reason=body.reason, comment=body.comment)
-    db.add(review)
-    demo.status = DemoStatus.accepted if body.verdict == Verdict.accept else DemoStatus.discarded
-    db.commit()
-    return review
+    try:
+        return record_verdict(db, demo, user, body.verdict, body.reason, body.comment, body.seconds)
+    except ReviewConflict as e:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(e)) from e
+    except ValueError as e:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
 
 
 @router.post("/{demo_id}/reviews/undo", response_model=ReviewOut)
 def undo_review(demo_id: int, user: AnnotatorUser, db: SessionDep) -> Review:
     """Undo one's own latest verdict on this demo; the demo returns to its previous state."""
+    try:
+        return undo_last(db, visible_demo(db, user, demo_id), user)
+    except ReviewConflict as e:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(e)) from e
+
+
+@router.get("/{demo_id}/timeline")
+def get_timeline(demo_id: int, user: CurrentUser, db: SessionDep, settings: SettingsDep) -> dict:
+    """Per sampled frame: pose, action, gripper state, image statistics and flags (for the demo page)."""
     demo = visible_demo(db, user, demo_id)
-    active = [r for r in demo.reviews if r.undone_at is None]
-    if not active or active[-1].reviewer_id != user.id:
-        raise HTTPException(status.HTTP_409_CONFLICT, "No verdict of yours to undo on this demo")
-    last = active[-1]
-    last.undone_at = utcnow()
-    previous = active[-2] if len(active) > 1 else None
-    if previous is None:
-        demo.status = DemoStatus.needs_review
-    else:
-        demo.status = DemoStatus.accepted if previous.verdict == Verdict.accept else DemoStatus.discarded
-    db.commit()
-    return last
+    try:
+        return load_timeline(get_blob_store(settings.storage_dir), demo.id, demo.quality.get("flags")).to_json()
+    except TimelineMissing as e:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"Demo {demo_id} has not been reconstructed yet") from e
 
 
 @router.post("", response_model=DemoDetail, status_code=status.HTTP_201_CREATED,

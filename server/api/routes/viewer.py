@@ -1,0 +1,162 @@
+"""The 3D view behind our auth: viewer sessions, viser's client page, and its websocket relay.
+
+See server/viewer.py for the design. The page asks for a session, embeds ``/viewer/{sid}/`` and
+polls ``GET /api/viewer/{sid}`` for frustum clicks; its scrubber posts ``/select``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import gzip
+import time
+from functools import lru_cache
+from pathlib import Path
+
+import websockets
+from fastapi import APIRouter, HTTPException, Request, Response, WebSocket, status
+from pydantic import BaseModel, Field
+from starlette.concurrency import run_in_threadpool
+
+from server.api.deps import SESSION_COOKIE, AnnotatorUser, SessionDep, SettingsDep
+from server.api.routes.demos import visible_demo
+from server.api.schemas import Strict
+from server.auth import user_for_token
+from server.db import get_sessionmaker
+from server.models import ROLE_RANK, Role, TokenKind, User
+from server.storage import get_blob_store
+from server.timeline import TimelineMissing
+from server.viewer import ViewerBusy, ViewerSession, registry
+
+router = APIRouter(tags=["viewer"])
+
+
+class ViewerOut(BaseModel):
+    id: str
+    demo_id: int
+    url: str = Field(description="embed this page (viser's client); it connects back through our relay")
+    frustums: int
+    points: int
+    clients: int = Field(description="viser clients connected now")
+    selected: int | None = Field(description="the frame last selected, in the view or on the page")
+    selected_by: str
+    seq: int = Field(description="increases with every selection")
+
+
+class SelectIn(Strict):
+    frame: int = Field(ge=0)
+
+
+def _out(s: ViewerSession) -> dict:
+    return {**s.state(), "url": f"/viewer/{s.id}/"}
+
+
+def _session_for(sid: str, user: User) -> ViewerSession:
+    s = registry.get(sid)
+    if s is None or (s.user_id != user.id and ROLE_RANK[user.role] < ROLE_RANK[Role.admin]):
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"No 3D view {sid!r} (it may have been closed when idle)")
+    return s
+
+
+@router.post("/api/demos/{demo_id}/viewer", response_model=ViewerOut, status_code=status.HTTP_201_CREATED)
+def open_viewer(demo_id: int, user: AnnotatorUser, db: SessionDep, settings: SettingsDep) -> dict:
+    """Start a private 3D view of this demo for the caller's page."""
+    demo = visible_demo(db, user, demo_id)
+    try:
+        return _out(registry.open(get_blob_store(settings.storage_dir), demo.id, user.id, demo.quality.get("flags")))
+    except TimelineMissing as e:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"Demo {demo_id} has not been reconstructed yet") from e
+    except ViewerBusy as e:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, str(e)) from e
+
+
+@router.get("/api/viewer/{sid}", response_model=ViewerOut)
+def viewer_state(sid: str, user: AnnotatorUser) -> dict:
+    return _out(_session_for(sid, user))
+
+
+@router.post("/api/viewer/{sid}/select", response_model=ViewerOut)
+def viewer_select(sid: str, body: SelectIn, user: AnnotatorUser) -> dict:
+    """The page's scrubber moved: highlight that frame's frustum."""
+    s = _session_for(sid, user)
+    s.select(body.frame, "page")
+    return _out(s)
+
+
+@router.delete("/api/viewer/{sid}", status_code=status.HTTP_204_NO_CONTENT)
+def close_viewer(sid: str, user: AnnotatorUser) -> None:
+    _session_for(sid, user)
+    registry.close(sid)
+
+
+@lru_cache(maxsize=1)
+def _client_page() -> tuple[bytes, bytes]:
+    import viser
+
+    raw = (Path(viser.__file__).resolve().parent / "client" / "build" / "index.html").read_bytes()
+    return raw, gzip.compress(raw, 6)
+
+
+@router.get("/viewer/{sid}/", response_class=Response)
+def viewer_page(sid: str, request: Request, user: AnnotatorUser) -> Response:
+    """viser's own client, served by us so its websocket comes back to our relay."""
+    _session_for(sid, user)
+    raw, packed = _client_page()
+    headers = {"Cache-Control": "private, max-age=3600"}
+    if "gzip" in request.headers.get("accept-encoding", ""):
+        return Response(packed, media_type="text/html", headers={**headers, "Content-Encoding": "gzip"})
+    return Response(raw, media_type="text/html", headers=headers)
+
+
+def _socket_user(cookie: str | None) -> User | None:
+    if not cookie:
+        return None
+    with get_sessionmaker()() as db:
+        user = user_for_token(db, cookie, TokenKind.session)
+        if user is not None:
+            db.expunge(user)
+        return user
+
+
+@router.websocket("/viewer/{sid}")
+async def viewer_socket(websocket: WebSocket, sid: str) -> None:
+    """Relay between the browser's viser client and the session's private viser server."""
+    user = await run_in_threadpool(_socket_user, websocket.cookies.get(SESSION_COOKIE))
+    session = registry.get(sid)
+    if (user is None or ROLE_RANK[user.role] < ROLE_RANK[Role.annotator] or session is None
+            or (session.user_id != user.id and ROLE_RANK[user.role] < ROLE_RANK[Role.admin])):
+        await websocket.close(code=1008)  # before accept: the handshake is refused (HTTP 403)
+        return
+    proto = next((p for p in websocket.scope.get("subprotocols", []) if p.startswith("viser-v")), None)
+    async with websockets.connect(f"ws://127.0.0.1:{session.port}", subprotocols=[proto] if proto else None,
+                                  max_size=None, compression=None, open_timeout=10) as upstream:
+        await websocket.accept(subprotocol=proto)
+
+        async def to_browser() -> None:
+            async for msg in upstream:
+                session.last_seen = time.monotonic()
+                if isinstance(msg, bytes):
+                    await websocket.send_bytes(msg)
+                else:
+                    await websocket.send_text(msg)
+
+        async def to_viewer() -> None:
+            while True:
+                msg = await websocket.receive()
+                if msg["type"] == "websocket.disconnect":
+                    return
+                if msg.get("bytes") is not None:
+                    await upstream.send(msg["bytes"])
+                elif msg.get("text") is not None:
+                    await upstream.send(msg["text"])
+
+        tasks = [asyncio.create_task(to_browser()), asyncio.create_task(to_viewer())]
+        try:
+            await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+    try:
+        await websocket.close()
+    except RuntimeError:
+        pass  # already closed by the browser

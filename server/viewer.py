@@ -1,0 +1,208 @@
+"""The 3D review view: one private viser server per open demo page, behind our own auth.
+
+viser runs its own web server and its ``ClientHandle`` carries no URL or cookie, so it cannot tell
+which annotator or demo a browser wants. The design (docs/review.md):
+
+- the demo page asks the API for a *viewer session* (``POST /api/demos/{id}/viewer``); the API
+  starts a viser server on a loopback port (port 0: the OS picks) holding that demo's scene;
+- the page embeds viser's own client from ``/viewer/{session}/`` (served by us); the client opens
+  its websocket to the same path, which the API authenticates with the page's session cookie and
+  relays to the private viser server. The viser port is never exposed;
+- one viser server per page means every client of it is that page: clicking a frustum records the
+  frame on the session, which the page polls, and the page's scrubber posts its frame, which
+  highlights the frustum and turns the view to it. Several annotators on different (or the same)
+  demos each get their own server and never see each other's selection;
+- sessions idle for ``IDLE_S`` are stopped; at most ``MAX_SESSIONS`` run at once per API process.
+
+Scenes are kept light: at most 20 000 points (float16), 96-pixel JPEG thumbnails on the frustums.
+"""
+
+from __future__ import annotations
+
+import secrets
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from server.storage import BlobNotFound, BlobStore, derived_key
+from server.timeline import Timeline, load_points, load_timeline
+from workers.geometry import quat_wxyz_from_matrix
+
+IDLE_S = 600.0
+MAX_SESSIONS = 16
+THUMB_PX = 96
+FLAGGED = (230, 40, 40)
+SELECTED = (255, 200, 0)
+
+
+class ViewerBusy(RuntimeError):
+    pass
+
+
+def time_colour(t: float) -> tuple[int, int, int]:
+    """Blue (start) through green to yellow (end): the trajectory's time colour scale."""
+    stops = np.array([[40, 60, 200], [30, 170, 120], [240, 220, 40]], float)
+    x = min(max(t, 0.0), 1.0) * (len(stops) - 1)
+    k = min(int(x), len(stops) - 2)
+    return tuple(int(v) for v in stops[k] + (stops[k + 1] - stops[k]) * (x - k))
+
+
+def _thumbnail(store: BlobStore, demo_id: int, name: str) -> np.ndarray | None:
+    import cv2
+
+    try:
+        raw = store.read_bytes(derived_key(demo_id, "frames", "small", name))
+    except BlobNotFound:
+        return None
+    img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+    return cv2.resize(img, (THUMB_PX, THUMB_PX), interpolation=cv2.INTER_AREA)[..., ::-1].copy()
+
+
+@dataclass
+class ViewerSession:
+    id: str
+    demo_id: int
+    user_id: int
+    server: object  # viser.ViserServer
+    frustums: dict[int, object]
+    colours: dict[int, tuple[int, int, int]]
+    points: int
+    selected: int | None = None
+    selected_by: str = ""  # "viewer" when a frustum was clicked, "page" when the scrubber moved
+    seq: int = 0  # bumps on every selection, so the page sees a click on the same frustum
+    last_seen: float = field(default_factory=time.monotonic)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    def clients(self) -> int:
+        return len(self.server.get_clients())
+
+    def select(self, frame: int, source: str) -> None:
+        """Highlight one frame's frustum (clicked in the view, or chosen on the page's scrubber)."""
+        with self.lock:
+            if self.selected is not None and self.selected in self.frustums:
+                self.frustums[self.selected].color = self.colours[self.selected]
+            self.selected, self.selected_by = frame, source
+            self.seq += 1
+            if frame in self.frustums:
+                self.frustums[frame].color = SELECTED
+        self.last_seen = time.monotonic()
+
+    def state(self) -> dict:
+        return {"id": self.id, "demo_id": self.demo_id, "frustums": len(self.frustums), "points": self.points,
+                "clients": self.clients(), "selected": self.selected, "selected_by": self.selected_by,
+                "seq": self.seq}
+
+    def stop(self) -> None:
+        try:
+            self.server.stop()
+        except Exception:  # noqa: BLE001 - stopping a server that already died is fine
+            pass
+
+
+def build_scene(server, timeline: Timeline, store: BlobStore, demo_id: int, on_pick) -> tuple[dict, dict, int]:
+    """Frustums with thumbnails, the trajectory coloured by time, the sparse points, flagged steps
+    in red. Returns frustum handles and their colours by frame index, and the point count."""
+    frames = [f for f in timeline.frames if f["registered"]]
+    scene = server.scene
+    scene.set_up_direction("-y")  # OpenCV camera frames: y points down
+    xyz, rgb = load_points(store, demo_id)
+    if len(xyz):
+        scene.add_point_cloud("/points", xyz, rgb, point_size=0.004 * _extent(frames), precision="float16")
+    centres = np.array([f["c"] for f in frames]) if frames else np.zeros((0, 3))
+    n = len(timeline.frames)
+    if len(centres) >= 2:
+        seg = np.stack([centres[:-1], centres[1:]], axis=1)
+        cols = np.array([[time_colour(frames[k]["i"] / max(1, n - 1))] * 2 for k in range(len(frames) - 1)],
+                        np.uint8)
+        scene.add_line_segments("/trajectory", seg, cols, thickness=0.002 * _extent(frames))
+    w, h = timeline.size or (1, 1)
+    params = timeline.camera.get("params") or []
+    fy = params[1] if timeline.camera.get("model") in ("PINHOLE", "OPENCV") and len(params) > 1 else (
+        params[0] if params else max(w, h))
+    cam_h = timeline.camera.get("height") or h or 1
+    fov = float(2 * np.arctan2(cam_h / 2, fy))
+    aspect = (w / h) if w and h else 4 / 3
+    handles, colours = {}, {}
+    size = 0.05 * _extent(frames)
+    for f in frames:
+        k = f["i"]
+        colour = FLAGGED if f["flags"] else time_colour(k / max(1, n - 1))
+        handle = scene.add_camera_frustum(
+            f"/frames/{k:05d}", fov=fov, aspect=aspect, scale=size, thickness=0.06 * size, color=colour,
+            image=_thumbnail(store, demo_id, f["name"]), format="jpeg", jpeg_quality=70,
+            wxyz=quat_wxyz_from_matrix(np.array(f["R"])), position=np.array(f["c"]))
+        handle.on_click(lambda _event, k=k: on_pick(k))
+        handles[k], colours[k] = handle, colour
+    return handles, colours, len(xyz)
+
+
+def _extent(frames: list[dict]) -> float:
+    if len(frames) < 2:
+        return 1.0
+    c = np.array([f["c"] for f in frames])
+    return float(max(np.linalg.norm(c.max(0) - c.min(0)), 1e-3))
+
+
+class ViewerRegistry:
+    """The viewer sessions of this API process."""
+
+    def __init__(self) -> None:
+        self._sessions: dict[str, ViewerSession] = {}
+        self._lock = threading.Lock()
+
+    def open(self, store: BlobStore, demo_id: int, user_id: int, flags: list[dict] | None = None) -> ViewerSession:
+        import viser
+
+        self.reap()
+        with self._lock:
+            if len(self._sessions) >= MAX_SESSIONS:
+                raise ViewerBusy(f"{MAX_SESSIONS} 3D views are open already; close one or try again shortly")
+        timeline = load_timeline(store, demo_id, flags)
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        sid = secrets.token_urlsafe(16)
+        holder: dict[str, ViewerSession] = {}
+        try:
+            frustums, colours, points = build_scene(server, timeline, store, demo_id,
+                                                    lambda k: holder["s"].select(k, "viewer"))
+        except Exception:
+            server.stop()
+            raise
+        session = ViewerSession(sid, demo_id, user_id, server, frustums, colours, points)
+        holder["s"] = session
+        with self._lock:
+            self._sessions[sid] = session
+        return session
+
+    def get(self, sid: str) -> ViewerSession | None:
+        s = self._sessions.get(sid)
+        if s is not None:
+            s.last_seen = time.monotonic()
+        return s
+
+    def close(self, sid: str) -> None:
+        with self._lock:
+            s = self._sessions.pop(sid, None)
+        if s is not None:
+            s.stop()
+
+    def reap(self, idle_s: float = IDLE_S) -> None:
+        now = time.monotonic()
+        with self._lock:
+            stale = [sid for sid, s in self._sessions.items() if now - s.last_seen > idle_s and s.clients() == 0]
+            gone = [self._sessions.pop(sid) for sid in stale]
+        for s in gone:
+            s.stop()
+
+    def close_all(self) -> None:
+        for sid in list(self._sessions):
+            self.close(sid)
+
+
+registry = ViewerRegistry()
+
