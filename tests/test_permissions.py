@@ -49,6 +49,21 @@ ROUTES = {
     ("POST", "/api/jobs"): (ADMIN, {"kind": "selftest", "params": {"n": 3}}),
     ("GET", "/api/jobs/{job_id}"): (ADMIN, None),
     ("POST", "/api/jobs/{job_id}/cancel"): (ADMIN, None),
+    # finger labels and models
+    ("GET", "/api/labels"): (ANNOTATOR, None),
+    ("GET", "/api/labels/summary"): (ANNOTATOR, None),
+    ("GET", "/api/labels/next"): (ANNOTATOR, None),
+    ("GET", "/api/labels/export"): (ANNOTATOR, None),
+    ("POST", "/api/labels/import"): (ANNOTATOR, {"images": [], "annotations": []}),
+    ("GET", "/api/labels/demos/{demo_id}"): (ANNOTATOR, None),
+    ("GET", "/api/labels/demos/{demo_id}/frames/{frame}"): (ANNOTATOR, None),
+    ("PUT", "/api/labels/demos/{demo_id}/frames/{frame}"): (
+        ANNOTATOR, {"tips": [{"u": 1, "v": 1}, {"u": 2, "v": 2}], "gripper": 0}),
+    ("DELETE", "/api/labels/demos/{demo_id}/frames/{frame}"): (ANNOTATOR, None),
+    ("GET", "/api/finger-models"): (ANNOTATOR, None),
+    ("GET", "/api/finger-models/{version}"): (ANNOTATOR, None),
+    ("POST", "/api/finger-models/{version}/accept"): (ADMIN, None),
+    ("POST", "/api/finger-models/{version}/reject"): (ADMIN, None),
 }
 
 
@@ -64,7 +79,7 @@ def test_every_route_is_in_the_matrix():
 def concrete(path: str) -> str:
     return path.replace("{token_id}", "999999").replace("{user_id}", "999999").replace(
         "{demo_id}", "999999").replace("{job_id}", "999999").replace("{upload_id}", "0" * 32).replace(
-        "{name}", "trajectory.txt")
+        "{name}", "trajectory.txt").replace("{frame}", "0").replace("{version}", "999999")
 
 
 def call(client, method, path, body, headers=None):

@@ -69,3 +69,11 @@ def stage(self: Task, demo_id: int, name: str) -> str:
     from workers.pipeline.service import run_stage
 
     return run_stage(demo_id, name)
+
+
+@app.task(name="demoat.train_fingers", bind=True, base=JobTask)
+def train_fingers(self: Task, job_id: int) -> dict[str, Any] | None:
+    """Train a fingertip detector on the database's labels; records a new FingerModel version."""
+    from workers.fingers.job import run
+
+    return run_job(self, job_id, run)

@@ -40,6 +40,7 @@ class StageContext:
     mapper: str = "incremental"
     max_num_features: int = 4096
     finger_model: Path | None = None
+    finger_model_name: str | None = None  # how gripper.json names the detector (e.g. "finger model v3")
     progress: Progress = field(default=lambda _f, _m: None)
 
     def path(self, *parts: str) -> Path:
@@ -185,8 +186,10 @@ def fingers(ctx: StageContext) -> dict:
     frames_out = [{"name": n, "state": r["state"], "confidence": round(r["confidence"], 4),
                    "low_confidence": r["low_confidence"], "tips": [[round(u, 2), round(v, 2)] for u, v in r["tips"]]}
                   for n, r in zip(names, rows, strict=True)]
-    ctx.write_json("gripper.json", {"source": str(ctx.finger_model), "frames": frames_out})
-    return {"closed": sum(f["state"] for f in frames_out), "low_confidence": sum(f["low_confidence"] for f in frames_out)}
+    source = ctx.finger_model_name or str(ctx.finger_model)
+    ctx.write_json("gripper.json", {"source": source, "frames": frames_out})
+    return {"closed": sum(f["state"] for f in frames_out), "low_confidence": sum(f["low_confidence"] for f in frames_out),
+            "model": source}
 
 
 def _poses(ctx: StageContext):

@@ -15,7 +15,7 @@ from server.queue import BrokerUnavailable, launch_job
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 
 # Kinds whose worker side exists; the others arrive with their issues.
-LAUNCHABLE = {JobKind.selftest}
+LAUNCHABLE = {JobKind.selftest, JobKind.train_fingers}
 
 
 @router.get("", response_model=Page[JobOut])
@@ -46,8 +46,16 @@ def create_job(body: JobCreate, admin: AdminUser, db: SessionDep) -> Job:
             f"Jobs of kind {body.kind.value!r} cannot be launched yet; launchable: "
             + ", ".join(sorted(k.value for k in LAUNCHABLE)),
         )
+    params = body.params
+    if body.kind == JobKind.train_fingers:
+        from server.labels import TrainParamsError, train_params
+
+        try:
+            params = train_params(db, params)
+        except TrainParamsError as e:
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
     try:
-        return launch_job(db, body.kind, body.params, admin)
+        return launch_job(db, body.kind, params, admin)
     except BrokerUnavailable as e:
         raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, str(e)) from e
 
