@@ -108,3 +108,37 @@ def test_pipeline_fingers_stage_labels_actions(detector, tmp_path):
     write_actions(tmp_path / "actions.csv", segs, [f["stamp"] for f in sampled], [g["state"] for g in grip])
     rows = list(csv.DictReader(open(tmp_path / "actions.csv")))
     assert [int(r["gripper"]) for r in rows] == [g["state"] for g in grip][1:]
+
+
+@pytest.mark.parametrize("size", [(320, 240), (640, 480), (480, 854)])
+def test_label_pixels_map_onto_the_detectors_frames(size):
+    """A label in full-resolution pixels lands where the frames stage's 240×240 copy shows it."""
+    import cv2
+
+    from server.labels import SMALL, from_small, to_small
+
+    w, h = size
+    for u, v in ((10.0, 20.0), (w / 2 + 0.3, h / 3), (w - 12.0, h - 9.0)):
+        img = np.zeros((h, w), np.float32)
+        yy, xx = np.mgrid[0:h, 0:w]
+        img[:] = np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * 3.0**2))  # a blob centred on (u, v)
+        small = cv2.resize(img, (SMALL, SMALL), interpolation=cv2.INTER_AREA)
+        ys, xs = np.mgrid[0:SMALL, 0:SMALL]
+        cu, cv_ = (small * xs).sum() / small.sum(), (small * ys).sum() / small.sum()
+        su, sv = to_small(u, v, size)
+        assert abs(cu - su) < 0.15 and abs(cv_ - sv) < 0.15, (size, u, v, cu, cv_, su, sv)
+        assert np.allclose(from_small(su, sv, size), (u, v))
+
+
+def test_held_out_split_keeps_whole_demos_and_both_states():
+    from workers.fingers.job import split
+
+    labels = [coco.FingerLabel(f"{i}.jpg", 240, 240, [(1, 1, "visible"), (2, 2, "visible")], i % 2)
+              for i in range(60)]
+    demo_of = [i // 10 for i in range(60)]  # six demos of ten frames
+    train_i, test_i = split(labels, demo_of, 0.2, seed=0)
+    assert sorted(train_i + test_i) == list(range(60)) and 10 <= len(test_i) <= 20
+    assert not {demo_of[i] for i in train_i} & {demo_of[i] for i in test_i}  # no demo on both sides
+    assert {labels[i].gripper for i in train_i} == {0, 1}
+    train_i, test_i = split(labels[:30], demo_of[:30], 0.2, seed=0)  # three demos: random frames
+    assert len(test_i) == 6 and {demo_of[i] for i in train_i} == {0, 1, 2}

@@ -1,0 +1,89 @@
+"""The labelling page in a real browser: an annotator labels a frame with the mouse and keyboard."""
+
+from __future__ import annotations
+
+import json
+
+import httpx
+
+from tests.conftest import ARTIFACTS
+from tests.test_labels import make_demo
+from tests.test_web_upload import browser, login  # noqa: F401  (the module-scoped Chromium fixture)
+
+DESKTOP = {"viewport": {"width": 1280, "height": 800}}
+
+
+def screen_point(page, u: float, v: float, size=(320, 240)) -> tuple[float, float]:
+    """Where a frame pixel is on screen with the page's fitted view (the frame centred in the canvas)."""
+    r = page.evaluate("(() => { const b = document.getElementById('stage').getBoundingClientRect();"
+                      " return [b.left, b.top, b.width, b.height]; })()")
+    s = min(r[2] / size[0], r[3] / size[1])
+    ox, oy = (r[2] - size[0] * s) / 2, (r[3] - size[1] * s) / 2
+    return r[0] + ox + (u + 0.5) * s, r[1] + oy + (v + 0.5) * s
+
+
+def test_annotator_labels_a_frame_with_mouse_and_keyboard(browser, live_server, people, sim_videos, db,  # noqa: F811
+                                                          tmp_path):
+    ann = people["annotator"]
+    d = make_demo(db, people["demonstrator"].id, sim_videos["stack"], "garage", tmp_path)
+    ep = sim_videos["stack"]
+    api = httpx.Client(base_url=live_server, headers=ann.headers)
+    fj = api.get(f"/api/demos/{d}/artifacts/frames.json").json()
+    meta = json.loads((ep / "meta.json").read_text())
+    tips = meta["frames"][fj["frames"][2]["index"]]["fingertips"]
+    (lu, lv), (ru, rv) = [(t["u"], t["v"]) for t in tips]
+
+    context = browser.new_context(**DESKTOP)
+    page = context.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    login(page, live_server, ann, f"/label.html?demo={d}&frame=2")
+    page.wait_for_selector("#stage[data-frame='2']")
+    page.wait_for_function("document.getElementById('where').textContent.includes('frame 3 of')")
+    assert "0 / 155 labelled" in page.inner_text("#goal-text")
+
+    page.mouse.click(*screen_point(page, lu, lv))
+    page.mouse.click(*screen_point(page, ru, rv))
+    page.keyboard.press("v")  # the right tip (the active one after placing it) is occluded
+    page.keyboard.press("c")  # gripper closed
+    page.screenshot(path=str(ARTIFACTS / "label-frame.png"))
+    page.keyboard.press("s")
+    page.wait_for_selector("#status:text('Saved frame 3')")
+    page.wait_for_function("document.getElementById('goal-text').textContent.startsWith('1 / 155')")
+
+    lab = api.get(f"/api/labels/demos/{d}/frames/2").json()
+    assert lab["labelled_by"] == ann.username and lab["gripper"] == 1
+    (a, b) = lab["tips"]
+    # a click lands within about one screen pixel: at this zoom one frame pixel is ~2.7 screen pixels
+    assert abs(a["u"] - lu) < 0.7 and abs(a["v"] - lv) < 0.7 and a["visibility"] == "visible", (a, lu, lv)
+    assert abs(b["u"] - ru) < 0.7 and abs(b["v"] - rv) < 0.7 and b["visibility"] == "occluded", (b, ru, rv)
+
+    # zoom at the left tip: the point under the cursor stays put, so a click there keeps the tip
+    x, y = screen_point(page, lu, lv)
+    page.mouse.move(x, y)
+    page.mouse.wheel(0, -800)
+    page.mouse.click(x + 30, y + 30)  # misplace the left tip (the nearer one) while zoomed in
+    page.keyboard.press("z")  # undo puts it back
+    page.mouse.click(x, y)  # and clicking the same spot re-places it
+    page.keyboard.press("Control+z")
+    page.screenshot(path=str(ARTIFACTS / "label-zoomed.png"))
+    page.keyboard.press("ArrowRight")  # nothing changed: moves on without saving
+    page.wait_for_selector("#stage[data-frame='3']")
+    assert api.get(f"/api/labels/demos/{d}/frames/3").status_code == 404
+    assert api.get(f"/api/labels/demos/{d}/frames/2").json()["updated_at"] == lab["updated_at"]
+
+    # a frame with one tip out of view: place the left, mark the right out of frame, open, Enter
+    page.keyboard.press("0")
+    page.mouse.click(*screen_point(page, 100, 120))
+    page.keyboard.press("v")  # the right tip, not placed: V marks it out of frame
+    page.keyboard.press("o")
+    page.keyboard.press("Enter")  # save, then the next frame to label
+    page.wait_for_function("document.getElementById('stage').dataset.frame !== '3'")
+    lab3 = api.get(f"/api/labels/demos/{d}/frames/3").json()
+    assert lab3["gripper"] == 0 and lab3["tips"][1]["visibility"] == "out_of_frame"
+    assert abs(lab3["tips"][0]["u"] - 100) < 0.7 and abs(lab3["tips"][0]["v"] - 120) < 0.7
+    nxt = int(page.get_attribute("#stage", "data-frame"))
+    assert nxt not in (2, 3) and "spread" in page.inner_text("#status")
+    page.screenshot(path=str(ARTIFACTS / "label-next.png"))
+    assert errors == []
+    context.close()
