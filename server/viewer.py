@@ -111,6 +111,14 @@ def build_scene(server, timeline: Timeline, store: BlobStore, demo_id: int, on_p
     frames = [f for f in timeline.frames if f["registered"]]
     scene = server.scene
     scene.set_up_direction("-y")  # OpenCV camera frames: y points down
+    server.gui.configure_theme(show_logo=False, show_share_button=False)
+    server.gui.main_panel.minimize()  # the page has its own controls; the scene tree stays a click away
+    if frames:
+        # look at the trajectory from behind and above its first camera
+        c = np.array([f["c"] for f in frames])
+        first_R = np.array(frames[0]["R"])
+        server.initial_camera.look_at = c.mean(0)
+        server.initial_camera.position = c.mean(0) - first_R[:, 2] * 1.2 * _extent(frames) - first_R[:, 1] * 0.6 * _extent(frames)
     xyz, rgb = load_points(store, demo_id)
     if len(xyz):
         scene.add_point_cloud("/points", xyz, rgb, point_size=0.004 * _extent(frames), precision="float16")

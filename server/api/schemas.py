@@ -131,6 +131,7 @@ class ReviewOut(BaseModel):
     id: int
     demo_id: int
     reviewer_id: int
+    reviewer: str = Field(validation_alias=AliasPath("reviewer", "username"))
     verdict: Verdict
     reason: str
     comment: str

@@ -29,7 +29,7 @@ async function follow(demoId: number): Promise<void> {
   for (;;) {
     let d: Demo;
     try { d = await api<Demo>(`/demos/${demoId}`); } catch { await sleep(3000); continue; }
-    const stages = d.stages.map((s) => `${s.name} ${s.status === "running" ? Math.round(100 * s.progress) + "%" : s.status}`);
+    const stages = (d.stages ?? []).map((s) => `${s.name} ${s.status === "running" ? Math.round(100 * s.progress) + "%" : s.status}`);
     $("stages").textContent = stages.join(" → ");
     if (d.status === "rejected" || d.status === "failed") { say(`Demo ${d.id}: ${d.failure_reason}`, "error"); break; }
     if (d.status !== "processing" && d.status !== "uploaded") {
@@ -100,15 +100,29 @@ async function demoFor(url: string): Promise<number | null> {
   } catch { return null; }
 }
 
+let reasons: Record<string, string> = {};
+
+// What the demonstrator should learn from each demo: its state, and why it was discarded.
+function explain(d: Demo): string {
+  if (d.status === "discarded" && d.verdict) {
+    const why = reasons[d.verdict.reason] ?? d.verdict.reason;
+    return ` — discarded: ${why}${d.verdict.comment ? ` (“${d.verdict.comment}”)` : ""}`;
+  }
+  if (d.failure_reason) return ` — ${d.failure_reason}`;
+  if (d.status === "needs_review" && d.quality.flags?.length)
+    return ` — the reviewer will check: ${d.quality.flags.map((f) => f.reason).join("; ")}`;
+  return "";
+}
+
 async function loadMine(): Promise<void> {
   const list = $("mine");
   try {
+    if (!Object.keys(reasons).length) reasons = await api<Record<string, string>>("/review/reasons").catch(() => ({}));
     const page = await api<Page<Demo>>("/demos?limit=20");
     list.replaceChildren(...page.items.map((d) => {
-      const reason = d.failure_reason ? ` — ${d.failure_reason}` : "";
       return el("li", { "data-demo": String(d.id), class: d.status },
         el("strong", {}, `#${d.id} ${d.task}`), ` ${d.filename || ""} · `,
-        el("span", { class: "badge" }, STATUS_TEXT[d.status] ?? d.status), reason);
+        el("span", { class: "badge" }, STATUS_TEXT[d.status] ?? d.status), explain(d));
     }));
     if (!page.items.length) list.replaceChildren(el("li", {}, "No demonstrations yet."));
   } catch (e) {

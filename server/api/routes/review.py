@@ -10,7 +10,7 @@ from pydantic import BaseModel, Field
 from sqlalchemy import func, select
 from sqlalchemy.orm import selectinload
 
-from server.api.deps import AdminUser, AnnotatorUser, SessionDep
+from server.api.deps import AdminUser, AnnotatorUser, CurrentUser, SessionDep
 from server.api.routes.demos import visible_demo
 from server.api.schemas import DemoOut, Page, ReviewOut, Strict
 from server.models import Demo, Review
@@ -36,6 +36,12 @@ def next_demo(user: AnnotatorUser, db: SessionDep, body: NextIn | None = None) -
     return {"demo": demo, "queue": queue_size(db)}
 
 
+@router.get("/queue")
+def queue(user: AnnotatorUser, db: SessionDep) -> dict[str, int]:
+    """How many demos wait for review, how many of them are flagged, how many are being reviewed."""
+    return queue_size(db)
+
+
 @router.post("/{demo_id}/claim", response_model=DemoOut)
 def claim_demo(demo_id: int, user: AnnotatorUser, db: SessionDep) -> Demo:
     """Take a particular demo (opened from the list) so the queue hands it to nobody else."""
@@ -53,8 +59,8 @@ def release_demo(demo_id: int, user: AnnotatorUser, db: SessionDep) -> None:
 
 
 @router.get("/reasons")
-def reasons(user: AnnotatorUser) -> dict[str, str]:
-    """Discard reasons: code → what it means."""
+def reasons(user: CurrentUser) -> dict[str, str]:
+    """Discard reasons: code → what it means (demonstrators read them on their discarded demos)."""
     return DISCARD_REASONS
 
 
@@ -64,11 +70,7 @@ def review_stats(admin: AdminUser, db: SessionDep, since: datetime | None = None
     return stats(db, since)
 
 
-class AuditOut(ReviewOut):
-    reviewer: str
-
-
-@router.get("/audit", response_model=Page[AuditOut])
+@router.get("/audit", response_model=Page[ReviewOut])
 def audit(admin: AdminUser, db: SessionDep, demo_id: int | None = None, reviewer_id: int | None = None,
           limit: Annotated[int, Query(ge=1, le=500)] = 100, offset: Annotated[int, Query(ge=0)] = 0) -> dict:
     """Every verdict ever given, newest first, undone ones included (with when they were undone)."""
@@ -80,6 +82,5 @@ def audit(admin: AdminUser, db: SessionDep, demo_id: int | None = None, reviewer
     total = db.scalar(select(func.count()).select_from(q.subquery()))
     rows = db.scalars(q.options(selectinload(Review.reviewer)).order_by(Review.created_at.desc(), Review.id.desc())
                       .limit(limit).offset(offset))
-    items = [{**ReviewOut.model_validate(r).model_dump(), "reviewer": r.reviewer.username} for r in rows]
-    return {"items": items, "total": total, "limit": limit, "offset": offset}
+    return {"items": list(rows), "total": total, "limit": limit, "offset": offset}
 

@@ -3,10 +3,13 @@ export const CSRF = { "X-DemoAT-CSRF": "1" };
 
 export interface User { id: number; username: string; role: "demonstrator" | "annotator" | "admin"; }
 export interface Stage { name: string; status: string; progress: number; error: string | null; }
+export interface Flag { flag: string; reason: string; frames: number[]; }
+export interface Verdict { verdict: "accept" | "discard"; reason: string; comment: string; at: string; }
 export interface Demo {
-  id: number; task: string; scene: string; status: string; filename: string;
-  failure_reason: string | null; failed_stage: string | null; created_at: string; stages: Stage[];
-  quality: { flags?: { flag: string; reason: string }[] };
+  id: number; owner_id: number; owner: string; task: string; scene: string; status: string; filename: string;
+  failure_reason: string | null; failed_stage: string | null; created_at: string; stages?: Stage[];
+  quality: { flags?: Flag[]; metrics?: Record<string, number | null> };
+  flag_count: number; claimed_by_id: number | null; verdict: Verdict | null;
 }
 export interface Page<T> { items: T[]; total: number; }
 

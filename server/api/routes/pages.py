@@ -1,0 +1,51 @@
+"""Pages that need a role: served only to users who hold it (the API checks again on every call).
+
+Without a session the browser is sent to log in and come back; with too low a role it gets a 403
+page instead of a dashboard that would fail on every request.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from urllib.parse import quote
+
+from fastapi import APIRouter, Request
+from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
+
+from server.api.deps import SESSION_COOKIE
+from server.auth import user_for_token
+from server.db import get_sessionmaker
+from server.models import ROLE_RANK, Role, TokenKind
+
+STATIC = Path(__file__).resolve().parents[3] / "web" / "static"
+router = APIRouter(include_in_schema=False)
+
+# page → least role
+GUARDED = {"review.html": Role.annotator, "demo.html": Role.annotator}
+
+
+def guarded_page(request: Request, page: str) -> Response:
+    cookie = request.cookies.get(SESSION_COOKIE)
+    with get_sessionmaker()() as db:
+        user = user_for_token(db, cookie, TokenKind.session) if cookie else None
+        role = user.role if user is not None else None
+    if role is None:
+        target = quote(f"/{page}" + (f"?{request.url.query}" if request.url.query else ""), safe="")
+        return RedirectResponse(f"/?next={target}", status_code=303)
+    need = GUARDED[page]
+    if ROLE_RANK[role] < ROLE_RANK[need]:
+        return HTMLResponse(f"<!doctype html><meta charset=utf-8><link rel=stylesheet href=/style.css>"
+                            f"<main><h1>Not for your role</h1><p>This page is for {need.value}s. "
+                            f"<a href='/upload.html'>Upload a demonstration</a> instead.</p></main>", status_code=403)
+    return FileResponse(STATIC / page, headers={"Cache-Control": "no-store"})
+
+
+def _serve(page: str):
+    def serve(request: Request) -> Response:
+        return guarded_page(request, page)
+
+    return serve
+
+
+for _page in GUARDED:
+    router.add_api_route(f"/{_page}", _serve(_page), methods=["GET"])

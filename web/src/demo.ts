@@ -1,0 +1,298 @@
+// One demo under review: frames with the step's action drawn on them, plots over time, the 3D view
+// (viser, in a frame of its own, kept in step with the scrubber both ways) and the verdict.
+import { api, ApiError, currentUser, Demo, el, STATUS_TEXT, User } from "./lib/api";
+
+interface Action { dx: [number, number, number]; rot_deg: number; segment: number; gripper: number | null; }
+interface Frame {
+  i: number; name: string; stamp: number; registered: boolean; brightness: number | null; sharpness: number | null;
+  flags: string[]; gripper?: number | null; action?: Action;
+}
+interface Timeline { frames: Frame[]; flags: { flag: string; reason: string; frames: number[] }[]; width: number; height: number; }
+interface Viewer { id: string; url: string; frustums: number; points: number; clients: number; selected: number | null; selected_by: string; seq: number; }
+interface Review { id: number; reviewer: string; reviewer_id: number; verdict: string; reason: string; comment: string; created_at: string; undone_at: string | null; flags: string[]; }
+
+const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
+const params = new URLSearchParams(location.search);
+const demoId = Number(params.get("id"));
+const fromQueue = params.get("queue") === "1";
+let me: User;
+let demo: Demo;
+let tl: Timeline;
+let current = 0;
+let playing: number | null = null;
+let viewer: Viewer | null = null;
+let lastSeq = 0;
+let maxPlane = 1e-9, maxDepth = 1e-9;
+const images = new Map<number, HTMLImageElement>();
+let reasons: Record<string, string> = {};
+
+function image(k: number): HTMLImageElement {
+  let img = images.get(k);
+  if (!img) {
+    img = new Image();
+    img.src = `/api/demos/${demoId}/artifacts/frames/full/${tl.frames[k].name}`;
+    img.onload = () => { if (k === current) draw(); };
+    images.set(k, img);
+  }
+  return img;
+}
+
+function arrow(ctx: CanvasRenderingContext2D, x0: number, y0: number, x1: number, y1: number, colour: string, width: number): void {
+  const a = Math.atan2(y1 - y0, x1 - x0), head = Math.max(8, width * 3);
+  ctx.strokeStyle = ctx.fillStyle = colour; ctx.lineWidth = width; ctx.lineCap = "round";
+  ctx.beginPath(); ctx.moveTo(x0, y0); ctx.lineTo(x1, y1); ctx.stroke();
+  ctx.beginPath(); ctx.moveTo(x1, y1);
+  ctx.lineTo(x1 - head * Math.cos(a - 0.45), y1 - head * Math.sin(a - 0.45));
+  ctx.lineTo(x1 - head * Math.cos(a + 0.45), y1 - head * Math.sin(a + 0.45));
+  ctx.closePath(); ctx.fill();
+}
+
+function draw(): void {
+  const c = $<HTMLCanvasElement>("frame"), ctx = c.getContext("2d")!;
+  const f = tl.frames[current], img = image(current);
+  ctx.fillStyle = "#222"; ctx.fillRect(0, 0, c.width, c.height);
+  if (img.complete && img.naturalWidth) ctx.drawImage(img, 0, 0, c.width, c.height);
+  const w = c.width, h = c.height;
+  if (f.action) {
+    // camera frame: x right, y down, z forward — the image plane's own axes
+    const [dx, dy, dz] = f.action.dx, len = 0.28 * Math.min(w, h);
+    const px = (dx / maxPlane) * len, py = (dy / maxPlane) * len;
+    if (Math.hypot(px, py) > 2) {
+      arrow(ctx, w / 2, h / 2, w / 2 + px, h / 2 + py, "rgba(0,0,0,.55)", 9);
+      arrow(ctx, w / 2, h / 2, w / 2 + px, h / 2 + py, "#00e5ff", 5);
+    }
+    const dl = (dz / maxDepth) * 0.3 * h, x = w - 36;
+    ctx.fillStyle = "rgba(0,0,0,.35)"; ctx.fillRect(x - 18, h / 2 - 0.32 * h, 36, 0.64 * h);
+    if (Math.abs(dl) > 2) arrow(ctx, x, h / 2, x, h / 2 - dl, dz > 0 ? "#37d67a" : "#ff8a3d", 7);
+  }
+  const g = f.action?.gripper ?? f.gripper;
+  ctx.font = "bold 18px system-ui, sans-serif";
+  const label = g == null ? "gripper ?" : g ? "CLOSED" : "open";
+  ctx.fillStyle = g ? "#c62828" : g === 0 ? "#2e7d32" : "#555";
+  ctx.fillRect(10, 10, ctx.measureText(label).width + 20, 30);
+  ctx.fillStyle = "#fff"; ctx.fillText(label, 20, 32);
+  if (!f.registered) { ctx.fillStyle = "rgba(120,120,120,.6)"; ctx.fillRect(0, 0, w, h); ctx.fillStyle = "#fff"; ctx.fillText("not reconstructed", 20, h - 20); }
+  if (f.flags.length) {
+    ctx.strokeStyle = "#e53935"; ctx.lineWidth = 6; ctx.strokeRect(3, 3, w - 6, h - 6);
+    ctx.fillStyle = "#e53935"; ctx.fillText(f.flags.join(", "), 20, h - 20);
+  }
+  $<HTMLInputElement>("scrubber").value = String(current);
+  const rot = f.action ? ` · turn ${f.action.rot_deg.toFixed(2)}°` : "";
+  $("frame-info").textContent = `frame ${current + 1}/${tl.frames.length} · ${f.stamp.toFixed(2)} s${rot}`;
+  document.body.dataset.frame = String(current);
+  drawPlots();
+  for (const k of [current + 1, current + 2, current - 1]) if (k >= 0 && k < tl.frames.length) image(k);
+}
+
+function plot(id: string, series: { name: string; colour: string; values: (number | null)[] }[]): void {
+  const c = $<HTMLCanvasElement>(id), ctx = c.getContext("2d")!, n = tl.frames.length;
+  const w = c.width, h = c.height, pad = 18;
+  ctx.clearRect(0, 0, w, h);
+  const xOf = (k: number) => pad + (k / Math.max(1, n - 1)) * (w - 2 * pad);
+  ctx.fillStyle = "rgba(229,57,53,.18)";
+  for (const f of tl.frames) if (f.flags.length) ctx.fillRect(xOf(f.i) - 2, 0, 4, h);
+  for (const s of series) {
+    const vals = s.values.filter((v): v is number => v != null);
+    if (!vals.length) continue;
+    const lo = Math.min(...vals), hi = Math.max(...vals), span = hi - lo || 1;
+    ctx.strokeStyle = s.colour; ctx.lineWidth = 1.5; ctx.beginPath();
+    let pen = false;
+    s.values.forEach((v, k) => {
+      if (v == null) { pen = false; return; }
+      const y = h - pad - ((v - lo) / span) * (h - 2 * pad);
+      if (pen) ctx.lineTo(xOf(k), y); else ctx.moveTo(xOf(k), y);
+      pen = true;
+    });
+    ctx.stroke();
+  }
+  ctx.font = "11px system-ui, sans-serif";
+  series.forEach((s, j) => { ctx.fillStyle = s.colour; ctx.fillText(s.name, pad + j * 90, 12); });
+  ctx.strokeStyle = "#111"; ctx.lineWidth = 1; ctx.beginPath(); ctx.moveTo(xOf(current), 0); ctx.lineTo(xOf(current), h); ctx.stroke();
+}
+
+function drawPlots(): void {
+  const a = (k: 0 | 1 | 2) => tl.frames.map((f) => f.action ? f.action.dx[k] : null);
+  plot("plot-actions", [
+    { name: "Δx (right)", colour: "#1565c0", values: a(0) }, { name: "Δy (down)", colour: "#2e7d32", values: a(1) },
+    { name: "Δz (forward)", colour: "#ef6c00", values: a(2) },
+    { name: "turn °", colour: "#6a1b9a", values: tl.frames.map((f) => f.action ? f.action.rot_deg : null) },
+    { name: "gripper", colour: "#c62828", values: tl.frames.map((f) => f.action?.gripper ?? f.gripper ?? null) }]);
+  plot("plot-quality", [
+    { name: "brightness", colour: "#f9a825", values: tl.frames.map((f) => f.brightness) },
+    { name: "sharpness", colour: "#00838f", values: tl.frames.map((f) => f.sharpness) },
+    { name: "registered", colour: "#455a64", values: tl.frames.map((f) => f.registered ? 1 : 0) }]);
+  const t = $<HTMLCanvasElement>("ticks"), tc = t.getContext("2d")!;
+  tc.clearRect(0, 0, t.width, t.height); tc.fillStyle = "#e53935";
+  for (const f of tl.frames) if (f.flags.length) tc.fillRect((f.i / Math.max(1, tl.frames.length - 1)) * (t.width - 4), 0, 4, t.height);
+}
+
+function seek(k: number, fromViewer = false): void {
+  current = Math.max(0, Math.min(tl.frames.length - 1, k));
+  draw();
+  if (!fromViewer && viewer) scheduleSelect();
+}
+
+let selectTimer: number | undefined;
+function scheduleSelect(): void {
+  clearTimeout(selectTimer);
+  selectTimer = window.setTimeout(async () => {
+    if (!viewer) return;
+    viewer = await api<Viewer>(`/viewer/${viewer.id}/select`, { method: "POST", body: JSON.stringify({ frame: current }) });
+    lastSeq = viewer.seq;
+    showViewer();
+  }, 120);
+}
+
+function showViewer(): void {
+  if (!viewer) return;
+  const box = $("viewer");
+  box.dataset.state = viewer.clients > 0 ? "connected" : "waiting";
+  box.dataset.frustums = String(viewer.frustums);
+  box.dataset.points = String(viewer.points);
+  box.dataset.selected = viewer.selected == null ? "" : String(viewer.selected);
+  $("viewer-info").textContent = `${viewer.frustums} camera frames, ${viewer.points} points · `
+    + (viewer.clients > 0 ? "click a frustum to jump to its frame" : "connecting…");
+}
+
+async function openViewer(): Promise<void> {
+  try {
+    viewer = await api<Viewer>(`/demos/${demoId}/viewer`, { method: "POST" });
+  } catch (e) {
+    $("viewer").dataset.state = "unavailable";
+    $("viewer-info").textContent = `No 3D view: ${(e as Error).message}`;
+    return;
+  }
+  $<HTMLIFrameElement>("viewer-frame").src = viewer.url;
+  showViewer();
+  window.setInterval(async () => {
+    if (!viewer || document.hidden) return;
+    try { viewer = await api<Viewer>(`/viewer/${viewer.id}`); } catch { return; }
+    if (viewer.seq !== lastSeq) {
+      lastSeq = viewer.seq;
+      if (viewer.selected_by === "viewer" && viewer.selected != null) seek(viewer.selected, true);
+    }
+    showViewer();
+  }, 400);
+  window.addEventListener("pagehide", () => {
+    if (viewer) fetch(`/api/viewer/${viewer.id}`, { method: "DELETE", keepalive: true, headers: { "X-DemoAT-CSRF": "1" } });
+  });
+}
+
+function say(text: string, cls = ""): void { const p = $("verdict-status"); p.textContent = text; p.className = cls; }
+
+async function refresh(): Promise<void> {
+  demo = await api<Demo>(`/demos/${demoId}`);
+  $("title").textContent = `Demo #${demo.id} · ${demo.task}`;
+  const m = demo.quality.metrics ?? {};
+  $("meta").textContent = [`by ${demo.owner}`, demo.scene || "no scene", STATUS_TEXT[demo.status] ?? demo.status,
+    m.registered != null ? `${m.registered}/${m.frames} frames reconstructed` : "",
+    m.reprojection_px != null ? `reprojection ${Number(m.reprojection_px).toFixed(2)} px` : ""].filter(Boolean).join(" · ");
+  document.body.dataset.status = demo.status;
+  $("flags").replaceChildren(...(demo.quality.flags ?? []).map((f) => {
+    const li = el("li", { class: "flag" }, el("strong", {}, f.flag), ` ${f.reason}`);
+    if (f.frames.length) li.addEventListener("click", () => seek(f.frames[0]));
+    return li;
+  }));
+  const audit = await api<Review[]>(`/demos/${demoId}/reviews`);
+  $("audit").replaceChildren(...audit.map((r) => el("li", { class: r.undone_at ? "undone" : "" },
+    `${new Date(r.created_at).toLocaleString()} · ${r.reviewer}: ${r.verdict}`,
+    r.reason ? ` (${reasons[r.reason] ?? r.reason})` : "", r.comment ? ` “${r.comment}”` : "",
+    r.undone_at ? ` · undone ${new Date(r.undone_at).toLocaleTimeString()}` : "")));
+  const held = demo.claimed_by_id != null && demo.claimed_by_id !== me.id && demo.status === "needs_review";
+  for (const id of ["accept", "discard"]) $<HTMLButtonElement>(id).disabled = held;
+  if (held) say("Another annotator is reviewing this demo now.", "bad");
+}
+
+async function verdict(kind: "accept" | "discard"): Promise<void> {
+  const reason = $<HTMLSelectElement>("reason").value, comment = $<HTMLTextAreaElement>("comment").value;
+  if (kind === "discard" && !reason) { say("Choose a reason for the discard, then press D again.", "bad"); $("reason").focus(); return; }
+  try {
+    await api(`/demos/${demoId}/reviews`, { method: "POST", body: JSON.stringify({ verdict: kind, reason: kind === "discard" ? reason : "", comment }) });
+    say(kind === "accept" ? "Accepted. N: next demo · U: undo" : "Discarded. N: next demo · U: undo", "ok");
+    await refresh();
+  } catch (e) { say((e as Error).message, "bad"); }
+}
+
+async function undo(): Promise<void> {
+  try { await api(`/demos/${demoId}/reviews/undo`, { method: "POST" }); say("Your verdict was undone.", "ok"); await refresh(); }
+  catch (e) { say((e as Error).message, "bad"); }
+}
+
+async function nextDemo(): Promise<void> {
+  if (demo.status === "needs_review" && demo.claimed_by_id === me.id)
+    await api(`/review/${demoId}/release`, { method: "POST" }).catch(() => null);
+  const r = await api<{ demo: Demo | null }>("/review/next", { method: "POST", body: JSON.stringify({ skip: [demoId] }) });
+  if (r.demo) location.href = `/demo.html?id=${r.demo.id}&queue=1`;
+  else say("Nothing else is waiting for review.", "ok");
+}
+
+function togglePlay(): void {
+  if (playing != null) { clearInterval(playing); playing = null; $("play").textContent = "▶"; return; }
+  $("play").textContent = "❚❚";
+  playing = window.setInterval(() => { if (current >= tl.frames.length - 1) togglePlay(); else seek(current + 1); }, 100);
+}
+
+function keys(e: KeyboardEvent): void {
+  const t = e.target as HTMLElement;
+  if (t instanceof HTMLTextAreaElement || (t instanceof HTMLInputElement && t.type !== "range")) return;
+  const flagged = tl.frames.filter((f) => f.flags.length).map((f) => f.i);
+  switch (e.key) {
+    case "ArrowRight":
+      e.preventDefault();
+      seek(e.shiftKey ? (flagged.find((k) => k > current) ?? current) : current + 1); break;
+    case "ArrowLeft":
+      e.preventDefault();
+      seek(e.shiftKey ? ([...flagged].reverse().find((k) => k < current) ?? current) : current - 1); break;
+    case " ": e.preventDefault(); togglePlay(); break;
+    case "a": case "A": if (!(t instanceof HTMLSelectElement)) verdict("accept"); break;
+    case "d": case "D": if (!(t instanceof HTMLSelectElement)) verdict("discard"); break;
+    case "u": case "U": undo(); break;
+    case "n": case "N": nextDemo(); break;
+    case "Enter": if (t instanceof HTMLSelectElement && t.id === "reason") { e.preventDefault(); verdict("discard"); } break;
+  }
+}
+
+async function main(): Promise<void> {
+  const user = await currentUser();
+  if (!user) { location.href = "/?next=" + encodeURIComponent(location.pathname + location.search); return; }
+  me = user;
+  $("who").textContent = `${me.username} (${me.role})`;
+  reasons = await api<Record<string, string>>("/review/reasons");
+  const sel = $<HTMLSelectElement>("reason");
+  for (const [k, v] of Object.entries(reasons)) sel.append(el("option", { value: k }, v));
+  try {
+    tl = await api<Timeline>(`/demos/${demoId}/timeline`);
+  } catch (e) {
+    $("title").textContent = `Demo #${demoId}`;
+    say(e instanceof ApiError ? e.message : String(e), "bad");
+    return;
+  }
+  for (const f of tl.frames) if (f.action) {
+    maxPlane = Math.max(maxPlane, Math.hypot(f.action.dx[0], f.action.dx[1]));
+    maxDepth = Math.max(maxDepth, Math.abs(f.action.dx[2]));
+  }
+  const c = $<HTMLCanvasElement>("frame");
+  if (tl.width && tl.height) c.height = Math.round(c.width * tl.height / tl.width);
+  const s = $<HTMLInputElement>("scrubber");
+  s.max = String(tl.frames.length - 1);
+  s.addEventListener("input", () => seek(Number(s.value)));
+  for (const id of ["plot-actions", "plot-quality", "ticks"]) {
+    $(id).addEventListener("click", (e) => {
+      const r = (e.target as HTMLElement).getBoundingClientRect(), pad = 18 * r.width / 640;
+      seek(Math.round(((e.clientX - r.left - pad) / (r.width - 2 * pad)) * (tl.frames.length - 1)));
+    });
+  }
+  $("play").addEventListener("click", togglePlay);
+  $("accept").addEventListener("click", () => verdict("accept"));
+  $("discard").addEventListener("click", () => verdict("discard"));
+  $("undo").addEventListener("click", undo);
+  $("next-demo").addEventListener("click", nextDemo);
+  document.addEventListener("keydown", keys);
+  await refresh();
+  if (demo.status === "needs_review" && !fromQueue && demo.claimed_by_id == null)
+    await api(`/review/${demoId}/claim`, { method: "POST" }).then(refresh).catch(() => null);
+  seek(0);
+  openViewer();
+}
+
+main();
