@@ -87,3 +87,39 @@ def test_annotator_labels_a_frame_with_mouse_and_keyboard(browser, live_server, 
     page.screenshot(path=str(ARTIFACTS / "label-next.png"))
     assert errors == []
     context.close()
+
+
+def test_admin_trains_and_accepts_a_detector_then_labels_with_its_guess(browser, live_server, people,  # noqa: F811
+                                                                       sim_videos, db, tmp_path, celery_worker):
+    from tests.test_labels import truth
+
+    admin = people["admin"]
+    d = make_demo(db, people["demonstrator"].id, sim_videos["push"], "kitchen", tmp_path)
+    api = httpx.Client(base_url=live_server, headers=admin.headers)
+    fj = api.get(f"/api/demos/{d}/artifacts/frames.json").json()
+    for i in range(0, len(fj["frames"]), 6):
+        assert api.put(f"/api/labels/demos/{d}/frames/{i}", json=truth(sim_videos["push"], fj, i)).status_code == 201
+    context = browser.new_context(**DESKTOP)
+    page = context.new_page()
+    login(page, live_server, admin, f"/label.html?demo={d}&frame=1&train_steps=15")
+    page.wait_for_selector("#stage[data-frame='1']")
+    page.click("#models-panel summary")
+    page.wait_for_selector("#models li:text('None trained yet')")
+    page.click("#train")
+    page.wait_for_selector("#models-status:text('made a new detector')", timeout=240_000)
+    page.click("#models li[data-version='1'] button:text('accept')")
+    page.wait_for_selector("#models li.in-use[data-version='1']")
+    page.wait_for_selector("#model-badge:text('assisted by detector v1')")
+    page.keyboard.press("n")  # the detector's least confident frame, its guess pre-filled
+    page.wait_for_function("document.getElementById('stage').dataset.frame !== '1'")
+    page.wait_for_selector("#origin:text('Pre-filled by detector v1')")
+    assert "least confident" in page.inner_text("#status")
+    page.screenshot(path=str(ARTIFACTS / "label-assisted.png"))
+    frame = int(page.get_attribute("#stage", "data-frame"))
+    pred = api.get(f"/api/labels/demos/{d}").json()["frames"][frame]["prediction"]
+    page.keyboard.press("s")  # accept the guess as it is
+    page.wait_for_selector(f"#status:text('Saved frame {frame + 1}')")
+    lab = api.get(f"/api/labels/demos/{d}/frames/{frame}").json()
+    assert [(t["u"], t["v"]) for t in lab["tips"]] == [(t["u"], t["v"]) for t in pred["tips"]]
+    assert lab["gripper"] == pred["gripper"] and lab["labelled_by"] == admin.username
+    context.close()

@@ -23,6 +23,7 @@ let lastGripper: 0 | 1 | null = null;
 // view: screen = offset + scale · image
 let scale = 1, ox = 0, oy = 0;
 let spaceDown = false;
+let demoStale = false; // the detector in use changed: predictions must be fetched again
 
 function status(msg: string, bad = false): void {
   const s = $("status");
@@ -149,8 +150,9 @@ async function refreshSummary(): Promise<void> {
 }
 
 async function openFrame(demoId: number, index: number): Promise<void> {
-  if (!demo || demo.demo_id !== demoId) {
+  if (!demo || demo.demo_id !== demoId || demoStale) {
     demo = await api<DemoFrames>(`/labels/demos/${demoId}`);
+    demoStale = false;
   }
   frame = Math.max(0, Math.min(index, demo.frames.length - 1));
   const f = demo.frames[frame];
@@ -405,6 +407,78 @@ $("next-unlabelled").addEventListener("click", () => nextUnlabelled());
 $("undo").addEventListener("click", () => undo());
 $("delete").addEventListener("click", () => deleteLabel());
 
+// ---- detectors (admins train, accept and reject; annotators see which one assists them) -------
+
+interface FingerModel {
+  version: number; status: "trained" | "accepted" | "rejected"; n_labels: number; in_use: boolean; created_at: string;
+  metrics: { held_out?: { pck5: number | null; gripper_accuracy: number | null; frames: number };
+             train?: { pck5: number | null; gripper_accuracy: number | null } };
+}
+interface Job { id: number; status: string; progress: number; message: string; error: string | null; }
+let isAdmin = false;
+
+const pct = (x: number | null | undefined) => (x === null || x === undefined ? "–" : `${(100 * x).toFixed(1)} %`);
+
+async function refreshModels(): Promise<void> {
+  const models = await api<FingerModel[]>("/finger-models");
+  const list = $("models");
+  list.replaceChildren(...models.map((m) => {
+    const h = m.metrics.held_out;
+    const li = document.createElement("li");
+    li.dataset.version = String(m.version);
+    li.className = m.status + (m.in_use ? " in-use" : "");
+    li.append(`v${m.version} · ${m.in_use ? "in use" : m.status} · ${m.n_labels} labels · held out: PCK@5 ${pct(h?.pck5)}, gripper ${pct(h?.gripper_accuracy)}`);
+    if (isAdmin) {
+      for (const action of ["accept", "reject"] as const) {
+        if ((action === "accept" && m.status === "accepted") || (action === "reject" && m.status === "rejected")) continue;
+        const b = document.createElement("button");
+        b.type = "button";
+        b.className = "quiet";
+        b.textContent = action;
+        b.addEventListener("click", async () => {
+          try {
+            await api(`/finger-models/${m.version}/${action}`, { method: "POST" });
+            await Promise.all([refreshModels(), refreshSummary()]);
+            queue = []; // the next frames and the pre-filled guesses depend on the detector in use
+            demoStale = true;
+          } catch (e) { $("models-status").textContent = (e as Error).message; }
+        });
+        li.append(" ", b);
+      }
+    }
+    return li;
+  }));
+  if (!models.length) list.replaceChildren(Object.assign(document.createElement("li"), { textContent: "None trained yet." }));
+}
+
+async function train(): Promise<void> {
+  const bar = $("train-progress") as HTMLProgressElement;
+  const msg = $("models-status");
+  try {
+    // ?train_steps=N shortens training (tests; a quick look); the job's default is 800 steps
+    const steps = Number(new URLSearchParams(location.search).get("train_steps")) || undefined;
+    let job = await api<Job>("/jobs", { method: "POST",
+      body: JSON.stringify({ kind: "train_fingers", params: steps ? { steps } : {} }) });
+    ($("train") as HTMLButtonElement).disabled = true;
+    bar.hidden = false;
+    while (!["succeeded", "failed", "cancelled"].includes(job.status)) {
+      bar.value = job.progress;
+      msg.textContent = `job ${job.id}: ${job.status} ${job.message}`;
+      await new Promise((r) => setTimeout(r, 2000));
+      job = await api<Job>(`/jobs/${job.id}`);
+    }
+    msg.textContent = job.status === "succeeded" ? `job ${job.id} made a new detector; accept it to use it`
+      : `job ${job.id} ${job.status}: ${job.error ?? ""}`;
+    await refreshModels();
+  } catch (e) {
+    msg.textContent = (e as Error).message;
+  } finally {
+    ($("train") as HTMLButtonElement).disabled = false;
+    bar.hidden = true;
+  }
+}
+$("train").addEventListener("click", () => train());
+
 async function main(): Promise<void> {
   const me = await currentUser();
   if (!me) { location.href = "/?next=" + encodeURIComponent(location.pathname + location.search); return; }
@@ -413,7 +487,10 @@ async function main(): Promise<void> {
     $("where").textContent = "Labelling is for annotators; ask an admin for the annotator role.";
     return;
   }
+  isAdmin = me.role === "admin";
+  $("train-box").hidden = !isAdmin;
   resize();
+  refreshModels().catch(() => undefined);
   try {
     await refreshSummary();
     const p = new URLSearchParams(location.search);
