@@ -36,6 +36,20 @@ ROUTES = {
     ("POST", "/api/demos"): (ANY, None),
     ("POST", "/api/demos/{demo_id}/retry"): (ADMIN, None),
     ("GET", "/api/demos/{demo_id}/artifacts/{name}"): (ANY, None),
+    ("GET", "/api/demos/{demo_id}/timeline"): (ANY, None),
+    # review queue, statistics, the 3D view
+    ("POST", "/api/review/next"): (ANNOTATOR, None),
+    ("GET", "/api/review/queue"): (ANNOTATOR, None),
+    ("POST", "/api/review/{demo_id}/claim"): (ANNOTATOR, None),
+    ("POST", "/api/review/{demo_id}/release"): (ANNOTATOR, None),
+    ("GET", "/api/review/reasons"): (ANY, None),
+    ("GET", "/api/review/stats"): (ADMIN, None),
+    ("GET", "/api/review/audit"): (ADMIN, None),
+    ("POST", "/api/demos/{demo_id}/viewer"): (ANNOTATOR, None),
+    ("GET", "/api/viewer/{sid}"): (ANNOTATOR, None),
+    ("POST", "/api/viewer/{sid}/select"): (ANNOTATOR, {"frame": 0}),
+    ("DELETE", "/api/viewer/{sid}"): (ANNOTATOR, None),
+    ("GET", "/viewer/{sid}/"): (ANNOTATOR, None),
     ("OPTIONS", "/api/uploads"): (PUBLIC, None),
     ("POST", "/api/uploads"): (ANY, None),
     ("GET", "/api/uploads"): (ANY, None),
@@ -79,7 +93,8 @@ def test_every_route_is_in_the_matrix():
 def concrete(path: str) -> str:
     return path.replace("{token_id}", "999999").replace("{user_id}", "999999").replace(
         "{demo_id}", "999999").replace("{job_id}", "999999").replace("{upload_id}", "0" * 32).replace(
-        "{name}", "trajectory.txt").replace("{frame}", "0").replace("{version}", "999999")
+        "{name}", "trajectory.txt").replace("{frame}", "0").replace("{version}", "999999").replace(
+        "{sid}", "no-such-view")
 
 
 def call(client, method, path, body, headers=None):
