@@ -55,7 +55,16 @@ def sim_rows(n: int, n_aberrant: int, out: Path, mapper: str, seed_offset: int =
     base_good, base_bad = 20_000 + seed_offset, 30_000 + seed_offset
     plan = [("push" if i % 2 == 0 else "stack", base_good + i, None) for i in range(n)]
     plan += [("push" if i % 2 == 0 else "stack", base_bad + i, ABERRATIONS[i % len(ABERRATIONS)]) for i in range(n_aberrant)]
+    done_file = out / f"rows-{mapper}.jsonl"  # one finished episode per line: an interrupted run resumes
+    done = {}
+    if done_file.exists():
+        for line in done_file.read_text().splitlines():
+            r = json.loads(line)
+            done[(r["task"], r["seed"])] = r
     for k, (task, seed, ab) in enumerate(plan):
+        if (task, seed) in done:
+            (bad if ab else good).append(done[(task, seed)])
+            continue
         ep = out / f"{task}_{seed}"
         if not (ep / "meta.json").exists():
             record_episode(EpisodeConfig(task=task, seed=seed, aberrant=ab), ep)
@@ -75,6 +84,8 @@ def sim_rows(n: int, n_aberrant: int, out: Path, mapper: str, seed_offset: int =
             est, g = matched(ep / "recon" / "trajectory.txt", gt, lambda s: stamp_index[round(s, 4)])
             row.update(evaluate(est, g))
         (bad if ab else good).append(row)
+        with open(done_file, "a") as f:
+            f.write(json.dumps(row) + "\n")
         print(f"  {k + 1}/{len(plan)} {task} {seed} {ab or 'good'}: {row['registered']}/{row['frames']} "
               f"flags={row['flags']} {secs:.0f}s", file=sys.stderr, flush=True)
     return good, bad
