@@ -201,8 +201,8 @@ def test_next_frames_spread_over_demos_and_skip_labelled(client, people, two_dem
 def test_training_job_makes_a_versioned_model_the_pipeline_uses_once_accepted(
         client, people, two_demos, sim_videos, celery_worker, db):
     from server.models import DemoStage, StageStatus
+    from workers.celery_app import app as celery_app
     from workers.fingers.job import model_for_pipeline
-    from workers.pipeline.service import run_stage
 
     ann, admin = people["annotator"], people["admin"]
     r = client.post("/api/jobs", json={"kind": "train_fingers", "params": {"steps": 20}}, headers=admin.headers)
@@ -262,7 +262,8 @@ def test_training_job_makes_a_versioned_model_the_pipeline_uses_once_accepted(
         st = db.query(DemoStage).filter_by(demo_id=d, name="fingers").one()
         st.status = StageStatus.pending
         db.commit()
-        assert run_stage(d, "fingers") == "done"
+        # the fingers stage on the worker, as the pipeline's chain sends it
+        assert celery_app.send_task("demoat.stage", args=[d, "fingers"], queue="cpu").get(timeout=180) == "done"
         r = client.get(f"/api/demos/{d}/artifacts/gripper.json", headers=ann.headers)
         grip = r.json()
         assert len(grip["frames"]) == len(frames_json(client, ann, d)["frames"])
