@@ -116,8 +116,8 @@ def export_coco(db: Session, store: BlobStore, labels: list[FingerLabel]) -> dic
             "images": images, "annotations": annotations, "categories": [coco.CATEGORY]}
 
 
-class ImportError_(ValueError):
-    """A COCO file that cannot be imported; the message says which annotation and why."""
+class LabelError(ValueError):
+    """A label or COCO file that cannot be stored; the message says which one and why."""
 
 
 @dataclass
@@ -147,51 +147,51 @@ def _locate(image: dict) -> tuple[int, int | None, str | None]:
     parts = str(image.get("file_name", "")).split("/")
     if len(parts) >= 3 and parts[0] == "demos" and parts[1].isdigit():
         return int(parts[1]), None, parts[-1]
-    raise ImportError_(f"image {image.get('id')}: cannot tell which demo frame it is; give demo_id and frame, "
+    raise LabelError(f"image {image.get('id')}: cannot tell which demo frame it is; give demo_id and frame, "
                        "or a file_name like demos/<id>/frames/full/<name>.jpg")
 
 
 def parse_coco(db: Session, store: BlobStore, data: Any) -> list[ParsedLabel]:
-    """Check a COCO keypoints document against the demos it names; raise ImportError_ on the first problem."""
+    """Check a COCO keypoints document against the demos it names; raise LabelError on the first problem."""
     if not isinstance(data, dict) or not isinstance(data.get("images"), list) or \
             not isinstance(data.get("annotations"), list):
-        raise ImportError_("not a COCO keypoints file: it needs 'images' and 'annotations' lists")
+        raise LabelError("not a COCO keypoints file: it needs 'images' and 'annotations' lists")
     images = {}
     for im in data["images"]:
         if not isinstance(im, dict) or "id" not in im:
-            raise ImportError_("every image needs an 'id'")
+            raise LabelError("every image needs an 'id'")
         images[im["id"]] = im
     out, seen = [], set()
     demos: dict[int, Demo | None] = {}
     for a in data["annotations"]:
         if not isinstance(a, dict):
-            raise ImportError_("every annotation must be an object")
+            raise LabelError("every annotation must be an object")
         if a.get("category_id", 1) != 1:
             continue
         aid = a.get("id")
         im = images.get(a.get("image_id"))
         if im is None:
-            raise ImportError_(f"annotation {aid}: no image with id {a.get('image_id')}")
+            raise LabelError(f"annotation {aid}: no image with id {a.get('image_id')}")
         demo_id, frame, name = _locate(im)
         if demo_id not in demos:
             demos[demo_id] = db.get(Demo, demo_id)
         demo = demos[demo_id]
         if demo is None:
-            raise ImportError_(f"annotation {aid}: no demo {demo_id}")
+            raise LabelError(f"annotation {aid}: no demo {demo_id}")
         rows = demo_frames(store, demo_id, _version(db, demo_id))
         if rows is None:
-            raise ImportError_(f"annotation {aid}: demo {demo_id} has no frames yet")
+            raise LabelError(f"annotation {aid}: demo {demo_id} has no frames yet")
         if frame is None:
             frame = next((i for i, r in enumerate(rows) if r["name"] == name), None)
             if frame is None:
-                raise ImportError_(f"annotation {aid}: demo {demo_id} has no frame {name!r}")
+                raise LabelError(f"annotation {aid}: demo {demo_id} has no frame {name!r}")
         if not 0 <= frame < len(rows):
-            raise ImportError_(f"annotation {aid}: demo {demo_id} has frames 0–{len(rows) - 1}, not {frame}")
+            raise LabelError(f"annotation {aid}: demo {demo_id} has frames 0–{len(rows) - 1}, not {frame}")
         k = a.get("keypoints")
         if not isinstance(k, list) or len(k) != 6 or not all(isinstance(x, int | float) for x in k):
-            raise ImportError_(f"annotation {aid}: keypoints must be 6 numbers (left_tip, right_tip as x, y, v)")
+            raise LabelError(f"annotation {aid}: keypoints must be 6 numbers (left_tip, right_tip as x, y, v)")
         if k[2] not in (0, 1, 2) or k[5] not in (0, 1, 2):
-            raise ImportError_(f"annotation {aid}: keypoint visibility must be 0, 1 or 2")
+            raise LabelError(f"annotation {aid}: keypoint visibility must be 0, 1 or 2")
         w, h = frame_size(demo)
         iw, ih = int(im.get("width") or w), int(im.get("height") or h)
         sx, sy = (w / iw, h / ih) if iw and ih and w and h else (1.0, 1.0)
@@ -204,9 +204,9 @@ def parse_coco(db: Session, store: BlobStore, data: Any) -> list[ParsedLabel]:
         attrs = a.get("attributes") or {}
         g = attrs.get("gripper")
         if g not in (None, 0, 1):
-            raise ImportError_(f"annotation {aid}: attributes.gripper must be 0 (open), 1 (closed) or null")
+            raise LabelError(f"annotation {aid}: attributes.gripper must be 0 (open), 1 (closed) or null")
         if (demo_id, frame) in seen:
-            raise ImportError_(f"annotation {aid}: demo {demo_id} frame {frame} is labelled twice in the file")
+            raise LabelError(f"annotation {aid}: demo {demo_id} frame {frame} is labelled twice in the file")
         seen.add((demo_id, frame))
         out.append(ParsedLabel(demo_id, frame, tips, g, str(attrs.get("labeller") or ""),
                                _parse_when(str(attrs.get("labelled_at") or ""))))
@@ -218,7 +218,7 @@ def check_tips(tips: list[dict], size: tuple[int, int]) -> None:
     w, h = size
     for name, t in zip(("left", "right"), tips, strict=True):
         if t["visibility"] != "out_of_frame" and w and h and not (-0.5 <= t["u"] <= w - 0.5 and -0.5 <= t["v"] <= h - 0.5):
-            raise ImportError_(f"the {name} tip ({t['u']:.1f}, {t['v']:.1f}) is outside the {w}×{h} frame; "
+            raise LabelError(f"the {name} tip ({t['u']:.1f}, {t['v']:.1f}) is outside the {w}×{h} frame; "
                                "mark it out_of_frame instead")
 
 
@@ -299,7 +299,7 @@ def next_frames(db: Session, store: BlobStore, limit: int = 10, demo_id: int | N
     labelled: dict[int, set[int]] = {}
     for d_id, fr, g in db.execute(select(FingerLabel.demo_id, FingerLabel.frame, FingerLabel.gripper)):
         labelled.setdefault(d_id, set()).add(fr)
-    counts = {g: n for g, n in _gripper_counts(db).items()}
+    counts = _gripper_counts(db)
     model = newest_accepted(db)
     model_preds = model_predictions(store, model) if model else {}
     pool = []  # (demo, frames, predictions)

@@ -207,7 +207,7 @@ async def import_labels(
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"The body is not JSON: {e}") from e
     try:
         parsed = L.parse_coco(db, get_blob_store(settings.storage_dir), data)
-    except L.ImportError_ as e:
+    except L.LabelError as e:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"Cannot import: {e}") from e
     people = L.labeller_ids(db, {p.labeller for p in parsed if p.labeller})
     created = updated = skipped = 0
@@ -265,7 +265,7 @@ def put_label(demo_id: int, frame: int, body: LabelIn, user: AnnotatorUser, db: 
     tips = [t.model_dump() for t in body.tips]
     try:
         L.check_tips(tips, L.frame_size(demo))
-    except L.ImportError_ as e:
+    except L.LabelError as e:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
     lab = _label(db, demo_id, frame)
     if lab is None:
