@@ -270,18 +270,20 @@ def pipeline_predictions(store: BlobStore, demo: Demo) -> dict[int, dict]:
     except (BlobNotFound, StorageError, FileNotFoundError):
         return {}
     size = frame_size(demo)
+    source = str(grip.get("source") or "")
+    version = int(source.rsplit("v", 1)[1]) if source.startswith("finger model v") else None
     out = {}
     for i, f in enumerate(grip.get("frames") or []):
         tips = [from_small(u, v, size) for u, v in f["tips"]]
         out[i] = {"frame": i, "tips": [[round(u, 2), round(v, 2)] for u, v in tips],
-                  "confidence": float(f["confidence"]), "state": int(f["state"]), "source": grip.get("source")}
+                  "confidence": float(f["confidence"]), "state": int(f["state"]), "version": version}
     return out
 
 
 def prediction_for_label(p: dict, model_version: int | None) -> dict:
     return {"tips": [{"u": u, "v": v, "visibility": "visible"} for u, v in p["tips"]],
             "gripper": int(p["state"]), "confidence": round(float(p["confidence"]), 4),
-            "model_version": model_version}
+            "model_version": p.get("version", model_version)}  # the pipeline may have used an older one
 
 
 def next_frames(db: Session, store: BlobStore, limit: int = 10, demo_id: int | None = None,

@@ -270,6 +270,17 @@ def test_training_job_makes_a_versioned_model_the_pipeline_uses_once_accepted(
         return grip["source"]
 
     assert fingers_stage_source() == "finger model v1"
+    # demos processed after a model was trained are pre-filled from their fingers stage instead
+    from server.labels import pipeline_predictions
+    from server.models import Demo
+    from server.storage import get_blob_store
+
+    db.expire_all()
+    from_stage = pipeline_predictions(get_blob_store(), db.get(Demo, d))
+    from_model = client.get(f"/api/labels/demos/{d}", headers=ann.headers).json()["frames"]
+    assert len(from_stage) == len(from_model) and from_stage[5]["version"] == 1
+    left = from_model[5]["prediction"]["tips"][0]  # the same detector on the same frame, either way
+    assert from_stage[5]["tips"][0] == pytest.approx([left["u"], left["v"]], abs=0.05)
     assert train()["result"]["version"] == 2
     assert fingers_stage_source() == "finger model v1"  # v2 is only trained
     client.post("/api/finger-models/2/accept", headers=admin.headers)
