@@ -19,6 +19,8 @@ Scenes are kept light: at most 20 000 points (float16), 96-pixel JPEG thumbnails
 
 from __future__ import annotations
 
+import contextlib
+import io
 import secrets
 import threading
 import time
@@ -100,7 +102,8 @@ class ViewerSession:
 
     def stop(self) -> None:
         try:
-            self.server.stop()
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.server.stop()
         except Exception:  # noqa: BLE001 - stopping a server that already died is fine
             pass
 
@@ -172,7 +175,8 @@ class ViewerRegistry:
             if len(self._sessions) >= MAX_SESSIONS:
                 raise ViewerBusy(f"{MAX_SESSIONS} 3D views are open already; close one or try again shortly")
         timeline = load_timeline(store, demo_id, flags)
-        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner whatever `verbose` says
+            server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         sid = secrets.token_urlsafe(16)
         holder: dict[str, ViewerSession] = {}
         try:
