@@ -175,9 +175,9 @@ def test_the_3d_view_serves_each_page_its_own_scene_behind_auth(live_server, peo
     ws_url = live_server.replace("http://", "ws://") + view["url"].rstrip("/")
     import viser
 
-    async def talk(cookie: str | None) -> int:
+    async def talk(cookie: str | None, origin: str | None = None) -> int:
         headers = {"Cookie": f"demoat_session={cookie}"} if cookie else {}
-        async with websockets.connect(ws_url, additional_headers=headers,
+        async with websockets.connect(ws_url, additional_headers=headers, origin=origin,
                                       subprotocols=[f"viser-v{viser.__version__}"]) as ws:
             n = 0
             while True:
@@ -190,6 +190,8 @@ def test_the_3d_view_serves_each_page_its_own_scene_behind_auth(live_server, peo
     assert asyncio.run(talk(_cookie(live_server, a))) > 1000 * registered
     with pytest.raises(websockets.exceptions.InvalidStatus):
         asyncio.run(talk(None))
+    with pytest.raises(websockets.exceptions.InvalidStatus):  # another site's page, with our cookie
+        asyncio.run(talk(_cookie(live_server, a), origin="http://evil.example"))
     with pytest.raises(websockets.exceptions.InvalidStatus):
         asyncio.run(talk(_cookie(live_server, owner)))
     # scrubber → 3D: the page's selection is the session's

@@ -109,11 +109,19 @@ def test_the_3d_view_answers_a_frustum_pick_on_the_page(browser, live_server, pe
     context.close()
 
 
-def test_a_demonstrator_cannot_reach_the_review_pages(browser, live_server, people, processed_demo):
+def test_a_demonstrator_cannot_reach_the_review_pages_and_learns_why_a_demo_was_discarded(
+        browser, live_server, people, processed_demo):
     d = processed_demo(flags=[])
+    r = httpx.post(f"{live_server}/api/demos/{d.id}/reviews", headers=people["annotator"].headers,
+                   json={"verdict": "discard", "reason": "bad_video", "comment": "lens covered at the end"})
+    assert r.status_code == 201
     context = browser.new_context()
     page = context.new_page()
     login(page, live_server, people["demonstrator"], "/upload.html")
+    mine = page.locator(f"#mine li[data-demo='{d.id}']")
+    mine.wait_for()
+    assert "discarded: dark, blurred, covered lens or dropped frames" in mine.inner_text()
+    assert "lens covered at the end" in mine.inner_text()
     for path in ("/review.html", f"/demo.html?id={d.id}"):
         resp = page.goto(f"{live_server}{path}")
         assert resp.status == 403 and "Not for your role" in page.inner_text("main")

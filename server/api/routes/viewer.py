@@ -11,6 +11,7 @@ import gzip
 import time
 from functools import lru_cache
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import websockets
 from fastapi import APIRouter, HTTPException, Request, Response, WebSocket, status
@@ -122,7 +123,9 @@ async def viewer_socket(websocket: WebSocket, sid: str) -> None:
     """Relay between the browser's viser client and the session's private viser server."""
     user = await run_in_threadpool(_socket_user, websocket.cookies.get(SESSION_COOKIE))
     session = registry.get(sid)
-    if (user is None or ROLE_RANK[user.role] < ROLE_RANK[Role.annotator] or session is None
+    origin = websocket.headers.get("origin")
+    foreign = origin is not None and urlsplit(origin).netloc != websocket.headers.get("host")
+    if (foreign or user is None or ROLE_RANK[user.role] < ROLE_RANK[Role.annotator] or session is None
             or (session.user_id != user.id and ROLE_RANK[user.role] < ROLE_RANK[Role.admin])):
         await websocket.close(code=1008)  # before accept: the handshake is refused (HTTP 403)
         return
