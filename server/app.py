@@ -13,7 +13,7 @@ from fastapi.staticfiles import StaticFiles
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.api.routes import auth, demos, devices, health, jobs, review, uploads, users, viewer
+from server.api.routes import auth, demos, devices, health, jobs, pages, review, uploads, users, viewer
 from server.api.routes import finger_models, labels
 from server.logs import configure_logging
 from server.metrics import registry
@@ -43,7 +43,7 @@ def create_app() -> FastAPI:
         redoc_url=None,
         lifespan=lifespan,
     )
-    for module in (health, auth, users, demos, review, viewer, uploads, devices, jobs, labels, finger_models):
+    for module in (pages, health, auth, users, demos, review, viewer, uploads, devices, jobs, labels, finger_models):
         app.include_router(module.router)
 
     @app.get("/metrics", include_in_schema=False)
