@@ -42,7 +42,7 @@ def test_review_accept_discard_undo_and_audit(client, people, demos):
     demo = demos[0]
     r = client.post(f"/api/demos/{demo.id}/reviews", json={"verdict": "discard"}, headers=ann.headers)
     assert r.status_code == 422 and "reason" in r.json()["detail"]
-    r = client.post(f"/api/demos/{demo.id}/reviews", json={"verdict": "discard", "reason": "scale_drift"},
+    r = client.post(f"/api/demos/{demo.id}/reviews", json={"verdict": "discard", "reason": "wrong_scale"},
                     headers=ann.headers)
     assert r.status_code == 201
     assert client.get(f"/api/demos/{demo.id}", headers=ann.headers).json()["status"] == "discarded"
