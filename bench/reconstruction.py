@@ -53,8 +53,13 @@ def matched(est_path: Path, gt: Trajectory, stamp_to_index) -> tuple[Trajectory,
 def sim_rows(n: int, n_aberrant: int, out: Path, mapper: str, seed_offset: int = 0) -> tuple[list[dict], list[dict]]:
     good, bad = [], []
     base_good, base_bad = 20_000 + seed_offset, 30_000 + seed_offset
-    plan = [("push" if i % 2 == 0 else "stack", base_good + i, None) for i in range(n)]
-    plan += [("push" if i % 2 == 0 else "stack", base_bad + i, ABERRATIONS[i % len(ABERRATIONS)]) for i in range(n_aberrant)]
+    good_plan = [("push" if i % 2 == 0 else "stack", base_good + i, None) for i in range(n)]
+    bad_plan = [("push" if i % 2 == 0 else "stack", base_bad + i, ABERRATIONS[i % len(ABERRATIONS)])
+                for i in range(n_aberrant)]
+    # interleaved, so that a run cut short has measured both kinds in proportion
+    order = {p: k / len(good_plan) for k, p in enumerate(good_plan)}
+    order.update({p: (k + 0.5) / len(bad_plan) for k, p in enumerate(bad_plan)})
+    plan = sorted(good_plan + bad_plan, key=order.__getitem__)
     done_file = out / f"rows-{mapper}.jsonl"  # one finished episode per line: an interrupted run resumes
     done = {}
     if done_file.exists():
@@ -124,6 +129,7 @@ def main() -> None:
     ap.add_argument("--mapper", choices=["incremental", "global"], default="incremental")
     ap.add_argument("--out", type=Path, default=Path("/tmp/demoat-recon-bench"))
     ap.add_argument("--skip-sim", action="store_true")
+    ap.add_argument("--skip-real", action="store_true", help="only the simulated episodes")
     ap.add_argument("--seed-offset", type=int, default=0,
                     help="shift episode seeds (good from 20000, aberrant from 30000) to measure on unseen episodes")
     ap.add_argument("--reassess", action="store_true", help="only recompute flags of the run in --out")
@@ -135,7 +141,7 @@ def main() -> None:
     print(f"machine: {platform.machine()}, python {platform.python_version()}, mapper {args.mapper}, "
           f"seed offset {args.seed_offset}\n")
 
-    real = real_rows(args.mapper, args.out)
+    real = [] if args.skip_real else real_rows(args.mapper, args.out)
     if real:
         print("| set | intrinsics | registered | ATE | ATE / path | median rel. rotation error | "
               "median action direction error | seconds |\n| --- | --- | --- | --- | --- | --- | --- | --- |")
