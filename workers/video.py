@@ -46,11 +46,13 @@ def probe(path: Path | str, decode_one: bool = False) -> VideoInfo:
             else:
                 duration = 0.0
             rotation = _rotation(s)
-            if decode_one:
+            if decode_one or rotation is None:
                 try:
-                    next(c.decode(s))
+                    first = next(c.decode(s))
                 except StopIteration as e:
                     raise VideoError("the video stream holds no frames") from e
+                if rotation is None:
+                    rotation = _frame_rotation(first)
             return VideoInfo(
                 container=c.format.name,
                 codec=cc.name,
@@ -68,18 +70,21 @@ def probe(path: Path | str, decode_one: bool = False) -> VideoInfo:
         raise VideoError("it is corrupt, cut short, or not a video at all") from e
 
 
-def _rotation(stream) -> int:
-    """Display rotation in degrees (phones store it as metadata rather than turning pixels)."""
+def _rotation(stream) -> int | None:
+    """Display rotation in degrees clockwise from an old-style ``rotate`` tag; None: read the
+    display matrix from a decoded frame (phones store rotation instead of turning pixels)."""
     try:
         rot = stream.metadata.get("rotate")
-        if rot is not None:
-            return int(rot) % 360
-        for sd in getattr(stream, "side_data", {}) or {}:
-            if "DISPLAYMATRIX" in str(sd).upper():
-                return int(round(float(stream.side_data[sd]))) % 360
-    except Exception:
-        pass
-    return 0
+        return int(rot) % 360 if rot is not None else None
+    except (TypeError, ValueError):
+        return None
+
+
+def _frame_rotation(frame) -> int:
+    """Clockwise degrees a player turns this frame, snapped to a quarter turn. PyAV reports the
+    display matrix counter-clockwise, FFmpeg's convention."""
+    ccw = getattr(frame, "rotation", 0) or 0
+    return int(90 * round(-float(ccw) / 90)) % 360
 
 
 def frames(path: Path | str, every: int = 1) -> Iterator[tuple[int, float, np.ndarray]]:
