@@ -28,11 +28,13 @@ async function load(): Promise<void> {
       el("td", {}, d.task), el("td", {}, d.scene || "—"), el("td", {}, d.owner),
       el("td", {}, ...(flags.length ? flags : ["—"])),
       el("td", {}, m.registered_ratio != null ? `${Math.round(100 * Number(m.registered_ratio))} %` : "—"),
+      el("td", {}, m.reprojection_px != null ? `${Number(m.reprojection_px).toFixed(2)} px` : "—"),
+      el("td", {}, m.duration_s != null ? `${Number(m.duration_s).toFixed(1)} s` : "—"),
       el("td", {}, new Date(d.created_at).toLocaleString()));
     tr.addEventListener("click", (ev) => { if (!(ev.target instanceof HTMLAnchorElement)) location.href = `/demo.html?id=${d.id}`; });
     return tr;
   });
-  $("demos").querySelector("tbody")!.replaceChildren(...(rows.length ? rows : [el("tr", {}, el("td", { colspan: "8" }, "No demonstrations match."))]));
+  $("demos").querySelector("tbody")!.replaceChildren(...(rows.length ? rows : [el("tr", {}, el("td", { colspan: "10" }, "No demonstrations match."))]));
   $("page-info").textContent = page.total ? `${offset + 1}–${offset + page.items.length} of ${page.total}` : "";
   $<HTMLButtonElement>("prev").disabled = offset === 0;
   $<HTMLButtonElement>("next").disabled = offset + LIMIT >= page.total;
