@@ -133,7 +133,11 @@ def main() -> None:
     ap.add_argument("--seed-offset", type=int, default=0,
                     help="shift episode seeds (good from 20000, aberrant from 30000) to measure on unseen episodes")
     ap.add_argument("--reassess", action="store_true", help="only recompute flags of the run in --out")
+    ap.add_argument("--report", action="store_true", help="only print the tables of the episodes measured so far")
     args = ap.parse_args()
+    if args.report:
+        report(args.out, args.mapper)
+        return
     if args.reassess:
         reassess(args.out)
         return
@@ -151,6 +155,11 @@ def main() -> None:
     if args.skip_sim:
         return
     good, bad = sim_rows(args.episodes, args.aberrant, args.out, args.mapper, args.seed_offset)
+    print_sim(good, bad)
+    (args.out / "rows.json").write_text(json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1))
+
+
+def print_sim(good: list[dict], bad: list[dict]) -> None:
     print("\n| task | episodes | fully registered | frames registered | ATE / path (median, worst) | "
           "median rel. rotation error | median action direction error | s per sampled frame | s per video frame |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -168,7 +177,12 @@ def main() -> None:
               f"{sum(r['seconds'] for r in rows) / sum(r['frames'] for r in rows):.2f} | "
               f"{sum(r['seconds'] for r in rows) / sum(r['video_frames'] for r in rows):.3f} |")
     print_flags(good, bad)
-    (args.out / "rows.json").write_text(json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1))
+
+
+def report(out: Path, mapper: str) -> None:
+    """The tables of the episodes a run (finished or not) has measured so far."""
+    rows = [json.loads(line) for line in (out / f"rows-{mapper}.jsonl").read_text().splitlines()]
+    print_sim([r for r in rows if not r["aberrant"]], [r for r in rows if r["aberrant"]])
 
 
 def print_flags(good: list[dict], bad: list[dict]) -> None:
