@@ -44,7 +44,7 @@ def detector(tmp_path_factory, sim_videos):
     root = tmp_path_factory.mktemp("fingers")
     labels_path = coco.from_sim_episodes([sim_videos["stack"], sim_videos["push"]], root / "train", every=4)
     labels = coco.read(labels_path)
-    ckpt = train(labels, root / "train", steps=450, batch=12)
+    ckpt = train(labels, root / "train", steps=800, batch=12)
     save(ckpt, root / "model.pt")
     held_out = root / "held-out-episode"
     record_episode(EpisodeConfig(task="stack", seed=77, split="heldout", width=320, height=240), held_out)

@@ -21,7 +21,7 @@ STATIC = Path(__file__).resolve().parents[3] / "web" / "static"
 router = APIRouter(include_in_schema=False)
 
 # page → least role
-GUARDED = {"review.html": Role.annotator, "demo.html": Role.annotator}
+GUARDED = {"review.html": Role.annotator, "demo.html": Role.annotator, "label.html": Role.annotator}
 
 
 def guarded_page(request: Request, page: str) -> Response:
