@@ -21,15 +21,21 @@ def sha(path):
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def make_video(path, seconds=3.0, codec="libx264", fps=30, size=(96, 64), fmt=None):
+def make_video(path, seconds=3.0, codec="libx264", fps=30, size=(96, 64), fmt=None, image=None, display_ccw=0):
+    """Random frames of ``size``, or ``image`` in every frame; ``display_ccw``: the display
+    rotation a phone stores (counter-clockwise degrees, PyAV's convention)."""
+    if image is not None:
+        size = (image.shape[1], image.shape[0])
     with av.open(str(path), "w", format=fmt) as c:
         s = c.add_stream(codec, rate=fps)
         s.width, s.height = size
         s.pix_fmt = "yuv420p" if codec != "png" else "rgb24"
         s.codec_context.time_base = Fraction(1, fps)
+        if display_ccw:
+            s.set_display_rotation(display_ccw)
         rng = np.random.default_rng(0)
         for i in range(int(seconds * fps)):
-            img = rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
+            img = image if image is not None else rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
             f = av.VideoFrame.from_ndarray(img, format="rgb24")
             f.pts = i
             for p in s.encode(f):

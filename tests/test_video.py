@@ -1,13 +1,11 @@
 """Phones record sideways and store a display rotation: probe reads it, and the frames stage turns
 the pixels upright, as the phone showed them."""
 
-from fractions import Fraction
-
-import av
 import cv2
 import numpy as np
 import pytest
 
+from tests.test_uploads import make_video
 from workers.pipeline.stages import StageContext, frames, probe
 from workers.video import probe as probe_video
 
@@ -19,24 +17,11 @@ def upright_image(h=96, w=64) -> np.ndarray:
     return img
 
 
-def sideways_video(path, display_cw: int, seconds=1.0, fps=30):
+def sideways_video(path, display_cw: int):
     """Pixels stored turned against the display rotation; the player turns them ``display_cw``
     degrees clockwise back to upright."""
     stored = np.ascontiguousarray(np.rot90(upright_image(), k=display_cw // 90))  # rot90 turns counter-clockwise
-    with av.open(str(path), "w") as c:
-        s = c.add_stream("libx264", rate=fps)
-        s.height, s.width = stored.shape[:2]
-        s.pix_fmt = "yuv420p"
-        s.codec_context.time_base = Fraction(1, fps)
-        s.set_display_rotation(-display_cw)  # PyAV takes counter-clockwise degrees
-        for i in range(int(seconds * fps)):
-            f = av.VideoFrame.from_ndarray(stored, format="rgb24")
-            f.pts = i
-            for p in s.encode(f):
-                c.mux(p)
-        for p in s.encode():
-            c.mux(p)
-    return path
+    return make_video(path, seconds=1.0, image=stored, display_ccw=-display_cw)
 
 
 @pytest.mark.parametrize("display_cw", [0, 90, 180, 270])

@@ -3,13 +3,11 @@ flagged demo from the queue, the 3D view connects and holds the demo's frames, t
 view stay in step, a key press accepts, and the API shows the verdict and its audit entry; a
 demonstrator cannot reach the review pages; an admin sees the statistics."""
 
-import os
-
 import httpx
 import pytest
 
 from tests.conftest import ARTIFACTS, wait_for
-from tests.test_web_upload import CHROMIUM, login
+from tests.test_web_upload import launch_chromium, login
 
 # WebGL for viser's client: software rendering (SwiftShader) instead of no GPU at all
 FLAGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -21,14 +19,7 @@ FLAG = [{"flag": "step_outliers", "reason": "1 step jumps over 4× both neighbou
 
 @pytest.fixture(scope="module")
 def browser():
-    if not os.path.exists(CHROMIUM):
-        pytest.skip(f"no Chromium at {CHROMIUM}: scripts/services.sh installs Debian's chromium")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        yield b
-        b.close()
+    yield from launch_chromium(FLAGS)
 
 
 def test_an_annotator_reviews_a_flagged_demo_in_3d_and_accepts_it_with_the_keyboard(
