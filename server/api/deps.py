@@ -60,6 +60,18 @@ def get_current_user(request: Request, db: SessionDep) -> User:
 CurrentUser = Annotated[User, Depends(get_current_user)]
 
 
+def cookie_user(cookie: str | None) -> User | None:
+    """The user of a session cookie, detached from its database session, for routes outside the
+    dependency system (guarded pages, the 3D view's websocket)."""
+    if not cookie:
+        return None
+    with get_sessionmaker()() as db:
+        user = user_for_token(db, cookie, TokenKind.session)
+        if user is not None:
+            db.expunge(user)
+        return user
+
+
 def require_role(role: Role):
     def check(user: CurrentUser) -> User:
         if ROLE_RANK[user.role] < ROLE_RANK[role]:

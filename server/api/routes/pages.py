@@ -12,10 +12,8 @@ from urllib.parse import quote
 from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
 
-from server.api.deps import SESSION_COOKIE
-from server.auth import user_for_token
-from server.db import get_sessionmaker
-from server.models import ROLE_RANK, Role, TokenKind
+from server.api.deps import SESSION_COOKIE, cookie_user
+from server.models import ROLE_RANK, Role
 
 STATIC = Path(__file__).resolve().parents[3] / "web" / "static"
 router = APIRouter(include_in_schema=False)
@@ -25,10 +23,8 @@ GUARDED = {"review.html": Role.annotator, "demo.html": Role.annotator, "label.ht
 
 
 def guarded_page(request: Request, page: str) -> Response:
-    cookie = request.cookies.get(SESSION_COOKIE)
-    with get_sessionmaker()() as db:
-        user = user_for_token(db, cookie, TokenKind.session) if cookie else None
-        role = user.role if user is not None else None
+    user = cookie_user(request.cookies.get(SESSION_COOKIE))
+    role = user.role if user is not None else None
     if role is None:
         target = quote(f"/{page}" + (f"?{request.url.query}" if request.url.query else ""), safe="")
         return RedirectResponse(f"/?next={target}", status_code=303)

@@ -18,12 +18,10 @@ from fastapi import APIRouter, HTTPException, Request, Response, WebSocket, stat
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
-from server.api.deps import SESSION_COOKIE, AnnotatorUser, SessionDep, SettingsDep
+from server.api.deps import SESSION_COOKIE, AnnotatorUser, SessionDep, SettingsDep, cookie_user
 from server.api.routes.demos import visible_demo
 from server.api.schemas import Strict
-from server.auth import user_for_token
-from server.db import get_sessionmaker
-from server.models import ROLE_RANK, Role, TokenKind, User
+from server.models import ROLE_RANK, Role, User
 from server.storage import get_blob_store
 from server.timeline import TimelineMissing
 from server.viewer import ViewerBusy, ViewerSession, registry
@@ -108,20 +106,10 @@ def viewer_page(sid: str, request: Request, user: AnnotatorUser) -> Response:
     return Response(raw, media_type="text/html", headers=headers)
 
 
-def _socket_user(cookie: str | None) -> User | None:
-    if not cookie:
-        return None
-    with get_sessionmaker()() as db:
-        user = user_for_token(db, cookie, TokenKind.session)
-        if user is not None:
-            db.expunge(user)
-        return user
-
-
 @router.websocket("/viewer/{sid}")
 async def viewer_socket(websocket: WebSocket, sid: str) -> None:
     """Relay between the browser's viser client and the session's private viser server."""
-    user = await run_in_threadpool(_socket_user, websocket.cookies.get(SESSION_COOKIE))
+    user = await run_in_threadpool(cookie_user, websocket.cookies.get(SESSION_COOKIE))
     session = registry.get(sid)
     origin = websocket.headers.get("origin")
     foreign = origin is not None and urlsplit(origin).netloc != websocket.headers.get("host")
