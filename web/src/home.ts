@@ -33,5 +33,6 @@ $("login-form").addEventListener("submit", async (ev) => {
   }
   show();
 });
+($("login-send") as HTMLButtonElement).disabled = false; // a tap before this would have submitted the bare form
 $("logout").addEventListener("click", async () => { await api("/auth/logout", { method: "POST" }); show(); });
 show();

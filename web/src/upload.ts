@@ -144,6 +144,7 @@ async function main(): Promise<void> {
   if (!me) { location.href = "/?next=" + encodeURIComponent(location.pathname + location.search); return; }
   $("who").textContent = me.username;
   $("upload-form").addEventListener("submit", start);
+  $<HTMLButtonElement>("send").disabled = false; // until now a tap would have submitted the bare form
   $("file").addEventListener("change", () => {
     const file = $<HTMLInputElement>("file").files?.[0];
     if (file) { setProgress(0, file.size); say(`${file.name} · ${(file.size / 1e6).toFixed(1)} MB ready`); }
