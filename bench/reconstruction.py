@@ -50,7 +50,12 @@ def matched(est_path: Path, gt: Trajectory, stamp_to_index) -> tuple[Trajectory,
     return est, Trajectory(gt.stamps[idx], gt.R[idx], gt.c[idx])
 
 
-def sim_rows(n: int, n_aberrant: int, out: Path, mapper: str, seed_offset: int = 0) -> tuple[list[dict], list[dict]]:
+def run_tag(sfm: dict) -> str:
+    """Names a configuration's rows file, so runs of different settings never mix."""
+    return sfm["mapper"] + ("-upsample" if sfm["upsample"] else "")
+
+
+def sim_rows(n: int, n_aberrant: int, out: Path, sfm: dict, seed_offset: int = 0) -> tuple[list[dict], list[dict]]:
     good, bad = [], []
     base_good, base_bad = 20_000 + seed_offset, 30_000 + seed_offset
     good_plan = [("push" if i % 2 == 0 else "stack", base_good + i, None) for i in range(n)]
@@ -60,7 +65,7 @@ def sim_rows(n: int, n_aberrant: int, out: Path, mapper: str, seed_offset: int =
     order = {p: k / len(good_plan) for k, p in enumerate(good_plan)}
     order.update({p: (k + 0.5) / len(bad_plan) for k, p in enumerate(bad_plan)})
     plan = sorted(good_plan + bad_plan, key=order.__getitem__)
-    done_file = out / f"rows-{mapper}.jsonl"  # one finished episode per line: an interrupted run resumes
+    done_file = out / f"rows-{run_tag(sfm)}.jsonl"  # one finished episode per line: an interrupted run resumes
     done = {}
     if done_file.exists():
         for line in done_file.read_text().splitlines():
@@ -77,7 +82,7 @@ def sim_rows(n: int, n_aberrant: int, out: Path, mapper: str, seed_offset: int =
         gt = read_tum(ep / "groundtruth.txt")
         t = time.perf_counter()
         try:
-            report = run_offline(ep / "video.mp4", ep / "recon", mask=ep / "tool_mask.png", mapper=mapper)
+            report = run_offline(ep / "video.mp4", ep / "recon", mask=ep / "tool_mask.png", **sfm)
         except ValueError as e:  # nothing reconstructed: a failure the annotator would see
             report = {"frames": 0, "registered": 0, "flags": [{"flag": "failed", "reason": str(e)}], "seconds": {}}
         secs = time.perf_counter() - t
@@ -96,7 +101,7 @@ def sim_rows(n: int, n_aberrant: int, out: Path, mapper: str, seed_offset: int =
     return good, bad
 
 
-def real_rows(mapper: str, out: Path) -> list[dict]:
+def real_rows(sfm: dict, out: Path) -> list[dict]:
     rows = []
     base = ROOT.parent / "shared" / "data" / "sfm"
     if not base.exists():
@@ -112,7 +117,7 @@ def real_rows(mapper: str, out: Path) -> list[dict]:
                 k = K["frames"][0]  # one camera for the whole set
                 intr = [k["fx"], k["fy"], k["cx"], k["cy"]]
             t = time.perf_counter()
-            report = run_offline(d / "images", out / f"{name}-{'K' if known else 'self'}", mapper=mapper,
+            report = run_offline(d / "images", out / f"{name}-{'K' if known else 'self'}", **sfm,
                                  intrinsics=intr)
             secs = time.perf_counter() - t
             est, g = matched(out / f"{name}-{'K' if known else 'self'}" / "trajectory.txt", gt, lambda s: int(round(s)))
@@ -127,6 +132,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--aberrant", type=int, default=20)
     ap.add_argument("--mapper", choices=["incremental", "global"], default="incremental")
+    ap.add_argument("--upsample", action="store_true", help="SIFT on frames upsampled ×2 (COLMAP's default)")
     ap.add_argument("--out", type=Path, default=Path("/tmp/demoat-recon-bench"))
     ap.add_argument("--skip-sim", action="store_true")
     ap.add_argument("--skip-real", action="store_true", help="only the simulated episodes")
@@ -135,17 +141,18 @@ def main() -> None:
     ap.add_argument("--reassess", action="store_true", help="only recompute flags of the run in --out")
     ap.add_argument("--report", action="store_true", help="only print the tables of the episodes measured so far")
     args = ap.parse_args()
+    sfm = {"mapper": args.mapper, "upsample": args.upsample}
     if args.report:
-        report(args.out, args.mapper)
+        report(args.out, sfm)
         return
     if args.reassess:
         reassess(args.out)
         return
     args.out.mkdir(parents=True, exist_ok=True)
-    print(f"machine: {platform.machine()}, python {platform.python_version()}, mapper {args.mapper}, "
+    print(f"machine: {platform.machine()}, python {platform.python_version()}, {run_tag(sfm)}, "
           f"seed offset {args.seed_offset}\n")
 
-    real = [] if args.skip_real else real_rows(args.mapper, args.out)
+    real = [] if args.skip_real else real_rows(sfm, args.out)
     if real:
         print("| set | intrinsics | registered | ATE | ATE / path | median rel. rotation error | "
               "median action direction error | seconds |\n| --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -154,7 +161,7 @@ def main() -> None:
                   f"{100 * r['ate_frac']:.2f} % | {r['rot_med_deg']:.3f}° | {r['dir_med_deg']:.2f}° | {r['seconds']:.0f} |")
     if args.skip_sim:
         return
-    good, bad = sim_rows(args.episodes, args.aberrant, args.out, args.mapper, args.seed_offset)
+    good, bad = sim_rows(args.episodes, args.aberrant, args.out, sfm, args.seed_offset)
     print_sim(good, bad)
     (args.out / "rows.json").write_text(json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1))
 
@@ -179,9 +186,9 @@ def print_sim(good: list[dict], bad: list[dict]) -> None:
     print_flags(good, bad)
 
 
-def report(out: Path, mapper: str) -> None:
+def report(out: Path, sfm: dict) -> None:
     """The tables of the episodes a run (finished or not) has measured so far."""
-    rows = [json.loads(line) for line in (out / f"rows-{mapper}.jsonl").read_text().splitlines()]
+    rows = [json.loads(line) for line in (out / f"rows-{run_tag(sfm)}.jsonl").read_text().splitlines()]
     print_sim([r for r in rows if not r["aberrant"]], [r for r in rows if r["aberrant"]])
 
 

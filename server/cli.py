@@ -175,8 +175,10 @@ def user_create(name: str, role: str, password: str | None, data_dir: Path | Non
               help="Static tool mask (PNG, black where the grabber is).")
 @click.option("--intrinsics", default=None, help="Known PINHOLE intrinsics 'fx,fy,cx,cy' (else self-calibrate).")
 @click.option("--mapper", type=click.Choice(["incremental", "global"]), default="incremental", show_default=True)
+@click.option("--upsample", is_flag=True,
+              help="SIFT on frames upsampled ×2: about 3× slower, finer trajectories from small frames.")
 def reconstruct(source: Path, out: Path, frames_fps: float, mask: Path | None, intrinsics: str | None,
-                mapper: str) -> None:
+                mapper: str, upsample: bool) -> None:
     """Recover the camera trajectory and actions of a video or an image folder (sorted names).
 
     Writes OUT/trajectory.txt (TUM), OUT/actions.csv and OUT/report.json.
@@ -194,7 +196,8 @@ def reconstruct(source: Path, out: Path, frames_fps: float, mask: Path | None, i
             raise click.BadParameter("use fx,fy,cx,cy", param_hint="--intrinsics") from e
     with tqdm(total=100, unit="%", desc="reconstruct", bar_format="{l_bar}{bar}| {n:.0f}% {postfix}") as bar:
         try:
-            report = run_offline(source, out, frames_fps=frames_fps, mask=mask, intrinsics=K, mapper=mapper, bar=bar)
+            report = run_offline(source, out, frames_fps=frames_fps, mask=mask, intrinsics=K, mapper=mapper,
+                                 upsample=upsample, bar=bar)
         except ValueError as e:
             raise click.ClickException(str(e)) from e
     click.echo(f"{report['registered']}/{report['frames']} frames registered; "

@@ -36,6 +36,9 @@ class Settings(BaseSettings):
     video_codecs: tuple[str, ...] = ("h264", "hevc", "vp9", "av1", "mpeg4", "vp8", "prores")
     # Pipeline: frames sampled per second of video for reconstruction
     frames_fps: float = 10.0
+    # SIFT on frames upsampled ×2 first (COLMAP's default): about 3× the reconstruction time for
+    # finer trajectories on small frames; off by default (docs/benchmarks.md has both)
+    sift_upsample: bool = False
     # Fingertip detector for the fingers stage (``demoat fingers train``); none: the stage is skipped
     finger_model: Path | None = None
 

@@ -70,3 +70,21 @@ def test_a_revisited_view_is_matched_across_the_loop(tmp_path):
     pair_id = min(first, last) * 2147483647 + max(first, last)
     rows = db.execute("SELECT rows FROM two_view_geometries WHERE pair_id = ?", (pair_id,)).fetchall()
     assert rows and rows[0][0] > 50, "keyframes 0 and 55 (the same view) were matched and verified"
+
+
+def test_upsampling_before_sift_finds_more_features(tmp_path):
+    """``first_octave=-1`` (``--upsample``) reaches COLMAP: more, finer keypoints per frame."""
+    import sqlite3
+
+    ep = tmp_path / "ep"
+    record_episode(EpisodeConfig(task="push", seed=29, width=320, height=240), ep)
+    sampled = write_frames(ep / "video.mp4", tmp_path / "frames", every=10)[:6]
+    names = [f.name for f in sampled]
+    counts = {}
+    for octave in (0, -1):
+        work = tmp_path / f"sfm{octave}"
+        reconstruct(tmp_path / "frames", names, work, SfmOptions(first_octave=octave, loop_keyframe_every=0))
+        db = sqlite3.connect(work / "database.db")
+        counts[octave] = db.execute("SELECT AVG(rows) FROM keypoints").fetchone()[0]
+        db.close()
+    assert counts[-1] > 1.5 * counts[0], counts

@@ -26,6 +26,9 @@ class SfmOptions:
     refine_intrinsics: bool = True
     max_image_size: int = 1024
     max_num_features: int = 4096
+    # SIFT from the image at its own size; COLMAP's default (-1) upsamples it ×2 first, which
+    # doubles the cost of a 640×480 demo for features the trajectory does not need (docs/benchmarks.md)
+    first_octave: int = 0
     overlap: int = 10  # sequential matching window
     quadratic_overlap: bool = True
     # Loop detection without a vocabulary tree (none can be downloaded here): every n-th frame is a
@@ -36,6 +39,8 @@ class SfmOptions:
     mask_path: Path | None = None  # one mask for the camera: black pixels get no features
     num_threads: int = -1
     random_seed: int = 0
+    # Incremental mapping: a global bundle adjustment each time the model grows by this ratio
+    ba_global_ratio: float = 1.4  # COLMAP: 1.1; the final global adjustment still runs
 
 
 @dataclass
@@ -78,6 +83,7 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, options
     extraction.max_image_size = opts.max_image_size
     extraction.num_threads = opts.num_threads
     extraction.sift.max_num_features = opts.max_num_features
+    extraction.sift.first_octave = opts.first_octave
     t = time.perf_counter()
     report(0.05, "extracting features")
     pycolmap.extract_features(db, image_dir, image_names=image_names, camera_mode=pycolmap.CameraMode.SINGLE,
@@ -117,6 +123,7 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, options
         iopts.random_seed = opts.random_seed
         iopts.ba_refine_focal_length = opts.refine_intrinsics
         iopts.ba_refine_extra_params = opts.refine_intrinsics
+        iopts.ba_global_frames_ratio = iopts.ba_global_points_ratio = opts.ba_global_ratio
         models = pycolmap.incremental_mapping(db, image_dir, out, iopts)
     else:
         raise ValueError(f"mapper must be 'incremental' or 'global', not {opts.mapper!r}")

@@ -11,7 +11,7 @@ from workers.pipeline.stages import IMAGE_SUFFIXES, STAGES, StageContext
 
 def run_offline(source: Path, out: Path, *, frames_fps: float = 10.0, mask: Path | None = None,
                 intrinsics: list[float] | None = None, mapper: str = "incremental", finger_model: Path | None = None,
-                bar=None) -> dict:
+                upsample: bool = False, bar=None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     if source.is_dir():
         if not any(p.suffix.lower() in IMAGE_SUFFIXES for p in source.iterdir()):
@@ -20,7 +20,7 @@ def run_offline(source: Path, out: Path, *, frames_fps: float = 10.0, mask: Path
     else:
         ctx = StageContext(out, video=source)
     ctx.frames_fps, ctx.mask, ctx.intrinsics, ctx.mapper = frames_fps, mask, intrinsics, mapper
-    ctx.finger_model = finger_model
+    ctx.finger_model, ctx.upsample = finger_model, upsample
     seconds: dict[str, float] = {}
     summaries: dict[str, dict] = {}
     names = list(STAGES)

@@ -112,7 +112,7 @@ def run_stage(demo_id: int, name: str) -> str:
         finger_model, finger_model_name = model_for_pipeline()
     ctx = StageContext(ws, video=video, frames_fps=settings.frames_fps, mask=mask, intrinsics=intrinsics,
                        intrinsics_size=intrinsics_size, finger_model=finger_model,
-                       finger_model_name=finger_model_name, progress=progress)
+                       finger_model_name=finger_model_name, upsample=settings.sift_upsample, progress=progress)
     started = time.perf_counter()
     try:
         summary = _json_safe(STAGES[name](ctx))

@@ -39,6 +39,7 @@ class StageContext:
     intrinsics_size: tuple[int, int] | None = None
     mapper: str = "incremental"
     max_num_features: int = 4096
+    upsample: bool = False  # SIFT on frames upsampled ×2: slower, finer on small frames
     finger_model: Path | None = None
     finger_model_name: str | None = None  # how gripper.json names the detector (e.g. "finger model v3")
     progress: Progress = field(default=lambda _f, _m: None)
@@ -122,7 +123,8 @@ def reconstruct(ctx: StageContext) -> dict:
 
     rows = ctx.read_json("frames.json")["frames"]
     names = [r["name"] for r in rows]
-    opts = SfmOptions(mapper=ctx.mapper, mask_path=_mask_for(ctx), max_num_features=ctx.max_num_features)
+    opts = SfmOptions(mapper=ctx.mapper, mask_path=_mask_for(ctx), max_num_features=ctx.max_num_features,
+                      first_octave=-1 if ctx.upsample else 0)
     if ctx.intrinsics is not None:
         opts.camera_model = "PINHOLE"
         opts.camera_params = _scaled_intrinsics(ctx)
@@ -136,7 +138,7 @@ def reconstruct(ctx: StageContext) -> dict:
     ctx.write_json("reconstruction.json", {
         "names": names, "poses": poses, "camera": result.camera,
         "reprojection_px": result.mean_reprojection_error, "track_length": result.mean_track_length,
-        "seconds": result.seconds, "mapper": ctx.mapper,
+        "seconds": result.seconds, "mapper": ctx.mapper, "upsample": ctx.upsample,
     })
     keep = np.random.default_rng(0).permutation(len(result.points))[:20000]  # light enough for a browser
     np.savez_compressed(ctx.path("points.npz"), xyz=result.points[keep].astype(np.float32),
