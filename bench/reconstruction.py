@@ -80,9 +80,10 @@ def sim_rows(n: int, n_aberrant: int, out: Path, sfm: dict, seed_offset: int = 0
             record_episode(EpisodeConfig(task=task, seed=seed, aberrant=ab), ep)
         meta = json.loads((ep / "meta.json").read_text())
         gt = read_tum(ep / "groundtruth.txt")
+        recon = ep / f"recon-{run_tag(sfm)}"  # one workspace per configuration: runs never overwrite each other
         t = time.perf_counter()
         try:
-            report = run_offline(ep / "video.mp4", ep / "recon", mask=ep / "tool_mask.png", **sfm)
+            report = run_offline(ep / "video.mp4", recon, mask=ep / "tool_mask.png", **sfm)
         except ValueError as e:  # nothing reconstructed: a failure the annotator would see
             report = {"frames": 0, "registered": 0, "flags": [{"flag": "failed", "reason": str(e)}], "seconds": {}}
         secs = time.perf_counter() - t
@@ -91,7 +92,7 @@ def sim_rows(n: int, n_aberrant: int, out: Path, sfm: dict, seed_offset: int = 0
                "seconds": secs, "video_frames": len(meta["frames"])}
         if report["registered"] >= 2:
             stamp_index = {round(s, 4): i for i, s in enumerate(gt.stamps)}
-            est, g = matched(ep / "recon" / "trajectory.txt", gt, lambda s: stamp_index[round(s, 4)])
+            est, g = matched(recon / "trajectory.txt", gt, lambda s: stamp_index[round(s, 4)])
             row.update(evaluate(est, g))
         (bad if ab else good).append(row)
         with open(done_file, "a") as f:
@@ -117,10 +118,10 @@ def real_rows(sfm: dict, out: Path) -> list[dict]:
                 k = K["frames"][0]  # one camera for the whole set
                 intr = [k["fx"], k["fy"], k["cx"], k["cy"]]
             t = time.perf_counter()
-            report = run_offline(d / "images", out / f"{name}-{'K' if known else 'self'}", **sfm,
-                                 intrinsics=intr)
+            recon = out / f"{name}-{'K' if known else 'self'}-{run_tag(sfm)}"
+            report = run_offline(d / "images", recon, **sfm, intrinsics=intr)
             secs = time.perf_counter() - t
-            est, g = matched(out / f"{name}-{'K' if known else 'self'}" / "trajectory.txt", gt, lambda s: int(round(s)))
+            est, g = matched(recon / "trajectory.txt", gt, lambda s: int(round(s)))
             rows.append({"set": name, "intrinsics": "given" if known else "self-calibrated",
                          "frames": report["frames"], "registered": report["registered"], "seconds": secs,
                          **evaluate(est, g)})
@@ -146,7 +147,7 @@ def main() -> None:
         report(args.out, sfm)
         return
     if args.reassess:
-        reassess(args.out)
+        reassess(args.out, sfm)
         return
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {platform.machine()}, python {platform.python_version()}, {run_tag(sfm)}, "
@@ -163,7 +164,7 @@ def main() -> None:
         return
     good, bad = sim_rows(args.episodes, args.aberrant, args.out, sfm, args.seed_offset)
     print_sim(good, bad)
-    (args.out / "rows.json").write_text(json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1))
+    (args.out / f"rows-{run_tag(sfm)}.json").write_text(json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1))
 
 
 def print_sim(good: list[dict], bad: list[dict]) -> None:
@@ -207,15 +208,16 @@ def print_flags(good: list[dict], bad: list[dict]) -> None:
         print(f"\naberrant episodes flagged: {n}/{len(bad)} ({100 * n / len(bad):.0f} %)")
 
 
-def reassess(out: Path) -> None:
+def reassess(out: Path, sfm: dict) -> None:
     """Recompute the quality flags of a finished run with the current rules (no reconstruction)."""
     from workers.pipeline.stages import StageContext, quality
 
-    rows = json.loads((out / "rows.json").read_text())
+    rows = json.loads((out / f"rows-{run_tag(sfm)}.json").read_text())
     for r in rows["good"] + rows["aberrant"]:
         ep = out / f"{r['task']}_{r['seed']}"
-        if (ep / "recon" / "reconstruction.json").exists() and r["registered"] >= 2:
-            r["flags"] = [f["flag"] for f in quality(StageContext(ep / "recon", video=ep / "video.mp4"))["flags"]]
+        recon = ep / f"recon-{run_tag(sfm)}"
+        if (recon / "reconstruction.json").exists() and r["registered"] >= 2:
+            r["flags"] = [f["flag"] for f in quality(StageContext(recon, video=ep / "video.mp4"))["flags"]]
     print_flags(rows["good"], rows["aberrant"])
 
 
