@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 
 from sim.record import EpisodeConfig, record_episode  # noqa: E402
-from workers.fingers import coco  # noqa: E402
+from core import coco  # noqa: E402
 
 
 def spread(labels: list, n: int, seed: int = 0) -> list:

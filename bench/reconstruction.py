@@ -23,7 +23,8 @@ import sim  # noqa: E402,F401
 import numpy as np  # noqa: E402
 
 from sim.record import ABERRATIONS, EpisodeConfig, record_episode  # noqa: E402
-from workers.geometry import Trajectory, ate_rmse, path_length, read_tum, relative_motion, rotation_angle  # noqa: E402
+from core.geometry import relative_motion, rotation_angle  # noqa: E402
+from core.trajectory import Trajectory, ate_rmse, path_length, read_tum  # noqa: E402
 from workers.pipeline.offline import run_offline  # noqa: E402
 
 

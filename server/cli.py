@@ -222,7 +222,7 @@ def fingers_train(labels_path: Path, images: Path | None, out: Path, steps: int,
     """Train a detector (from scratch, CPU) and calibrate the open/closed threshold."""
     from tqdm import tqdm
 
-    from workers.fingers import coco
+    from core import coco
     from workers.fingers.train import evaluate, save, train
 
     labels = coco.read(labels_path)
@@ -274,7 +274,7 @@ def fingers_predict(model: Path, source: Path, out: Path) -> None:
 @click.option("--every", type=click.IntRange(1, 1000), default=5, show_default=True)
 def fingers_labels_from_sim(episodes: tuple[Path, ...], out: Path, every: int) -> None:
     """COCO labels (240×240 frames) from simulated episodes' ground truth."""
-    from workers.fingers import coco
+    from core import coco
 
     path = coco.from_sim_episodes(list(episodes), out, every=every)
     click.echo(f"{len(coco.read(path))} labelled frames in {path}")

@@ -18,11 +18,11 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from core.frames import SMALL, from_small, to_small
 from server.models import Demo, DemoStage, FingerLabel, FingerModel, ModelStatus, StageStatus, User
 from server.storage import BlobNotFound, BlobStore, StorageError, derived_key
 
 GOAL = 155  # the paper's labelled set
-SMALL = 240  # the detector's frames (workers.pipeline.stages.SMALL)
 MIN_TRAIN_LABELS = 8
 VISIBILITIES = ("visible", "occluded", "out_of_frame")
 
@@ -34,16 +34,6 @@ def frame_size(demo: Demo) -> tuple[int, int]:
     if int(v.get("rotation") or 0) in (90, 270):
         w, h = h, w
     return w, h
-
-
-def to_small(u: float, v: float, size: tuple[int, int]) -> tuple[float, float]:
-    w, h = size
-    return (u + 0.5) * SMALL / w - 0.5, (v + 0.5) * SMALL / h - 0.5
-
-
-def from_small(u: float, v: float, size: tuple[int, int]) -> tuple[float, float]:
-    w, h = size
-    return (u + 0.5) * w / SMALL - 0.5, (v + 0.5) * h / SMALL - 0.5
 
 
 # frames.json per demo, keyed by the frames stage's finish time (a re-run replaces the file)
@@ -88,7 +78,7 @@ def coco_file_name(demo_id: int, name: str) -> str:
 
 def export_coco(db: Session, store: BlobStore, labels: list[FingerLabel]) -> dict:
     """COCO keypoints with DemoAT's extras: ``images[].demo_id`` and ``frame`` say which frame."""
-    from workers.fingers import coco
+    from core import coco
 
     images, annotations = [], []
     frames: dict[int, list[dict] | None] = {}

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from server.storage import BlobNotFound, BlobStore, derived_key
-from workers.geometry import matrix_from_rot6d, rotation_angle
+from core.geometry import matrix_from_rot6d, rotation_angle
 
 
 class TimelineMissing(LookupError):

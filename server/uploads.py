@@ -80,7 +80,7 @@ def sha256_file(path: Path) -> str:
 
 def check_video(path: Path, settings: Settings) -> dict:
     """Probe; raise UploadError saying why this cannot be a demonstration."""
-    from workers.video import VideoError, probe  # PyAV only: cheap enough for the API
+    from core.video import VideoError, probe  # PyAV only: cheap enough for the API
 
     if path.stat().st_size == 0:
         raise UploadError("The file is empty")

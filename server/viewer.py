@@ -30,7 +30,7 @@ import numpy as np
 
 from server.storage import BlobNotFound, BlobStore, derived_key
 from server.timeline import Timeline, load_points, load_timeline
-from workers.geometry import quat_wxyz_from_matrix
+from core.geometry import quat_wxyz_from_matrix
 
 IDLE_S = 600.0
 MAX_SESSIONS = 16

@@ -15,7 +15,7 @@ Example::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,7 +25,8 @@ from sim.scene import TABLE_HALF, TABLE_TOP
 from sim.tasks import task_scene
 from sim.tool import TCP, tool_orientation, camera_centre_for_tcp
 from sim.world import World
-from workers.geometry import apply_motion, axis_angle, matrix_from_rot6d, rot6d_from_matrix, rotvec
+from core.action import Action
+from core.geometry import apply_motion, axis_angle, rotvec
 
 
 @dataclass
@@ -35,22 +36,6 @@ class SafetyLimits:
     # where the tool centre point may go: over the table, not into it, not too high
     workspace_lo: tuple[float, float, float] = (-TABLE_HALF[0], -TABLE_HALF[1] - 0.1, TABLE_TOP + 0.025)
     workspace_hi: tuple[float, float, float] = (TABLE_HALF[0], TABLE_HALF[1], TABLE_TOP + 0.45)
-
-
-@dataclass
-class Action:
-    dx: np.ndarray  # metres, in the current camera frame
-    dR: np.ndarray = field(default_factory=lambda: np.eye(3))
-    gripper: int = 0  # 1 closed, 0 open
-
-    @classmethod
-    def from_vector(cls, v: np.ndarray) -> Action:
-        """``[dx(3), rot6d(6), gripper]``, the policy's output layout."""
-        v = np.asarray(v, dtype=float)
-        return cls(dx=v[:3], dR=matrix_from_rot6d(v[3:9]), gripper=int(v[9] >= 0.5))
-
-    def to_vector(self) -> np.ndarray:
-        return np.concatenate([self.dx, rot6d_from_matrix(self.dR), [float(self.gripper)]])
 
 
 @dataclass

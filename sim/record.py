@@ -21,7 +21,7 @@ from sim.tasks import task_scene
 from sim.textures import png_bytes
 from sim.tool import TCP, TIP_Z, FINGER_Y
 from sim.world import World
-from workers.geometry import Trajectory, write_tum
+from core.trajectory import Trajectory, write_tum
 
 ABERRATIONS = ("textureless", "motion_blur", "lens_covered", "dropped_frames", "gave_up")
 MAX_SECONDS = 25.0

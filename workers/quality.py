@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workers.geometry import rotation_angle
+from core.geometry import rotation_angle
 
 
 @dataclass

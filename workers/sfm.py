@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
-from workers.geometry import camera_to_world_from_colmap
+from core.geometry import camera_to_world_from_colmap
 
 # COLMAP's INFO lines drown progress bars and worker logs; warnings and errors still show.
 pycolmap.logging.minloglevel = int(os.environ.get("DEMOAT_COLMAP_LOG_LEVEL", "1"))

@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from workers.geometry import Actions, Trajectory, actions_from_poses, write_tum
+from core.trajectory import Trajectory, write_tum
+
+from core.action import Actions, actions_from_poses
 
 
 @dataclass

@@ -23,7 +23,7 @@ from server.db import session_scope
 from server.models import FingerLabel, FingerModel, ModelStatus
 from server.settings import get_settings
 from server.storage import derived_key, get_blob_store
-from workers.fingers import coco
+from core import coco
 
 
 def _dataset(store, folder: Path) -> tuple[list[coco.FingerLabel], list[int]]:

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from workers.fingers import coco
+from core import coco
 from workers.fingers.gripper import calibrate
 from workers.fingers.model import INPUT, STRIDE, FingerNet, soft_argmax
 

@@ -6,7 +6,8 @@ import json
 import time
 from pathlib import Path
 
-from workers.pipeline.stages import IMAGE_SUFFIXES, STAGES, StageContext
+from core.frames import IMAGE_SUFFIXES
+from workers.pipeline.stages import STAGES, StageContext
 
 
 def run_offline(source: Path, out: Path, *, frames_fps: float = 10.0, mask: Path | None = None,

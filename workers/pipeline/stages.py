@@ -23,9 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from core.frames import SMALL
+from workers.video import image_names
+
 Progress = Callable[[float, str], None]
-IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff"}
-SMALL = 240  # the paper trains on 224 crops of 240×240 frames
 
 
 @dataclass
@@ -57,7 +58,7 @@ class StageContext:
 
 
 def probe(ctx: StageContext) -> dict:
-    from workers.video import probe as probe_video
+    from core.video import probe as probe_video
 
     if ctx.video is not None:
         info = probe_video(ctx.video, decode_one=True).to_json()
@@ -74,16 +75,12 @@ def probe(ctx: StageContext) -> dict:
     return {"video": info}
 
 
-def image_names(folder: Path) -> list[str]:
-    return sorted(p.name for p in Path(folder).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-
-
 def frames(ctx: StageContext) -> dict:
     """Sample frames: full resolution for reconstruction, 240×240 for training."""
     import cv2
 
     from workers.quality import image_stats
-    from workers.video import frames as decode
+    from core.video import frames as decode
 
     full, small = ctx.path("frames", "full"), ctx.path("frames", "small")
     for d in (full, small):

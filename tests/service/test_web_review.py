@@ -6,29 +6,18 @@ demonstrator cannot reach the review pages; an admin sees the statistics."""
 import httpx
 import pytest
 
-from tests.conftest import ARTIFACTS, wait_for
-from tests.test_web_upload import launch_chromium, login
+from tests.helpers import ARTIFACTS, DESK, login, wait_for
 
-# WebGL for viser's client: software rendering (SwiftShader) instead of no GPU at all
-FLAGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-         "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update",
-         "--disable-sync"]
-DESK = {"viewport": {"width": 1440, "height": 1000}}
 FLAG = [{"flag": "step_outliers", "reason": "1 step jumps over 4× both neighbours", "frames": [5]}]
 
 
-@pytest.fixture(scope="module")
-def browser():
-    yield from launch_chromium(FLAGS)
-
-
 def test_an_annotator_reviews_a_flagged_demo_in_3d_and_accepts_it_with_the_keyboard(
-        browser, live_server, people, processed_demo):
+        webgl_browser, live_server, people, processed_demo):
     ARTIFACTS.mkdir(exist_ok=True)
     processed_demo(flags=[], scene="kitchen")
     flagged = processed_demo(flags=FLAG, scene="lab")
     a = people["annotator"]
-    context = browser.new_context(**DESK)
+    context = webgl_browser.new_context(**DESK)
     page = context.new_page()
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
@@ -83,12 +72,12 @@ def test_an_annotator_reviews_a_flagged_demo_in_3d_and_accepts_it_with_the_keybo
     context.close()
 
 
-def test_the_3d_view_answers_a_frustum_pick_on_the_page(browser, live_server, people, processed_demo):
+def test_the_3d_view_answers_a_frustum_pick_on_the_page(webgl_browser, live_server, people, processed_demo):
     """3D → scrubber: a pick in the view (the frustum's click handler) moves the page's frame."""
     from server.viewer import registry
 
     d = processed_demo(flags=[])
-    context = browser.new_context(**DESK)
+    context = webgl_browser.new_context(**DESK)
     page = context.new_page()
     login(page, live_server, people["annotator"], f"/demo.html?id={d.id}")
     page.wait_for_selector("#viewer[data-state=connected]", timeout=60_000)
@@ -101,12 +90,12 @@ def test_the_3d_view_answers_a_frustum_pick_on_the_page(browser, live_server, pe
 
 
 def test_a_demonstrator_cannot_reach_the_review_pages_and_learns_why_a_demo_was_discarded(
-        browser, live_server, people, processed_demo):
+        webgl_browser, live_server, people, processed_demo):
     d = processed_demo(flags=[])
     r = httpx.post(f"{live_server}/api/demos/{d.id}/reviews", headers=people["annotator"].headers,
                    json={"verdict": "discard", "reason": "bad_video", "comment": "lens covered at the end"})
     assert r.status_code == 201
-    context = browser.new_context()
+    context = webgl_browser.new_context()
     page = context.new_page()
     login(page, live_server, people["demonstrator"], "/upload.html")
     mine = page.locator(f"#mine li[data-demo='{d.id}']")
@@ -120,12 +109,12 @@ def test_a_demonstrator_cannot_reach_the_review_pages_and_learns_why_a_demo_was_
     context.close()
 
 
-def test_an_admin_sees_review_statistics(browser, live_server, people, processed_demo):
+def test_an_admin_sees_review_statistics(webgl_browser, live_server, people, processed_demo):
     d = processed_demo(flags=FLAG)
     r = httpx.post(f"{live_server}/api/demos/{d.id}/reviews", headers=people["annotator"].headers,
                    json={"verdict": "discard", "reason": "trajectory_jumps"})
     assert r.status_code == 201
-    context = browser.new_context(**DESK)
+    context = webgl_browser.new_context(**DESK)
     page = context.new_page()
     login(page, live_server, people["admin"], "/review.html")
     page.wait_for_selector("#stats:not([hidden])")

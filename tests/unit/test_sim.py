@@ -14,8 +14,9 @@ from sim.objects import KINDS
 from sim.record import ABERRATIONS, EpisodeConfig, record_episode
 from sim.scene import ROOMS, TABLE_TOP, TARGET_RADIUS
 from sim.tool import TCP
-from workers.geometry import read_tum, relative_motion, rotation_angle
-from tests.conftest import ROOT
+from core.geometry import relative_motion, rotation_angle
+from core.trajectory import read_tum
+from tests.helpers import ROOT
 
 SEED = 11
 
@@ -213,7 +214,7 @@ def test_safety_limits_cut_dangerous_actions():
     _obs, info = env.step(Action(dx=np.array([0.0, 0.0, 0.5])))
     R1, c1 = env.commanded_pose()
     assert "max_step_m" in info["clipped"] and np.linalg.norm(c1 - c0) == pytest.approx(0.03)
-    from workers.geometry import axis_angle
+    from core.geometry import axis_angle
 
     _obs, info = env.step(Action(dx=np.zeros(3), dR=axis_angle([0, 1, 0], np.radians(60))))
     assert "max_step_rad" in info["clipped"]

@@ -4,7 +4,7 @@ import random
 
 from server.health import health
 from server.settings import Settings, get_settings
-from tests.conftest import wait_for
+from tests.helpers import wait_for
 
 
 def run_selftest(client, headers, params, until=("succeeded", "failed")):

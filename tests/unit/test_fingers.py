@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from sim.record import EpisodeConfig, record_episode
-from tests.conftest import ROOT
-from workers.fingers import coco
+from tests.helpers import ROOT
+from core import coco
 from workers.fingers.gripper import calibrate, states
 from workers.fingers.train import evaluate, save, train
 

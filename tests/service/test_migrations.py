@@ -8,7 +8,7 @@ from sqlalchemy import inspect
 from server.db import make_engine
 from server.migrate import downgrade, upgrade
 from server.models import Base
-from tests.conftest import RUN_ID, create_pg_database, drop_pg_database
+from tests.helpers import RUN_ID, create_pg_database, drop_pg_database
 
 EXPECTED = {t.name for t in Base.metadata.sorted_tables}
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sim.record import EpisodeConfig, record_episode
-from workers.geometry import ate_rmse, path_length, read_tum
+from core.trajectory import ate_rmse, path_length, read_tum
 from workers.sfm import SfmOptions, reconstruct
 from workers.video import write_frames
 

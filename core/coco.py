@@ -11,8 +11,6 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 VIS_TO_COCO = {"visible": 2, "occluded": 1, "out_of_frame": 0}
 COCO_TO_VIS = {v: k for k, v in VIS_TO_COCO.items()}
 CATEGORY = {"id": 1, "name": "grabber", "supercategory": "tool", "keypoints": ["left_tip", "right_tip"],
@@ -74,30 +72,3 @@ def write(path: Path, labels: list[FingerLabel]) -> None:
 
 def read(path: Path) -> list[FingerLabel]:
     return from_coco(json.loads(Path(path).read_text()))
-
-
-def from_sim_episodes(episodes: list[Path], out_dir: Path, every: int = 3, size: int = 240) -> Path:
-    """Labelled 240×240 frames from simulated episodes (their ground truth), as COCO in ``out_dir``."""
-    import cv2
-
-    from workers.video import frames
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    labels = []
-    for ep in episodes:
-        meta = json.loads((ep / "meta.json").read_text())
-        sx, sy = size / meta["width"], size / meta["height"]
-        by_index = {f["index"]: f for f in meta["frames"]}
-        for k, (i, _stamp, img) in enumerate(frames(ep / "video.mp4")):
-            if k % every:
-                continue
-            rec = meta["frames"][k] if k < len(meta["frames"]) else by_index.get(i)
-            name = f"{ep.name}_{k:05d}.jpg"
-            small = cv2.resize(np.ascontiguousarray(img[..., ::-1]), (size, size), interpolation=cv2.INTER_AREA)
-            cv2.imwrite(str(out_dir / name), small, [cv2.IMWRITE_JPEG_QUALITY, 92])
-            tips = [((t["u"] + 0.5) * sx - 0.5, (t["v"] + 0.5) * sy - 0.5, t["visibility"]) for t in rec["fingertips"]]
-            labels.append(FingerLabel(name, size, size, tips, rec["gripper"], labeller="simulator"))
-    path = out_dir / "labels.json"
-    write(path, labels)
-    return path
-

@@ -15,34 +15,11 @@ from tusclient import client as tus
 from server.models import Demo, DemoStatus
 from server.settings import get_settings
 from server.storage import get_blob_store
+from tests.helpers import make_video
 
 
 def sha(path):
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def make_video(path, seconds=3.0, codec="libx264", fps=30, size=(96, 64), fmt=None, image=None, display_ccw=0):
-    """Random frames of ``size``, or ``image`` in every frame; ``display_ccw``: the display
-    rotation a phone stores (counter-clockwise degrees, PyAV's convention)."""
-    if image is not None:
-        size = (image.shape[1], image.shape[0])
-    with av.open(str(path), "w", format=fmt) as c:
-        s = c.add_stream(codec, rate=fps)
-        s.width, s.height = size
-        s.pix_fmt = "yuv420p" if codec != "png" else "rgb24"
-        s.codec_context.time_base = Fraction(1, fps)
-        if display_ccw:
-            s.set_display_rotation(display_ccw)
-        rng = np.random.default_rng(0)
-        for i in range(int(seconds * fps)):
-            img = image if image is not None else rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
-            f = av.VideoFrame.from_ndarray(img, format="rgb24")
-            f.pts = i
-            for p in s.encode(f):
-                c.mux(p)
-        for p in s.encode():
-            c.mux(p)
-    return path
 
 
 def originals():
@@ -75,7 +52,7 @@ def test_tus_upload_resumes_after_a_cut_connection(live_server, people, sim_vide
     def offset_now():
         r = httpx.head(url, headers={**person.headers, "Tus-Resumable": "1.0.0"})
         return int(r.headers["Upload-Offset"]) if int(r.headers["Upload-Offset"]) > offset else None
-    from tests.conftest import wait_for
+    from tests.helpers import wait_for
 
     kept = wait_for(offset_now, timeout=10, what="the server to keep the partial chunk")
     assert kept == offset + sent  # what arrived before the cut is kept

@@ -5,9 +5,9 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.test_uploads import make_video
+from tests.helpers import make_video
 from workers.pipeline.stages import StageContext, frames, probe
-from workers.video import probe as probe_video
+from core.video import probe as probe_video
 
 
 def upright_image(h=96, w=64) -> np.ndarray:

@@ -6,9 +6,9 @@ import json
 
 import httpx
 
-from tests.conftest import ARTIFACTS
-from tests.test_labels import make_demo
-from tests.test_web_upload import browser, login  # noqa: F401  (the module-scoped Chromium fixture)
+from tests.helpers import ARTIFACTS
+from tests.helpers import make_demo
+from tests.helpers import login
 
 DESKTOP = {"viewport": {"width": 1280, "height": 800}}
 
@@ -91,7 +91,7 @@ def test_annotator_labels_a_frame_with_mouse_and_keyboard(browser, live_server, 
 
 def test_admin_trains_and_accepts_a_detector_then_labels_with_its_guess(browser, live_server, people,  # noqa: F811
                                                                        sim_videos, db, tmp_path, celery_worker):
-    from tests.test_labels import truth
+    from tests.helpers import truth
 
     admin = people["admin"]
     d = make_demo(db, people["demonstrator"].id, sim_videos["push"], "kitchen", tmp_path)

@@ -1,8 +1,8 @@
-"""Pose and action conventions (DESIGN.md), NumPy only, shared by the pipeline, sim and robot.
+"""Rotation and pose conventions (DESIGN.md), NumPy only, shared by every layer.
 
 - Poses are camera-to-world ``T_wc = [R_wc | c]`` with the OpenCV camera frame (x right, y down,
   z forward).
-- The action at step t is the motion from frame t to t+1 in camera frame t:
+- The motion from pose t to t+1 in camera frame t (the action, ``core.action``):
   ``dx_t = R_wc(t)^T (c_{t+1} - c_t)``, ``dR_t = R_wc(t)^T R_wc(t+1)``.
 - Rotations as 6D are the first two columns of ``dR``, flattened ``[r11, r21, r31, r12, r22, r32]``.
 - Quaternion order is named at every boundary: ``wxyz`` (COLMAP, MuJoCo) or ``xyzw`` (scipy, TUM).
@@ -17,9 +17,6 @@ Example::
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -150,17 +147,17 @@ def camera_to_world_from_colmap(qvec_wxyz: np.ndarray, tvec: np.ndarray) -> tupl
     return R_cw.T, -R_cw.T @ np.asarray(tvec, dtype=float)
 
 
-# --- actions ----------------------------------------------------------------------------------
-
-
 def relative_motion(R_t: np.ndarray, c_t: np.ndarray, R_t1: np.ndarray, c_t1: np.ndarray):
-    """Action from pose t to t+1, in camera frame t: ``(dx, dR)``."""
+    """Motion from pose t to t+1, in camera frame t: ``(dx, dR)``."""
     return R_t.T @ (c_t1 - c_t), R_t.T @ R_t1
 
 
 def apply_motion(R_t: np.ndarray, c_t: np.ndarray, dx: np.ndarray, dR: np.ndarray):
-    """The pose reached by applying action ``(dx, dR)`` at pose t (inverse of :func:`relative_motion`)."""
+    """The pose reached by applying motion ``(dx, dR)`` at pose t (inverse of :func:`relative_motion`)."""
     return R_t @ dR, c_t + R_t @ dx
+
+
+# --- 6D rotations -----------------------------------------------------------------------------
 
 
 def rot6d_from_matrix(R: np.ndarray) -> np.ndarray:
@@ -178,108 +175,3 @@ def matrix_from_rot6d(r6: np.ndarray) -> np.ndarray:
     b2 = a2 / np.linalg.norm(a2, axis=-1, keepdims=True)
     b3 = np.cross(b1, b2)
     return np.stack([b1, b2, b3], axis=-1)
-
-
-FLIP = np.diag([-1.0, 1.0, 1.0])
-
-
-def flip_action(dx: np.ndarray, dR: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The action seen in a horizontally mirrored image: ``F dx`` and ``F dR F``."""
-    return FLIP @ dx, FLIP @ dR @ FLIP
-
-
-@dataclass
-class Actions:
-    """Per-step actions of one trajectory segment, translations divided by ``scale``."""
-
-    dx: np.ndarray  # (N, 3), normalised
-    rot6d: np.ndarray  # (N, 6)
-    scale: float  # metric step = dx * scale (in the trajectory's units)
-
-
-def actions_from_poses(R: np.ndarray, c: np.ndarray) -> Actions:
-    """Actions between consecutive poses ``R (N+1,3,3)``, ``c (N+1,3)``.
-
-    The scale is the largest step norm (as the original code did), so normalised steps lie in
-    the unit ball; it is stored so metric motion can be recovered when the true scale is known.
-    """
-    dxs, dRs = [], []
-    for t in range(len(c) - 1):
-        dx, dR = relative_motion(R[t], c[t], R[t + 1], c[t + 1])
-        dxs.append(dx)
-        dRs.append(dR)
-    dx = np.array(dxs).reshape(-1, 3)
-    norms = np.linalg.norm(dx, axis=1)
-    scale = float(norms.max()) if len(norms) and norms.max() > 0 else 1.0
-    return Actions(dx=dx / scale, rot6d=rot6d_from_matrix(np.array(dRs).reshape(-1, 3, 3)), scale=scale)
-
-
-# --- TUM trajectory files ---------------------------------------------------------------------
-
-
-@dataclass
-class Trajectory:
-    """Camera-to-world poses with time stamps."""
-
-    stamps: np.ndarray  # (N,)
-    R: np.ndarray  # (N, 3, 3)
-    c: np.ndarray  # (N, 3)
-
-    def __len__(self) -> int:
-        return len(self.stamps)
-
-
-def tum_lines(traj: Trajectory) -> list[str]:
-    """``stamp tx ty tz qx qy qz qw`` lines (quaternion xyzw, as TUM and evo expect)."""
-    out = []
-    for s, R, c in zip(traj.stamps, traj.R, traj.c, strict=True):
-        q = quat_xyzw_from_matrix(R)
-        out.append(
-            f"{s:.6f} {c[0]:.9f} {c[1]:.9f} {c[2]:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}"
-        )
-    return out
-
-
-def write_tum(path: Path | str, traj: Trajectory) -> None:
-    Path(path).write_text("\n".join(tum_lines(traj)) + "\n")
-
-
-def read_tum(path: Path | str) -> Trajectory:
-    rows = []
-    for line in Path(path).read_text().splitlines():
-        line = line.strip()
-        if line and not line.startswith("#"):
-            rows.append([float(v) for v in line.split()])
-    a = np.array(rows, dtype=float).reshape(-1, 8)
-    R = np.array([matrix_from_quat_xyzw(q) for q in a[:, 4:8]]).reshape(-1, 3, 3)
-    return Trajectory(stamps=a[:, 0], R=R, c=a[:, 1:4])
-
-
-# --- evaluation -------------------------------------------------------------------------------
-
-
-def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True):
-    """Similarity ``(s, R, t)`` minimising ``||dst - (s R src + t)||`` (Umeyama 1991)."""
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    xs, xd = src - mu_s, dst - mu_d
-    cov = xd.T @ xs / len(src)
-    U, D, Vt = np.linalg.svd(cov)
-    S = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        S[2, 2] = -1
-    R = U @ S @ Vt
-    var_s = (xs**2).sum() / len(src)
-    s = float(np.trace(np.diag(D) @ S) / var_s) if with_scale else 1.0
-    t = mu_d - s * R @ mu_s
-    return s, R, t
-
-
-def path_length(c: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(c, axis=0), axis=1).sum()) if len(c) > 1 else 0.0
-
-
-def ate_rmse(est_c: np.ndarray, gt_c: np.ndarray) -> tuple[float, tuple]:
-    """RMSE of camera centres after Sim(3) alignment of the estimate onto ground truth."""
-    s, R, t = umeyama(est_c, gt_c)
-    aligned = (s * (R @ est_c.T)).T + t
-    return float(np.sqrt(np.mean(np.sum((aligned - gt_c) ** 2, axis=1)))), (s, R, t)

@@ -6,39 +6,7 @@ import os
 import pytest
 
 from server.models import Demo
-from tests.conftest import ARTIFACTS
-
-CHROMIUM = os.environ.get("DEMOAT_CHROMIUM", "/usr/bin/chromium")
-FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-PHONE = {"viewport": {"width": 390, "height": 844}, "device_scale_factor": 2, "is_mobile": True, "has_touch": True}
-
-
-def launch_chromium(args: list[str]):
-    """Debian's Chromium under Playwright (a generator for module-scoped fixtures)."""
-    if not os.path.exists(CHROMIUM):
-        pytest.skip(f"no Chromium at {CHROMIUM}: scripts/services.sh installs Debian's chromium")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=args)
-        yield b
-        b.close()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    yield from launch_chromium(FLAGS)
-
-
-def login(page, base, person, then="/upload.html"):
-    page.goto(f"{base}{then}")
-    page.wait_for_url(lambda u: "/?next=" in u)  # not logged in: sent to log in first
-    page.fill("input[name=username]", person.username)
-    page.fill("input[name=password]", person.password)
-    page.click("button[type=submit]")
-    page.wait_for_url(f"{base}{then}")
-
+from tests.helpers import ARTIFACTS, PHONE, login
 
 def test_phone_upload_survives_a_dropped_connection(browser, live_server, people, sim_videos, db):
     ARTIFACTS.mkdir(exist_ok=True)

@@ -10,7 +10,7 @@ import time
 import httpx
 import pytest
 
-from tests.conftest import ROOT, wait_for
+from tests.helpers import ROOT, wait_for
 
 EMBEDDED_ENV = {k: v for k, v in os.environ.items() if not k.startswith("DEMOAT_")}
 

@@ -14,8 +14,8 @@ from tusclient import client as tus
 
 from server.models import Demo, DemoStage
 from server.storage import get_blob_store
-from tests.conftest import wait_for
-from workers.geometry import ate_rmse, path_length, read_tum
+from tests.helpers import wait_for
+from core.trajectory import ate_rmse, path_length, read_tum
 
 
 def register_device(client_or_url, admin, episode):

@@ -8,32 +8,7 @@ import shutil
 
 import pytest
 
-from tests.conftest import wait_for
-
-
-def make_demo(db, owner_id: int, episode, scene: str, tmp_path) -> int:
-    """A demo uploaded from a simulated episode, with its probe and frames stages run for real."""
-    from server.models import Task, User
-    from server.settings import get_settings
-    from server.uploads import DemoFields, complete
-    from workers.pipeline.service import run_stage
-
-    data = tmp_path / f"{scene}.mp4"
-    shutil.copy(episode / "video.mp4", data)
-    meta = json.loads((episode / "meta.json").read_text())
-    demo, _ = complete(db, get_settings(), db.get(User, owner_id), data,
-                       DemoFields(task=Task(meta.get("task", "push")), scene=scene, filename="video.mp4"))
-    assert run_stage(demo.id, "probe") == "done"
-    assert run_stage(demo.id, "frames") == "done"
-    return demo.id
-
-
-def truth(episode, frames_json: dict, frame: int) -> dict:
-    """The simulator's ground truth for one sampled frame, as a label body (full-resolution pixels)."""
-    meta = json.loads((episode / "meta.json").read_text())
-    rec = meta["frames"][frames_json["frames"][frame]["index"]]
-    return {"tips": [{"u": t["u"], "v": t["v"], "visibility": t["visibility"]} for t in rec["fingertips"]],
-            "gripper": rec["gripper"]}
+from tests.helpers import make_demo, truth, wait_for
 
 
 @pytest.fixture

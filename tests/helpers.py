@@ -1,0 +1,171 @@
+"""Helpers shared by the test modules (no test module imports another): services' addresses,
+waiting, the people of the permission matrix, small videos, demos with stages run for real, and the
+browser.
+
+Imports of DemoAT stay inside the functions: the test environment (tests/conftest.py) must be set
+before settings, the database engine and the Celery app are first read.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shutil
+import time
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+ARTIFACTS = ROOT / "test-artifacts"
+PG_SERVER = os.environ.get("DEMOAT_TEST_PG", "postgresql+psycopg://postgres@127.0.0.1:5432")
+REDIS_SERVER = os.environ.get("DEMOAT_TEST_REDIS", "redis://127.0.0.1:6379")
+RUN_ID = f"{os.getpid()}_{secrets.token_hex(3)}"
+TEST_DB = f"demoat_test_{RUN_ID}"  # created by tests/service/conftest.py
+REDIS_DB = int(os.environ.get("DEMOAT_TEST_REDIS_DB", "9"))  # runs side by side need their own
+
+
+def wait_for(predicate, timeout: float = 30.0, interval: float = 0.2, what: str = "condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
+
+
+# --- PostgreSQL -------------------------------------------------------------------------------
+
+
+def _admin_engine():
+    from sqlalchemy import create_engine
+
+    return create_engine(f"{PG_SERVER}/postgres", isolation_level="AUTOCOMMIT")
+
+
+def create_pg_database(name: str) -> str:
+    eng = _admin_engine()
+    with eng.connect() as c:
+        c.exec_driver_sql(f'CREATE DATABASE "{name}"')
+    eng.dispose()
+    return f"{PG_SERVER}/{name}"
+
+
+def drop_pg_database(name: str) -> None:
+    eng = _admin_engine()
+    with eng.connect() as c:
+        c.exec_driver_sql(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+    eng.dispose()
+
+
+# --- people -----------------------------------------------------------------------------------
+
+
+class Person:
+    def __init__(self, user_id: int, username: str, role: str, token: str, password: str) -> None:
+        self.id, self.username, self.role, self.token, self.password = user_id, username, role, token, password
+
+    @property
+    def headers(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.token}"}
+
+
+# --- videos and demos -------------------------------------------------------------------------
+
+
+def make_video(path, seconds=3.0, codec="libx264", fps=30, size=(96, 64), fmt=None, image=None, display_ccw=0):
+    """Random frames of ``size``, or ``image`` in every frame; ``display_ccw``: the display
+    rotation a phone stores (counter-clockwise degrees, PyAV's convention)."""
+    if image is not None:
+        size = (image.shape[1], image.shape[0])
+    with av.open(str(path), "w", format=fmt) as c:
+        s = c.add_stream(codec, rate=fps)
+        s.width, s.height = size
+        s.pix_fmt = "yuv420p" if codec != "png" else "rgb24"
+        s.codec_context.time_base = Fraction(1, fps)
+        if display_ccw:
+            s.set_display_rotation(display_ccw)
+        rng = np.random.default_rng(0)
+        for i in range(int(seconds * fps)):
+            img = image if image is not None else rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
+            f = av.VideoFrame.from_ndarray(img, format="rgb24")
+            f.pts = i
+            for p in s.encode(f):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+    return path
+
+
+def make_demo(db, owner_id: int, episode, scene: str, tmp_path) -> int:
+    """A demo uploaded from a simulated episode, with its probe and frames stages run for real."""
+    from server.models import Task, User
+    from server.settings import get_settings
+    from server.uploads import DemoFields, complete
+    from workers.pipeline.service import run_stage
+
+    data = tmp_path / f"{scene}.mp4"
+    shutil.copy(episode / "video.mp4", data)
+    meta = json.loads((episode / "meta.json").read_text())
+    demo, _ = complete(db, get_settings(), db.get(User, owner_id), data,
+                       DemoFields(task=Task(meta.get("task", "push")), scene=scene, filename="video.mp4"))
+    assert run_stage(demo.id, "probe") == "done"
+    assert run_stage(demo.id, "frames") == "done"
+    return demo.id
+
+
+def truth(episode, frames_json: dict, frame: int) -> dict:
+    """The simulator's ground truth for one sampled frame, as a label body (full-resolution pixels)."""
+    meta = json.loads((episode / "meta.json").read_text())
+    rec = meta["frames"][frames_json["frames"][frame]["index"]]
+    return {"tips": [{"u": t["u"], "v": t["v"], "visibility": t["visibility"]} for t in rec["fingertips"]],
+            "gripper": rec["gripper"]}
+
+
+# --- the browser ------------------------------------------------------------------------------
+
+CHROMIUM = os.environ.get("DEMOAT_CHROMIUM", "/usr/bin/chromium")
+BROWSER_FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+PHONE = {"viewport": {"width": 390, "height": 844}, "device_scale_factor": 2, "is_mobile": True, "has_touch": True}
+
+
+# WebGL for viser's client: software rendering (SwiftShader) instead of no GPU at all
+WEBGL_BROWSER_FLAGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                       "--disable-quic", "--no-first-run", "--disable-background-networking",
+                       "--disable-component-update", "--disable-sync"]
+DESK = {"viewport": {"width": 1440, "height": 1000}}
+
+
+def launch_chromium(args: list[str]):
+    """Debian's Chromium under Playwright (a generator for module-scoped fixtures).
+
+    Without Chromium the browser tests are skipped, except in CI (``CI`` set), where a skipped
+    browser test would let a broken page pass: there it is an error.
+    """
+    if not os.path.exists(CHROMIUM):
+        why = f"no Chromium at {CHROMIUM}: scripts/services.sh installs Debian's chromium"
+        if os.environ.get("CI"):
+            pytest.fail(why)
+        pytest.skip(why)
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=args)
+        yield b
+        b.close()
+
+
+def login(page, base, person, then="/upload.html"):
+    """Log in through the start page, arriving at ``then``."""
+    page.goto(f"{base}{then}")
+    page.wait_for_url(lambda u: "/?next=" in u)  # not logged in: sent to log in first
+    page.fill("input[name=username]", person.username)
+    page.fill("input[name=password]", person.password)
+    page.click("button[type=submit]")
+    page.wait_for_url(f"{base}{then}")
