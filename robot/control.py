@@ -1,0 +1,303 @@
+"""The control loop: camera → policy → step length and gripper → safety → driver, recorded.
+
+Two modes:
+
+- ``stepwise`` (the paper's way): observe, act, wait until the motion is done, repeat. The robot's
+  time advances one period per step however long inference takes.
+- ``streaming``: a fixed-rate clock; each action is stamped with its observation's capture time
+  and dropped (the robot holds for that period) when it is ready later than one period after it.
+
+An episode ends on success (simulation only, from privileged state), max steps, an operator stop,
+an e-stop, the watchdog (no command within the limits' stop time, or a client that stopped
+polling), a stuck tool, or a fault. Every step logs its latencies per stage (capture, inference,
+safety, command), and the episode is recorded (``robot.recording``).
+
+Example::
+
+    spec = EpisodeSpec(task="push", seed=3, split="heldout", max_steps=120, rate_hz=10)
+    result = run_episode(robot, ReplayPolicy.from_episode(demo, 10), spec, "episodes/e1")
+    result.outcome, result.success        # ("success", True)
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from core.action import GRIPPER, ROTATION_6D, TRANSLATION, Action
+from core.geometry import matrix_from_rot6d
+from robot.base import Robot, RobotFault
+from robot.policies import Policy, check_policy
+from robot.recording import EpisodeRecorder
+from robot.safety import Refused
+
+MODES = ("stepwise", "streaming")
+DEFAULT_STEP_M = 0.01  # when neither the request nor the policy knows its metric step
+STAGES = ("capture_s", "inference_s", "safety_s", "command_s")
+
+
+@dataclass
+class EpisodeSpec:
+    task: str | None = None  # None: the robot's own (simulation) or the policy's
+    seed: int | None = None  # simulation: the scene, as `demoat sim record --seed`
+    split: str = "heldout"
+    max_steps: int = 200
+    step_length_m: float | None = None  # None: the policy config's median_step_m
+    mode: str = "stepwise"
+    rate_hz: float = 10.0
+    gripper_close: float = 0.6  # hysteresis: close at or above, open at or below gripper_open
+    gripper_open: float = 0.4
+    start_from_policy: bool = True  # an oracle replay starts where its demonstration did
+    record_video: bool = True
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
+        if not 0.5 <= self.rate_hz <= 100:
+            raise ValueError("rate_hz must lie in 0.5..100")
+        if self.max_steps < 1:
+            raise ValueError("max_steps must be at least 1")
+        if not 0 <= self.gripper_open <= self.gripper_close <= 1:
+            raise ValueError("need 0 <= gripper_open <= gripper_close <= 1")
+        if self.step_length_m is not None and self.step_length_m <= 0:
+            raise ValueError("step_length_m must be positive")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class EpisodeResult:
+    outcome: str  # success, max_steps, operator_stop, estop, watchdog, lost_client, stuck, fault, refused
+    success: bool | None
+    steps: int
+    folder: str
+    summary: dict = field(default_factory=dict)
+
+
+class GripperHysteresis:
+    """Closed at ``p >= close``, open at ``p <= open``, unchanged in between (no chatter)."""
+
+    def __init__(self, close: float = 0.6, open_: float = 0.4, state: int = 0) -> None:
+        self.close, self.open, self.state = close, open_, int(state)
+
+    def __call__(self, p: float) -> int:
+        if p >= self.close:
+            self.state = 1
+        elif p <= self.open:
+            self.state = 0
+        return self.state
+
+
+def step_length(requested: float | None, policy_config: dict, max_step_m: float) -> tuple[float, str]:
+    """The metres one unit of normalised translation means, never above the safety limit."""
+    if requested is not None:
+        length, source = float(requested), "request"
+    elif policy_config.get("median_step_m"):
+        length, source = float(policy_config["median_step_m"]), "policy median_step_m"
+    else:
+        length, source = DEFAULT_STEP_M, "default"
+    if length > max_step_m:
+        return max_step_m, f"{source}, capped at the safety limit"
+    return length, source
+
+
+def to_action(vector: np.ndarray, length_m: float, gripper: GripperHysteresis) -> Action:
+    """A policy's output ``[dx/L, rot6d, p(closed)]`` as a metric action."""
+    v = np.asarray(vector, dtype=float).reshape(-1)
+    return Action(
+        dx=v[TRANSLATION] * length_m, dR=matrix_from_rot6d(v[ROTATION_6D]), gripper=gripper(float(v[GRIPPER]))
+    )
+
+
+@contextmanager
+def watchdog_thread(robot: Robot, interval_s: float = 0.02):
+    """Tick the robot's watchdog from its own thread while the loop runs (a hung policy is caught)."""
+    done = threading.Event()
+
+    def run() -> None:
+        while not done.wait(interval_s):
+            robot.watchdog_tick()
+
+    t = threading.Thread(target=run, name="watchdog", daemon=True)
+    t.start()
+    try:
+        yield
+    finally:
+        done.set()
+        t.join()
+
+
+def _outcome_of_refusal(robot: Robot) -> str:
+    s = robot.safety
+    if s.estopped or robot.estop_requested:
+        return "estop"
+    if robot.fault:
+        return "fault"
+    return {
+        "watchdog_stop": "watchdog",
+        "stuck": "stuck",
+        "operator_stop": "operator_stop",
+        "lost_client": "lost_client",
+    }.get(s.stopped or "", "refused")
+
+
+def _stats(values: list[float]) -> dict:
+    if not values:
+        return {}
+    a = np.asarray(values) * 1000
+    return {
+        "median_ms": round(float(np.median(a)), 3),
+        "p95_ms": round(float(np.percentile(a, 95)), 3),
+        "max_ms": round(float(a.max()), 3),
+    }
+
+
+def run_episode(
+    robot: Robot,
+    policy: Policy,
+    spec: EpisodeSpec,
+    folder: str | Path,
+    stop: threading.Event | None = None,
+    keep_going: Callable[[], bool] | None = None,
+    on_step: Callable[[dict], None] | None = None,
+    policy_info: dict | None = None,
+) -> EpisodeResult:
+    """Run one episode on a connected, armed robot and record it in ``folder``.
+
+    ``stop``: an operator's stop. ``keep_going``: asked every step; False means the client that
+    started the episode has gone silent, and the robot stops safely (outcome ``lost_client``).
+    """
+    stop = stop or threading.Event()
+    task = spec.task or robot.task or policy.config.get("task")
+    check_policy(policy, task)
+    period = 1.0 / spec.rate_hz
+    length, length_source = step_length(spec.step_length_m, policy.config, robot.safety.limits.max_step_m)
+    start = getattr(policy, "start_pose", None) if spec.start_from_policy else None
+    robot.begin_episode(seed=spec.seed, split=spec.split, task=task, start=start)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    first_event = len(robot.safety.events)
+    robot.safety.check_may_move(None)  # disarmed, e-stopped or stopped: refuse before any motion
+
+    rec = EpisodeRecorder(folder, fps=spec.rate_hz)
+    gripper = GripperHysteresis(spec.gripper_close, spec.gripper_open)
+    outcome, success, t_start = None, None, time.monotonic()
+    latencies: dict[str, list[float]] = {k: [] for k in STAGES}
+    sent_steps = dropped = clipped_steps = 0
+    next_tick = time.monotonic()
+    step = 0
+    with watchdog_thread(robot):
+        for step in range(spec.max_steps):  # noqa: B007 - the count is the result
+            outcome = _check_stops(robot, stop, keep_going, step)
+            if outcome:
+                break
+            t0 = time.perf_counter()
+            obs = robot.get_observation()
+            t1 = time.perf_counter()
+            if robot.last_command is not None and robot.safety.track(
+                (robot.last_command.R, robot.last_command.c), obs.pose, step
+            ):
+                outcome = "stuck"
+                break
+            vector = np.asarray(policy.predict(obs.image), dtype=float)
+            t2 = time.perf_counter()
+            action = to_action(vector, length, gripper)
+            record = {
+                "step": step,
+                "t": round(obs.stamp - t_start, 6),
+                "predicted": vector,
+                "action": action.to_vector(),
+                "pose": {"R": obs.pose[0], "c": obs.pose[1]},
+                "gripper_observed": obs.gripper,
+            }
+            if spec.record_video:
+                rec.frame(obs.image)
+            late = spec.mode == "streaming" and time.monotonic() - obs.stamp > period
+            if late:
+                robot.hold(period)
+                dropped += 1
+                record.update(dropped=True, latency={"capture_s": t1 - t0, "inference_s": t2 - t1})
+            else:
+                try:
+                    sent = robot.send_action(action, period_s=period, step=step, wait=True)
+                except (Refused, RobotFault):
+                    outcome = _outcome_of_refusal(robot)
+                    record.update(refused=outcome)
+                    rec.step(record, obs.pose, obs.stamp - t_start)
+                    break
+                sent_steps += 1
+                cmd = robot.last_command
+                clipped_steps += bool(cmd.clipped)
+                lat = {"capture_s": t1 - t0, "inference_s": t2 - t1, **robot.last_timing}
+                for k in STAGES:
+                    latencies[k].append(lat.get(k, 0.0))
+                record.update(
+                    sent=sent.to_vector(), clipped=cmd.clipped, latency=lat, commanded={"R": cmd.R, "c": cmd.c}
+                )
+            rec.step(record, obs.pose, obs.stamp - t_start)
+            if on_step is not None:
+                on_step(record)
+            success = robot.privileged_success()
+            if success:
+                outcome = "success"
+                break
+            if spec.mode == "streaming":
+                next_tick += period
+                time.sleep(max(0.0, next_tick - time.monotonic()))
+        else:
+            outcome = "max_steps"
+    steps_taken = rec.count
+    final = robot.get_observation() if robot.connected else None
+    if final is not None and spec.record_video and outcome != "estop":
+        rec.frame(final.image)
+    if success is None:
+        success = robot.privileged_success()
+    elapsed = time.monotonic() - t_start
+    summary = {
+        "outcome": outcome,
+        "success": success,
+        "steps": steps_taken,
+        "sent": sent_steps,
+        "dropped": dropped,
+        "clipped_steps": clipped_steps,
+        "elapsed_s": round(elapsed, 4),
+        "achieved_rate_hz": round(steps_taken / elapsed, 3) if elapsed > 0 else None,
+        "step_length_m": length,
+        "step_length_source": length_source,
+        "spec": spec.to_dict(),
+        "task": task,
+        "driver": robot.name,
+        "features": robot.features.to_dict(),
+        "policy": policy_info or {k: v for k, v in policy.config.items() if isinstance(v, str | int | float)},
+        "latency": {k: _stats(v) for k, v in latencies.items()},
+        "final_pose": {"R": final.pose[0], "c": final.pose[1]} if final is not None else None,
+        "estop_latency_s": (robot.estop_stopped_at - robot.safety.estop_requested_at)
+        if outcome == "estop" and robot.estop_stopped_at and robot.safety.estop_requested_at
+        else None,
+    }
+    events = [e.to_dict() for e in robot.safety.events[first_event:]]
+    summary["events"] = {k: sum(1 for e in events if e["kind"] == k) for k in {e["kind"] for e in events}}
+    summary = rec.finish(summary, events)
+    return EpisodeResult(outcome=outcome, success=success, steps=steps_taken, folder=str(folder), summary=summary)
+
+
+def _check_stops(robot: Robot, stop: threading.Event, keep_going: Callable[[], bool] | None, step: int) -> str | None:
+    if robot.estop_requested or robot.safety.estopped:
+        return "estop"
+    if robot.fault:
+        return "fault"
+    if stop.is_set():
+        return "operator_stop"
+    if keep_going is not None and not keep_going():
+        robot.stop("lost_client", "the client stopped polling the episode", step)
+        return "lost_client"
+    if robot.safety.stopped:
+        return _outcome_of_refusal(robot)
+    return None

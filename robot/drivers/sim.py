@@ -1,0 +1,160 @@
+"""``sim``: the floating grabber of ``sim.env.GrabberEnv`` behind the Robot interface.
+
+The tool goes where it is commanded (through the stiff weld of the simulated hand); a control step
+advances the world by its period, the target interpolated over the frames in between.
+
+Example::
+
+    robot = SimRobot(SimConfig(task="stack", width=160, height=120))
+    with robot:
+        robot.begin_episode(seed=5, split="heldout")
+        robot.arm()
+        robot.send_action(Action(dx=np.zeros(3), gripper=1), period_s=0.1)
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robot.base import Features, Observation, Robot, RobotConfig, RobotError
+from robot.safety import Command, SafetyLimits
+from sim.env import GrabberEnv
+from sim.scene import TABLE_HALF, TABLE_TOP
+from sim.tasks import TASKS
+from sim.tool import TCP
+
+
+def sim_safety_limits(**overrides) -> SafetyLimits:
+    """The simulated table's workspace: over the table, not into it, not too high."""
+    base = dict(
+        workspace_lo=(-TABLE_HALF[0], -TABLE_HALF[1] - 0.1, TABLE_TOP + 0.025),
+        workspace_hi=(TABLE_HALF[0], TABLE_HALF[1], TABLE_TOP + 0.45),
+        tcp=tuple(float(v) for v in TCP),
+    )
+    base.update(overrides)
+    return SafetyLimits(**base)
+
+
+@dataclass
+class SimConfig(RobotConfig):
+    name: str = "sim"
+    task: str = "push"
+    width: int = 320
+    height: int = 240
+    fps: int = 30  # the world's frame rate; a control step spans fps / rate frames
+    safety: SafetyLimits = field(default_factory=sim_safety_limits)
+
+
+class SimRobot(Robot):
+    name = "sim"
+    config_class = SimConfig
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        super().__init__(config)
+        if self.config.task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, not {self.config.task!r}")
+        self.env: GrabberEnv | None = None
+        self.frames = 0  # world frames advanced this episode (time = frames / fps)
+        self._lock = threading.Lock()  # the simulator is driven from one thread at a time
+        self._moving = False
+
+    @property
+    def features(self) -> Features:
+        c = self.config
+        return Features(image_shape=(c.height, c.width, 3), simulated=True)
+
+    @property
+    def task(self) -> str:
+        return self.config.task
+
+    def _make_env(self) -> GrabberEnv:
+        c = self.config
+        return GrabberEnv(c.task, width=c.width, height=c.height, fps=c.fps)
+
+    def _connect(self) -> None:
+        self.env = self._make_env()
+
+    def _disconnect(self) -> None:
+        if self.env is not None:
+            self.env.close()
+            self.env = None
+
+    def begin_episode(
+        self,
+        seed: int | None = None,
+        split: str = "train",
+        task: str | None = None,
+        start: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        self._require_connected()
+        if task is not None and task != self.config.task:
+            self.config.task = task
+            with self._lock:
+                self.env.close()
+                self.env = self._make_env()
+        with self._lock:
+            self.env.reset(0 if seed is None else seed, split, start=start)
+        self.frames = 0
+
+    def _env(self) -> GrabberEnv:
+        if self.env is None or self.env.world is None:
+            raise RobotError("no episode: call begin_episode(seed, split) first")
+        return self.env
+
+    def _observe(self) -> Observation:
+        with self._lock:
+            env = self._env()
+            o = env.observe()
+        return Observation(
+            image=o.image,
+            gripper=o.gripper,
+            pose=o.tool_pose,
+            stamp=time.monotonic(),
+            wall_time=time.time(),
+            extra={"objects": [p.tolist() for p in o.objects], "sim_time_s": self.frames / self.config.fps},
+        )
+
+    def _reference_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._env().commanded_pose()
+
+    def _move(self, cmd: Command, period_s: float, wait: bool) -> None:
+        with self._lock:
+            self._moving = True
+            try:
+                self.frames += self._drive(cmd, period_s)
+            finally:
+                self._moving = False
+                if self.estop_requested and self.estop_stopped_at is None:
+                    self.estop_stopped_at = time.monotonic()
+
+    def _drive(self, cmd: Command, period_s: float) -> int:
+        return self._env().move_to(cmd.R, cmd.c, cmd.gripper, period_s, should_stop=lambda: self.estop_requested)
+
+    def _hold(self, period_s: float) -> None:
+        with self._lock:
+            self.frames += self._env().hold(period_s)
+
+    def _stop(self) -> None:
+        pass  # nothing moves between commands in simulation
+
+    def _emergency_stop(self) -> None:
+        # the frame loop sees the event between frames; when idle the tool is already still
+        if not self._moving and self.estop_stopped_at is None:
+            self.estop_stopped_at = time.monotonic()
+
+    def privileged_success(self) -> bool:
+        with self._lock:
+            return self._env().success()
+
+    def privileged_state(self) -> dict:
+        with self._lock:
+            env = self._env()
+            R, c = env.world.tool_pose()
+            return {
+                "tool_pose": (R, c),
+                "objects": [env.world.object_position(i).tolist() for i in range(len(env.world.spec.objects))],
+            }
