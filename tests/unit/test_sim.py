@@ -9,13 +9,12 @@ import av
 import numpy as np
 import pytest
 
-from sim.env import Action, GrabberEnv, SafetyLimits
+from core.geometry import relative_motion, rotation_angle
+from core.trajectory import read_tum
+from sim.env import Action, GrabberEnv
 from sim.objects import KINDS
 from sim.record import ABERRATIONS, EpisodeConfig, record_episode
 from sim.scene import ROOMS, TABLE_TOP, TARGET_RADIUS
-from sim.tool import TCP
-from core.geometry import relative_motion, rotation_angle
-from core.trajectory import read_tum
 from tests.helpers import ROOT
 
 SEED = 11
@@ -125,7 +124,7 @@ def test_actions_from_ground_truth_replay_the_trajectory(push_episode):
     for t in range(len(gt) - 1):
         dx, dR = relative_motion(gt.R[t], gt.c[t], gt.R[t + 1], gt.c[t + 1])
         obs, info = env.step(Action(dx=dx, dR=dR, gripper=meta["frames"][t + 1]["gripper"]))
-        assert info["clipped"] == []
+        assert info["frames"] == 1  # no period: one video frame per step, as recorded
         Rc, cc = env.commanded_pose()
         assert np.allclose(cc, gt.c[t + 1], atol=1e-9) and np.allclose(Rc, gt.R[t + 1], atol=1e-9)
         R, c = obs.tool_pose  # the tool follows the command through a stiff weld
@@ -187,7 +186,8 @@ def _video_sharpness_reference(tmp_path):
     return float(np.median([_sharpness(img) for _, img in _video(r.path + "/video.mp4")]))
 
 
-@pytest.mark.parametrize("task,split,seed", [("push", "heldout", 201), ("stack", "train", 5), ("stack", "heldout", 202)])
+@pytest.mark.parametrize("task,split,seed",
+                         [("push", "heldout", 201), ("stack", "train", 5), ("stack", "heldout", 202)])
 def test_demonstrators_succeed(task, split, seed, tmp_path):
     r = record_episode(EpisodeConfig(task=task, seed=seed, split=split, width=96, height=72), tmp_path / "ep")
     meta = json.loads((tmp_path / "ep" / "meta.json").read_text())
@@ -207,24 +207,31 @@ def test_splits_do_not_overlap():
     assert not set(ROOMS["train"]) & set(ROOMS["heldout"])
 
 
-def test_safety_limits_cut_dangerous_actions():
-    env = GrabberEnv("push", width=96, height=72, limits=SafetyLimits(max_step_m=0.03))
-    env.reset(SEED)
-    R0, c0 = env.commanded_pose()
-    _obs, info = env.step(Action(dx=np.array([0.0, 0.0, 0.5])))
-    R1, c1 = env.commanded_pose()
-    assert "max_step_m" in info["clipped"] and np.linalg.norm(c1 - c0) == pytest.approx(0.03)
-    from core.geometry import axis_angle
+def test_a_control_step_lasts_its_period(push_episode):
+    """At 10 Hz a step spans three 30 Hz frames with the target interpolated in between: the tool
+    passes the recorded intermediate frames' poses, not just the step's end."""
+    _out, _result, _meta, gt = push_episode
+    env = GrabberEnv("push", width=96, height=72)
+    env.reset(SEED, start=(gt.R[0], gt.c[0]))
+    t = int(np.argmax(np.linalg.norm(gt.c[3:] - gt.c[:-3], axis=1)))  # the fastest stretch
+    env.world.set_tool_pose(gt.R[t], gt.c[t])
+    env._R, env._c = gt.R[t].copy(), gt.c[t].copy()
+    frames_before = env.world.time_frames
+    seen = []
+    advance = env.world.advance
 
-    _obs, info = env.step(Action(dx=np.zeros(3), dR=axis_angle([0, 1, 0], np.radians(60))))
-    assert "max_step_rad" in info["clipped"]
-    assert np.degrees(rotation_angle(R1.T @ env.commanded_pose()[0])) == pytest.approx(15, abs=1e-6)
-    for _ in range(40):  # drive straight down into the table
-        R, _c = env.commanded_pose()
-        _obs, info = env.step(Action(dx=R.T @ np.array([0, 0, -0.03])))
-    R, c = env.commanded_pose()
-    assert "workspace" in info["clipped"]
-    assert (c + R @ TCP)[2] >= TABLE_TOP + 0.025 - 1e-9
+    def spy(R, c, g):
+        seen.append(np.array(c))
+        advance(R, c, g)
+
+    env.world.advance = spy
+    dx, dR = relative_motion(gt.R[t], gt.c[t], gt.R[t + 3], gt.c[t + 3])
+    _obs, info = env.step(Action(dx=dx, dR=dR, gripper=1), duration_s=0.1)
+    assert info["frames"] == 3 and env.world.time_frames - frames_before == 3
+    assert np.allclose(seen[-1], gt.c[t + 3], atol=1e-9)
+    # the intermediate targets lie on the chord at thirds: the world moved for the whole period
+    assert np.allclose(seen[0], gt.c[t] + (gt.c[t + 3] - gt.c[t]) / 3, atol=1e-9)
+    assert np.linalg.norm(gt.c[t + 3] - gt.c[t]) > 0.02  # a step that a one-frame world would jump
     env.close()
 
 
