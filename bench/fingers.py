@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 
 from sim.record import EpisodeConfig, record_episode  # noqa: E402
 from core import coco  # noqa: E402
+from workers.fingers.sim_labels import from_sim_episodes  # noqa: E402
 
 
 def spread(labels: list, n: int, seed: int = 0) -> list:
@@ -61,7 +62,7 @@ def transition_errors(truth: np.ndarray, pred: np.ndarray) -> tuple[list[int], i
 def fps_240(ckpt: dict, seconds: float = 6.0) -> dict:
     import torch
 
-    from workers.fingers.train import predict_array
+    from workers.fingers.detector import predict_array
 
     torch.set_num_threads(2)
     imgs = np.random.default_rng(0).integers(0, 255, (64, 240, 240, 3), dtype=np.uint8)
@@ -105,10 +106,10 @@ def main() -> None:
             eps[split].append(d)
     pool_path = args.out / "pool" / "labels.json"
     if not pool_path.exists():
-        coco.from_sim_episodes(eps["train"], args.out / "pool", every=9)
+        from_sim_episodes(eps["train"], args.out / "pool", every=9)
     test_path = args.out / "test" / "labels.json"
     if not test_path.exists():
-        coco.from_sim_episodes(eps["heldout"], args.out / "test", every=6)
+        from_sim_episodes(eps["heldout"], args.out / "test", every=6)
     pool, test = coco.read(pool_path), coco.read(test_path)
     print(f"episodes recorded and labelled in {time.perf_counter() - t0:.0f} s: pool {len(pool)} frames "
           f"from {len(eps['train'])} training episodes, test {len(test)} frames from "

@@ -26,6 +26,7 @@ from sim.record import ABERRATIONS, EpisodeConfig, record_episode  # noqa: E402
 from core.geometry import relative_motion, rotation_angle  # noqa: E402
 from core.trajectory import Trajectory, ate_rmse, path_length, read_tum  # noqa: E402
 from workers.pipeline.offline import run_offline  # noqa: E402
+from workers.pipeline.options import PipelineOptions  # noqa: E402
 
 
 def evaluate(est: Trajectory, gt: Trajectory) -> dict:
@@ -84,7 +85,7 @@ def sim_rows(n: int, n_aberrant: int, out: Path, sfm: dict, seed_offset: int = 0
         recon = ep / f"recon-{run_tag(sfm)}"  # one workspace per configuration: runs never overwrite each other
         t = time.perf_counter()
         try:
-            report = run_offline(ep / "video.mp4", recon, mask=ep / "tool_mask.png", **sfm)
+            report = run_offline(ep / "video.mp4", recon, PipelineOptions(**sfm), mask=ep / "tool_mask.png")
         except ValueError as e:  # nothing reconstructed: a failure the annotator would see
             report = {"frames": 0, "registered": 0, "flags": [{"flag": "failed", "reason": str(e)}], "seconds": {}}
         secs = time.perf_counter() - t
@@ -120,7 +121,7 @@ def real_rows(sfm: dict, out: Path) -> list[dict]:
                 intr = [k["fx"], k["fy"], k["cx"], k["cy"]]
             t = time.perf_counter()
             recon = out / f"{name}-{'K' if known else 'self'}-{run_tag(sfm)}"
-            report = run_offline(d / "images", recon, **sfm, intrinsics=intr)
+            report = run_offline(d / "images", recon, PipelineOptions(**sfm), intrinsics=intr)
             secs = time.perf_counter() - t
             est, g = matched(recon / "trajectory.txt", gt, lambda s: int(round(s)))
             rows.append({"set": name, "intrinsics": "given" if known else "self-calibrated",
@@ -211,14 +212,14 @@ def print_flags(good: list[dict], bad: list[dict]) -> None:
 
 def reassess(out: Path, sfm: dict) -> None:
     """Recompute the quality flags of a finished run with the current rules (no reconstruction)."""
-    from workers.pipeline.stages import StageContext, quality
+    from workers.pipeline.stages import StageContext, StageInputs, quality
 
     rows = json.loads((out / f"rows-{run_tag(sfm)}.json").read_text())
     for r in rows["good"] + rows["aberrant"]:
         ep = out / f"{r['task']}_{r['seed']}"
         recon = ep / f"recon-{run_tag(sfm)}"
         if (recon / "reconstruction.json").exists() and r["registered"] >= 2:
-            r["flags"] = [f["flag"] for f in quality(StageContext(recon, video=ep / "video.mp4"))["flags"]]
+            r["flags"] = [f["flag"] for f in quality(StageContext(recon, StageInputs(video=ep / "video.mp4")))["flags"]]
     print_flags(rows["good"], rows["aberrant"])
 
 

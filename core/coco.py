@@ -13,6 +13,10 @@ from pathlib import Path
 
 VIS_TO_COCO = {"visible": 2, "occluded": 1, "out_of_frame": 0}
 COCO_TO_VIS = {v: k for k, v in VIS_TO_COCO.items()}
+# Training a detector from these labels: the API checks a job's parameters against these and the job
+# fills in what is missing (one statement of each default).
+MIN_TRAIN_LABELS = 8
+FINGER_TRAIN_DEFAULTS = {"steps": 800, "batch": 16, "seed": 0, "holdout": 0.2}
 CATEGORY = {"id": 1, "name": "grabber", "supercategory": "tool", "keypoints": ["left_tip", "right_tip"],
             "skeleton": [[1, 2]]}
 

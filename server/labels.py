@@ -18,56 +18,15 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from core.frames import SMALL, from_small, to_small
-from server.models import Demo, DemoStage, FingerLabel, FingerModel, ModelStatus, StageStatus, User
+from core.frames import from_small
+from server.models import Demo, FingerLabel, FingerModel, User
+from core.coco import FINGER_TRAIN_DEFAULTS, MIN_TRAIN_LABELS
+from server.demo_frames import demo_frames, frame_size, frames_version, labellable_demos
+from server.registry import finger_model_prefix, newest_accepted_finger_model
 from server.storage import BlobNotFound, BlobStore, StorageError, derived_key
 
 GOAL = 155  # the paper's labelled set
-MIN_TRAIN_LABELS = 8
 VISIBILITIES = ("visible", "occluded", "out_of_frame")
-
-
-def frame_size(demo: Demo) -> tuple[int, int]:
-    """Width and height of the demo's full-resolution frames (rotated upright like the frames stage)."""
-    v = demo.video or {}
-    w, h = int(v.get("width") or 0), int(v.get("height") or 0)
-    if int(v.get("rotation") or 0) in (90, 270):
-        w, h = h, w
-    return w, h
-
-
-# frames.json per demo, keyed by the frames stage's finish time (a re-run replaces the file)
-_FRAMES: OrderedDict[tuple[int, str], list[dict]] = OrderedDict()
-
-
-def frames_stage_done(db: Session, demo_id: int) -> DemoStage | None:
-    return db.execute(select(DemoStage).where(DemoStage.demo_id == demo_id, DemoStage.name == "frames",
-                                              DemoStage.status == StageStatus.done)).scalar_one_or_none()
-
-
-def demo_frames(store: BlobStore, demo_id: int, version: str = "") -> list[dict] | None:
-    """The demo's sampled frames (``name``, ``index``, ``stamp``), or None before the frames stage."""
-    key = (demo_id, version)
-    if key in _FRAMES:
-        _FRAMES.move_to_end(key)
-        return _FRAMES[key]
-    try:
-        rows = json.loads(store.read_bytes(derived_key(demo_id, "frames.json")))["frames"]
-    except (BlobNotFound, StorageError, FileNotFoundError):
-        return None
-    rows = [{"name": r["name"], "index": r["index"], "stamp": r["stamp"]} for r in rows]
-    _FRAMES[key] = rows
-    while len(_FRAMES) > 512:
-        _FRAMES.popitem(last=False)
-    return rows
-
-
-def labellable_demos(db: Session) -> list[tuple[Demo, str]]:
-    """Demos whose frames are published, with the frames stage's version stamp."""
-    rows = db.execute(select(Demo, DemoStage.finished_at).join(DemoStage, DemoStage.demo_id == Demo.id)
-                      .where(DemoStage.name == "frames", DemoStage.status == StageStatus.done)
-                      .order_by(Demo.id)).all()
-    return [(d, str(t)) for d, t in rows]
 
 
 # ---- COCO --------------------------------------------------------------------------------------
@@ -84,7 +43,7 @@ def export_coco(db: Session, store: BlobStore, labels: list[FingerLabel]) -> dic
     frames: dict[int, list[dict] | None] = {}
     for i, lab in enumerate(labels, start=1):
         if lab.demo_id not in frames:
-            frames[lab.demo_id] = demo_frames(store, lab.demo_id, _version(db, lab.demo_id))
+            frames[lab.demo_id] = demo_frames(store, lab.demo_id, frames_version(db, lab.demo_id))
         rows = frames[lab.demo_id] or []
         name = rows[lab.frame]["name"] if lab.frame < len(rows) else f"frame{lab.frame:06d}.jpg"
         w, h = frame_size(lab.demo)
@@ -168,7 +127,7 @@ def parse_coco(db: Session, store: BlobStore, data: Any) -> list[ParsedLabel]:
         demo = demos[demo_id]
         if demo is None:
             raise LabelError(f"annotation {aid}: no demo {demo_id}")
-        rows = demo_frames(store, demo_id, _version(db, demo_id))
+        rows = demo_frames(store, demo_id, frames_version(db, demo_id))
         if rows is None:
             raise LabelError(f"annotation {aid}: demo {demo_id} has no frames yet")
         if frame is None:
@@ -212,11 +171,6 @@ def check_tips(tips: list[dict], size: tuple[int, int]) -> None:
                                "mark it out_of_frame instead")
 
 
-def _version(db: Session, demo_id: int) -> str:
-    st = frames_stage_done(db, demo_id)
-    return str(st.finished_at) if st else ""
-
-
 def labeller_ids(db: Session, names: set[str]) -> dict[str, int]:
     if not names:
         return {}
@@ -224,15 +178,6 @@ def labeller_ids(db: Session, names: set[str]) -> dict[str, int]:
 
 
 # ---- predictions and what to label next ----------------------------------------------------------
-
-def model_prefix(version: int) -> str:
-    return f"finger-models/v{version}"
-
-
-def newest_accepted(db: Session) -> FingerModel | None:
-    return db.execute(select(FingerModel).where(FingerModel.status == ModelStatus.accepted)
-                      .order_by(FingerModel.version.desc()).limit(1)).scalar_one_or_none()
-
 
 _PREDICTIONS: OrderedDict[int, dict] = OrderedDict()
 
@@ -243,7 +188,7 @@ def model_predictions(store: BlobStore, model: FingerModel) -> dict:
     if model.version in _PREDICTIONS:
         return _PREDICTIONS[model.version]
     try:
-        raw = json.loads(store.read_bytes(f"{model_prefix(model.version)}/predictions.json"))
+        raw = json.loads(store.read_bytes(f"{finger_model_prefix(model.version)}/predictions.json"))
     except (BlobNotFound, StorageError, FileNotFoundError):
         raw = {"demos": {}}
     preds = {int(d): {int(p["frame"]): p for p in rows} for d, rows in raw["demos"].items()}
@@ -292,7 +237,7 @@ def next_frames(db: Session, store: BlobStore, limit: int = 10, demo_id: int | N
     for d_id, fr, g in db.execute(select(FingerLabel.demo_id, FingerLabel.frame, FingerLabel.gripper)):
         labelled.setdefault(d_id, set()).add(fr)
     counts = _gripper_counts(db)
-    model = newest_accepted(db)
+    model = newest_accepted_finger_model(db)
     model_preds = model_predictions(store, model) if model else {}
     pool = []  # (demo, frames, predictions)
     for demo, version in demos:
@@ -397,7 +342,7 @@ def summary(db: Session) -> dict:
                          .join(User, User.id == FingerLabel.labelled_by_id).group_by(User.username)).all()
     scenes = db.execute(select(func.count(func.distinct(Demo.scene))).select_from(FingerLabel)
                         .join(Demo, FingerLabel.demo_id == Demo.id)).scalar()
-    model = newest_accepted(db)
+    model = newest_accepted_finger_model(db)
     return {"total": total, "goal": GOAL, "remaining": max(0, GOAL - total),
             "closed": counts.get(1, 0), "open": counts.get(0, 0), "gripper_unknown": counts.get(None, 0),
             "demos": len(per_demo), "scenes": scenes or 0,
@@ -410,16 +355,13 @@ class TrainParamsError(ValueError):
     pass
 
 
-TRAIN_DEFAULTS = {"steps": 800, "batch": 16, "seed": 0, "holdout": 0.2}
-
-
 def train_params(db: Session, params: dict) -> dict:
     """Checked parameters of a ``train_fingers`` job, defaults filled in; and enough labels to train."""
-    unknown = set(params) - set(TRAIN_DEFAULTS)
+    unknown = set(params) - set(FINGER_TRAIN_DEFAULTS)
     if unknown:
         raise TrainParamsError(f"Unknown train_fingers params: {', '.join(sorted(unknown))}; "
-                               f"known: {', '.join(TRAIN_DEFAULTS)}")
-    out = {**TRAIN_DEFAULTS, **params}
+                               f"known: {', '.join(FINGER_TRAIN_DEFAULTS)}")
+    out = {**FINGER_TRAIN_DEFAULTS, **params}
     limits = {"steps": (10, 20000), "batch": (1, 64), "seed": (0, 2**31 - 1)}
     for k, (lo, hi) in limits.items():
         if not isinstance(out[k], int) or isinstance(out[k], bool) or not lo <= out[k] <= hi:

@@ -34,11 +34,10 @@ class Settings(BaseSettings):
     min_video_seconds: float = 2.0
     max_video_seconds: float = 600.0
     video_codecs: tuple[str, ...] = ("h264", "hevc", "vp9", "av1", "mpeg4", "vp8", "prores")
-    # Pipeline: frames sampled per second of video for reconstruction
-    frames_fps: float = 10.0
-    # SIFT on frames upsampled ×2 first (COLMAP's default): about 3× the reconstruction time for
-    # finer trajectories on small frames; off by default (docs/benchmarks.md has both)
-    sift_upsample: bool = False
+    # Pipeline options; unset: workers.pipeline.options.PipelineOptions's defaults (10 frames per
+    # second sampled; SIFT on frames at their own size)
+    frames_fps: float | None = None
+    sift_upsample: bool | None = None
     # Fingertip detector for the fingers stage (``demoat fingers train``); none: the stage is skipped
     finger_model: Path | None = None
 
@@ -52,6 +51,23 @@ class Settings(BaseSettings):
     # Celery limits: the longest task (training) bounds the visibility timeout.
     task_time_limit_s: int = Field(default=6 * 3600)
     task_soft_time_limit_s: int = Field(default=6 * 3600 - 60)
+
+    # Service hardening (issue 11). Publishing to the broker waits at most this long: a broker that
+    # is down or hung never holds a request; the chain stays queued and the sweeper sends it later.
+    broker_timeout_s: float = 3.0
+    # The API's sweeper: queued chains, running stages whose task stopped beating, expired uploads
+    sweep_interval_s: float = 15.0
+    stage_stale_seconds: float = 90.0
+    # tus uploads: per-user quotas on open uploads and their reserved bytes; abandoned uploads expire
+    max_open_uploads: int = 10
+    max_open_upload_bytes: int = 8 * 1024 * 1024 * 1024
+    upload_expiry_hours: float = 24.0
+    # Login throttling: failures per account and per address within the window before a 429
+    login_window_s: float = 900.0
+    login_max_failures_per_account: int = 5
+    login_max_failures_per_address: int = 20
+    # 3D views per annotator (admins may always open one: the oldest view is closed for them)
+    max_viewers_per_user: int = 3
 
     @model_validator(mode="after")
     def _fill_embedded_defaults(self) -> "Settings":

@@ -36,7 +36,9 @@ def celery_config(settings: Settings) -> dict:
         # after a crash. Crash redelivery needs Redis (production and the test suite).
         transport_options: dict = {}
     else:
-        transport_options = {"visibility_timeout": visibility}
+        # Socket timeouts: a hung Redis (SIGSTOP, a full network buffer) fails a publish or a
+        # result write in seconds instead of hanging the caller for minutes.
+        transport_options = {"visibility_timeout": visibility, "socket_timeout": 10, "socket_connect_timeout": 3}
     return {
         "broker_url": settings.broker_url,
         "result_backend": settings.result_backend,
@@ -56,6 +58,9 @@ def celery_config(settings: Settings) -> dict:
         "result_serializer": "json",
         "accept_content": ["json"],
         "broker_connection_retry_on_startup": True,
+        "broker_connection_timeout": 3,
+        "redis_socket_timeout": 10,
+        "redis_socket_connect_timeout": 3,
         "worker_hijack_root_logger": False,
         "worker_send_task_events": False,
         "task_track_started": True,

@@ -56,3 +56,44 @@ def _on_shutdown(sender=None, **_kw) -> None:
                 w.stopped_at = utcnow()
     except Exception as e:
         log.warning("worker.shutdown_record_failed", error=str(e))
+
+
+class StageBeat:
+    """While a stage task runs, write its ``beat_at`` every few seconds (the first beat at once).
+
+    A running stage whose beats stop had its worker die under it; the API's sweeper re-queues it
+    (server/queue.py), on any broker and long before a visibility timeout.
+    """
+
+    def __init__(self, demo_id: int, name: str, every: float | None = None) -> None:
+        self.demo_id, self.name = demo_id, name
+        self.every = every or get_settings().worker_heartbeat_seconds
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _beat(self) -> None:
+        from sqlalchemy import update
+
+        from server.models import DemoStage
+
+        with session_scope() as s:
+            s.execute(update(DemoStage).where(DemoStage.demo_id == self.demo_id, DemoStage.name == self.name)
+                      .values(beat_at=utcnow()))
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.every):
+            try:
+                self._beat()
+            except Exception as e:  # the database may be briefly away; keep beating
+                log.warning("stage.heartbeat_failed", demo_id=self.demo_id, stage=self.name, error=str(e))
+
+    def __enter__(self) -> StageBeat:
+        self._beat()
+        self._thread = threading.Thread(target=self._loop, daemon=True, name=f"beat-{self.demo_id}-{self.name}")
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)

@@ -1,29 +1,12 @@
 """Quality metrics of a reconstruction, and flags with reasons, so annotators start from the
-demos most likely to be aberrant."""
+demos most likely to be aberrant. The flags and their thresholds are ``core.flags``' registry."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from core.flags import FLAGS, Thresholds
 from core.geometry import rotation_angle
-
-
-@dataclass
-class Thresholds:
-    min_registered: float = 0.9
-    max_reprojection_px: float = 1.5
-    min_track_length: float = 3.0
-    step_outlier_factor: float = 4.0  # a step this many times both neighbouring steps (a jump)
-    max_rotation_step_deg: float = 25.0
-    dark_brightness: float = 40.0  # mean grey level of a frame that sees nothing
-    max_dark_share: float = 0.03
-    blur_factor: float = 0.55  # sharpness below this fraction of the video's median
-    max_blurred_share: float = 0.03
-    gap_factor: float = 2.5  # a time gap this many frame intervals is dropped frames
-    min_duration_s: float = 4.5
-    scale_ratio: float = 3.0  # segments whose median steps differ this much
 
 
 def image_stats(img: np.ndarray) -> dict[str, float]:
@@ -42,6 +25,7 @@ def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, fra
     flags: list[dict] = []
 
     def flag(name: str, reason: str, frames: list[int] | None = None) -> None:
+        assert name in FLAGS, f"{name} is not in core.flags' registry"
         flags.append({"flag": name, "reason": reason, "frames": frames or []})
 
     reg_ratio = sum(registered) / max(1, n)
@@ -94,7 +78,7 @@ def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, fra
         blurred = [int(i) for i in np.nonzero(sharp < t.blur_factor * med)[0] if bright[i] >= t.dark_brightness]
         if len(blurred) > t.max_blurred_share * len(sharp):
             flag("motion_blur", f"{len(blurred)} frames are blurred", blurred)
-        if med < 4.0:
+        if med < t.min_sharpness:
             flag("textureless", f"the images have little texture (sharpness {med:.1f})")
     gaps = np.diff(stamps) if n > 1 else np.zeros(0)
     if len(gaps):
@@ -110,7 +94,7 @@ def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, fra
             elif run:
                 runs.append(run)
                 run = []
-        spans = [r for r in runs if len(r) >= 3]
+        spans = [r for r in runs if len(r) >= t.min_uncertain_run]
         if spans:
             flag("fingers_uncertain", f"the finger detector is unsure over {len(spans)} spans",
                  [i for r in spans for i in r])

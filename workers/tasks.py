@@ -68,7 +68,8 @@ def stage(self: Task, demo_id: int, name: str) -> str:
     """One pipeline stage of one demo (chained by the API as immutable signatures)."""
     from workers.pipeline.service import run_stage
 
-    return run_stage(demo_id, name)
+    with heartbeat.StageBeat(demo_id, name):  # a stage whose beats stop is re-queued by the API
+        return run_stage(demo_id, name)
 
 
 @app.task(name="demoat.train_fingers", bind=True, base=JobTask)

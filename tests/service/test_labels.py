@@ -4,7 +4,6 @@ the training job on the real worker: a versioned model that the pipeline uses on
 from __future__ import annotations
 
 import json
-import shutil
 
 import pytest
 

@@ -43,6 +43,7 @@ ROUTES = {
     ("POST", "/api/review/{demo_id}/claim"): (ANNOTATOR, None),
     ("POST", "/api/review/{demo_id}/release"): (ANNOTATOR, None),
     ("GET", "/api/review/reasons"): (ANY, None),
+    ("GET", "/api/review/flags"): (ANY, None),
     ("GET", "/api/review/stats"): (ADMIN, None),
     ("GET", "/api/review/audit"): (ADMIN, None),
     ("POST", "/api/demos/{demo_id}/viewer"): (ANNOTATOR, None),

@@ -3,12 +3,9 @@
 import hashlib
 import socket
 import time
-from fractions import Fraction
 from urllib.parse import urlparse
 
-import av
 import httpx
-import numpy as np
 import pytest
 from tusclient import client as tus
 

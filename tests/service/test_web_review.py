@@ -4,7 +4,6 @@ view stay in step, a key press accepts, and the API shows the verdict and its au
 demonstrator cannot reach the review pages; an admin sees the statistics."""
 
 import httpx
-import pytest
 
 from tests.helpers import ARTIFACTS, DESK, login, wait_for
 

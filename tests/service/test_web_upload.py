@@ -1,9 +1,7 @@
 """The phone-sized upload page in a real browser (Playwright driving Debian's Chromium)."""
 
 import hashlib
-import os
 
-import pytest
 
 from server.models import Demo
 from tests.helpers import ARTIFACTS, PHONE, login

@@ -12,8 +12,10 @@ import pytest
 from sim.record import EpisodeConfig, record_episode
 from tests.helpers import ROOT
 from core import coco
+from workers.fingers.sim_labels import from_sim_episodes
 from workers.fingers.gripper import calibrate, states
-from workers.fingers.train import evaluate, save, train
+from workers.fingers.detector import save
+from workers.fingers.train import evaluate, train
 
 
 def test_coco_round_trip(tmp_path):
@@ -42,13 +44,13 @@ def test_gripper_threshold_and_hysteresis():
 @pytest.fixture(scope="module")
 def detector(tmp_path_factory, sim_videos):
     root = tmp_path_factory.mktemp("fingers")
-    labels_path = coco.from_sim_episodes([sim_videos["stack"], sim_videos["push"]], root / "train", every=4)
+    labels_path = from_sim_episodes([sim_videos["stack"], sim_videos["push"]], root / "train", every=4)
     labels = coco.read(labels_path)
     ckpt = train(labels, root / "train", steps=800, batch=12)
     save(ckpt, root / "model.pt")
     held_out = root / "held-out-episode"
     record_episode(EpisodeConfig(task="stack", seed=77, split="heldout", width=320, height=240), held_out)
-    test_path = coco.from_sim_episodes([held_out], root / "test", every=3)
+    test_path = from_sim_episodes([held_out], root / "test", every=3)
     return ckpt, root, labels, coco.read(test_path), held_out
 
 
@@ -85,10 +87,10 @@ def test_cli_predicts_gripper_csv(detector, tmp_path):
 @pytest.mark.slow
 def test_pipeline_fingers_stage_labels_actions(detector, tmp_path):
     """With a detector, the fingers stage labels every sampled frame and the actions carry g_{t+1}."""
-    from workers.pipeline.stages import StageContext, fingers, frames, probe
+    from workers.pipeline.stages import StageContext, StageInputs, fingers, frames, probe
 
     _ckpt, root, _labels, _test, ep = detector
-    ctx = StageContext(tmp_path, video=ep / "video.mp4", finger_model=root / "model.pt")
+    ctx = StageContext(tmp_path, StageInputs(video=ep / "video.mp4", finger_model=root / "model.pt"))
     probe(ctx)
     frames(ctx)
     summary = fingers(ctx)
@@ -115,7 +117,7 @@ def test_label_pixels_map_onto_the_detectors_frames(size):
     """A label in full-resolution pixels lands where the frames stage's 240×240 copy shows it."""
     import cv2
 
-    from server.labels import SMALL, from_small, to_small
+    from core.frames import SMALL, from_small, to_small
 
     w, h = size
     for u, v in ((10.0, 20.0), (w / 2 + 0.3, h / 3), (w - 12.0, h - 9.0)):

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from tests.helpers import make_video
-from workers.pipeline.stages import StageContext, frames, probe
+from workers.pipeline.options import PipelineOptions
+from workers.pipeline.stages import StageContext, StageInputs, frames, probe
 from core.video import probe as probe_video
 
 
@@ -28,7 +29,7 @@ def sideways_video(path, display_cw: int):
 def test_rotated_phone_video_frames_come_out_upright(tmp_path, display_cw):
     video = sideways_video(tmp_path / "phone.mp4", display_cw)
     assert probe_video(video).rotation == display_cw
-    ctx = StageContext(tmp_path / "ws", video=video, frames_fps=10)
+    ctx = StageContext(tmp_path / "ws", StageInputs(video=video), PipelineOptions(frames_fps=10))
     ctx.workspace.mkdir()
     probe(ctx)
     frames(ctx)

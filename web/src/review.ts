@@ -1,12 +1,12 @@
 // The review dashboard: the demo list (filters, sort, server-side pagination), the queue, and
 // review statistics for admins.
-import { api, ApiError, currentUser, Demo, el, Page, STATUS_TEXT } from "./lib/api";
+import { api, ApiError, currentUser, Demo, el, Page, QualityFlag, STATUS_TEXT } from "./lib/api";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
 const LIMIT = 25;
-const FLAGS = ["low_registration", "split_trajectory", "high_reprojection", "short_tracks", "step_outliers",
-  "rotation_outliers", "scale_inconsistent", "dark_frames", "motion_blur", "textureless", "dropped_frames",
-  "fingers_uncertain", "too_short"];
+// the quality flags' registry (core/flags.py), served by the API
+let FLAGS: QualityFlag[] = [];
+const flagInfo = (name: string) => FLAGS.find((f) => f.name === name);
 let sort = "created", order: "asc" | "desc" = "desc", offset = 0;
 
 function query(): string {
@@ -20,7 +20,8 @@ async function load(): Promise<void> {
   const page = await api<Page<Demo>>(`/demos?${query()}`);
   const rows = page.items.map((d) => {
     const m = d.quality.metrics ?? {};
-    const flags = (d.quality.flags ?? []).map((f) => el("span", { class: "flag", title: f.reason }, f.flag));
+    const flags = (d.quality.flags ?? []).map((f) => el("span", { class: "flag", "data-flag": f.flag, title: `${f.reason}. ${flagInfo(f.flag)?.why ?? ""}` },
+      flagInfo(f.flag)?.title ?? f.flag));
     const tr = el("tr", { "data-demo": String(d.id), class: d.status, tabindex: "0" },
       el("td", {}, el("a", { href: `/demo.html?id=${d.id}` }, `#${d.id}`)),
       el("td", {}, el("span", { class: "badge" }, STATUS_TEXT[d.status] ?? d.status),
@@ -82,7 +83,8 @@ async function main(): Promise<void> {
   if (!me) { location.href = "/?next=" + encodeURIComponent(location.pathname); return; }
   $("who").textContent = `${me.username} (${me.role})`;
   const flagSel = $<HTMLSelectElement>("flag-filter");
-  for (const f of FLAGS) flagSel.append(el("option", { value: f }, f));
+  FLAGS = await api<QualityFlag[]>("/review/flags");
+  for (const f of FLAGS) flagSel.append(el("option", { value: f.name, title: f.why }, f.title));
   $("filters").addEventListener("change", () => { offset = 0; load(); });
   $("filters").addEventListener("submit", (e) => { e.preventDefault(); offset = 0; load(); });
   for (const th of document.querySelectorAll<HTMLElement>("th[data-sort]")) {

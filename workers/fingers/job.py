@@ -18,12 +18,14 @@ import sqlalchemy.exc
 from sqlalchemy import func, select
 from sqlalchemy.orm import selectinload
 
-from server import labels as L
+from core import coco
+from core.frames import SMALL, from_small, to_small
 from server.db import session_scope
 from server.models import FingerLabel, FingerModel, ModelStatus
 from server.settings import get_settings
+from server.demo_frames import demo_frames, frame_size, frames_version, labellable_demos
+from server.registry import finger_model_prefix, newest_accepted_finger_model
 from server.storage import derived_key, get_blob_store
-from core import coco
 
 
 def _dataset(store, folder: Path) -> tuple[list[coco.FingerLabel], list[int]]:
@@ -35,15 +37,15 @@ def _dataset(store, folder: Path) -> tuple[list[coco.FingerLabel], list[int]]:
                                                            selectinload(FingerLabel.labelled_by))
                                .order_by(FingerLabel.demo_id, FingerLabel.frame)).scalars())
         for lab in rows:
-            frames = L.demo_frames(store, lab.demo_id, L._version(db, lab.demo_id))
+            frames = demo_frames(store, lab.demo_id, frames_version(db, lab.demo_id))
             if not frames or lab.frame >= len(frames):
                 continue  # the demo was re-processed with fewer frames: the label no longer fits
             name = frames[lab.frame]["name"]
-            size = L.frame_size(lab.demo)
+            size = frame_size(lab.demo)
             file_name = f"d{lab.demo_id}_{name}"
             (folder / file_name).write_bytes(store.read_bytes(derived_key(lab.demo_id, "frames", "small", name)))
-            tips = [(*L.to_small(t["u"], t["v"], size), t["visibility"]) for t in lab.tips]
-            out.append(coco.FingerLabel(file_name, L.SMALL, L.SMALL, tips, lab.gripper,
+            tips = [(*to_small(t["u"], t["v"], size), t["visibility"]) for t in lab.tips]
+            out.append(coco.FingerLabel(file_name, SMALL, SMALL, tips, lab.gripper,
                                         labeller=lab.labelled_by.username if lab.labelled_by else ""))
             demo_of.append(lab.demo_id)
     return out, demo_of
@@ -67,7 +69,7 @@ def split(labels: list[coco.FingerLabel], demo_of: list[int], holdout: float, se
     else:
         test = set(rng.permutation(n)[: int(round(holdout * n))].tolist())
     train = [i for i in range(n) if i not in test]
-    if {labels[i].gripper for i in train} >= {0, 1} and len(train) >= L.MIN_TRAIN_LABELS:
+    if {labels[i].gripper for i in train} >= {0, 1} and len(train) >= coco.MIN_TRAIN_LABELS:
         return train, sorted(test)
     test = set(rng.permutation(n)[: int(round(holdout * n))].tolist())  # random frames, then
     return [i for i in range(n) if i not in test], sorted(test)
@@ -77,13 +79,13 @@ def _predict_all(ckpt: dict, store, reporter=None) -> dict:
     """The new detector on every published frame, for model-assisted labelling."""
     import cv2
 
-    from workers.fingers.train import predict_array
+    from workers.fingers.detector import predict_array
 
     out: dict[str, list[dict]] = {}
     with session_scope() as db:
-        demos = [(d.id, L.frame_size(d), v) for d, v in L.labellable_demos(db)]
+        demos = [(d.id, frame_size(d), v) for d, v in labellable_demos(db)]
     for k, (demo_id, size, version) in enumerate(demos):
-        frames = L.demo_frames(store, demo_id, version) or []
+        frames = demo_frames(store, demo_id, version) or []
         imgs = []
         for r in frames:
             buf = np.frombuffer(store.read_bytes(derived_key(demo_id, "frames", "small", r["name"])), np.uint8)
@@ -96,7 +98,7 @@ def _predict_all(ckpt: dict, store, reporter=None) -> dict:
         state, _low = states(pred["distance"], pred["confidence"].min(axis=1), ckpt["gripper"])
         rows = []
         for i, (tips, conf, s) in enumerate(zip(pred["tips"], pred["confidence"], state, strict=True)):
-            full = [L.from_small(float(u), float(v), size) for u, v in tips]
+            full = [from_small(float(u), float(v), size) for u, v in tips]
             rows.append({"frame": i, "tips": [[round(u, 2), round(v, 2)] for u, v in full],
                          "confidence": round(float(conf.min()), 4), "state": int(s)})
         out[str(demo_id)] = rows
@@ -112,14 +114,14 @@ def run(params: dict, reporter) -> dict:
 
     settings = get_settings()
     store = get_blob_store(settings.storage_dir)
-    params = {**L.TRAIN_DEFAULTS, **params}
+    params = {**coco.FINGER_TRAIN_DEFAULTS, **params}
     work = settings.work_dir / "finger-training" / f"job{reporter.job_id}"
     shutil.rmtree(work, ignore_errors=True)
     try:
         reporter.progress(0.0, "collecting labelled frames")
         labels, demo_of = _dataset(store, work / "frames")
-        if {lab.gripper for lab in labels} < {0, 1} or len(labels) < L.MIN_TRAIN_LABELS:
-            raise ValueError(f"Training needs at least {L.MIN_TRAIN_LABELS} labelled frames including both "
+        if {lab.gripper for lab in labels} < {0, 1} or len(labels) < coco.MIN_TRAIN_LABELS:
+            raise ValueError(f"Training needs at least {coco.MIN_TRAIN_LABELS} labelled frames including both "
                              f"gripper states; found {len(labels)}")
         tr, te = split(labels, demo_of, float(params["holdout"]), int(params["seed"]))
         train_labels, test_labels = [labels[i] for i in tr], [labels[i] for i in te]
@@ -164,7 +166,7 @@ def _record(ckpt: dict, predictions: dict, metrics: dict, n_labels: int, job_id:
     for _ in range(10):
         with session_scope() as db:
             version = (db.scalar(select(func.max(FingerModel.version))) or 0) + 1
-        prefix = L.model_prefix(version)
+        prefix = finger_model_prefix(version)
         buf = io.BytesIO()
         ckpt["version"] = version
         torch.save(ckpt, buf)
@@ -184,7 +186,7 @@ def model_for_pipeline() -> tuple[Path | None, str | None]:
     """The newest accepted model as a local file (cached by version), else ``DEMOAT_FINGER_MODEL``."""
     settings = get_settings()
     with session_scope() as db:
-        m = L.newest_accepted(db)
+        m = newest_accepted_finger_model(db)
         version, key = (m.version, m.key) if m else (None, None)
     if version is None:
         return settings.finger_model, (str(settings.finger_model) if settings.finger_model else None)

@@ -1,4 +1,4 @@
-"""Gripper labels for every frame of a video or image folder: ``gripper.csv``."""
+"""Gripper labels for every frame of a video or image folder (on their small-frame copies): ``gripper.csv``."""
 
 from __future__ import annotations
 
@@ -9,21 +9,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from core.frames import SMALL
+from workers.fingers.detector import predict_array
 from workers.fingers.gripper import states
-from workers.fingers.train import predict_array
-
-SIZE = 240  # the detector works on the 240×240 training frames
-
-
-def _frames(source: Path):
-    from workers.pipeline.stages import image_names
-    from workers.video import frames
-
-    if source.is_dir():
-        for i, name in enumerate(image_names(source)):
-            yield i, float(i), cv2.imread(str(source / name))[..., ::-1]
-    else:
-        yield from frames(source)
+from workers.video import frame_source
 
 
 def predict_source(ckpt: dict, source: Path, progress: Callable[[float, str], None] | None = None,
@@ -42,10 +31,10 @@ def predict_source(ckpt: dict, source: Path, progress: Callable[[float, str], No
         if progress:
             progress(0.0, f"{len(rows)} frames")
 
-    for idx, stamp, img in _frames(source):
+    for idx, stamp, img in frame_source(source):
         h, w = img.shape[:2]
-        buf.append(cv2.resize(np.ascontiguousarray(img), (SIZE, SIZE), interpolation=cv2.INTER_AREA))
-        meta.append((idx, stamp, w / SIZE, h / SIZE))
+        buf.append(cv2.resize(np.ascontiguousarray(img), (SMALL, SMALL), interpolation=cv2.INTER_AREA))
+        meta.append((idx, stamp, w / SMALL, h / SMALL))
         if len(buf) == batch:
             flush()
     if buf:

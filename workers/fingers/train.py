@@ -1,4 +1,4 @@
-"""Training and running the fingertip detector (CPU-friendly: minutes on 2 cores)."""
+"""Training the fingertip detector (CPU-friendly: minutes on 2 cores) and measuring it on labels."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import torch
 import torch.nn.functional as F
 
 from core import coco
-from workers.fingers.gripper import calibrate
-from workers.fingers.model import INPUT, STRIDE, FingerNet, soft_argmax
+from workers.fingers.detector import INPUT, STRIDE, FingerNet, input_warp, predict_array, soft_argmax
+from workers.fingers.gripper import calibrate, states
 
 
 def load_images(labels: list[coco.FingerLabel], images_dir: Path) -> np.ndarray:
@@ -36,17 +36,13 @@ def _targets(labels: list[coco.FingerLabel]) -> tuple[np.ndarray, np.ndarray]:
 def _augment(img: np.ndarray, pts: np.ndarray, vis: np.ndarray, rng: np.random.Generator, train: bool):
     """Warp to the network's input size with a random similarity, jitter colours, maybe mirror."""
     h, w = img.shape[:2]
-    s = INPUT / max(h, w)
     ang, scale, tx, ty, flip = 0.0, 1.0, 0.0, 0.0, False
     if train:
         ang = math.radians(rng.uniform(-6, 6))
         scale = rng.uniform(0.9, 1.1)
         tx, ty = rng.uniform(-8, 8, 2)
         flip = rng.random() < 0.5
-    c, sn = math.cos(ang) * scale * s, math.sin(ang) * scale * s
-    cx, cy = (w - 1) / 2, (h - 1) / 2
-    M = np.array([[c, -sn, (INPUT - 1) / 2 - c * cx + sn * cy + tx],
-                  [sn, c, (INPUT - 1) / 2 - sn * cx - c * cy + ty]], dtype=np.float32)
+    M = input_warp(w, h, ang, scale, tx, ty)
     out = cv2.warpAffine(img, M, (INPUT, INPUT), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
     p = pts @ M[:, :2].T + M[:, 2]
     v = vis.copy()
@@ -119,49 +115,13 @@ def train(labels: list[coco.FingerLabel], images_dir: Path, *, steps: int = 800,
     pred = predict_array(ckpt, imgs)
     closed = np.array([lab.gripper for lab in labels])
     known = np.array([g is not None for g in closed])
+    # distances in small-frame pixels, as predict_array gives them for any image size
     ckpt["gripper"] = calibrate(pred["distance"][known], closed[known].astype(int))
     return ckpt
 
 
-def _net(ckpt: dict) -> FingerNet:
-    net = FingerNet()
-    net.load_state_dict(ckpt["state_dict"])
-    net.eval()
-    return net
-
-
-def predict_array(ckpt: dict, imgs: np.ndarray, batch: int = 64) -> dict:
-    """Fingertips in the images' own pixels, their confidences and distance, for ``(N, H, W, 3)`` RGB."""
-    net = _net(ckpt)
-    h, w = imgs.shape[1:3]
-    tips, confs = [], []
-    with torch.no_grad():
-        for i in range(0, len(imgs), batch):
-            xs = [_augment(im, np.zeros((2, 2), np.float32), np.zeros(2, bool), None, train=False)[0]
-                  for im in imgs[i:i + batch]]
-            x = torch.from_numpy(np.stack(xs).transpose(0, 3, 1, 2)).float()
-            xy, conf = soft_argmax(net(x))
-            tips.append(xy.numpy())
-            confs.append(conf.numpy())
-    xy = np.concatenate(tips)
-    s = max(h, w) / INPUT  # back to image pixels (the warp centred and scaled about the middle)
-    xy = (xy - (INPUT - 1) / 2) * s + np.array([(w - 1) / 2, (h - 1) / 2])
-    conf = np.concatenate(confs)
-    return {"tips": xy, "confidence": conf, "distance": np.linalg.norm(xy[:, 0] - xy[:, 1], axis=1)}
-
-
-def save(ckpt: dict, path: Path) -> None:
-    torch.save(ckpt, path)
-
-
-def load(path: Path) -> dict:
-    return torch.load(path, map_location="cpu", weights_only=False)
-
-
 def evaluate(ckpt: dict, labels: list[coco.FingerLabel], images_dir: Path) -> dict:
     """PCK at 5 px (visible tips), mean tip error, gripper-state accuracy on labelled frames."""
-    from workers.fingers.gripper import states
-
     imgs = load_images(labels, images_dir)
     pts, vis = _targets(labels)
     pred = predict_array(ckpt, imgs)

@@ -7,21 +7,19 @@ import time
 from pathlib import Path
 
 from core.frames import IMAGE_SUFFIXES
-from workers.pipeline.stages import STAGES, StageContext
+from workers.pipeline.options import PipelineOptions
+from workers.pipeline.stages import STAGES, StageContext, StageInputs
 
 
-def run_offline(source: Path, out: Path, *, frames_fps: float = 10.0, mask: Path | None = None,
-                intrinsics: list[float] | None = None, mapper: str = "incremental", finger_model: Path | None = None,
-                upsample: bool = False, bar=None) -> dict:
+def run_offline(source: Path, out: Path, options: PipelineOptions | None = None, *, mask: Path | None = None,
+                intrinsics: list[float] | None = None, finger_model: Path | None = None, bar=None) -> dict:
+    """Every stage on ``source`` (a video, or a folder of images) into the workspace ``out``."""
     out.mkdir(parents=True, exist_ok=True)
-    if source.is_dir():
-        if not any(p.suffix.lower() in IMAGE_SUFFIXES for p in source.iterdir()):
-            raise ValueError(f"{source} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
-        ctx = StageContext(out, images=source)
-    else:
-        ctx = StageContext(out, video=source)
-    ctx.frames_fps, ctx.mask, ctx.intrinsics, ctx.mapper = frames_fps, mask, intrinsics, mapper
-    ctx.finger_model, ctx.upsample = finger_model, upsample
+    if source.is_dir() and not any(p.suffix.lower() in IMAGE_SUFFIXES for p in source.iterdir()):
+        raise ValueError(f"{source} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
+    inputs = StageInputs(video=None if source.is_dir() else source, images=source if source.is_dir() else None,
+                         mask=mask, intrinsics=intrinsics, finger_model=finger_model)
+    ctx = StageContext(out, inputs, options or PipelineOptions())
     seconds: dict[str, float] = {}
     summaries: dict[str, dict] = {}
     names = list(STAGES)

@@ -18,7 +18,8 @@ from server.db import session_scope
 from server.models import Demo, DemoStage, DemoStatus, StageStatus, utcnow
 from server.settings import get_settings
 from server.storage import LocalBlobStore, demo_prefix, derived_key, get_blob_store
-from workers.pipeline.stages import OUTPUTS, STAGES, StageContext
+from workers.pipeline.options import PipelineOptions
+from workers.pipeline.stages import OUTPUTS, STAGES, StageContext, StageInputs
 
 log = structlog.get_logger(__name__)
 TERMINAL = (StageStatus.done, StageStatus.skipped)
@@ -110,9 +111,9 @@ def run_stage(demo_id: int, name: str) -> str:
         from workers.fingers.job import model_for_pipeline
 
         finger_model, finger_model_name = model_for_pipeline()
-    ctx = StageContext(ws, video=video, frames_fps=settings.frames_fps, mask=mask, intrinsics=intrinsics,
-                       intrinsics_size=intrinsics_size, finger_model=finger_model,
-                       finger_model_name=finger_model_name, upsample=settings.sift_upsample, progress=progress)
+    inputs = StageInputs(video=video, mask=mask, intrinsics=intrinsics, intrinsics_size=intrinsics_size,
+                         finger_model=finger_model, finger_model_name=finger_model_name)
+    ctx = StageContext(ws, inputs, PipelineOptions.from_settings(settings), progress)
     started = time.perf_counter()
     try:
         summary = _json_safe(STAGES[name](ctx))

@@ -24,25 +24,32 @@ from pathlib import Path
 import numpy as np
 
 from core.frames import SMALL
+from workers.pipeline.options import PipelineOptions
 from workers.video import image_names
 
 Progress = Callable[[float, str], None]
 
 
-@dataclass
-class StageContext:
-    workspace: Path
+@dataclass(frozen=True)
+class StageInputs:
+    """What a demo brings besides its workspace: the original, and its device's calibration and mask."""
+
     video: Path | None = None  # the original video, or
     images: Path | None = None  # a folder of images in sorted file-name order
-    frames_fps: float = 10.0
     mask: Path | None = None  # static tool mask for this device (black = tool)
     intrinsics: list[float] | None = None  # PINHOLE fx fy cx cy when the device is calibrated
-    intrinsics_size: tuple[int, int] | None = None
-    mapper: str = "incremental"
-    max_num_features: int = 4096
-    upsample: bool = False  # SIFT on frames upsampled ×2: slower, finer on small frames
-    finger_model: Path | None = None
+    intrinsics_size: tuple[int, int] | None = None  # the frame size the intrinsics were measured at
+    finger_model: Path | None = None  # the fingertip detector, if one has been trained
     finger_model_name: str | None = None  # how gripper.json names the detector (e.g. "finger model v3")
+
+
+@dataclass
+class StageContext:
+    """A stage's workspace folder, its inputs, the pipeline's options, and where progress goes."""
+
+    workspace: Path
+    inputs: StageInputs
+    options: PipelineOptions = field(default_factory=PipelineOptions)
     progress: Progress = field(default=lambda _f, _m: None)
 
     def path(self, *parts: str) -> Path:
@@ -60,15 +67,15 @@ class StageContext:
 def probe(ctx: StageContext) -> dict:
     from core.video import probe as probe_video
 
-    if ctx.video is not None:
-        info = probe_video(ctx.video, decode_one=True).to_json()
+    if ctx.inputs.video is not None:
+        info = probe_video(ctx.inputs.video, decode_one=True).to_json()
     else:
-        names = image_names(ctx.images)
+        names = image_names(ctx.inputs.images)
         if not names:
-            raise ValueError(f"no images in {ctx.images}")
+            raise ValueError(f"no images in {ctx.inputs.images}")
         import cv2
 
-        h, w = cv2.imread(str(ctx.images / names[0])).shape[:2]
+        h, w = cv2.imread(str(ctx.inputs.images / names[0])).shape[:2]
         info = {"container": "images", "codec": "images", "width": w, "height": h, "fps": 0.0,
                 "duration_s": 0.0, "frames": len(names), "rotation": 0}
     ctx.write_json("probe.json", info)
@@ -89,14 +96,14 @@ def frames(ctx: StageContext) -> dict:
         d.mkdir(parents=True)
     info = ctx.read_json("probe.json")
     rows = []
-    if ctx.video is not None:
-        every = max(1, int(round((info["fps"] or 30) / ctx.frames_fps)))
+    if ctx.inputs.video is not None:
+        every = max(1, int(round((info["fps"] or 30) / ctx.options.frames_fps)))
         total = info.get("frames") or 0
-        source = ((i, stamp, img) for i, stamp, img in decode(ctx.video, every))
+        source = ((i, stamp, img) for i, stamp, img in decode(ctx.inputs.video, every))
     else:
-        every, names = 1, image_names(ctx.images)
+        every, names = 1, image_names(ctx.inputs.images)
         total = len(names)
-        source = ((i, float(i), cv2.imread(str(ctx.images / n))[..., ::-1]) for i, n in enumerate(names))
+        source = ((i, float(i), cv2.imread(str(ctx.inputs.images / n))[..., ::-1]) for i, n in enumerate(names))
     rot = {90: cv2.ROTATE_90_CLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_COUNTERCLOCKWISE}.get(info["rotation"])
     for i, stamp, img in source:
         if rot is not None:
@@ -120,9 +127,9 @@ def reconstruct(ctx: StageContext) -> dict:
 
     rows = ctx.read_json("frames.json")["frames"]
     names = [r["name"] for r in rows]
-    opts = SfmOptions(mapper=ctx.mapper, mask_path=_mask_for(ctx), max_num_features=ctx.max_num_features,
-                      first_octave=-1 if ctx.upsample else 0)
-    if ctx.intrinsics is not None:
+    opts = SfmOptions(mapper=ctx.options.mapper, mask_path=_mask_for(ctx), max_num_features=ctx.options.max_num_features,
+                      first_octave=-1 if ctx.options.upsample else 0)
+    if ctx.inputs.intrinsics is not None:
         opts.camera_model = "PINHOLE"
         opts.camera_params = _scaled_intrinsics(ctx)
         opts.refine_intrinsics = False
@@ -135,7 +142,7 @@ def reconstruct(ctx: StageContext) -> dict:
     ctx.write_json("reconstruction.json", {
         "names": names, "poses": poses, "camera": result.camera,
         "reprojection_px": result.mean_reprojection_error, "track_length": result.mean_track_length,
-        "seconds": result.seconds, "mapper": ctx.mapper, "upsample": ctx.upsample,
+        "seconds": result.seconds, "mapper": ctx.options.mapper, "upsample": ctx.options.upsample,
     })
     keep = np.random.default_rng(0).permutation(len(result.points))[:20000]  # light enough for a browser
     np.savez_compressed(ctx.path("points.npz"), xyz=result.points[keep].astype(np.float32),
@@ -146,13 +153,13 @@ def reconstruct(ctx: StageContext) -> dict:
 
 def _mask_for(ctx: StageContext) -> Path | None:
     """The device mask resized to the frames (COLMAP wants one mask per camera, same size)."""
-    if ctx.mask is None:
+    if ctx.inputs.mask is None:
         return None
     import cv2
 
     first = next(iter(sorted(ctx.path("frames", "full").iterdir())))
     h, w = cv2.imread(str(first)).shape[:2]
-    m = cv2.imread(str(ctx.mask), cv2.IMREAD_GRAYSCALE)
+    m = cv2.imread(str(ctx.inputs.mask), cv2.IMREAD_GRAYSCALE)
     if m.shape != (h, w):
         m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST)
     out = ctx.path("mask.png")
@@ -161,31 +168,31 @@ def _mask_for(ctx: StageContext) -> Path | None:
 
 
 def _scaled_intrinsics(ctx: StageContext) -> list[float]:
-    fx, fy, cx, cy = ctx.intrinsics
+    fx, fy, cx, cy = ctx.inputs.intrinsics
     info = ctx.read_json("probe.json")
-    if ctx.intrinsics_size is None:
+    if ctx.inputs.intrinsics_size is None:
         return [fx, fy, cx, cy]
-    sx = info["width"] / ctx.intrinsics_size[0]
-    sy = info["height"] / ctx.intrinsics_size[1]
+    sx = info["width"] / ctx.inputs.intrinsics_size[0]
+    sy = info["height"] / ctx.inputs.intrinsics_size[1]
     return [fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5]
 
 
 def fingers(ctx: StageContext) -> dict:
     """Gripper state per sampled frame from the fingertip detector (on the 240×240 frames).
     Without a trained detector the stage records that there are none and is skipped."""
-    if ctx.finger_model is None or not Path(ctx.finger_model).exists():
+    if ctx.inputs.finger_model is None or not Path(ctx.inputs.finger_model).exists():
         ctx.write_json("gripper.json", {"source": None, "frames": []})
         return {"skipped": "no finger detector has been trained yet"}
+    from workers.fingers.detector import load
     from workers.fingers.predict import predict_source
-    from workers.fingers.train import load
 
-    rows = predict_source(load(ctx.finger_model), ctx.path("frames", "small"),
+    rows = predict_source(load(ctx.inputs.finger_model), ctx.path("frames", "small"),
                           progress=lambda f, m: ctx.progress(f, m))
     names = [r["name"] for r in ctx.read_json("frames.json")["frames"]]
     frames_out = [{"name": n, "state": r["state"], "confidence": round(r["confidence"], 4),
                    "low_confidence": r["low_confidence"], "tips": [[round(u, 2), round(v, 2)] for u, v in r["tips"]]}
                   for n, r in zip(names, rows, strict=True)]
-    source = ctx.finger_model_name or str(ctx.finger_model)
+    source = ctx.inputs.finger_model_name or str(ctx.inputs.finger_model)
     ctx.write_json("gripper.json", {"source": source, "frames": frames_out})
     return {"closed": sum(f["state"] for f in frames_out), "low_confidence": sum(f["low_confidence"] for f in frames_out),
             "model": source}

@@ -17,6 +17,9 @@ from sqlalchemy.orm import Session, selectinload
 from server import labels as L
 from server.api.deps import AnnotatorUser, SessionDep, SettingsDep
 from server.api.schemas import Page
+from server.demo_frames import demo_frames as demo_frames_of
+from server.demo_frames import frame_size, frames_stage_done
+from server.registry import newest_accepted_finger_model
 from server.models import Demo, FingerLabel, utcnow
 from server.storage import get_blob_store
 
@@ -121,8 +124,8 @@ def _frames_or_404(db: Session, settings, demo_id: int) -> tuple[Demo, list[dict
     demo = db.get(Demo, demo_id)
     if demo is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"No demo {demo_id}")
-    st = L.frames_stage_done(db, demo_id)
-    rows = L.demo_frames(get_blob_store(settings.storage_dir), demo_id, str(st.finished_at)) if st else None
+    st = frames_stage_done(db, demo_id)
+    rows = demo_frames_of(get_blob_store(settings.storage_dir), demo_id, str(st.finished_at)) if st else None
     if rows is None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"Demo {demo_id} has no frames yet (its frames stage "
                                                       "has not finished)")
@@ -236,9 +239,9 @@ def demo_frames(demo_id: int, user: AnnotatorUser, db: SessionDep, settings: Set
     store = get_blob_store(settings.storage_dir)
     labels = {lab.frame: lab for lab in db.execute(select(FingerLabel).options(selectinload(FingerLabel.labelled_by))
                                                    .where(FingerLabel.demo_id == demo_id)).scalars()}
-    model = L.newest_accepted(db)
+    model = newest_accepted_finger_model(db)
     preds = (L.model_predictions(store, model).get(demo_id) if model else None) or L.pipeline_predictions(store, demo)
-    w, h = L.frame_size(demo)
+    w, h = frame_size(demo)
     return {"demo_id": demo.id, "task": demo.task.value, "scene": demo.scene, "width": w, "height": h,
             "model_version": model.version if model else None,
             "frames": [{"frame": i, "name": r["name"], "stamp": r["stamp"], "label": labels.get(i),
@@ -264,7 +267,7 @@ def put_label(demo_id: int, frame: int, body: LabelIn, user: AnnotatorUser, db: 
                             f"Demo {demo_id} has frames 0–{len(rows) - 1}; there is no frame {frame}")
     tips = [t.model_dump() for t in body.tips]
     try:
-        L.check_tips(tips, L.frame_size(demo))
+        L.check_tips(tips, frame_size(demo))
     except L.LabelError as e:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
     lab = _label(db, demo_id, frame)

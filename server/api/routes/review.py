@@ -10,6 +10,7 @@ from pydantic import BaseModel, Field
 from sqlalchemy import func, select
 from sqlalchemy.orm import selectinload
 
+from core.flags import registry_json
 from server.api.deps import AdminUser, AnnotatorUser, CurrentUser, SessionDep
 from server.api.routes.demos import visible_demo
 from server.api.schemas import DemoOut, Page, ReviewOut, Strict
@@ -62,6 +63,21 @@ def release_demo(demo_id: int, user: AnnotatorUser, db: SessionDep) -> None:
 def reasons(user: CurrentUser) -> dict[str, str]:
     """Discard reasons: code → what it means (demonstrators read them on their discarded demos)."""
     return DISCARD_REASONS
+
+
+class QualityFlagOut(BaseModel):
+    name: str
+    title: str
+    measures: str
+    why: str
+    thresholds: dict[str, float]
+
+
+@router.get("/flags", response_model=list[QualityFlagOut])
+def quality_flags(user: CurrentUser) -> list[dict]:
+    """The quality flags the pipeline raises: what each measures, why it makes a demo unreliable, and
+    where it is raised (the registry in ``core.flags``)."""
+    return registry_json()
 
 
 @router.get("/stats")

@@ -4,6 +4,8 @@ export const CSRF = { "X-DemoAT-CSRF": "1" };
 export interface User { id: number; username: string; role: "demonstrator" | "annotator" | "admin"; }
 export interface Stage { name: string; status: string; progress: number; error: string | null; }
 export interface Flag { flag: string; reason: string; frames: number[]; }
+// one entry of the quality flags' registry (GET /api/review/flags, core/flags.py)
+export interface QualityFlag { name: string; title: string; measures: string; why: string; thresholds: Record<string, number>; }
 export interface Verdict { verdict: "accept" | "discard"; reason: string; comment: string; at: string; }
 export interface Demo {
   id: number; owner_id: number; owner: string; task: string; scene: string; status: string; filename: string;
