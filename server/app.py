@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from contextlib import asynccontextmanager
 from pathlib import Path
 
@@ -11,13 +12,16 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from sqlalchemy.exc import DataError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api.routes import auth, demos, devices, health, jobs, pages, review, uploads, users, viewer
 from server.api.routes import finger_models, labels
 from server.logs import configure_logging
 from server.metrics import registry
-from server.middleware import BodyLimitMiddleware, RequestLogMiddleware
+from server.middleware import (BodyLimitMiddleware, CanonicalPathMiddleware, RequestLogMiddleware,
+                               SecurityHeadersMiddleware)
+from server.queue import sweeper_loop
 from server.settings import get_settings
 from server.viewer import registry as viewer_registry
 
@@ -27,7 +31,10 @@ log = structlog.get_logger("demoat.app")
 
 @asynccontextmanager
 async def lifespan(app: FastAPI):
+    # queued pipeline chains, stages whose worker died, expired uploads (server/queue.py)
+    sweeper = asyncio.create_task(sweeper_loop())
     yield
+    sweeper.cancel()
     viewer_registry.close_all()  # the private viser servers of open 3D views
 
 
@@ -56,6 +63,12 @@ def create_app() -> FastAPI:
         errors = [{k: v for k, v in e.items() if k not in ("input", "ctx", "url")} for e in exc.errors()]
         return JSONResponse({"detail": errors}, status_code=422)
 
+    @app.exception_handler(DataError)
+    @app.exception_handler(OverflowError)
+    async def _out_of_range(request: Request, exc: Exception) -> JSONResponse:
+        # a number beyond the database's 64-bit integers (ids, offsets) or text it cannot store
+        return JSONResponse({"detail": "A value in the request is out of range or not storable"}, status_code=422)
+
     @app.exception_handler(Exception)
     async def _unhandled(request: Request, exc: Exception) -> JSONResponse:
         log.exception("http.unhandled", path=request.url.path)
@@ -77,5 +90,7 @@ def create_app() -> FastAPI:
                        max_upload_bytes=settings.max_upload_bytes,
                        upload_routes=(("POST", "/api/demos"), ("PATCH", "/api/uploads/"), ("POST", "/api/uploads"),
                                       ("POST", "/api/devices")))
+    app.add_middleware(SecurityHeadersMiddleware)
+    app.add_middleware(CanonicalPathMiddleware)
     app.add_middleware(RequestLogMiddleware)
     return app

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from datetime import timedelta
+from functools import lru_cache
 
 from kombu import Connection
-from sqlalchemy import select, text
+from sqlalchemy import create_engine, select, text
 from sqlalchemy.orm import Session
+from sqlalchemy.pool import NullPool
 
 from server.api.schemas import CheckOut, HealthOut, WorkerOut
 from server.models import Worker, utcnow
@@ -27,14 +29,37 @@ def check_database(db: Session) -> str:
     return db.get_bind().dialect.name
 
 
-def check_broker(broker_url: str) -> str:
-    with Connection(broker_url, connect_timeout=2) as conn:
-        conn.ensure_connection(max_retries=1, timeout=2)
-        if conn.transport.driver_type == "sql":
-            # Connecting to the SQL broker is lazy; a query proves its database is usable.
-            with conn.SimpleQueue("demoat.health") as q:
-                q.qsize()
+def check_broker(broker_url: str, timeout: float = 2.0) -> str:
+    """Reach the broker within ``timeout`` seconds, opening nothing that outlives the call.
+
+    Redis: a PING on a fresh connection with socket timeouts (a hung Redis fails in seconds).
+    The SQL broker: a query on its database through an engine without a pool (kombu's SQL
+    transport kept a session per health call and ran out of connections after about 20).
+    """
+    if broker_url.startswith(("redis://", "rediss://", "unix://")):
+        import redis
+
+        client = redis.Redis.from_url(broker_url, socket_timeout=timeout, socket_connect_timeout=timeout,
+                                      retry_on_timeout=False, single_connection_client=True)
+        try:
+            client.ping()
+        finally:
+            client.close()
+        return "redis"
+    if broker_url.startswith(("sqla+", "sqlalchemy+")):
+        engine = _sql_broker_engine(broker_url.split("+", 1)[1], timeout)
+        with engine.connect() as conn:
+            conn.execute(text("SELECT 1"))
+        return "sql"
+    with Connection(broker_url, connect_timeout=timeout) as conn:  # pragma: no cover - other brokers
+        conn.ensure_connection(max_retries=1, timeout=timeout)
         return conn.transport.driver_type
+
+
+@lru_cache(maxsize=4)
+def _sql_broker_engine(url: str, timeout: float):
+    args = {"timeout": timeout} if url.startswith("sqlite") else {"connect_timeout": max(1, int(timeout))}
+    return create_engine(url, poolclass=NullPool, connect_args=args)
 
 
 def live_workers(db: Session, settings: Settings) -> list[Worker]:

@@ -126,3 +126,77 @@ class RequestLogMiddleware:
                 ms=round(elapsed * 1000, 1),
             )
             structlog.contextvars.unbind_contextvars("request_id")
+
+
+# The pages' policy: everything from this origin (labs are offline, nothing from a CDN), no
+# framing by other sites, no plugins. viser's client (under /viewer/) builds its scene with inline
+# styles, blob workers and WebAssembly, so it gets a looser script policy of its own.
+PAGE_CSP = ("default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; script-src 'self'; "
+            "connect-src 'self'; worker-src 'self' blob:; font-src 'self' data:; object-src 'none'; "
+            "base-uri 'self'; form-action 'self'; frame-ancestors 'self'")
+VIEWER_CSP = ("default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; "
+              "script-src 'self' 'unsafe-inline' 'unsafe-eval' 'wasm-unsafe-eval' blob:; "
+              "connect-src 'self' data: blob:; "
+              "worker-src 'self' blob:; font-src 'self' data:; object-src 'none'; base-uri 'self'; "
+              "frame-ancestors 'self'")
+SECURITY_HEADERS = [
+    (b"x-content-type-options", b"nosniff"),
+    (b"x-frame-options", b"SAMEORIGIN"),
+    (b"referrer-policy", b"same-origin"),
+]
+
+
+class SecurityHeadersMiddleware:
+    """CSP, X-Frame-Options and X-Content-Type-Options on every HTTP response."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        csp = (VIEWER_CSP if scope["path"].startswith("/viewer/") else PAGE_CSP).encode()
+
+        async def send_with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                present = {k.lower() for k, _ in message.get("headers", [])}
+                extra = [(k, v) for k, v in [*SECURITY_HEADERS, (b"content-security-policy", csp)] if k not in present]
+                message["headers"] = [*message.get("headers", []), *extra]
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)
+
+
+class CanonicalPathMiddleware:
+    """One spelling per path: ``//review.html``, ``/./review.html`` or ``/review.html/`` would reach
+    the static files around the guarded page routes. GET and HEAD are redirected to the canonical
+    path (where the guard applies); other methods get 404."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    @staticmethod
+    def canonical(path: str) -> str:
+        import posixpath
+
+        clean = posixpath.normpath("/" + path.lstrip("/").replace("\\", "/")) if path else "/"
+        clean = "/" + clean.lstrip("/")
+        if path.endswith("/") and clean != "/" and "." not in clean.rsplit("/", 1)[-1]:
+            clean += "/"  # a directory (the viewer's /viewer/{sid}/ page)
+        return clean
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        path = scope["path"]
+        clean = self.canonical(path)
+        if clean == path:
+            return await self.app(scope, receive, send)
+        if scope["method"] not in ("GET", "HEAD"):
+            return await _send_error(send, 404, f"No such path: {path[:200]}")
+        from urllib.parse import quote
+
+        location = quote(clean) + (("?" + scope["query_string"].decode("latin-1")) if scope.get("query_string") else "")
+        await send({"type": "http.response.start", "status": 308,
+                    "headers": [(b"location", location.encode()), (b"content-length", b"0")]})
+        await send({"type": "http.response.body", "body": b""})

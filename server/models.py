@@ -201,6 +201,10 @@ class Upload(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, onupdate=utcnow)
     completed_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    # One PATCH at a time: a request holds the lease while its body streams (renewed as bytes
+    # arrive), so a client's retry gets 409 instead of interleaving its bytes with the first's.
+    lease_id: Mapped[str | None] = mapped_column(String(32))
+    lease_until: Mapped[datetime | None] = mapped_column(UTCDateTime())
 
 
 class Demo(Base):
@@ -221,8 +225,9 @@ class Demo(Base):
     filename: Mapped[str] = mapped_column(String(255), default="")
     content_type: Mapped[str] = mapped_column(String(100), default="")
     size_bytes: Mapped[int | None] = mapped_column(BigInteger)
-    # SHA-256 of the original bytes: the same video uploaded twice is the same demo.
-    sha256: Mapped[str | None] = mapped_column(String(64), unique=True)
+    # SHA-256 of the original bytes: the same video uploaded twice by one owner is the same demo
+    # (per owner: another user's identical bytes are their own demo, never a view of this one).
+    sha256: Mapped[str | None] = mapped_column(String(64))
     original_key: Mapped[str | None] = mapped_column(String(500))
     video: Mapped[dict[str, Any]] = mapped_column(default=dict)  # probe: codec, fps, size, rotation
 
@@ -232,6 +237,9 @@ class Demo(Base):
     # len(quality["flags"]), kept as a column so the review queue can serve flagged demos first
     flag_count: Mapped[int] = mapped_column(Integer, default=0)
     scale: Mapped[float | None] = mapped_column(Float)  # per-trajectory translation scale
+    # Set while the pipeline's chain waits here because the broker could not be reached; the API's
+    # sweeper sends it when the broker is back (nothing is lost), then clears it.
+    pipeline_queued_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
 
     # The review queue's lease: who is reviewing this demo now, since when (expires after a while)
     claimed_by_id: Mapped[int | None] = mapped_column(
@@ -265,6 +273,7 @@ class Demo(Base):
         Index("ix_demos_queue", "status", "flag_count", "created_at"),
         Index("ix_demos_owner_created", "owner_id", "created_at"),
         Index("ix_demos_task_created", "task", "created_at"),
+        UniqueConstraint("owner_id", "sha256", name="uq_demos_owner_sha256"),
     )
 
 
@@ -284,6 +293,9 @@ class DemoStage(Base):
     outputs: Mapped[dict[str, Any]] = mapped_column(default=dict)
     started_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    # Written every few seconds by the task running this stage: a running stage whose beat stops
+    # (its worker died) is sent again by the sweeper, whatever the broker's redelivery does.
+    beat_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
 
     demo: Mapped[Demo] = relationship(back_populates="stages")
 

@@ -1,12 +1,28 @@
-"""Sending work to Celery by task name: the API never imports the tasks themselves."""
+"""Sending work to Celery by task name: the API never imports the tasks themselves.
+
+Publishing never holds a request for long: it runs on a small pool of threads and is waited for
+at most ``broker_timeout_s`` (a broker that refuses connections fails fast; one that hangs is given
+up on). A demo whose chain could not be sent stays ``processing`` with ``pipeline_queued_at`` set,
+and :func:`sweep` (run by the API every few seconds) sends it when the broker is back. The same
+sweeper re-queues a running stage whose task stopped beating: its worker died, and neither broker
+would redeliver it in time (the SQL broker never does; Redis only after the visibility timeout).
+"""
 
 from __future__ import annotations
 
+import concurrent.futures
+from datetime import timedelta
+
+import structlog
 from celery import chain
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from server.models import Demo, DemoStatus, Job, JobKind, JobStatus, StageStatus, User, utcnow
+from server.models import Demo, DemoStage, DemoStatus, Job, JobKind, JobStatus, StageStatus, User, utcnow
+from server.settings import get_settings
 from workers.celery_app import CPU_QUEUE, TASK_QUEUES, app
+
+log = structlog.get_logger(__name__)
 
 JOB_TASKS = {
     JobKind.selftest: "demoat.selftest",
@@ -15,9 +31,24 @@ JOB_TASKS = {
     JobKind.deploy_policy: "demoat.deploy_policy",
 }
 
+# A few threads: a hung broker ties each up only until the transport's socket timeout.
+_publisher = concurrent.futures.ThreadPoolExecutor(max_workers=4, thread_name_prefix="demoat-publish")
+
 
 class BrokerUnavailable(RuntimeError):
     pass
+
+
+def publish(send, timeout: float | None = None):
+    """Run ``send()`` (a Celery publish) on the publisher threads; give up after ``timeout`` seconds."""
+    timeout = get_settings().broker_timeout_s if timeout is None else timeout
+    future = _publisher.submit(send)
+    try:
+        return future.result(timeout=timeout)
+    except concurrent.futures.TimeoutError as e:
+        raise BrokerUnavailable(f"the broker did not answer within {timeout:.0f} s") from e
+    except Exception as e:
+        raise BrokerUnavailable(f"{type(e).__name__}: {e}") from e
 
 
 def launch_job(db: Session, kind: JobKind, params: dict, user: User | None) -> Job:
@@ -27,8 +58,8 @@ def launch_job(db: Session, kind: JobKind, params: dict, user: User | None) -> J
     db.add(job)
     db.commit()
     try:
-        result = app.send_task(task, args=[job.id], queue=job.queue, retry=False)
-    except Exception as e:
+        result = publish(lambda: app.send_task(task, args=[job.id], queue=job.queue, retry=False))
+    except BrokerUnavailable as e:
         job.status = JobStatus.failed
         job.error = f"could not reach the broker: {e}"
         job.finished_at = utcnow()
@@ -43,20 +74,23 @@ def start_pipeline(db: Session, demo: Demo) -> None:
     """Send the demo's unfinished stages as one chain of immutable signatures.
 
     Each stage is idempotent and skips itself when done, so starting again (a retry) resumes
-    where it failed. If the broker is away the demo says so and can be retried later.
+    where it failed. If the broker is away the chain stays queued here (``pipeline_queued_at``)
+    and the sweeper sends it later; BrokerUnavailable says so to callers that want to know.
     """
     todo = [s.name for s in demo.stages if s.status not in (StageStatus.done, StageStatus.skipped)]
     if not todo:
         return
     sigs = [app.signature("demoat.stage", args=(demo.id, name), immutable=True, queue=CPU_QUEUE) for name in todo]
     try:
-        chain(*sigs).apply_async(retry=False)
-    except Exception as e:
-        demo.status = DemoStatus.failed
-        demo.failed_stage = todo[0]
-        demo.failure_reason = f"could not reach the broker: {e}"
+        publish(lambda: chain(*sigs).apply_async(retry=False))
+    except BrokerUnavailable as e:
+        demo.pipeline_queued_at = demo.pipeline_queued_at or utcnow()
         db.commit()
-        raise BrokerUnavailable(demo.failure_reason) from e
+        log.warning("pipeline.queued", demo_id=demo.id, error=str(e))
+        raise BrokerUnavailable(f"queued: the broker is unreachable ({e}); it is sent when the broker is back") from e
+    if demo.pipeline_queued_at is not None:
+        demo.pipeline_queued_at = None
+        db.commit()
 
 
 def retry_pipeline(db: Session, demo: Demo) -> list[str]:
@@ -64,10 +98,84 @@ def retry_pipeline(db: Session, demo: Demo) -> list[str]:
     names = []
     for s in demo.stages:
         if s.status in (StageStatus.failed, StageStatus.running):
-            s.status, s.progress, s.error = StageStatus.pending, 0.0, None
+            s.status, s.progress, s.error, s.beat_at = StageStatus.pending, 0.0, None, None
             names.append(s.name)
     demo.status = DemoStatus.processing
     demo.failed_stage = demo.failure_reason = None
     db.commit()
     start_pipeline(db, demo)
     return names
+
+
+def _send_queued(db: Session, limit: int = 50) -> int:
+    q = select(Demo).where(Demo.pipeline_queued_at.is_not(None), Demo.status == DemoStatus.processing)
+    sent = 0
+    for demo in db.execute(q.order_by(Demo.pipeline_queued_at).limit(limit)).scalars():
+        try:
+            start_pipeline(db, demo)
+        except BrokerUnavailable:
+            break  # still away: try again at the next sweep
+        sent += 1
+    return sent
+
+
+def _requeue_stale_stages(db: Session, stale_s: float) -> int:
+    """Running stages whose task has not beaten for ``stale_s``: back to pending, chain sent again."""
+    cutoff = utcnow() - timedelta(seconds=stale_s)
+    stale = db.execute(select(DemoStage.id, DemoStage.demo_id).where(
+        DemoStage.status == StageStatus.running, DemoStage.beat_at.is_not(None), DemoStage.beat_at < cutoff)).all()
+    demo_ids = set()
+    for stage_id, demo_id in stale:
+        # a claim: only one sweeper (of several API processes) resets each stage
+        claimed = db.execute(update(DemoStage).where(
+            DemoStage.id == stage_id, DemoStage.status == StageStatus.running, DemoStage.beat_at < cutoff,
+        ).values(status=StageStatus.pending, progress=0.0, beat_at=None,
+                 error="its worker stopped; sent again")).rowcount
+        db.commit()
+        if claimed:
+            demo_ids.add(demo_id)
+    for demo_id in sorted(demo_ids):
+        demo = db.get(Demo, demo_id)
+        if demo is None:
+            continue
+        log.warning("pipeline.stage_requeued", demo_id=demo_id)
+        demo.status = DemoStatus.processing
+        db.commit()
+        try:
+            start_pipeline(db, demo)
+        except BrokerUnavailable:
+            pass  # queued: sent by a later sweep
+    return len(demo_ids)
+
+
+def sweep(db: Session) -> dict[str, int]:
+    """One pass of the API's sweeper (see the module docstring)."""
+    settings = get_settings()
+    return {"requeued": _requeue_stale_stages(db, settings.stage_stale_seconds), "sent": _send_queued(db)}
+
+
+def sweep_once() -> dict[str, int]:
+    """One sweep with its own session: queued chains, stale stages, expired uploads."""
+    from server.db import get_sessionmaker
+    from server.uploads import expire_uploads
+
+    with get_sessionmaker()() as db:
+        out = sweep(db)
+        out["expired_uploads"] = expire_uploads(db, get_settings())
+    return out
+
+
+async def sweeper_loop() -> None:
+    """The API's background sweeper (started by the app's lifespan), every ``sweep_interval_s``."""
+    import asyncio
+
+    from starlette.concurrency import run_in_threadpool
+
+    while True:
+        await asyncio.sleep(get_settings().sweep_interval_s)
+        try:
+            done = await run_in_threadpool(sweep_once)
+            if any(done.values()):
+                log.info("sweeper.pass", **done)
+        except Exception as e:  # the database may be away for a moment: try again next time
+            log.warning("sweeper.failed", error=f"{type(e).__name__}: {e}")

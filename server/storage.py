@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import secrets
 import shutil
 import tempfile
 from abc import ABC, abstractmethod
@@ -76,10 +77,14 @@ class BlobStore(ABC):
             return f.read()
 
 
+MAX_KEY_PART = 255  # one file name on common filesystems
+
+
 def _validate_key(key: str) -> str:
     parts = key.split("/")
-    if not key or key.startswith("/") or any(p in ("", ".", "..") for p in parts):
-        raise StorageError(f"invalid blob key {key!r}")
+    if (not key or key.startswith("/") or len(key) > 1024 or "\x00" in key or "\\" in key
+            or any(p in ("", ".", "..") or len(p.encode()) > MAX_KEY_PART for p in parts)):
+        raise StorageError(f"invalid blob key {key[:100]!r}")
     return key
 
 
@@ -117,7 +122,7 @@ class LocalBlobStore(BlobStore):
                 out.flush()
                 os.fsync(out.fileno())
             if immutable:
-                os.chmod(tmp, 0o444)
+                os.chmod(tmp, 0o400)
                 # link() fails if the destination exists, so two writers cannot both win.
                 try:
                     os.link(tmp, dest)
@@ -140,7 +145,7 @@ class LocalBlobStore(BlobStore):
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.move(str(source), dest)
         if immutable:
-            os.chmod(dest, 0o444)
+            os.chmod(dest, 0o400)
             self._immutable_marker(key).touch()
 
     def open(self, key: str) -> BinaryIO:
@@ -172,10 +177,18 @@ class LocalBlobStore(BlobStore):
                 yield p.relative_to(self.root).as_posix()
 
     def check(self) -> None:
-        probe = self.root / ".health"
-        probe.write_bytes(b"ok")
-        if probe.read_bytes() != b"ok":
-            raise StorageError("storage read back different bytes")
+        # A probe file of its own per call: concurrent health checks must not read each other's
+        # half-written probe (one shared file gave false failures under load).
+        token = secrets.token_bytes(16)
+        fd, probe = tempfile.mkstemp(dir=self.root, prefix=".tmp-health-")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(token)
+            with open(probe, "rb") as f:
+                if f.read() != token:
+                    raise StorageError("storage read back different bytes")
+        finally:
+            os.unlink(probe)
 
 
 def get_blob_store(storage_dir: Path | str | None = None) -> BlobStore:
