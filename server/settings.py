@@ -55,6 +55,9 @@ class Settings(BaseSettings):
     # Service hardening (issue 11). Publishing to the broker waits at most this long: a broker that
     # is down or hung never holds a request; the chain stays queued and the sweeper sends it later.
     broker_timeout_s: float = 3.0
+    # A prefix for every Redis key of the broker: deployments (or test runs) sharing one Redis
+    # database stay apart
+    broker_key_prefix: str = ""
     # The API's sweeper: queued chains, running stages whose task stopped beating, expired uploads
     sweep_interval_s: float = 15.0
     stage_stale_seconds: float = 90.0

@@ -39,6 +39,8 @@ def celery_config(settings: Settings) -> dict:
         # Socket timeouts: a hung Redis (SIGSTOP, a full network buffer) fails a publish or a
         # result write in seconds instead of hanging the caller for minutes.
         transport_options = {"visibility_timeout": visibility, "socket_timeout": 10, "socket_connect_timeout": 3}
+        if settings.broker_key_prefix:
+            transport_options["global_keyprefix"] = settings.broker_key_prefix
     return {
         "broker_url": settings.broker_url,
         "result_backend": settings.result_backend,
