@@ -138,8 +138,9 @@ class Robot(ABC):
         """
         self._require_connected()
         if self.fault:
-            self.safety.check_may_move(step)  # records the refusal when also disarmed
-            raise RobotFault(f"robot in fault: {self.fault}; reset the fault and arm again")
+            why = f"robot in fault: {self.fault}; reset the fault and arm again"
+            self.safety.record(step, "refused", why)
+            raise RobotFault(why)
         period = period_s or 1.0 / self.config.rate_hz
         t0 = time.perf_counter()
         cmd = self.safety.filter(action, self._reference_pose(), period, step)

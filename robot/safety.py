@@ -135,31 +135,31 @@ class SafetyLayer:
             self._last_velocity = np.zeros(3)
             self._off_track = 0
             self.last_command_time = None
-            self._record(None, "arm", who)
+            self.record(None, "arm", who)
 
     def disarm(self, why: str = "operator") -> None:
         with self._lock:
             self.armed = False
-            self._record(None, "disarm", why)
+            self.record(None, "disarm", why)
 
     def estop(self, why: str = "e-stop", step: int | None = None) -> None:
         """Latch the e-stop (the driver's own stop is the caller's job: :meth:`Robot.emergency_stop`)."""
         with self._lock:
             self.estop_requested_at = time.monotonic()
             self.estopped, self.armed = True, False
-            self._record(step, "estop", why)
+            self.record(step, "estop", why)
 
     def stop(self, kind: str, why: str = "", step: int | None = None) -> None:
         """A stop that needs an operator to re-arm (watchdog, stuck, fault, operator stop)."""
         with self._lock:
             self.armed, self.stopped = False, kind
-            self._record(step, kind, why)
+            self.record(step, kind, why)
 
     def reset(self, who: str = "operator") -> None:
         """Release the e-stop; the robot stays disarmed until armed again."""
         with self._lock:
             self.estopped, self.armed, self.holding, self.stopped = False, False, False, None
-            self._record(None, "reset", who)
+            self.record(None, "reset", who)
 
     @property
     def state(self) -> str:
@@ -181,7 +181,7 @@ class SafetyLayer:
             elif not self.armed:
                 why = "disarmed: an operator must arm the robot before any motion"
             if why:
-                self._record(step, "refused", why)
+                self.record(step, "refused", why)
                 raise Refused(why)
 
     # --- the filter -----------------------------------------------------------------------------
@@ -214,7 +214,7 @@ class SafetyLayer:
                 v = self._last_velocity + dv * (dv_max / np.linalg.norm(dv))
                 dx = R0.T @ v * period_s
                 clipped.append("max_accel")
-                self._record(step, "max_accel", f"|dv| {np.linalg.norm(dv):.3f} > {dv_max:.3f} m/s")
+                self.record(step, "max_accel", f"|dv| {np.linalg.norm(dv):.3f} > {dv_max:.3f} m/s")
 
             R, c = apply_motion(R0, c0, dx, dR)
             tcp = c + R @ np.asarray(lim.tcp)
@@ -223,7 +223,7 @@ class SafetyLayer:
             if not np.allclose(inside, tcp, atol=1e-12):
                 c = c + (inside - tcp)
                 clipped.append("workspace")
-                self._record(
+                self.record(
                     step, "workspace", f"tcp {np.round(tcp, 4).tolist()} moved to {np.round(inside, 4).tolist()}"
                 )
 
@@ -244,7 +244,7 @@ class SafetyLayer:
         if n <= limit * (1 + 1e-9):
             return v
         clipped.append(kind)
-        self._record(step, kind, f"{n:.4f} > {limit:.4f}")
+        self.record(step, kind, f"{n:.4f} > {limit:.4f}")
         return v * (limit / n)
 
     def idle(self) -> None:
@@ -271,7 +271,7 @@ class SafetyLayer:
             if silent >= self.limits.watchdog_hold_s and not self.holding:
                 self.holding = True
                 self._last_velocity = np.zeros(3)
-                self._record(step, "hold", f"no command for {silent:.2f} s")
+                self.record(step, "hold", f"no command for {silent:.2f} s")
                 return "hold"
             return "ok"
 
@@ -289,5 +289,5 @@ class SafetyLayer:
                 return True
             return False
 
-    def _record(self, step: int | None, kind: str, detail: str) -> None:
+    def record(self, step: int | None, kind: str, detail: str) -> None:
         self.events.append(SafetyEvent(step=step, kind=kind, detail=detail))
