@@ -1,0 +1,241 @@
+"""A simulated UFACTORY xArm7 carrying the grabber: kinematics, joint limits, differential IK.
+
+The kinematic chain and joint limits are those of MuJoCo Menagerie's ``ufactory_xarm7/xarm7.xml``
+(google-deepmind/mujoco_menagerie, Apache-2.0): link offsets and frame rotations as there, the
+joint ranges as there (J2 -118°..120°, J4 -11°..225°, J6 -97°..180°, the others ±360°), capsules
+in place of the meshes. Joint speed is capped at 180°/s, the arm's specification.
+
+The grabber is mounted in line with the flange (its stick along the flange's z axis), its camera
+``MOUNT_Z`` ahead of the flange; the arm's base stands behind the table's near edge, facing the
+table (``BASE_POS``, turned to face +y), where a person would stand to demonstrate.
+
+Targets are tool (camera) poses. :meth:`XArm7.solve` runs damped least squares with a null-space
+pull towards the home posture and clamps to the joint limits; a target it cannot reach within
+``REACH_TOL_M`` / ``REACH_TOL_RAD`` is refused. :class:`XArm7GrabberEnv` is the floating-grabber
+environment with the hand driven through the arm: each control step solves IK for its goal and
+interpolates the joints over the frames of the period (the tool follows the arm's flange).
+
+Example::
+
+    arm = XArm7()
+    q, ok, err = arm.solve(R_target, c_target, arm.home)
+    env = XArm7GrabberEnv("push"); env.reset(seed=3)
+"""
+
+from __future__ import annotations
+
+# (sim/__init__ has chosen the GL backend: this module is inside the package)
+from collections.abc import Callable
+
+import mujoco
+import numpy as np
+
+from core.geometry import rotvec
+from sim.env import GrabberEnv, Observation
+from sim.scene import TABLE_TOP
+
+JOINT_RANGES = np.array(
+    [
+        [-2 * np.pi, 2 * np.pi],
+        [-2.059, 2.0944],
+        [-2 * np.pi, 2 * np.pi],
+        [-0.19198, 3.927],
+        [-2 * np.pi, 2 * np.pi],
+        [-1.69297, 3.14159],
+        [-2 * np.pi, 2 * np.pi],
+    ]
+)
+MAX_JOINT_SPEED = np.pi  # rad/s (180°/s)
+HOME = np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.15644, 0.0])  # Menagerie's "home" keyframe
+MOUNT_Z = 0.12  # camera ahead of the flange along its z axis, metres
+BASE_POS = np.array([0.0, -0.70, TABLE_TOP - 0.15])  # the arm's mount: a pedestal at the table's near side
+BASE_YAW = np.pi / 2  # the arm's x axis points at the table (+y)
+REACH_TOL_M = 0.002
+REACH_TOL_RAD = np.radians(1.0)
+
+
+def _mjcf(base_pos: np.ndarray, base_yaw: float) -> str:
+    """The arm in Menagerie's frames (positions and wxyz quaternions copied), capsules for links."""
+    q = [np.cos(base_yaw / 2), 0, 0, np.sin(base_yaw / 2)]
+    ranges = [f"{lo:.5f} {hi:.5f}" for lo, hi in JOINT_RANGES]
+
+    def cap(a, b, r=0.045):
+        return f'<geom type="capsule" fromto="{a} {b}" size="{r}"/>'
+
+    return f"""
+<mujoco model="xarm7_grabber">
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="mount" pos="{base_pos[0]} {base_pos[1]} {base_pos[2]}" quat="{q[0]} {q[1]} {q[2]} {q[3]}">
+      <body name="link_base" pos="0 0 .12">
+        {cap("0 0 -0.12", "0 0 0.2", 0.06)}
+        <body name="link1" pos="0 0 0.267">
+          <joint name="joint1" axis="0 0 1" range="{ranges[0]}"/>
+          {cap("0 0 -0.05", "0 0 0.05")}
+          <body name="link2" quat="1 -1 0 0">
+            <joint name="joint2" axis="0 0 1" range="{ranges[1]}"/>
+            {cap("0 0 0", "0 -0.293 0")}
+            <body name="link3" pos="0 -0.293 0" quat="1 1 0 0">
+              <joint name="joint3" axis="0 0 1" range="{ranges[2]}"/>
+              {cap("0 0 0", "0.0525 0 0", 0.04)}
+              <body name="link4" pos="0.0525 0 0" quat="1 1 0 0">
+                <joint name="joint4" axis="0 0 1" range="{ranges[3]}"/>
+                {cap("0 0 0", "0.0775 -0.3425 0", 0.04)}
+                <body name="link5" pos="0.0775 -0.3425 0" quat="1 1 0 0">
+                  <joint name="joint5" axis="0 0 1" range="{ranges[4]}"/>
+                  {cap("0 0 -0.04", "0 0 0.04", 0.035)}
+                  <body name="link6" quat="1 1 0 0">
+                    <joint name="joint6" axis="0 0 1" range="{ranges[5]}"/>
+                    {cap("0 0 0", "0.076 0.097 0", 0.035)}
+                    <body name="link7" pos="0.076 0.097 0" quat="1 -1 0 0">
+                      <joint name="joint7" axis="0 0 1" range="{ranges[6]}"/>
+                      <geom type="cylinder" size="0.04 0.01" pos="0 0 0.01"/>
+                      <site name="flange"/>
+                      <site name="camera" pos="0 0 {MOUNT_Z}"/>
+                    </body>
+                  </body>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>"""
+
+
+class OutOfReach(ValueError):
+    """A tool pose the arm cannot reach (beyond its reach or its joint limits)."""
+
+
+class XArm7:
+    """Kinematics of the arm with the grabber's camera as its tool frame (OpenCV axes)."""
+
+    def __init__(self, base_pos: np.ndarray = BASE_POS, base_yaw: float = BASE_YAW) -> None:
+        self.model = mujoco.MjModel.from_xml_string(_mjcf(np.asarray(base_pos, dtype=float), base_yaw))
+        self.data = mujoco.MjData(self.model)
+        self._site = self.model.site("camera").id
+        self.lo, self.hi = JOINT_RANGES[:, 0], JOINT_RANGES[:, 1]
+        self.home = HOME.copy()
+        self.base_pos = np.asarray(base_pos, dtype=float)
+        # the camera's axes in the site frame: the stick runs along the flange z; x right, y down
+        self._R_site_cam = np.eye(3)
+        self._jacp = np.zeros((3, self.model.nv))
+        self._jacr = np.zeros((3, self.model.nv))
+
+    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Camera-to-world ``(R, c)`` at joint angles ``q``."""
+        self.data.qpos[:] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        R = self.data.site_xmat[self._site].reshape(3, 3) @ self._R_site_cam
+        return R.copy(), self.data.site_xpos[self._site].copy()
+
+    def _error(self, q: np.ndarray, R_t: np.ndarray, c_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        R, c = self.fk(q)
+        return c_t - c, R @ rotvec(R.T @ R_t)  # rotation error in world axes
+
+    def solve(
+        self,
+        R_t: np.ndarray,
+        c_t: np.ndarray,
+        q0: np.ndarray,
+        iters: int = 200,
+        damping: float = 0.02,
+        posture_gain: float = 0.05,
+    ) -> tuple[np.ndarray, bool, float]:
+        """Joint angles reaching ``(R_t, c_t)`` from ``q0``: ``(q, reached, position error m)``."""
+        q = np.clip(np.asarray(q0, dtype=float).copy(), self.lo, self.hi)
+        eye6, eye7 = np.eye(6), np.eye(7)
+        for _ in range(iters):
+            ep, er = self._error(q, R_t, c_t)
+            if np.linalg.norm(ep) < REACH_TOL_M / 4 and np.linalg.norm(er) < REACH_TOL_RAD / 4:
+                break
+            mujoco.mj_comPos(self.model, self.data)
+            mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self._site)
+            J = np.vstack([self._jacp, self._jacr])
+            e = np.concatenate([ep, er])
+            JJt = J @ J.T + damping**2 * eye6
+            dq = J.T @ np.linalg.solve(JJt, e)
+            # redundancy: drift towards the home posture inside the null space
+            Jpinv = J.T @ np.linalg.solve(JJt, eye6)
+            dq += (eye7 - Jpinv @ J) @ (posture_gain * (self.home - q))
+            step = np.abs(dq).max()
+            if step > 0.3:  # keep each iteration local
+                dq *= 0.3 / step
+            q = np.clip(q + dq, self.lo, self.hi)
+        ep, er = self._error(q, R_t, c_t)
+        ok = bool(np.linalg.norm(ep) < REACH_TOL_M and np.linalg.norm(er) < REACH_TOL_RAD)
+        return q, ok, float(np.linalg.norm(ep))
+
+    def solve_from_rest(self, R_t: np.ndarray, c_t: np.ndarray) -> tuple[np.ndarray, bool, float]:
+        """IK from the home posture and a few others (a far target can trap one start)."""
+        best = None
+        for dq in _REST_VARIANTS:
+            q, ok, err = self.solve(R_t, c_t, self.home + dq, iters=300)
+            if ok:
+                return q, ok, err
+            best = best if best is not None and best[2] <= err else (q, ok, err)
+        return best
+
+
+_REST_VARIANTS = [
+    np.zeros(7),
+    np.r_[0, 0.3, 0, 0.3, 0, 0, 0],
+    np.r_[0, -0.2, 0, -0.3, 0, 0.3, 0],
+    np.r_[0, 0.5, 0, 0.8, 0, -0.3, 0],
+]
+
+
+class XArm7GrabberEnv(GrabberEnv):
+    """:class:`GrabberEnv` with the grabber's hand moved by the simulated xArm7's joints."""
+
+    def __init__(self, task: str, *, arm: XArm7 | None = None, **kw) -> None:
+        super().__init__(task, **kw)
+        self.arm = arm or XArm7()
+        self.q = self.arm.home.copy()
+
+    def reset(self, seed: int, split: str = "train", start=None) -> Observation:
+        if start is None:
+            start = self.default_start(seed)
+        q, ok, err = self.arm.solve_from_rest(start[0], start[1])
+        if not ok:
+            raise OutOfReach(f"the start pose is out of the arm's reach ({err * 1000:.0f} mm off)")
+        self.q = q
+        return super().reset(seed, split, start=self.arm.fk(q))
+
+    def reachable(self, R: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, bool, float]:
+        return self.arm.solve(R, c, self.q)
+
+    def move_to(
+        self,
+        R: np.ndarray,
+        c: np.ndarray,
+        gripper: int,
+        duration_s: float | None = None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> int:
+        q_goal, ok, err = self.reachable(R, c)
+        if not ok:
+            raise OutOfReach(f"target out of the arm's reach or joint limits ({err * 1000:.0f} mm off)")
+        n = self.frames_for(duration_s)
+        # the joints move no faster than the arm can: a too-fast step is slowed (the tool lags)
+        dq = q_goal - self.q
+        most = MAX_JOINT_SPEED * n / self.fps
+        scale = min(1.0, most / max(1e-12, float(np.abs(dq).max())))
+        w = self._world()
+        q0, done = self.q.copy(), 0
+        for k in range(1, n + 1):
+            if should_stop is not None and should_stop():
+                break
+            self.q = q0 + dq * scale * k / n
+            Rk, ck = self.arm.fk(self.q)
+            w.advance(Rk, ck, bool(gripper))
+            done += 1
+        self._R, self._c = self.arm.fk(self.q)
+        self._gripper = int(gripper)
+        self._steps += 1
+        return done
+
+    def joints(self) -> np.ndarray:
+        return self.q.copy()
