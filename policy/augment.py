@@ -1,0 +1,153 @@
+"""Training augmentations, batched torch ops on the batch's device, each drawn per sample.
+
+Names (each a flag in the training config, in the paper's set):
+
+- ``crop``: a random ``crop × crop`` window of the small frame (off: the centre, as at inference);
+- ``jitter``: brightness, contrast and saturation each scaled by a factor in [0.8, 1.2];
+- ``rotate``: the image turned by an angle in [−5°, 5°] about the crop's centre (labels kept: a 5°
+  roll is treated as noise, as in the paper);
+- ``cutout``: with probability ½, one box of 10–60 px per side filled with a random colour;
+- ``flip``: with probability ½, the image mirrored about its vertical axis and the action mirrored
+  with it: ``dx' = F dx``, ``dR' = F dR F``, ``F = diag(−1, 1, 1)`` (:func:`flip_actions`).
+
+Random numbers come from one CPU ``torch.Generator`` (so a seeded run is reproducible and its state
+can be checkpointed) and are moved to the batch's device; the pixel work runs there.
+
+Example::
+
+    >>> import torch
+    >>> aug = Augment(["crop", "flip"])
+    >>> x, a = aug(torch.rand(4, 3, 240, 240), torch.zeros(4, 10), torch.Generator().manual_seed(0))
+    >>> tuple(x.shape), tuple(a.shape)
+    ((4, 3, 224, 224), (4, 10))
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+
+from core.action import ACTION_DIM
+
+NAMES = ("crop", "jitter", "rotate", "cutout", "flip")
+JITTER = 0.2
+MAX_ROTATION_DEG = 5.0
+CUTOUT_PX = (10, 60)
+
+# F = diag(-1, 1, 1): F dx negates dx; F dR F negates r21, r31 (first column) and r12 (second)
+_FLIP_SIGNS = torch.tensor([-1.0, 1, 1, 1, -1, -1, -1, 1, 1, 1])
+
+
+class AugmentationError(ValueError):
+    """An unknown augmentation name."""
+
+
+def check_names(names: Sequence[str]) -> tuple[str, ...]:
+    """Validate augmentation names; returns them in canonical order."""
+    names = tuple(names)
+    unknown = [n for n in names if n not in NAMES]
+    if unknown:
+        raise AugmentationError(f"unknown augmentation {unknown}: choose from {list(NAMES)} (or none)")
+    return tuple(n for n in NAMES if n in names)
+
+
+def flip_actions(actions: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Mirror action vectors ``(..., 10)`` (all of them, or those where ``mask`` is true)."""
+    signs = _FLIP_SIGNS.to(device=actions.device, dtype=actions.dtype)
+    if mask is None:
+        return actions * signs
+    return torch.where(mask.view(-1, 1), actions * signs, actions)
+
+
+class Augment:
+    """The augmentations named in ``names``, applied to ``(B, 3, size, size)`` images in [0, 1]."""
+
+    def __init__(self, names: Sequence[str] = (), crop: int = 224) -> None:
+        self.names = check_names(names)
+        self.crop = crop
+
+    def __call__(self, images: torch.Tensor, actions: torch.Tensor, generator: torch.Generator):
+        """``images (B, 3, size, size)``, uint8 or float in [0, 1] → ``(float images (B, 3, crop, crop),
+        actions (B, 10))``; the inputs are left untouched."""
+        if actions.shape[-1] != ACTION_DIM:
+            raise ValueError(f"actions must be (B, {ACTION_DIM}), got {tuple(actions.shape)}")
+        b, dev = images.shape[0], images.device
+
+        def draw(*shape):  # uniform [0, 1) from the run's generator, on the batch's device
+            return torch.rand(*shape, generator=generator).to(dev)
+
+        span = images.shape[-1] - self.crop
+        if "crop" in self.names:
+            offsets = torch.floor(torch.rand(b, 2, generator=generator) * (span + 1)).clamp_(max=span)
+        else:
+            offsets = torch.full((b, 2), float(span // 2))
+        if "rotate" in self.names:
+            angles = (draw(b) * 2 - 1) * math.radians(MAX_ROTATION_DEG)
+            images = _rotated_crop(_as_float(images), offsets.to(dev), angles, self.crop)
+        else:
+            # crop first: the rest then touches 224² pixels, and uint8 ones until here
+            images = _as_float(_crop(images, offsets.long().tolist(), self.crop))
+        if "flip" in self.names:
+            # mirroring the crop at offset x equals cropping the mirrored frame at span − x: same distribution
+            flip = draw(b) < 0.5
+            idx = flip.nonzero().flatten()
+            images[idx] = images[idx].flip(-1)
+            actions = flip_actions(actions, flip)
+        if "jitter" in self.names:
+            _jitter_(images, 1 + (draw(b, 3) * 2 - 1) * JITTER)
+        if "cutout" in self.names:
+            _cutout_(images, torch.rand(b, 8, generator=generator))
+        return images, actions.clone()
+
+
+def _as_float(images: torch.Tensor) -> torch.Tensor:
+    return images.float().div_(255.0) if images.dtype == torch.uint8 else images.clone()
+
+
+def _crop(images: torch.Tensor, offsets: list[list[int]], crop: int) -> torch.Tensor:
+    """Per-sample integer windows, offsets ``[(x, y), …]``: one slice copy each (cheaper than a gather)."""
+    out = images.new_empty((images.shape[0], images.shape[1], crop, crop))
+    for i, (x, y) in enumerate(offsets):
+        out[i].copy_(images[i, :, y : y + crop, x : x + crop])
+    return out
+
+
+def _rotated_crop(images: torch.Tensor, offsets: torch.Tensor, angles: torch.Tensor, crop: int) -> torch.Tensor:
+    """Crop and rotation in one resampling: output pixel centres map onto input pixel centres
+    exactly when the angle is 0 (``align_corners=False``)."""
+    size = images.shape[-1]
+    k = crop / size
+    cos, sin = torch.cos(angles), torch.sin(angles)
+    centre = (2 * (offsets + crop / 2) / size) - 1  # the window's centre, normalised
+    theta = torch.stack(
+        [torch.stack([k * cos, -k * sin, centre[:, 0]], 1), torch.stack([k * sin, k * cos, centre[:, 1]], 1)], 1
+    )
+    grid = F.affine_grid(theta.to(images.dtype), [images.shape[0], images.shape[1], crop, crop], align_corners=False)
+    return F.grid_sample(images, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+
+
+def _jitter_(images: torch.Tensor, factors: torch.Tensor) -> None:
+    """In place: brightness, contrast, saturation (factors ``(B, 3)``), in that order, as torchvision defines them."""
+    weights = torch.tensor([0.299, 0.587, 0.114], device=images.device, dtype=images.dtype).view(1, 3, 1, 1)
+    images.mul_(factors[:, 0].view(-1, 1, 1, 1)).clamp_(0, 1)
+    mean = (images * weights).sum(1, keepdim=True).mean((2, 3), keepdim=True)
+    images.sub_(mean).mul_(factors[:, 1].view(-1, 1, 1, 1)).add_(mean).clamp_(0, 1)
+    gray = (images * weights).sum(1, keepdim=True)
+    images.sub_(gray).mul_(factors[:, 2].view(-1, 1, 1, 1)).add_(gray).clamp_(0, 1)
+
+
+def _cutout_(images: torch.Tensor, u: torch.Tensor) -> None:
+    """In place: one box per sample with probability ½; ``u (B, 8)`` uniform: apply, w, h, x, y, r, g, b."""
+    _, _, h, w = images.shape
+    lo, hi = CUTOUT_PX
+    for i, (apply, uw, uh, ux, uy, *rgb) in enumerate(u.tolist()):
+        if apply >= 0.5:
+            continue
+        bw, bh = lo + int(uw * (hi - lo + 1)), lo + int(uh * (hi - lo + 1))
+        x0, y0 = int(ux * (w - bw + 1)), int(uy * (h - bh + 1))
+        images[i, :, y0 : y0 + bh, x0 : x0 + bw] = torch.tensor(rgb, dtype=images.dtype, device=images.device).view(
+            3, 1, 1
+        )

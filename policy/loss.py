@@ -1,0 +1,76 @@
+"""The behaviour-cloning loss: the paper's translation terms, a rotation term, the gripper's BCE.
+
+``total = l1·L1(t) + l2·L2(t) + direction·∠(t̂, t) + rotation·MSE(r̂6, r6) + gripper·BCE(ĝ, g)``
+
+- L1 and L2 are means over the batch and the 3 normalised translation entries;
+- the direction term is the mean angle (radians, ``arccos`` of the cosine) between predicted and
+  recorded translation, over all three components: the authors kept x and z only (the plane of a
+  level camera), but stacking lifts and lowers, and the vertical (y, down) component is exactly
+  where a stack is won or lost; steps that barely move (recorded norm below ``min_norm``) carry no
+  direction and are left out of that term;
+- the rotation term is the mean squared error of the 6-D entries; its weight defaults to 1 (the
+  authors' code defaulted it to 0, so their rotation head never learnt);
+- the gripper term is the binary cross-entropy of the logit for g(t+1).
+
+Example::
+
+    >>> import torch
+    >>> target = torch.tensor([[0.5, 0, 0.5, 1, 0, 0, 0, 1, 0, 1.0]])
+    >>> pred = {"translation": target[:, :3], "rotation": target[:, 3:9], "gripper_logit": torch.tensor([9.0])}
+    >>> total, parts = bc_loss(pred, target)
+    >>> round(float(parts["l2"]), 6), round(float(parts["rotation"]), 6)
+    (0.0, 0.0)
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import torch
+import torch.nn.functional as F
+
+from core.action import GRIPPER, ROTATION_6D, TRANSLATION
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    l1: float = 1.0
+    l2: float = 1.0
+    direction: float = 0.1  # radians are on a larger scale than normalised translations
+    rotation: float = 1.0
+    gripper: float = 1.0
+    min_norm: float = 1e-3  # recorded translations shorter than this have no direction
+
+    def to_config(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_config(cls, config: dict | None) -> LossWeights:
+        config = dict(config or {})
+        unknown = set(config) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown loss weights {sorted(unknown)}: use {[f.name for f in fields(cls)]}")
+        return cls(**config)
+
+
+def direction_angle(pred: torch.Tensor, target: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """Per-row angle (radians) between two batches of 3-vectors."""
+    cos = (pred * target).sum(-1) / (pred.norm(dim=-1) * target.norm(dim=-1) + eps)
+    # arccos' slope is infinite at ±1: clamp so a perfect prediction has a finite (zero) gradient
+    return torch.arccos(cos.clamp(-1 + 1e-6, 1 - 1e-6))
+
+
+def bc_loss(pred: dict[str, torch.Tensor], target: torch.Tensor, weights: LossWeights = LossWeights()):
+    """``(total, parts)`` for predictions (see ``policy.models``) against actions ``(B, 10)``."""
+    t, r, g = target[:, TRANSLATION], target[:, ROTATION_6D], target[:, GRIPPER]
+    moving = t.norm(dim=-1) >= weights.min_norm
+    angles = direction_angle(pred["translation"][moving], t[moving])
+    parts = {
+        "l1": F.l1_loss(pred["translation"], t),
+        "l2": F.mse_loss(pred["translation"], t),
+        "direction": angles.mean() if len(angles) else t.new_zeros(()),
+        "rotation": F.mse_loss(pred["rotation"], r),
+        "gripper": F.binary_cross_entropy_with_logits(pred["gripper_logit"], g),
+    }
+    total = sum(getattr(weights, name) * value for name, value in parts.items())
+    return total, parts

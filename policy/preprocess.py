@@ -1,0 +1,103 @@
+"""The one preprocessing function: a camera frame → the policy's input (DESIGN.md).
+
+A frame of any size is squashed, without cropping, to 240×240 with ``cv2.INTER_AREA`` (exactly as
+the pipeline makes its small frames, so the robot sees what training saw), then the centre 224×224
+is cut out and normalised with the mean and std below. Training takes random 224 crops of the same
+240 frames instead of the centre (``policy.augment``) and shares every other step. The parameters
+are saved in each checkpoint's config and rebuilt from there by :func:`from_config`, so training,
+offline evaluation and the robot use them unchanged. (The paper's code resized to 240 in training
+and to 250 at test time.)
+
+Example::
+
+    >>> import numpy as np
+    >>> pre = Preprocess()
+    >>> x = pre(np.zeros((480, 640, 3), np.uint8))
+    >>> tuple(x.shape), x.dtype
+    ((1, 3, 224, 224), torch.float32)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+
+import cv2
+import numpy as np
+import torch
+
+from core.frames import SMALL
+
+NAME = "squash-area-centre-crop"
+CROP = 224
+# ImageNet's statistics: the encoders train from scratch, so any fixed pair would do; these keep
+# inputs near zero mean and unit variance on ordinary indoor scenes.
+MEAN = (0.485, 0.456, 0.406)
+STD = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class Preprocess:
+    """Frame → ``(B, 3, crop, crop)`` float tensor; ``size`` is the squashed frame's side."""
+
+    size: int = SMALL
+    crop: int = CROP
+    mean: tuple[float, ...] = field(default=MEAN)
+    std: tuple[float, ...] = field(default=STD)
+    name: str = NAME
+
+    def __post_init__(self) -> None:
+        if self.name != NAME:
+            raise ValueError(f"unknown preprocessing {self.name!r}: this code knows {NAME!r}")
+        if not 0 < self.crop <= self.size:
+            raise ValueError(f"crop {self.crop} must lie in (0, size {self.size}]")
+
+    def __call__(self, frames: np.ndarray | Sequence[np.ndarray]) -> torch.Tensor:
+        """RGB uint8 frame ``(H, W, 3)`` or a batch of them → normalised centre crops ``(B, 3, crop, crop)``."""
+        return self.normalise(self.centre_crop(self.small_tensor(frames)))
+
+    def small(self, frame: np.ndarray) -> np.ndarray:
+        """The pipeline's small frame: the whole frame squashed to ``size × size`` (INTER_AREA)."""
+        frame = np.asarray(frame)
+        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+            raise ValueError(f"expected an RGB uint8 frame (H, W, 3), got {frame.dtype} {frame.shape}")
+        if frame.shape[:2] == (self.size, self.size):
+            return frame
+        return cv2.resize(frame, (self.size, self.size), interpolation=cv2.INTER_AREA)
+
+    def small_tensor(self, frames: np.ndarray | Sequence[np.ndarray]) -> torch.Tensor:
+        """Frames → small frames as a float tensor in [0, 1], ``(B, 3, size, size)``."""
+        if isinstance(frames, np.ndarray) and frames.ndim == 3:
+            frames = [frames]
+        batch = np.stack([self.small(f) for f in frames])
+        return torch.from_numpy(batch).permute(0, 3, 1, 2).float().div_(255.0)
+
+    def centre_crop(self, x: torch.Tensor) -> torch.Tensor:
+        """The centre ``crop × crop`` of ``(B, 3, size, size)`` (rounding the offset down, as training's centre)."""
+        o = (self.size - self.crop) // 2
+        return x[..., o : o + self.crop, o : o + self.crop]
+
+    def normalise(self, x: torch.Tensor) -> torch.Tensor:
+        """[0, 1] images → the network's input scale (on ``x``'s device)."""
+        mean = torch.tensor(self.mean, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
+        std = torch.tensor(self.std, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
+        return (x - mean) / std
+
+    def to_config(self) -> dict:
+        d = asdict(self)
+        d["mean"], d["std"] = list(self.mean), list(self.std)
+        return d
+
+
+def from_config(config: dict | None) -> Preprocess:
+    """The preprocessing a checkpoint saved (``config["preprocess"]``); the default when absent."""
+    if not config:
+        return Preprocess()
+    c = dict(config)
+    return Preprocess(
+        size=int(c.get("size", SMALL)),
+        crop=int(c.get("crop", CROP)),
+        mean=tuple(c.get("mean", MEAN)),
+        std=tuple(c.get("std", STD)),
+        name=c.get("name", NAME),
+    )

@@ -1,0 +1,92 @@
+"""A trained policy at run time: camera frame in, action vector out (the robot controller's contract).
+
+``predict`` returns the core.action layout ``[dx, dy, dz, r11, r21, r31, r12, r22, r32, gripper]``:
+the translation normalised as in training (the controller scales it by a step length in metres),
+the rotation's 6D made orthonormal (Gram–Schmidt, as ``core.geometry.matrix_from_rot6d``), and
+the **probability** that the gripper is closed at t+1.
+
+Example::
+
+    >>> policy = load_policy("runs/push-paper", task="push")   # doctest: +SKIP
+    >>> policy.predict(frame_rgb).shape                          # doctest: +SKIP
+    (10,)
+    >>> policy.config["median_metric_step_m"]                    # doctest: +SKIP
+    0.012
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from core.action import ACTION_DIM
+from policy.checkpoint import load_checkpoint
+from policy.preprocess import Preprocess, from_config
+
+
+def orthonormal_6d(r6: torch.Tensor) -> torch.Tensor:
+    """Gram–Schmidt on the two columns of ``(B, 6)`` rotations; returns their 6D again."""
+    a1, a2 = r6[:, 0:3], r6[:, 3:6]
+    b1 = a1 / a1.norm(dim=1, keepdim=True).clamp_min(1e-8)
+    a2 = a2 - (b1 * a2).sum(1, keepdim=True) * b1
+    b2 = a2 / a2.norm(dim=1, keepdim=True).clamp_min(1e-8)
+    return torch.cat([b1, b2], 1)
+
+
+def action_vectors(out: dict[str, torch.Tensor]) -> torch.Tensor:
+    """Model outputs → ``(B, 10)`` action vectors with the gripper as a probability."""
+    return torch.cat(
+        [out["translation"], orthonormal_6d(out["rotation"]), torch.sigmoid(out["gripper_logit"]).unsqueeze(1)], 1
+    )
+
+
+class LoadedPolicy:
+    """A checkpoint ready to act; ``config`` summarises what the controller needs to know."""
+
+    def __init__(self, model: torch.nn.Module, preprocess: Preprocess, config: dict, device: str = "cpu") -> None:
+        self.model = model.to(device).eval()
+        self.preprocess = preprocess
+        self.config = config
+        self.device = device
+
+    @torch.inference_mode()
+    def predict_batch(self, images: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
+        """RGB uint8 frames (any size, each squashed as the pipeline does) → ``(B, 10)`` float32."""
+        x = self.preprocess(images).to(self.device)
+        return action_vectors(self.model(x)).float().cpu().numpy()
+
+    def predict(self, image_rgb_uint8: np.ndarray) -> np.ndarray:
+        """One RGB uint8 frame ``(H, W, 3)`` → the action ``(10,)`` float32."""
+        image = np.asarray(image_rgb_uint8)
+        if image.ndim != 3:
+            raise ValueError(f"predict takes one frame (H, W, 3), got shape {image.shape}: use predict_batch")
+        return self.predict_batch([image])[0]
+
+
+def load_policy(path: str | os.PathLike, task: str | None = None, device: str = "cpu") -> LoadedPolicy:
+    """Load a checkpoint folder (refusing another task or action layout) for inference."""
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    ckpt = load_checkpoint(path, task=task)
+    cfg, norm = ckpt.config, ckpt.normalisation
+    snapshot = cfg.get("snapshot", {})
+    summary = {
+        "task": cfg.get("task"),
+        "action_layout": list(cfg["action_layout"]),
+        "action_dim": ACTION_DIM,
+        "model": cfg["model"],
+        "model_params": cfg.get("model_params", {}),
+        "preprocess": cfg.get("preprocess", Preprocess().to_config()),
+        "augmentations": cfg.get("augmentations", []),
+        "median_step_norm": norm.get("median_step_norm"),
+        "median_metric_step_m": norm.get("median_metric_step_m"),
+        "snapshot_id": snapshot.get("id"),
+        "snapshot_hash": snapshot.get("hash"),
+        "code_version": cfg.get("code_version"),
+        "steps": cfg.get("training", {}).get("steps"),
+        "path": str(ckpt.folder),
+    }
+    return LoadedPolicy(ckpt.model, from_config(cfg.get("preprocess")), summary, device=device)
