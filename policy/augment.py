@@ -148,6 +148,7 @@ def _cutout_(images: torch.Tensor, u: torch.Tensor) -> None:
             continue
         bw, bh = lo + int(uw * (hi - lo + 1)), lo + int(uh * (hi - lo + 1))
         x0, y0 = int(ux * (w - bw + 1)), int(uy * (h - bh + 1))
-        images[i, :, y0 : y0 + bh, x0 : x0 + bw] = torch.tensor(rgb, dtype=images.dtype, device=images.device).view(
+        colour = torch.tensor(rgb, dtype=images.dtype, device=images.device).view(3, 1, 1)
+        images[i, :, y0 : y0 + bh, x0 : x0 + bw] = colour
             3, 1, 1
         )
