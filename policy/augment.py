@@ -150,5 +150,3 @@ def _cutout_(images: torch.Tensor, u: torch.Tensor) -> None:
         x0, y0 = int(ux * (w - bw + 1)), int(uy * (h - bh + 1))
         colour = torch.tensor(rgb, dtype=images.dtype, device=images.device).view(3, 1, 1)
         images[i, :, y0 : y0 + bh, x0 : x0 + bw] = colour
-            3, 1, 1
-        )

@@ -46,10 +46,19 @@ def cli() -> None:
 @cli.command("train")
 @click.argument("snapshot", type=click.Path(exists=True, file_okay=False))
 @click.option("--model", type=click.Choice(list(MODELS)), default="paper", show_default=True)
-@click.option("--model-param", "model_params", multiple=True, metavar="KEY=VALUE",
-              help="a model hyper-parameter (JSON value), e.g. width=32; repeatable")
-@click.option("--augment", default="paper", show_default=True,
-              help=f"comma-separated from {', '.join(NAMES)}; 'paper' for all, 'none' for none")
+@click.option(
+    "--model-param",
+    "model_params",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="a model hyper-parameter (JSON value), e.g. width=32; repeatable",
+)
+@click.option(
+    "--augment",
+    default="paper",
+    show_default=True,
+    help=f"comma-separated from {', '.join(NAMES)}; 'paper' for all, 'none' for none",
+)
 @click.option("--steps", type=int, default=10_000, show_default=True)
 @click.option("--batch-size", type=int, default=16, show_default=True)
 @click.option("--lr", type=float, default=1e-4, show_default=True)
@@ -62,16 +71,43 @@ def cli() -> None:
 @click.option("--device", default="auto", show_default=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="checkpoint folder")
 @click.option("--fresh", is_flag=True, help="start over instead of resuming the run in --out")
-def train_command(snapshot, model, model_params, augment, steps, batch_size, lr, seed, fraction, labels, size, crop,
-                  checkpoint_every, device, out_dir, fresh) -> None:
+def train_command(
+    snapshot,
+    model,
+    model_params,
+    augment,
+    steps,
+    batch_size,
+    lr,
+    seed,
+    fraction,
+    labels,
+    size,
+    crop,
+    checkpoint_every,
+    device,
+    out_dir,
+    fresh,
+) -> None:
     """Train a policy on SNAPSHOT into the checkpoint folder --out (resuming a run found there)."""
     try:
         params = {k: json.loads(v) for k, v in (p.split("=", 1) for p in model_params)}
     except (ValueError, json.JSONDecodeError) as exc:
         raise click.UsageError(f"--model-param takes KEY=JSON_VALUE ({exc})") from exc
-    cfg = TrainConfig(model=model, model_params=params, augmentations=_augmentations(augment), steps=steps,
-                      batch_size=batch_size, lr=lr, seed=seed, fraction=fraction, label_source=labels,
-                      preprocess={"size": size, "crop": crop}, checkpoint_every=checkpoint_every, device=device)
+    cfg = TrainConfig(
+        model=model,
+        model_params=params,
+        augmentations=_augmentations(augment),
+        steps=steps,
+        batch_size=batch_size,
+        lr=lr,
+        seed=seed,
+        fraction=fraction,
+        label_source=labels,
+        preprocess={"size": size, "crop": crop},
+        checkpoint_every=checkpoint_every,
+        device=device,
+    )
     with tqdm(total=steps, desc=f"train {model}", unit="step") as bar:
 
         def progress(p):

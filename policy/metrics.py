@@ -67,8 +67,10 @@ def step_terms(pred: np.ndarray, true: np.ndarray) -> dict[str, np.ndarray]:
 def _pooled(sums: dict[str, np.ndarray], counts: np.ndarray) -> dict[str, np.ndarray]:
     """Metrics from per-episode sums weighted by ``counts`` (``(B, E)``: how often each episode is drawn)."""
     s = {k: counts @ v for k, v in sums.items()}
-    out = {k: s[k] / np.maximum(s["n"], 1) for k in ("bc_mse", "translation_mse", "rotation_mse",
-                                                      "rotation_error_deg", "gripper_correct")}
+    out = {
+        k: s[k] / np.maximum(s["n"], 1)
+        for k in ("bc_mse", "translation_mse", "rotation_mse", "rotation_error_deg", "gripper_correct")
+    }
     out["direction_error_deg"] = s["direction_error_deg"] / np.maximum(s["n_direction"], 1)
     out["gripper_f1"] = 2 * s["tp"] / np.maximum(2 * s["tp"] + s["fp"] + s["fn"], 1)
     return out
@@ -86,19 +88,30 @@ def summarise(per_episode: list[dict[str, np.ndarray]], bootstrap: int = 1000, s
     draws = np.random.default_rng(seed).multinomial(n_ep, np.full(n_ep, 1 / n_ep), size=bootstrap).astype(float)
     boot = _pooled(sums, draws)
     names = {"gripper_correct": "gripper_accuracy"}
-    return {names.get(k, k): {"value": float(point[k][0]), "ci95": np.percentile(boot[k], [2.5, 97.5]).tolist()}
-            for k in point}
+    return {
+        names.get(k, k): {"value": float(point[k][0]), "ci95": np.percentile(boot[k], [2.5, 97.5]).tolist()}
+        for k in point
+    }
 
 
 def predict_episode(policy, episode, batch_size: int = 32) -> np.ndarray:
     """The policy's actions for every frame of a snapshot episode."""
-    out = [policy.predict_batch([episode.frame(t) for t in range(i, min(i + batch_size, episode.steps))])
-           for i in range(0, episode.steps, batch_size)]
+    out = [
+        policy.predict_batch([episode.frame(t) for t in range(i, min(i + batch_size, episode.steps))])
+        for i in range(0, episode.steps, batch_size)
+    ]
     return np.concatenate(out)
 
 
-def evaluate(policy, snapshot: Snapshot, split: str = "test", ground_truth: bool = False, bootstrap: int = 1000,
-             seed: int = 0, fraction: float = 1.0) -> dict:
+def evaluate(
+    policy,
+    snapshot: Snapshot,
+    split: str = "test",
+    ground_truth: bool = False,
+    bootstrap: int = 1000,
+    seed: int = 0,
+    fraction: float = 1.0,
+) -> dict:
     """Every metric on ``split`` for ``policy`` (anything with ``predict_batch``) and for random actions.
 
     ``ground_truth=True`` scores against the simulator's labels instead of the pipeline's.
@@ -125,10 +138,19 @@ def evaluate(policy, snapshot: Snapshot, split: str = "test", ground_truth: bool
 def format_table(report: dict) -> str:
     """A Markdown table of a report from :func:`evaluate`."""
     rows = ["| metric | policy | 95 % CI | random |", "| --- | --- | --- | --- |"]
-    for key in ("bc_mse", "translation_mse", "rotation_mse", "direction_error_deg", "rotation_error_deg",
-                "gripper_accuracy", "gripper_f1"):
+    for key in (
+        "bc_mse",
+        "translation_mse",
+        "rotation_mse",
+        "direction_error_deg",
+        "rotation_error_deg",
+        "gripper_accuracy",
+        "gripper_f1",
+    ):
         m, r = report[key], report["random"][key]
         rows.append(f"| {key} | {m['value']:.4f} | [{m['ci95'][0]:.4f}, {m['ci95'][1]:.4f}] | {r['value']:.4f} |")
-    rows.append(f"\n{report['split']}: {report['episodes']} episodes, {report['steps']} steps; "
-                f"random / policy BC-MSE = {report['random_over_model_bc_mse']:.1f}×")
+    rows.append(
+        f"\n{report['split']}: {report['episodes']} episodes, {report['steps']} steps; "
+        f"random / policy BC-MSE = {report['random_over_model_bc_mse']:.1f}×"
+    )
     return "\n".join(rows)
