@@ -1,0 +1,139 @@
+"""Training: a run killed with SIGKILL resumes from its checkpoint and ends where an uninterrupted
+run does; cancelling saves a resumable state; a finished run is not repeated."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from policy.checkpoint import CheckpointError
+from policy.resume import latest_step
+from policy.snapshot import load_snapshot, write_snapshot
+from policy.synthetic import synthetic_episodes
+from policy.train import TrainConfig, TrainingCancelled, train
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = TrainConfig(
+    model="paper",
+    augmentations=["crop", "flip", "jitter", "cutout", "rotate"],
+    steps=12,
+    batch_size=4,
+    lr=3e-4,
+    preprocess={"size": 72, "crop": 64},
+    checkpoint_every=3,
+    eval_every=4,
+)
+
+# the child trains slowly (a pause per step) so that the parent can kill it mid-run
+CHILD = """
+import json, sys, time, torch
+torch.set_num_threads(1)
+from policy.train import TrainConfig, train
+cfg = TrainConfig(**json.loads(sys.argv[1]))
+train(cfg, sys.argv[2], sys.argv[3], progress=lambda p: time.sleep(0.4))
+"""
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the child: the same kernels, so the same numbers
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def snap_dir(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("train") / "snap"
+    write_snapshot(folder, synthetic_episodes(3, steps=6, splits=("train", "train", "val")), {"task": "stack"})
+    return folder
+
+
+def weights(folder: Path) -> dict[str, torch.Tensor]:
+    return load_file(folder / "model.safetensors")
+
+
+def test_a_killed_run_resumes_from_its_checkpoint_and_matches_an_uninterrupted_one(snap_dir, tmp_path):
+    out = tmp_path / "killed"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD, json.dumps(asdict(CONFIG)), str(snap_dir), str(out)], env=env, cwd=ROOT
+    )
+    deadline = time.monotonic() + 120
+    while latest_step(out) is None and child.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    child.send_signal(signal.SIGKILL)
+    child.wait()
+    killed_at = latest_step(out)
+    assert killed_at is not None and killed_at < CONFIG.steps, "the child must die after a checkpoint, mid-run"
+    assert not (out / "config.json").exists()  # no finished checkpoint yet
+
+    seen = []
+    train(CONFIG, snap_dir, out, progress=lambda p: seen.append(p.step), resume=True)
+    assert seen[0] == killed_at + 1 and seen[-1] == CONFIG.steps  # continued, not from zero
+    curves = json.loads((out / "curves.json").read_text())
+    assert [s for s, _ in curves["train"]] == list(range(1, CONFIG.steps + 1))
+    assert [s for s, _ in curves["val"]] == [4, 8, 12]
+    assert json.loads((out / "config.json").read_text())["training"]["steps"] == CONFIG.steps
+
+    straight = train(CONFIG, snap_dir, tmp_path / "straight")
+    resumed, reference = weights(out), weights(straight)
+    assert resumed.keys() == reference.keys()
+    for name in reference:
+        torch.testing.assert_close(resumed[name], reference[name], rtol=0, atol=1e-6)
+
+
+def test_cancel_saves_a_state_that_resumes(snap_dir, tmp_path):
+    out = tmp_path / "cancelled"
+    with pytest.raises(TrainingCancelled, match="step 5"):
+        train(CONFIG, snap_dir, out, progress=lambda p: p.step < 5)
+    assert latest_step(out) == 5 and not (out / "config.json").exists()
+
+    def boom(p):
+        if p.step == 7:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(CONFIG, snap_dir, out, progress=boom)
+    assert latest_step(out) == 7
+    seen = []
+    train(CONFIG, snap_dir, out, progress=lambda p: seen.append(p.step))
+    assert seen == list(range(8, 13))
+    # a finished run started again (a redelivered job) does nothing
+    again = []
+    train(CONFIG, snap_dir, out, progress=lambda p: again.append(p.step))
+    assert again == []
+
+
+def test_resuming_with_another_configuration_is_refused(snap_dir, tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(TrainingCancelled):
+        train(CONFIG, snap_dir, out, progress=lambda p: p.step < 2)
+    other = TrainConfig(**{**asdict(CONFIG), "lr": 1e-3})
+    with pytest.raises(CheckpointError, match=r"another configuration \(differs in \['lr'\]\).*resume=False"):
+        train(other, snap_dir, out)
+    seen = []
+    train(
+        TrainConfig(**{**asdict(other), "steps": 2}),
+        snap_dir,
+        out,
+        progress=lambda p: seen.append(p.step),
+        resume=False,
+    )
+    assert seen == [1, 2]
+
+
+def test_an_empty_training_selection_is_refused(snap_dir, tmp_path):
+    snap = load_snapshot(snap_dir)
+    with pytest.raises(Exception, match="no episodes"):
+        train(TrainConfig(**{**asdict(CONFIG), "train_split": "test"}), snap, tmp_path / "x")
