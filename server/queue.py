@@ -11,6 +11,8 @@ would redeliver it in time (the SQL broker never does; Redis only after the visi
 from __future__ import annotations
 
 import concurrent.futures
+import threading
+import time
 from datetime import timedelta
 
 import structlog
@@ -33,19 +35,37 @@ JOB_TASKS = {
 
 # A few threads: a hung broker ties each up only until the transport's socket timeout.
 _publisher = concurrent.futures.ThreadPoolExecutor(max_workers=4, thread_name_prefix="demoat-publish")
+# Demos whose chain is being published by this process now: the sweeper leaves them alone, so a
+# publish that outlives its caller's wait (and then succeeds) is never doubled by a resend.
+_inflight: set[int] = set()
+_inflight_lock = threading.Lock()
 
 
 class BrokerUnavailable(RuntimeError):
     pass
 
 
-def publish(send, timeout: float | None = None):
-    """Run ``send()`` (a Celery publish) on the publisher threads; give up after ``timeout`` seconds."""
+def _send(send, timeout: float):
+    """Connect with one retry and a deadline, then publish on that connection (kombu's default
+    channel would retry connecting for ever); never publish once the deadline has passed."""
+    deadline = time.monotonic() + timeout
+    with app.connection_for_write() as conn:
+        conn.ensure_connection(max_retries=1, interval_start=0.2, interval_step=0.5, timeout=timeout)
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the broker did not answer within {timeout:.0f} s")
+        return send(conn)
+
+
+def publish(send, timeout: float | None = None, on_late_result=None):
+    """Run ``send(connection)`` (a Celery publish) on the publisher threads; wait at most
+    ``timeout`` seconds. ``on_late_result(ok)`` learns how a publish that outlived the wait ended."""
     timeout = get_settings().broker_timeout_s if timeout is None else timeout
-    future = _publisher.submit(send)
+    future = _publisher.submit(_send, send, timeout)
     try:
         return future.result(timeout=timeout)
     except concurrent.futures.TimeoutError as e:
+        if on_late_result is not None:
+            future.add_done_callback(lambda f: on_late_result(f.exception() is None))
         raise BrokerUnavailable(f"the broker did not answer within {timeout:.0f} s") from e
     except Exception as e:
         raise BrokerUnavailable(f"{type(e).__name__}: {e}") from e
@@ -58,7 +78,8 @@ def launch_job(db: Session, kind: JobKind, params: dict, user: User | None) -> J
     db.add(job)
     db.commit()
     try:
-        result = publish(lambda: app.send_task(task, args=[job.id], queue=job.queue, retry=False))
+        result = publish(lambda conn: app.send_task(task, args=[job.id], queue=job.queue, retry=False,
+                                                    connection=conn))
     except BrokerUnavailable as e:
         job.status = JobStatus.failed
         job.error = f"could not reach the broker: {e}"
@@ -68,6 +89,14 @@ def launch_job(db: Session, kind: JobKind, params: dict, user: User | None) -> J
     job.celery_task_id = result.id
     db.commit()
     return job
+
+
+def _mark_queued(demo_id: int, queued: bool) -> None:
+    from server.db import get_sessionmaker
+
+    with get_sessionmaker()() as db:
+        db.execute(update(Demo).where(Demo.id == demo_id).values(pipeline_queued_at=utcnow() if queued else None))
+        db.commit()
 
 
 def start_pipeline(db: Session, demo: Demo) -> None:
@@ -80,14 +109,33 @@ def start_pipeline(db: Session, demo: Demo) -> None:
     todo = [s.name for s in demo.stages if s.status not in (StageStatus.done, StageStatus.skipped)]
     if not todo:
         return
-    sigs = [app.signature("demoat.stage", args=(demo.id, name), immutable=True, queue=CPU_QUEUE) for name in todo]
+    demo_id = demo.id
+    with _inflight_lock:
+        if demo_id in _inflight:
+            raise BrokerUnavailable("queued: a publish of this demo's chain is still in progress")
+        _inflight.add(demo_id)
+    sigs = [app.signature("demoat.stage", args=(demo_id, name), immutable=True, queue=CPU_QUEUE) for name in todo]
+
+    def late(ok: bool) -> None:
+        try:
+            _mark_queued(demo_id, not ok)
+        finally:
+            with _inflight_lock:
+                _inflight.discard(demo_id)
+
+    late_watch = False
     try:
-        publish(lambda: chain(*sigs).apply_async(retry=False))
+        publish(lambda conn: chain(*sigs).apply_async(retry=False, connection=conn), on_late_result=late)
     except BrokerUnavailable as e:
+        late_watch = "did not answer" in str(e)
         demo.pipeline_queued_at = demo.pipeline_queued_at or utcnow()
         db.commit()
-        log.warning("pipeline.queued", demo_id=demo.id, error=str(e))
+        log.warning("pipeline.queued", demo_id=demo_id, error=str(e))
         raise BrokerUnavailable(f"queued: the broker is unreachable ({e}); it is sent when the broker is back") from e
+    finally:
+        if not late_watch:
+            with _inflight_lock:
+                _inflight.discard(demo_id)
     if demo.pipeline_queued_at is not None:
         demo.pipeline_queued_at = None
         db.commit()
@@ -111,6 +159,8 @@ def _send_queued(db: Session, limit: int = 50) -> int:
     q = select(Demo).where(Demo.pipeline_queued_at.is_not(None), Demo.status == DemoStatus.processing)
     sent = 0
     for demo in db.execute(q.order_by(Demo.pipeline_queued_at).limit(limit)).scalars():
+        if demo.id in _inflight:
+            continue
         try:
             start_pipeline(db, demo)
         except BrokerUnavailable:
