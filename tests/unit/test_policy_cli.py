@@ -1,0 +1,73 @@
+"""The ``policy`` click group: train then eval on a tiny snapshot; bad input refused with the reason."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+from policy.cli import cli
+from policy.snapshot import write_snapshot
+from policy.synthetic import synthetic_episodes
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def snap_dir(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cli") / "snap"
+    write_snapshot(folder, synthetic_episodes(6, steps=5, splits=("train", "train", "test")), {"task": "push"})
+    return folder
+
+
+def test_cli_trains_then_evaluates(snap_dir, tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "ckpt"
+    result = runner.invoke(
+        cli,
+        [
+            "train",
+            str(snap_dir),
+            "--model",
+            "paper",
+            "--augment",
+            "crop,flip",
+            "--steps",
+            "3",
+            "--batch-size",
+            "2",
+            "--size",
+            "72",
+            "--crop",
+            "64",
+            "--out",
+            str(out),
+            "--seed",
+            "1",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "config.json").read_text())["augmentations"] == ["crop", "flip"]
+    result = runner.invoke(
+        cli,
+        ["eval", str(out), str(snap_dir), "--split", "test", "--bootstrap", "50", "--json", str(tmp_path / "r.json")],
+    )
+    assert result.exit_code == 0, result.output
+    assert "| bc_mse |" in result.output and "random / policy" in result.output
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["split"] == "test" and report["steps"] == 10
+
+
+def test_cli_refuses_bad_input_with_the_reason(snap_dir, tmp_path):
+    runner = CliRunner()
+    result = runner.invoke(cli, ["train", str(snap_dir), "--augment", "crop,blur", "--out", str(tmp_path / "x")])
+    assert result.exit_code != 0 and "unknown augmentation ['blur']" in result.output
+    assert cli.name == "policy"
