@@ -14,9 +14,11 @@ Example::
 
 from __future__ import annotations
 
-import threading
 import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
@@ -26,6 +28,8 @@ from sim.env import GrabberEnv
 from sim.scene import TABLE_HALF, TABLE_TOP
 from sim.tasks import TASKS
 from sim.tool import TCP
+
+T = TypeVar("T")
 
 
 def sim_safety_limits(**overrides) -> SafetyLimits:
@@ -59,7 +63,9 @@ class SimRobot(Robot):
             raise ValueError(f"task must be one of {TASKS}, not {self.config.task!r}")
         self.env: GrabberEnv | None = None
         self.frames = 0  # world frames advanced this episode (time = frames / fps)
-        self._lock = threading.Lock()  # the simulator is driven from one thread at a time
+        # MuJoCo's GL context belongs to the thread that made it: every simulator call runs on one
+        # thread of our own, whichever thread (control loop, HTTP handler) asks
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{self.name}-sim")
         self._moving = False
 
     @property
@@ -75,12 +81,15 @@ class SimRobot(Robot):
         c = self.config
         return GrabberEnv(c.task, width=c.width, height=c.height, fps=c.fps)
 
+    def _sim(self, fn: Callable[[], T]) -> T:
+        return self._executor.submit(fn).result()
+
     def _connect(self) -> None:
-        self.env = self._make_env()
+        self.env = self._sim(self._make_env)
 
     def _disconnect(self) -> None:
         if self.env is not None:
-            self.env.close()
+            self._sim(self.env.close)
             self.env = None
 
     def begin_episode(
@@ -92,12 +101,12 @@ class SimRobot(Robot):
     ) -> None:
         self._require_connected()
         if task is not None and task != self.config.task:
+            if task not in TASKS:
+                raise ValueError(f"task must be one of {TASKS}, not {task!r}")
             self.config.task = task
-            with self._lock:
-                self.env.close()
-                self.env = self._make_env()
-        with self._lock:
-            self.env.reset(0 if seed is None else seed, split, start=start)
+            self._sim(self.env.close)
+            self.env = self._sim(self._make_env)
+        self._sim(lambda: self.env.reset(0 if seed is None else seed, split, start=start))
         self.frames = 0
 
     def _env(self) -> GrabberEnv:
@@ -106,9 +115,7 @@ class SimRobot(Robot):
         return self.env
 
     def _observe(self) -> Observation:
-        with self._lock:
-            env = self._env()
-            o = env.observe()
+        o = self._sim(lambda: self._env().observe())
         return Observation(
             image=o.image,
             gripper=o.gripper,
@@ -119,24 +126,22 @@ class SimRobot(Robot):
         )
 
     def _reference_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._env().commanded_pose()
+        return self._sim(lambda: self._env().commanded_pose())
 
     def _move(self, cmd: Command, period_s: float, wait: bool) -> None:
-        with self._lock:
-            self._moving = True
-            try:
-                self.frames += self._drive(cmd, period_s)
-            finally:
-                self._moving = False
-                if self.estop_requested and self.estop_stopped_at is None:
-                    self.estop_stopped_at = time.monotonic()
+        self._moving = True
+        try:
+            self.frames += self._sim(lambda: self._drive(cmd, period_s))
+        finally:
+            self._moving = False
+            if self.estop_requested and self.estop_stopped_at is None:
+                self.estop_stopped_at = time.monotonic()
 
     def _drive(self, cmd: Command, period_s: float) -> int:
         return self._env().move_to(cmd.R, cmd.c, cmd.gripper, period_s, should_stop=lambda: self.estop_requested)
 
     def _hold(self, period_s: float) -> None:
-        with self._lock:
-            self.frames += self._env().hold(period_s)
+        self.frames += self._sim(lambda: self._env().hold(period_s))
 
     def _stop(self) -> None:
         pass  # nothing moves between commands in simulation
@@ -147,14 +152,8 @@ class SimRobot(Robot):
             self.estop_stopped_at = time.monotonic()
 
     def privileged_success(self) -> bool:
-        with self._lock:
-            return self._env().success()
+        return self._sim(lambda: self._env().success())
 
-    def privileged_state(self) -> dict:
-        with self._lock:
-            env = self._env()
-            R, c = env.world.tool_pose()
-            return {
-                "tool_pose": (R, c),
-                "objects": [env.world.object_position(i).tolist() for i in range(len(env.world.spec.objects))],
-            }
+    def on_sim_thread(self, fn: Callable[[], T]) -> T:
+        """Run ``fn`` where the simulator lives (tests and benches that inspect the world)."""
+        return self._sim(fn)

@@ -50,7 +50,7 @@ class SimXArm7Robot(SimRobot):
 
     def _observe(self) -> Observation:
         obs = super()._observe()
-        obs.joints = self.env.joints()
+        obs.joints = self._sim(self.env.joints)
         obs.extra["joint_ranges"] = JOINT_RANGES.tolist()
         return obs
 

@@ -1,0 +1,145 @@
+"""Where an episode's policy comes from: a local path, or an http(s) URL with its sha256, cached.
+
+A policy source is a small dict (the HTTP API's ``policy`` field)::
+
+    {"kind": "checkpoint", "path": "/models/push-v3"}                       # policy.runtime
+    {"kind": "checkpoint", "url": "https://…/push-v3.tar.gz", "sha256": "…"}  # fetched, checked, cached
+    {"kind": "replay", "path": "/demos/push_000011"}                         # oracle: a demo's actions
+    {"kind": "constant", "action": [0, 0, 1, 1, 0, 0, 0, 1, 0, 0], "step_m": 0.01}
+
+A URL's download must match its sha256 before anything is unpacked; archives (``.tar``, ``.tar.gz``,
+``.tgz``, ``.zip``) unpack into ``cache/<sha256>/``, where the next request for that hash finds
+them without downloading again.
+
+Example::
+
+    policy = resolve_policy({"kind": "replay", "url": url, "sha256": digest}, cache, rate_hz=10)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import tarfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from robot.policies import ConstantPolicy, Policy, ReplayPolicy, load_checkpoint
+
+KINDS = ("checkpoint", "replay", "constant")
+
+
+class PolicySourceError(ValueError):
+    """The policy could not be had: bad source, download failed, hash mismatch, load failed."""
+
+
+@dataclass
+class Resolved:
+    policy: Policy
+    info: dict[str, Any]  # what the episode's summary records about the policy
+
+
+def sha256_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _unpack(archive: Path, dest: Path, name: str) -> Path:
+    tmp = dest.with_name(dest.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    lower = name.lower()
+    if lower.endswith((".tar", ".tar.gz", ".tgz")):
+        with tarfile.open(archive) as t:
+            t.extractall(tmp, filter="data")  # the data filter refuses absolute paths and links out
+    elif lower.endswith(".zip"):
+        with zipfile.ZipFile(archive) as z:
+            for member in z.namelist():
+                if member.startswith("/") or ".." in Path(member).parts:
+                    raise PolicySourceError(f"unsafe path {member!r} in the archive")
+            z.extractall(tmp)
+    else:
+        shutil.copy2(archive, tmp / name)
+    entries = list(tmp.iterdir())
+    single = entries[0].name if len(entries) == 1 and entries[0].is_dir() else None
+    tmp.rename(dest)
+    # an archive of one folder: the policy is that folder
+    return dest / single if single else dest
+
+
+def fetch(url: str, sha256: str, cache: Path, timeout_s: float = 60.0) -> Path:
+    """The unpacked download of ``url`` (checked against ``sha256``), from the cache when there."""
+    import httpx
+
+    sha256 = sha256.lower()
+    if len(sha256) != 64 or any(ch not in "0123456789abcdef" for ch in sha256):
+        raise PolicySourceError("sha256 must be 64 hex digits")
+    dest = cache / sha256
+    if dest.is_dir():
+        entries = list(dest.iterdir())
+        return dest / entries[0].name if len(entries) == 1 and entries[0].is_dir() else dest
+    cache.mkdir(parents=True, exist_ok=True)
+    name = Path(httpx.URL(url).path).name or "policy"
+    download = cache / f"{sha256}.download-{name}"
+    try:
+        with httpx.stream("GET", url, timeout=timeout_s, follow_redirects=True) as r:
+            if r.status_code != 200:
+                raise PolicySourceError(f"downloading {url} answered HTTP {r.status_code}")
+            with download.open("wb") as f:
+                for chunk in r.iter_bytes():
+                    f.write(chunk)
+    except httpx.HTTPError as e:
+        raise PolicySourceError(f"downloading {url} failed: {e}") from e
+    got = sha256_of(download)
+    if got != sha256:
+        download.unlink(missing_ok=True)
+        raise PolicySourceError(f"{url} has sha256 {got}, not the expected {sha256}")
+    try:
+        return _unpack(download, dest, name)
+    finally:
+        download.unlink(missing_ok=True)
+
+
+def resolve_policy(source: dict, cache: Path, rate_hz: float, task: str | None = None) -> Resolved:
+    """Load the policy a source names (see the module doc)."""
+    kind = source.get("kind", "checkpoint")
+    if kind not in KINDS:
+        raise PolicySourceError(f"policy kind must be one of {KINDS}, not {kind!r}")
+    info = {k: v for k, v in source.items() if k in ("kind", "path", "url", "sha256")}
+    if kind == "constant":
+        if "action" not in source:
+            raise PolicySourceError("a constant policy needs 'action' (10 numbers)")
+        try:
+            p = ConstantPolicy(
+                source["action"],
+                task=source.get("task"),
+                step_m=float(source.get("step_m", 0.01)),
+                action_layout=source.get("action_layout"),
+            )
+        except ValueError as e:
+            raise PolicySourceError(str(e)) from e
+        return Resolved(p, info)
+    if source.get("url"):
+        if not str(source["url"]).startswith(("http://", "https://")):
+            raise PolicySourceError("a policy URL must be http(s)")
+        if not source.get("sha256"):
+            raise PolicySourceError("a policy URL needs its expected sha256")
+        path = fetch(str(source["url"]), str(source["sha256"]), cache)
+    elif source.get("path"):
+        path = Path(source["path"]).expanduser()
+    else:
+        raise PolicySourceError("a policy source needs 'path' or 'url'")
+    if not path.exists():
+        raise PolicySourceError(f"policy path {str(path)!r} does not exist on the robot's computer")
+    info["resolved_path"] = str(path)
+    try:
+        if kind == "replay":
+            return Resolved(ReplayPolicy.from_episode(path, rate_hz), info)
+        return Resolved(load_checkpoint(path, task=task), info)
+    except (OSError, KeyError, ValueError) as e:
+        raise PolicySourceError(f"could not load the {kind} policy at {path}: {e}") from e
