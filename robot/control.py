@@ -21,6 +21,7 @@ Example::
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -249,7 +250,7 @@ def run_episode(
                 outcome = "success"
                 break
             if spec.mode == "streaming":
-                next_tick += period
+                next_tick = _next_tick(next_tick, period, time.monotonic())
                 time.sleep(max(0.0, next_tick - time.monotonic()))
         else:
             outcome = "max_steps"
@@ -286,6 +287,14 @@ def run_episode(
     summary["events"] = {k: sum(1 for e in events if e["kind"] == k) for k in {e["kind"] for e in events}}
     summary = rec.finish(summary, events)
     return EpisodeResult(outcome=outcome, success=success, steps=steps_taken, folder=str(folder), summary=summary)
+
+
+def _next_tick(tick: float, period: float, now: float) -> float:
+    """The clock's next tick after ``now``; ticks missed by a slow step are skipped, not crammed in."""
+    tick += period
+    if tick < now:
+        tick += math.ceil((now - tick) / period) * period
+    return tick
 
 
 def _check_stops(robot: Robot, stop: threading.Event, keep_going: Callable[[], bool] | None, step: int) -> str | None:

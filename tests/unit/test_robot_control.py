@@ -1,0 +1,147 @@
+"""The control loop: an oracle (recorded demonstrations' ground-truth actions, replayed at 10 Hz)
+reproduces their success through safety and the drivers; step length, gripper hysteresis,
+streaming with late actions dropped, and the episode record."""
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from core.action import ACTION_LAYOUT
+from robot.control import EpisodeSpec, GripperHysteresis, run_episode, step_length, to_action
+from robot.drivers import make_robot
+from robot.policies import ConstantPolicy, PolicyMismatch, ReplayPolicy
+from robot.recording import read_steps
+from sim.record import EpisodeConfig, record_episode
+
+DEMOS = [("push", 11), ("push", 23), ("stack", 12), ("stack", 31)]
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    root = tmp_path_factory.mktemp("demos")
+    out = {}
+    for task, seed in DEMOS:
+        r = record_episode(EpisodeConfig(task=task, seed=seed, width=64, height=48), root / f"{task}_{seed}")
+        assert r.success  # the demonstrators succeed; the oracle must too
+        out[(task, seed)] = root / f"{task}_{seed}"
+    return out
+
+
+@pytest.fixture(scope="module")
+def robots():
+    made = {}
+
+    def get(driver, task):
+        if (driver, task) not in made:
+            made[driver, task] = make_robot(driver, {"task": task, "width": 64, "height": 48})
+            made[driver, task].connect()
+        return made[driver, task]
+
+    yield get
+    for r in made.values():
+        r.disconnect()
+
+
+@pytest.mark.parametrize("task,seed", DEMOS)
+def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, seed, tmp_path):
+    robot = robots("sim", task)
+    robot.arm("test")
+    policy = ReplayPolicy.from_episode(demos[task, seed], rate_hz=10)
+    result = run_episode(
+        robot, policy, EpisodeSpec(seed=seed, split="train", max_steps=len(policy) + 20, rate_hz=10), tmp_path / "ep"
+    )
+    assert result.outcome == "success", result.summary
+    assert robot.frames == 3 * result.steps  # each 10 Hz step lasted its period: three 30 Hz frames
+    assert result.summary["clipped_steps"] == 0
+    steps = read_steps(tmp_path / "ep")
+    assert np.allclose(steps[0]["sent"][:3], np.array(steps[0]["predicted"][:3]) * policy.scale)
+
+
+def test_the_oracle_succeeds_through_the_simulated_arm(demos, robots, tmp_path):
+    robot = robots("sim-xarm7", "stack")
+    robot.arm("test")
+    policy = ReplayPolicy.from_episode(demos["stack", 12], rate_hz=10)
+    result = run_episode(
+        robot, policy, EpisodeSpec(seed=12, split="train", max_steps=len(policy) + 20, rate_hz=10), tmp_path / "ep"
+    )
+    assert result.outcome == "success", result.summary
+    joints = [s["pose"] for s in read_steps(tmp_path / "ep")]
+    assert len(joints) == result.steps
+
+
+def test_the_episode_record(demos, robots, tmp_path):
+    robot = robots("sim", "push")
+    robot.arm("test")
+    policy = ReplayPolicy.from_episode(demos["push", 11], rate_hz=10)
+    result = run_episode(robot, policy, EpisodeSpec(seed=11, split="train", max_steps=8), tmp_path / "ep")
+    assert result.outcome == "max_steps" and result.steps == 8
+    folder = tmp_path / "ep"
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["outcome"] == "max_steps" and summary["spec"]["rate_hz"] == 10
+    assert set(summary["latency"]) == {"capture_s", "inference_s", "safety_s", "command_s"}
+    assert summary["step_length_source"] == "policy median_step_m"
+    steps = read_steps(folder)
+    assert [s["step"] for s in steps] == list(range(8))
+    assert all(s["latency"]["inference_s"] >= 0 and "commanded" in s for s in steps)
+    lines = [ln for ln in (folder / "trajectory.txt").read_text().splitlines() if not ln.startswith("#")]
+    assert len(lines) == 8 and len(lines[0].split()) == 8
+    assert (folder / "video.mp4").stat().st_size > 500 and json.loads((folder / "events.json").read_text()) == []
+
+
+def test_step_length_is_never_above_the_safety_limit():
+    assert step_length(None, {"median_step_m": 0.012}, 0.08) == (0.012, "policy median_step_m")
+    assert step_length(0.02, {"median_step_m": 0.012}, 0.08) == (0.02, "request")
+    length, source = step_length(0.5, {}, 0.08)
+    assert length == 0.08 and "capped" in source
+    assert step_length(None, {}, 0.08)[1] == "default"
+    a = to_action(np.r_[0.0, 0.0, 1.0, 1, 0, 0, 0, 1, 0, 0.9], 0.02, GripperHysteresis())
+    assert np.allclose(a.dx, [0, 0, 0.02]) and a.gripper == 1
+
+
+def test_gripper_hysteresis():
+    g = GripperHysteresis(close=0.6, open_=0.4)
+    assert [g(p) for p in (0.5, 0.61, 0.5, 0.45, 0.39, 0.55, 0.6)] == [0, 1, 1, 1, 0, 0, 1]
+
+
+def test_a_policy_that_does_not_fit_is_refused(robots, tmp_path):
+    robot = robots("sim", "push")
+    robot.arm("test")
+    with pytest.raises(PolicyMismatch, match="task"):
+        run_episode(robot, ConstantPolicy(np.zeros(10), task="stack"), EpisodeSpec(seed=1), tmp_path / "a")
+    wrong = ConstantPolicy(np.zeros(10), task="push", action_layout=list(reversed(ACTION_LAYOUT)))
+    with pytest.raises(PolicyMismatch, match="layout"):
+        run_episode(robot, wrong, EpisodeSpec(seed=1), tmp_path / "b")
+
+
+class Sluggish:
+    """Inference that takes longer than the period every other step."""
+
+    def __init__(self, delay_s):
+        self.n, self.delay_s = 0, delay_s
+        self.config = {"task": "push", "action_layout": list(ACTION_LAYOUT), "median_step_m": 0.005}
+
+    def predict(self, image):
+        self.n += 1
+        if self.n % 2 == 0:
+            time.sleep(self.delay_s)
+        return np.r_[0, 0, 1.0, 1, 0, 0, 0, 1, 0, 0]
+
+
+def test_streaming_drops_late_actions_and_keeps_the_rate(robots, tmp_path):
+    robot = robots("sim", "push")
+    robot.arm("test")
+    rate = 10.0
+    result = run_episode(
+        robot,
+        Sluggish(0.13),
+        EpisodeSpec(seed=11, split="train", max_steps=8, mode="streaming", rate_hz=rate),
+        tmp_path / "ep",
+    )
+    steps = read_steps(tmp_path / "ep")
+    dropped = [s["step"] for s in steps if s.get("dropped")]
+    assert dropped == [1, 3, 5, 7] and result.summary["dropped"] == 4 and result.summary["sent"] == 4
+    assert robot.frames == 8 * 3  # a dropped step holds for its period: world time keeps the clock
+    stamps = np.array([s["t"] for s in steps])
+    assert np.all(np.diff(stamps) > 0.09)  # the clock, not the work, sets the pace
