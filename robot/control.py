@@ -49,7 +49,7 @@ class EpisodeSpec:
     seed: int | None = None  # simulation: the scene, as `demoat sim record --seed`
     split: str = "heldout"
     max_steps: int = 200
-    step_length_m: float | None = None  # None: the policy config's median_step_m
+    step_length_m: float | None = None  # None: from the policy's config (see step_length)
     mode: str = "stepwise"
     rate_hz: float = 10.0
     gripper_close: float = 0.6  # hysteresis: close at or above, open at or below gripper_open
@@ -97,11 +97,21 @@ class GripperHysteresis:
 
 
 def step_length(requested: float | None, policy_config: dict, max_step_m: float) -> tuple[float, str]:
-    """The metres one unit of normalised translation means, never above the safety limit."""
+    """The metres one unit of normalised translation means, never above the safety limit.
+
+    In order: the request's; the policy's ``median_metric_step_m / median_step_norm`` (so a step of
+    the training data's median normalised length moves the data's median metric step: training
+    divides each trajectory by its largest step, which makes normalised steps shorter than one);
+    the policy's ``median_metric_step_m`` or ``median_step_m`` alone; a small default.
+    """
+    metric = policy_config.get("median_metric_step_m") or policy_config.get("median_step_m")
+    norm = policy_config.get("median_step_norm")
     if requested is not None:
         length, source = float(requested), "request"
-    elif policy_config.get("median_step_m"):
-        length, source = float(policy_config["median_step_m"]), "policy median_step_m"
+    elif metric and norm:
+        length, source = float(metric) / float(norm), "policy median_metric_step_m / median_step_norm"
+    elif metric:
+        length, source = float(metric), "policy median metric step"
     else:
         length, source = DEFAULT_STEP_M, "default"
     if length > max_step_m:

@@ -81,7 +81,7 @@ def test_the_episode_record(demos, robots, tmp_path):
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["outcome"] == "max_steps" and summary["spec"]["rate_hz"] == 10
     assert set(summary["latency"]) == {"capture_s", "inference_s", "safety_s", "command_s"}
-    assert summary["step_length_source"] == "policy median_step_m"
+    assert summary["step_length_source"] == "policy median metric step"
     steps = read_steps(folder)
     assert [s["step"] for s in steps] == list(range(8))
     assert all(s["latency"]["inference_s"] >= 0 and "commanded" in s for s in steps)
@@ -91,7 +91,9 @@ def test_the_episode_record(demos, robots, tmp_path):
 
 
 def test_step_length_is_never_above_the_safety_limit():
-    assert step_length(None, {"median_step_m": 0.012}, 0.08) == (0.012, "policy median_step_m")
+    assert step_length(None, {"median_step_m": 0.012}, 0.08) == (0.012, "policy median metric step")
+    length, source = step_length(None, {"median_metric_step_m": 0.012, "median_step_norm": 0.5}, 0.08)
+    assert length == pytest.approx(0.024) and "median_step_norm" in source
     assert step_length(0.02, {"median_step_m": 0.012}, 0.08) == (0.02, "request")
     length, source = step_length(0.5, {}, 0.08)
     assert length == 0.08 and "capped" in source
