@@ -3,6 +3,21 @@ import { api, currentUser, User } from "./lib/api";
 
 const $ = (id: string) => document.getElementById(id)!;
 
+// Where to go after logging in: only a path of this site. "//evil.example" and "/\\evil.example"
+// start with "/" too, but browsers read them as another host; resolving the URL and comparing
+// origins catches every such spelling.
+export function safeNext(next: string | null): string | null {
+  if (!next || !next.startsWith("/") || next.startsWith("//") || next.includes("\\")) return null;
+  let url: URL;
+  try {
+    url = new URL(next, location.origin);
+  } catch {
+    return null;
+  }
+  if (url.origin !== location.origin) return null;
+  return url.pathname + url.search + url.hash;
+}
+
 async function show(): Promise<void> {
   const me: User | null = await currentUser();
   $("login").hidden = !!me;
@@ -26,8 +41,8 @@ $("login-form").addEventListener("submit", async (ev) => {
   try {
     await api("/auth/login", { method: "POST", body: JSON.stringify({ username: f.get("username"), password: f.get("password") }) });
     $("login-error").textContent = "";
-    const next = new URLSearchParams(location.search).get("next");
-    if (next && next.startsWith("/")) { location.href = next; return; }
+    const next = safeNext(new URLSearchParams(location.search).get("next"));
+    if (next) { location.href = next; return; }
   } catch (e) {
     $("login-error").textContent = (e as Error).message;
   }

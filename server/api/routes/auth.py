@@ -6,23 +6,49 @@ from datetime import timedelta
 
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from sqlalchemy import select
+from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import SESSION_COOKIE, CurrentUser, SessionDep, SettingsDep
 from server.api.schemas import LoginIn, TokenCreate, TokenIssued, TokenOut, UserOut
-from server.auth import authenticate, issue_token, revoke_token
-from server.models import AuthToken, TokenKind, utcnow
+from server.auth import issue_token, login_throttle, revoke_token, verify_password_async
+from server.models import AuthToken, TokenKind, User, utcnow
 
 router = APIRouter(prefix="/api/auth", tags=["auth"])
 
 
-@router.post("/login", response_model=UserOut)
-def login(body: LoginIn, response: Response, db: SessionDep, settings: SettingsDep) -> UserOut:
-    user = authenticate(db, body.username, body.password)
-    if user is None:
-        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "Wrong username or password")
-    ttl = timedelta(hours=settings.session_hours)
+def _find_user(db, username: str) -> User | None:
+    return db.execute(select(User).where(User.username == username)).scalar_one_or_none()
+
+
+def _start_session(db, user: User, ttl: timedelta) -> str:
     _, secret = issue_token(db, user, TokenKind.session, name="browser", ttl=ttl)
     db.commit()
+    return secret
+
+
+@router.post("/login", response_model=UserOut, responses={429: {"description": "Too many failed logins"}})
+async def login(body: LoginIn, request: Request, response: Response, db: SessionDep, settings: SettingsDep) -> UserOut:
+    """Password login; failures are throttled per account and per address (429 with Retry-After).
+
+    Hashing runs on threads of its own and the database on the thread pool: a flood of logins
+    never holds the event loop or the other requests.
+    """
+    account = f"user:{body.username.lower()}"
+    address = f"addr:{request.client.host if request.client else '?'}"
+    keys = [(account, settings.login_max_failures_per_account), (address, settings.login_max_failures_per_address)]
+    wait = login_throttle.retry_after(keys, settings.login_window_s)
+    if wait > 0:
+        raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS,
+                            f"Too many failed logins; try again in {int(wait) + 1} s",
+                            headers={"Retry-After": str(int(wait) + 1)})
+    user = await run_in_threadpool(_find_user, db, body.username)
+    ok = await verify_password_async(body.password, user.password_hash if user is not None else None)
+    if user is None or not user.is_active or not ok:
+        login_throttle.failed([account, address])
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "Wrong username or password")
+    login_throttle.succeeded(account)
+    ttl = timedelta(hours=settings.session_hours)
+    secret = await run_in_threadpool(_start_session, db, user, ttl)
     response.set_cookie(
         SESSION_COOKIE,
         secret,

@@ -8,7 +8,7 @@ from sqlalchemy.orm import Session
 
 from server.api.deps import AdminUser, SessionDep
 from server.api.schemas import Page, TokenCreate, TokenIssued, TokenOut, UserCreate, UserOut, UserUpdate
-from server.auth import create_user, hash_password, issue_token
+from server.auth import WeakPassword, create_user, hash_password, issue_token, password_problem, revoke_all_tokens
 from server.models import Role, TokenKind, User
 
 router = APIRouter(prefix="/api/users", tags=["users"])
@@ -34,7 +34,10 @@ def list_users(admin: AdminUser, db: SessionDep, limit: int = 100, offset: int =
 def add_user(body: UserCreate, admin: AdminUser, db: SessionDep) -> User:
     if db.execute(select(User.id).where(User.username == body.username)).first():
         raise HTTPException(status.HTTP_409_CONFLICT, f"User {body.username!r} already exists")
-    user = create_user(db, body.username, body.role, body.password)
+    try:
+        user = create_user(db, body.username, body.role, body.password)
+    except WeakPassword as e:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
     db.commit()
     return user
 
@@ -57,7 +60,11 @@ def update_user(user_id: int, body: UserUpdate, admin: AdminUser, db: SessionDep
     if body.is_active is not None:
         user.is_active = body.is_active
     if body.password is not None:
+        if problem := password_problem(body.password, user.username):
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, problem)
         user.password_hash = hash_password(body.password)
+        # a reset means someone else may know the old one: their sessions and tokens end here
+        revoke_all_tokens(db, user)
     db.commit()
     return user
 
