@@ -145,7 +145,12 @@ class Robot(ABC):
         t0 = time.perf_counter()
         cmd = self.safety.filter(action, self._reference_pose(), period, step)
         t1 = time.perf_counter()
-        self._move(cmd, period, wait)
+        self.safety.in_motion = True  # a blocking move is not silence: the watchdog waits for it
+        try:
+            self._move(cmd, period, wait)
+        finally:
+            self.safety.in_motion = False
+            self.safety.last_command_time = time.monotonic()
         self.last_timing = {"safety_s": t1 - t0, "command_s": time.perf_counter() - t1}
         self.last_command, self.last_sent = cmd, cmd.sent
         return cmd.sent

@@ -237,7 +237,7 @@ def run_episode(
                 record.update(dropped=True, latency={"capture_s": t1 - t0, "inference_s": t2 - t1})
             else:
                 try:
-                    sent = robot.send_action(action, period_s=period, step=step, wait=True)
+                    sent = robot.send_action(action, period_s=period, step=step, wait=spec.mode == "stepwise")
                 except (Refused, RobotFault):
                     outcome = _outcome_of_refusal(robot)
                     record.update(refused=outcome)

@@ -121,6 +121,7 @@ class SafetyLayer:
         self.stopped: str | None = None  # why the last non-e-stop stop happened
         self.last_command_time: float | None = None
         self.estop_requested_at: float | None = None  # monotonic, for the e-stop latency
+        self.in_motion = False  # a driver is carrying out a (blocking) command
         self._last_velocity = np.zeros(3)
         self._off_track = 0
         self._lock = threading.RLock()
@@ -258,11 +259,11 @@ class SafetyLayer:
     def watchdog(self, now: float | None = None, step: int | None = None) -> str:
         """``"ok"``, ``"hold"`` (first time past the hold time) or ``"stop"`` (past the stop time).
 
-        Only an armed robot that has been commanded is watched; the caller carries out the hold or
-        stop on the driver.
+        Only an armed robot that has been commanded is watched, and not while a driver carries out
+        a blocking move (the time counts from its end); the caller carries out the hold or stop.
         """
         with self._lock:
-            if not self.armed or self.last_command_time is None:
+            if not self.armed or self.last_command_time is None or self.in_motion:
                 return "ok"
             silent = (time.monotonic() if now is None else now) - self.last_command_time
             if silent >= self.limits.watchdog_stop_s:

@@ -1,6 +1,7 @@
 """The xArm7 driver against a fake of the SDK's XArmAPI whose signatures match the installed SDK."""
 
 import inspect
+import threading
 import time
 
 import numpy as np
@@ -348,3 +349,38 @@ def test_camera_frames_carry_their_capture_time():
     finally:
         cam.close()
     assert s2 > s1 and rgb2[0, 0, 2] != rgb1[0, 0, 2] and rgb1[0, 0, 0] == 0  # newest frame, BGR → RGB
+
+
+def test_the_watchdog_waits_for_a_blocking_move_then_pauses_a_silent_arm(arm):
+    robot, api = arm
+    robot.safety.limits.watchdog_hold_s = 0.05
+    robot.arm("test")
+    real = api.set_position
+
+    def slow(*a, **kw):
+        time.sleep(0.2)  # the arm takes its time to get there (stepwise: wait=True)
+        return real(*a, **kw)
+
+    api.set_position = slow
+    ticking, verdicts = True, []
+
+    def tick():
+        while ticking:
+            verdicts.append(robot.watchdog_tick())
+            time.sleep(0.01)
+
+    t = threading.Thread(target=tick)
+    t.start()
+    try:
+        robot.send_action(Action(dx=np.array([0.0, 0.0, 0.01])), period_s=0.1)
+        assert "hold" not in verdicts and ("set_state", (3,), {}) not in api.calls
+        time.sleep(0.15)  # now silence
+    finally:
+        ticking = False
+        t.join()
+    assert "hold" in verdicts and ("set_state", (3,), {}) in api.calls  # paused
+    paused_at = max(i for i, c in enumerate(api.calls) if c[:2] == ("set_state", (3,)))
+    robot.send_action(Action(dx=np.zeros(3)), period_s=0.1)
+    after = [c[:2] for c in api.calls[paused_at:]]
+    assert ("set_state", (0,)) in after  # resumed before moving again
+    assert after.index(("set_state", (0,))) < max(i for i, c in enumerate(after) if c[0] == "set_position")
