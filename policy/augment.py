@@ -130,13 +130,20 @@ def _rotated_crop(images: torch.Tensor, offsets: torch.Tensor, angles: torch.Ten
 
 
 def _jitter_(images: torch.Tensor, factors: torch.Tensor) -> None:
-    """In place: brightness, contrast, saturation (factors ``(B, 3)``), in that order, as torchvision defines them."""
-    weights = torch.tensor([0.299, 0.587, 0.114], device=images.device, dtype=images.dtype).view(1, 3, 1, 1)
-    images.mul_(factors[:, 0].view(-1, 1, 1, 1)).clamp_(0, 1)
-    mean = (images * weights).sum(1, keepdim=True).mean((2, 3), keepdim=True)
-    images.sub_(mean).mul_(factors[:, 1].view(-1, 1, 1, 1)).add_(mean).clamp_(0, 1)
-    gray = (images * weights).sum(1, keepdim=True)
-    images.sub_(gray).mul_(factors[:, 2].view(-1, 1, 1, 1)).add_(gray).clamp_(0, 1)
+    """In place: brightness, contrast, saturation (factors ``(B, 3)``) as torchvision defines them, with
+    brightness and contrast fused into one affine map (one clamp at the end instead of one per step: the
+    difference is confined to pixels that brightness pushed past white)."""
+    b, c, s = (factors[:, i].view(-1, 1, 1, 1).to(images.dtype) for i in range(3))
+    mean = _gray(images).mean((1, 2), keepdim=True).unsqueeze(1)  # per-image mean luminance
+    images.mul_(b * c).add_((1 - c) * b * mean)
+    gray = _gray(images).unsqueeze(1)
+    images.mul_(s).add_(gray * (1 - s)).clamp_(0, 1)
+
+
+def _gray(images: torch.Tensor) -> torch.Tensor:
+    """ITU-R 601 luminance ``(B, H, W)`` (torchvision's weights); plain sums beat einsum/tensordot here,
+    which copy the batch to move the channel axis."""
+    return images[:, 0] * 0.299 + images[:, 1] * 0.587 + images[:, 2] * 0.114
 
 
 def _cutout_(images: torch.Tensor, u: torch.Tensor) -> None:

@@ -1,0 +1,132 @@
+"""Policy throughput: training samples/s per model with augmentations on and off, and inference per
+image at batch 1.
+
+    .venv/bin/python bench/policy.py --threads 2 --steps 8 --repeats 3
+
+Builds a synthetic snapshot of full-size 240×240 frames (policy.synthetic), then for each model
+times ``policy.train.train_step`` (batch 16, 224 crops, Adam) with every augmentation on
+(crop, jitter, rotate, cutout, flip) and with none, alternating the two so that load from other
+processes falls on both alike, and reports the median of the repeats. Inference is
+``LoadedPolicy.predict`` on a 640×480 RGB frame (preprocessing included) and the model alone.
+The kNN baseline has no gradient steps: its row gives bank fitting in frames/s. Prints Markdown
+tables; docs/benchmarks.md and docs/policy.md record the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from policy.augment import NAMES, Augment  # noqa: E402
+from policy.dataset import SnapshotSteps  # noqa: E402
+from policy.loss import LossWeights  # noqa: E402
+from policy.models import build_model  # noqa: E402
+from policy.preprocess import Preprocess  # noqa: E402
+from policy.runtime import load_policy  # noqa: E402
+from policy.snapshot import load_snapshot, write_snapshot  # noqa: E402
+from policy.synthetic import synthetic_episodes  # noqa: E402
+from policy.train import TrainConfig, train, train_step  # noqa: E402
+
+MODELS = {"paper": {}, "resnet18": {}, "knn": {}}
+
+
+def time_steps(model_name: str, steps: SnapshotSteps, augmentations, n: int, batch: int, seed: int) -> float:
+    """Seconds per training step (after one warm-up step)."""
+    torch.manual_seed(seed)
+    model = build_model(model_name, MODELS[model_name])
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    gen = torch.Generator().manual_seed(seed)
+    aug, pre, w = Augment(augmentations), Preprocess(), LossWeights()
+    train_step(model, opt, steps, aug, pre, w, batch, gen, torch.device("cpu"))
+    t = time.perf_counter()
+    for _ in range(n):
+        train_step(model, opt, steps, aug, pre, w, batch, gen, torch.device("cpu"))
+    return (time.perf_counter() - t) / n
+
+
+def time_augment(steps: SnapshotSteps, batch: int, n: int = 20) -> float:
+    frames, actions = steps.batch(range(batch))
+    aug, gen = Augment(NAMES), torch.Generator().manual_seed(0)
+    aug(frames, actions, gen)
+    t = time.perf_counter()
+    for _ in range(n):
+        aug(frames, actions, gen)
+    return (time.perf_counter() - t) / n
+
+
+def time_inference(policy, frame: np.ndarray, n: int = 50) -> tuple[float, float]:
+    """(ms per predict with preprocessing, ms for the model alone), medians."""
+    x = policy.preprocess(frame)
+    full, bare = [], []
+    with torch.inference_mode():
+        for _ in range(5):
+            policy.predict(frame)
+        for _ in range(n):
+            t = time.perf_counter()
+            policy.predict(frame)
+            full.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            policy.model(x)
+            bare.append(time.perf_counter() - t)
+    return 1000 * statistics.median(full), 1000 * statistics.median(bare)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=8, help="timed training steps per repeat")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--models", default="paper,resnet18,knn")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    work = Path(tempfile.mkdtemp(prefix="policy-bench-"))
+    write_snapshot(work / "snap", synthetic_episodes(4, steps=32, splits=("train",)), {"task": "push"})
+    snap = load_snapshot(work / "snap")
+    steps = SnapshotSteps(snap.select("train"))
+    steps.batch(range(len(steps)))  # decode every frame once: the bench times training, not JPEG
+    frame = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores (nproc), torch {torch.__version__}, "
+        f"{args.threads} threads, batch {args.batch}\n"
+    )
+    print(f"augmentation alone (all five, batch {args.batch}): {1000 * time_augment(steps, args.batch):.1f} ms\n")
+    print(
+        "| model | train samples/s, aug on | aug off | on/off | predict ms (batch 1, with preprocessing) | model ms |"
+    )
+    print("| --- | --- | --- | --- | --- | --- |")
+    for name in args.models.split(","):
+        cfg = TrainConfig(model=name, model_params=MODELS[name], steps=1, batch_size=2, augmentations=[])
+        out = train(cfg, snap, work / name)
+        policy = load_policy(out)
+        predict_ms, model_ms = time_inference(policy, frame)
+        if name == "knn":
+            t = time.perf_counter()
+            train(cfg, snap, work / "knn-again")
+            rate = len(steps) / (time.perf_counter() - t)
+            print(
+                f"| knn (bank of {policy.model.bank_size}) | fit {rate:.0f} frames/s | – | – | {predict_ms:.2f} "
+                f"| {model_ms:.2f} |"
+            )
+            continue
+        on, off = [], []
+        for r in range(args.repeats):
+            on.append(time_steps(name, steps, NAMES, args.steps, args.batch, r))
+            off.append(time_steps(name, steps, (), args.steps, args.batch, r))
+        s_on, s_off = args.batch / statistics.median(on), args.batch / statistics.median(off)
+        print(f"| {name} | {s_on:.1f} | {s_off:.1f} | {100 * s_on / s_off:.0f} % | {predict_ms:.2f} | {model_ms:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
