@@ -161,6 +161,30 @@ def episode_rank(seed: int, episode_id: str) -> float:
     return int.from_bytes(digest[:8], "big") / 2**64
 
 
+def assign_splits(
+    episodes: Sequence[EpisodeData],
+    test_scenes: Sequence[str] = (),
+    test_objects: Sequence[str] = (),
+    test_fraction: float = 0.0,
+    val_fraction: float = 0.0,
+    seed: int = 0,
+) -> list[EpisodeData]:
+    """Set each episode's split: ``test`` when its scene is in ``test_scenes`` or one of its objects is
+    in ``test_objects`` (the paper's protocol: novel scenes and objects) or, at random, for a
+    ``test_fraction`` of the rest; then ``val`` for a ``val_fraction`` of the remaining; else ``train``.
+    The draws are seeded per episode id (stable when episodes are added). Returns the episodes."""
+    scenes, objects = set(test_scenes), set(test_objects)
+    for ep in episodes:
+        u = episode_rank(seed + 1_000_003, ep.id)  # independent of the fraction ranks
+        if ep.scene in scenes or objects.intersection(ep.objects) or u < test_fraction:
+            ep.split = "test"
+        elif (u - test_fraction) / max(1 - test_fraction, 1e-12) < val_fraction:
+            ep.split = "val"
+        else:
+            ep.split = "train"
+    return list(episodes)
+
+
 def write_snapshot(folder: str | os.PathLike, episodes: Sequence[EpisodeData], meta: dict) -> dict:
     """Write a snapshot folder (which must not exist yet, or be empty) and return its manifest.
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
@@ -34,7 +35,7 @@ from policy.dataset import SnapshotSteps
 from policy.loss import LossWeights, bc_loss
 from policy.models import MODELS, ModelError, build_model
 from policy.preprocess import Preprocess, from_config
-from policy.resume import latest_step, load_state, save_state
+from policy.resume import STATE_DIR, latest_step, load_state, save_state
 from policy.snapshot import Snapshot, SnapshotError, load_snapshot
 
 PAPER_AUGMENTATIONS = ("crop", "jitter", "rotate", "cutout", "flip")
@@ -136,6 +137,10 @@ def train(
         return _fit_bank(model, cfg, snap, train_steps, val_steps, out, device)
     if resume and _finished(out, cfg):
         return out
+    if not resume:  # a fresh start must not leave the old run's state for a later resume to pick up
+        for stale in (out / "config.json", out / "curves.json"):
+            stale.unlink(missing_ok=True)
+        shutil.rmtree(out / STATE_DIR, ignore_errors=True)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     generator = torch.Generator().manual_seed(cfg.seed)
     run_config = asdict(cfg)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from core.action import ACTION_LAYOUT
-from policy.snapshot import EpisodeData, SnapshotError, episode_rank, load_snapshot, write_snapshot
+from policy.snapshot import EpisodeData, SnapshotError, assign_splits, episode_rank, load_snapshot, write_snapshot
 from policy.synthetic import synthetic_episodes
 
 
@@ -109,3 +109,17 @@ def test_frames_given_as_jpeg_paths_are_copied_byte_for_byte(tmp_path):
     snap = load_snapshot(tmp_path / "b", verify=True)
     assert snap.id == "copied"
     assert snap.episodes[0].frame_path(1).read_bytes() == src.frame_path(1).read_bytes()
+
+
+def test_held_out_scenes_and_objects_go_to_test_and_the_rest_splits_at_random():
+    eps = synthetic_episodes(60, steps=1)
+    assign_splits(eps, test_scenes=["room2"], test_objects=["object1"], val_fraction=0.25, seed=3)
+    test = [e for e in eps if e.split == "test"]
+    assert all(e.scene == "room2" or "object1" in e.objects for e in test)
+    rest = [e for e in eps if e.scene != "room2" and "object1" not in e.objects]
+    assert rest and all(e.split in ("train", "val") for e in rest)
+    assert 0 < sum(e.split == "val" for e in rest) < len(rest)
+    again = assign_splits(
+        synthetic_episodes(60, steps=1), test_scenes=["room2"], test_objects=["object1"], val_fraction=0.25, seed=3
+    )
+    assert [e.split for e in again] == [e.split for e in eps]
