@@ -276,7 +276,7 @@ class Controller:
             raise Refusal(404, f"no running episode {run_id}")
         run.stop.set()
         if run.thread is not None:
-            run.thread.join(timeout=10)
+            run.thread.join(timeout=30)  # the loop sees the stop within a step; a scene build may be under way
         return run.view()
 
     def folder(self, run_id: str) -> Path:

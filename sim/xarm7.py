@@ -5,9 +5,9 @@ The kinematic chain and joint limits are those of MuJoCo Menagerie's ``ufactory_
 joint ranges as there (J2 -118°..120°, J4 -11°..225°, J6 -97°..180°, the others ±360°), capsules
 in place of the meshes. Joint speed is capped at 180°/s, the arm's specification.
 
-The grabber is mounted in line with the flange (its stick along the flange's z axis), its camera
-``MOUNT_Z`` ahead of the flange; the arm's base stands behind the table's near edge, facing the
-table (``BASE_POS``, turned to face +y), where a person would stand to demonstrate.
+The grabber's camera sits ``MOUNT_Z`` ahead of the flange with the stick pitched ``MOUNT_PITCH``
+(45°) from the flange's axis; the arm's base stands on the table's near edge, facing the table
+(``BASE_POS``, turned to face +y), on the demonstrator's side.
 
 Targets are tool (camera) poses. :meth:`XArm7.solve` runs damped least squares with a null-space
 pull towards the home posture and clamps to the joint limits; a target it cannot reach within
@@ -30,7 +30,7 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
-from core.geometry import rotvec
+from core.geometry import rot_x, rotvec
 from sim.env import GrabberEnv, Observation
 from sim.scene import TABLE_TOP
 
@@ -48,7 +48,10 @@ JOINT_RANGES = np.array(
 MAX_JOINT_SPEED = np.pi  # rad/s (180°/s)
 HOME = np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.15644, 0.0])  # Menagerie's "home" keyframe
 MOUNT_Z = 0.12  # camera ahead of the flange along its z axis, metres
-BASE_POS = np.array([0.0, -0.70, TABLE_TOP - 0.15])  # the arm's mount: a pedestal at the table's near side
+# the stick leaves the flange pitched 45° down: demonstrators look 32-65° down, and an in-line
+# mount left stack demos' high, steep views at the wrist's limits (7/25 replays reachable, 25/25 with this)
+MOUNT_PITCH = np.radians(45)
+BASE_POS = np.array([0.0, -0.40, TABLE_TOP])  # the arm's mount: on the table's near edge, facing it
 BASE_YAW = np.pi / 2  # the arm's x axis points at the table (+y)
 REACH_TOL_M = 0.002
 REACH_TOL_RAD = np.radians(1.0)
@@ -120,7 +123,7 @@ class XArm7:
         self.home = HOME.copy()
         self.base_pos = np.asarray(base_pos, dtype=float)
         # the camera's axes in the site frame: the stick runs along the flange z; x right, y down
-        self._R_site_cam = np.eye(3)
+        self._R_site_cam = rot_x(MOUNT_PITCH)
         self._jacp = np.zeros((3, self.model.nv))
         self._jacr = np.zeros((3, self.model.nv))
 

@@ -164,6 +164,7 @@ def test_busy_and_mismatched_policies_are_refused(service, demo):
     r = client.post("/api/episodes", json={"policy": CONSTANT, "seed": SEED})
     assert r.status_code == 409 and "busy" in r.json()["detail"]
     stopped = client.post(f"/api/episodes/{first.json()['id']}/stop").json()
+    assert "result" in stopped, stopped
     assert stopped["result"]["outcome"] == "operator_stop"
 
 
