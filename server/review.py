@@ -91,7 +91,10 @@ def claim(db: Session, user: User, demo: Demo) -> Demo:
 
 
 def release(db: Session, user: User, demo: Demo) -> None:
-    """Give a demo back to the queue (skip it) without a verdict."""
+    """Give a demo back to the queue (skip it) without a verdict; only its holder may."""
+    if held_by_other(demo, user):
+        who = demo.claimed_by.username if demo.claimed_by else f"user {demo.claimed_by_id}"
+        raise ReviewConflict(f"Demo {demo.id} is being reviewed by {who}; only they can hand it back")
     if demo.claimed_by_id == user.id:
         demo.claimed_by_id = demo.claimed_at = None
         db.commit()

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
+from server.storage import get_blob_store
 from tests.helpers import make_demo, truth, wait_for
 
 
@@ -213,8 +215,22 @@ def test_training_job_makes_a_versioned_model_the_pipeline_uses_once_accepted(
     assert [(m["version"], m["status"], m["in_use"]) for m in models] == [(1, "trained", False)]
     m = models[0]
     assert m["job_id"] == job["id"] and m["n_labels"] == labelled
-    assert 0 <= m["metrics"]["held_out"]["pck5"] <= 1 and m["metrics"]["held_out"]["frames"] > 0
+    assert m["metrics"]["held_out"]["frames"] > 0
     assert m["metrics"]["train"]["frames"] + m["metrics"]["held_out"]["frames"] == labelled
+    # the metrics are the stored model's: PCK@5 recomputed from its stored predictions on every
+    # labelled frame lies between its training and held-out PCK (errors in small-frame pixels)
+    preds = json.loads(get_blob_store().read_bytes("finger-models/v1/predictions.json"))["demos"]
+    hits = []
+    for kind, d in two_demos.items():
+        fj = frames_json(client, ann, d)
+        video = client.get(f"/api/demos/{d}", headers=ann.headers).json()["video"]
+        sx, sy = 240 / video["width"], 240 / video["height"]
+        for i in range(0, len(fj["frames"]), 4):
+            for tip, (pu, pv) in zip(truth(sim_videos[kind], fj, i)["tips"], preds[str(d)][i]["tips"], strict=True):
+                if tip["visibility"] == "visible":
+                    hits.append(np.hypot((pu - tip["u"]) * sx, (pv - tip["v"]) * sy) < 5.0)
+    pcks = (m["metrics"]["train"]["pck5"], m["metrics"]["held_out"]["pck5"])
+    assert min(pcks) - 0.03 <= float(np.mean(hits)) <= max(pcks) + 0.03, (np.mean(hits), pcks)
     assert model_for_pipeline()[0] is None  # trained is not accepted: no detector for the pipeline yet
     assert client.get("/api/labels/next", headers=ann.headers).json()["model_version"] is None
 

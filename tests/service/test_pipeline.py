@@ -44,19 +44,27 @@ def test_tus_upload_to_needs_review_with_an_accurate_trajectory(live_server, peo
                                                              "filename": "push.mp4"})
     up.upload()
     demo_id = int(httpx.head(up.url, headers={**person.headers, "Tus-Resumable": "1.0.0"}).headers["X-Demo-Id"])
-    seen_progress = set()
+    running: dict[str, list[float]] = {}  # the progress seen of each stage while it ran
 
     def progressing():
         d = httpx.get(f"{live_server}/api/demos/{demo_id}", headers=person.headers).json()
-        seen_progress.update((s["name"], s["status"]) for s in d["stages"])
+        for s in d["stages"]:
+            if s["status"] == "running":
+                running.setdefault(s["name"], []).append(s["progress"])
         return d if d["status"] in ("needs_review", "failed") else None
 
-    demo = wait_for(progressing, timeout=300, interval=0.5, what="the pipeline")
+    demo = wait_for(progressing, timeout=300, interval=0.25, what="the pipeline")
     assert demo["status"] == "needs_review", demo
     stages = {s["name"]: s for s in demo["stages"]}
     assert all(stages[n]["status"] == "done" for n in ("probe", "frames", "reconstruct", "actions", "quality"))
     assert stages["fingers"]["status"] == "skipped"
-    assert ("reconstruct", "running") in seen_progress or stages["reconstruct"]["attempts"] == 1
+    # the long stage reported its progress while it ran, and it only grew
+    seen = running.get("reconstruct", [])
+    assert any(0.0 < f < 1.0 for f in seen), running
+    assert seen == sorted(seen)
+    assert all(s["progress"] == 1.0 for s in demo["stages"])
+    # a clean recording passes the quality stage without a flag
+    assert demo["quality"]["flags"] == [] and demo["flag_count"] == 0, demo["quality"]["flags"]
     assert demo["scale"] > 0 and demo["quality"]["metrics"]["registered_ratio"] >= 0.98
     # the trajectory matches the simulator's ground truth
     text = httpx.get(f"{live_server}/api/demos/{demo_id}/artifacts/trajectory.txt", headers=person.headers).text
@@ -147,8 +155,15 @@ def test_a_worker_killed_mid_stage_has_it_redelivered(client, people, sim_videos
     assert d["status"] == "needs_review", d
     stages = {s["name"]: s for s in d["stages"]}
     assert stages["reconstruct"]["attempts"] == 2 and stages["frames"]["attempts"] == 1
-    db.expire_all()
-    assert db.query(DemoStage).filter_by(demo_id=demo_id).count() == 6
-    frames = json.loads(get_blob_store().read_bytes(f"demos/{demo_id}/derived/frames.json"))["frames"]
-    stored = list(get_blob_store().list(f"demos/{demo_id}/derived/frames/full"))
-    assert len(stored) == len(frames)  # no duplicates
+    # the killed stage's work was done again, whole: a reconstruction of every sampled frame
+    store = get_blob_store()
+    frames = json.loads(store.read_bytes(f"demos/{demo_id}/derived/frames.json"))["frames"]
+    rec = json.loads(store.read_bytes(f"demos/{demo_id}/derived/reconstruction.json"))
+    assert rec["names"] == [f["name"] for f in frames]
+    assert len(rec["poses"]) >= 0.95 * len(frames)
+    assert stages["reconstruct"]["status"] == "done" and stages["actions"]["status"] == "done"
+    trajectory = store.read_bytes(f"demos/{demo_id}/derived/trajectory.txt").decode().strip().splitlines()
+    assert len(trajectory) == len(rec["poses"])
+    # and nothing was stored twice
+    stored = list(store.list(f"demos/{demo_id}/derived/frames/full"))
+    assert len(stored) == len(frames) == len(set(stored))

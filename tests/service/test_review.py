@@ -46,25 +46,34 @@ def test_two_annotators_asking_at_once_never_get_the_same_demo(live_server, peop
         tokens.append(issue_token(db, u, TokenKind.api)[1])
     db.commit()
     got: dict[int, list[int]] = {k: [] for k in range(4)}
-    barrier = threading.Barrier(4)
+    errors: list[str] = []  # threads report here: an assert inside a thread would only print
+    barrier = threading.Barrier(4, timeout=30)  # a stuck request breaks the barrier, not the suite
 
     def work(k: int) -> None:
         h = {"Authorization": f"Bearer {tokens[k]}"}
-        with httpx.Client(base_url=live_server, headers=h, timeout=30) as c:
-            for _ in range(3):
-                barrier.wait()
-                d = c.post("/api/review/next").json()["demo"]
-                if d is None:
-                    return
-                got[k].append(d["id"])
-                # the verdict frees the annotator to take another
-                assert c.post(f"/api/demos/{d['id']}/reviews", json={"verdict": "accept"}).status_code == 201
+        try:
+            with httpx.Client(base_url=live_server, headers=h, timeout=30) as c:
+                for _ in range(3):
+                    barrier.wait()
+                    d = c.post("/api/review/next").json()["demo"]
+                    if d is None:
+                        return
+                    got[k].append(d["id"])
+                    # the verdict frees the annotator to take another
+                    r = c.post(f"/api/demos/{d['id']}/reviews", json={"verdict": "accept"})
+                    if r.status_code != 201:
+                        errors.append(f"annotator {k}: verdict on {d['id']} gave {r.status_code} {r.text}")
+        except Exception as e:  # noqa: BLE001 - reported below
+            errors.append(f"annotator {k}: {type(e).__name__}: {e}")
+            barrier.abort()
 
-    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+    threads = [threading.Thread(target=work, args=(k,), daemon=True) for k in range(4)]
     for t in threads:
         t.start()
     for t in threads:
-        t.join()
+        t.join(timeout=120)
+    assert not any(t.is_alive() for t in threads), "an annotator's requests never finished"
+    assert errors == []
     taken = [i for ids in got.values() for i in ids]
     assert len(taken) == len(set(taken)) == 12, got
     assert set(taken) == {d.id for d in demos}

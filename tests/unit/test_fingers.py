@@ -5,6 +5,7 @@ import csv
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,3 +145,67 @@ def test_held_out_split_keeps_whole_demos_and_both_states():
     assert {labels[i].gripper for i in train_i} == {0, 1}
     train_i, test_i = split(labels[:30], demo_of[:30], 0.2, seed=0)  # three demos: random frames
     assert len(test_i) == 6 and {demo_of[i] for i in train_i} == {0, 1, 2}
+
+
+def full_resolution_labels(episodes, out, every: int) -> Path:
+    """COCO labels in the frames' own (full-resolution) pixels, as GET /api/labels/export gives
+    them, with the frames written at full size beside them."""
+    import cv2
+
+    from core.video import frames
+
+    out.mkdir(parents=True, exist_ok=True)
+    labels = []
+    for ep in episodes:
+        meta = json.loads((ep / "meta.json").read_text())
+        for k, (_i, _stamp, img) in enumerate(frames(ep / "video.mp4")):
+            if k % every:
+                continue
+            name = f"{ep.name}_{k:05d}.jpg"
+            cv2.imwrite(str(out / name), np.ascontiguousarray(img[..., ::-1]))
+            rec = meta["frames"][k]
+            tips = [(t["u"], t["v"], t["visibility"]) for t in rec["fingertips"]]
+            labels.append(coco.FingerLabel(name, meta["width"], meta["height"], tips, rec["gripper"]))
+    coco.write(out / "labels.json", labels)
+    return out / "labels.json"
+
+
+@pytest.mark.slow
+def test_cli_trains_on_full_resolution_labels_and_labels_small_frames_right(sim_videos, tmp_path):
+    """``demoat fingers train`` on 640×480 labels, then ``predict`` on another video: the gripper
+    threshold is compared in the same (small-frame) pixels it was calibrated in."""
+    held_out = sim_videos["stack"]
+    eps = []
+    for task, seed in (("stack", 41), ("push", 42)):
+        eps.append(tmp_path / task)
+        record_episode(EpisodeConfig(task=task, seed=seed, width=640, height=480), eps[-1])
+    labels = full_resolution_labels(eps, tmp_path / "labels", every=8)
+    train_run = subprocess.run([sys.executable, "-m", "server.cli", "fingers", "train", "--labels", str(labels),
+                                "--out", str(tmp_path / "full.pt"), "--steps", "300"],
+                               cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert train_run.returncode == 0, train_run.stderr
+    assert "gripper accuracy" in train_run.stdout
+    run = subprocess.run([sys.executable, "-m", "server.cli", "fingers", "predict", "--model", str(tmp_path / "full.pt"),
+                          str(held_out / "video.mp4"), "--out", str(tmp_path / "pred")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    rows = list(csv.DictReader(open(tmp_path / "pred" / "gripper.csv")))
+    truth = np.array([f["gripper"] for f in json.loads((held_out / "meta.json").read_text())["frames"]])
+    pred = np.array([int(r["state"]) for r in rows])
+    assert 0 < pred.sum() < len(pred), "one state for every frame"
+    assert np.mean(truth == pred) >= 0.85
+
+
+def test_cli_labels_from_sim_writes_small_frame_labels(sim_videos, tmp_path):
+    run = subprocess.run([sys.executable, "-m", "server.cli", "fingers", "labels-from-sim", str(sim_videos["push"]),
+                          "--out", str(tmp_path), "--every", "10"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 0, run.stderr
+    labels = coco.read(tmp_path / "labels.json")
+    meta = json.loads((sim_videos["push"] / "meta.json").read_text())
+    assert len(labels) == -(-len(meta["frames"]) // 10) and f"{len(labels)} labelled frames" in run.stdout
+    first = meta["frames"][0]["fingertips"][0]
+    from core.frames import to_small
+
+    assert np.allclose(labels[0].tips[0][:2], to_small(first["u"], first["v"], (meta["width"], meta["height"])))
+    assert all((tmp_path / lab.file_name).exists() and lab.width == lab.height == 240 for lab in labels)

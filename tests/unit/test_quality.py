@@ -1,21 +1,30 @@
-"""Quality flags on synthetic trajectories: smooth human motion passes, defects are flagged."""
+"""Quality flags on synthetic trajectories: smooth human motion passes, and every flag of the
+registry (core/flags.py) is raised by the defect it names, and only by it. A flag added to the
+registry without a case here fails the test."""
 
 import numpy as np
+import pytest
 
+from core.flags import FLAGS, Thresholds, registry_json
+from core.geometry import axis_angle
 from workers.quality import assess
 from workers.trajectory import segments
 
 
-def run(c, registered=None, stats=None, stamps=None):
+def run(c, registered=None, stats=None, stamps=None, R=None, reprojection_px=0.5, track_length=12.0,
+        low_confidence=None, t=None):
     n = len(c)
     registered = registered or [True] * n
-    R = [np.eye(3) if ok else None for ok in registered]
+    R = R or [np.eye(3)] * n
+    Rs = [r if ok else None for r, ok in zip(R, registered, strict=True)]
     cs = [np.asarray(p) if ok else None for p, ok in zip(c, registered, strict=True)]
     stamps = stamps or [i / 10 for i in range(n)]
     stats = stats or [{"brightness": 120.0, "sharpness": 10.0}] * n
-    segs = segments(registered, R, cs)
-    return {f["flag"] for f in assess(stamps=stamps, registered=registered, R=R, c=cs, frame_stats=stats,
-                                        reprojection_px=0.5, track_length=12.0, source_fps=30, segments=segs)["flags"]}
+    segs = segments(registered, Rs, cs)
+    report = assess(stamps=stamps, registered=registered, R=Rs, c=cs, frame_stats=stats,
+                    reprojection_px=reprojection_px, track_length=track_length, source_fps=30, segments=segs,
+                    low_confidence=low_confidence, t=t)
+    return {f["flag"] for f in report["flags"]}
 
 
 def human_path(n=80):
@@ -25,19 +34,79 @@ def human_path(n=80):
     return [np.array([v * 0.3, 0.0, 0.0]) for v in x]
 
 
+def steady_path(n=80):
+    return [np.array([0.01 * i, 0.0, 0.0]) for i in range(n)]
+
+
+def _jump():
+    return {"c": [p + (np.array([0.5, 0, 0]) if i >= 40 else 0) for i, p in enumerate(human_path())]}
+
+
+def _spin():
+    R = [axis_angle([0, 0, 1], np.radians(40) if i >= 40 else 0.0) for i in range(80)]
+    return {"c": human_path(), "R": R}
+
+
+def _scales():
+    # two segments (one unregistered frame between), the second moving ten times as far per step
+    c = steady_path(40) + [np.array([0.4 + 0.1 * i, 0, 0]) for i in range(40)]
+    reg = [i != 40 for i in range(80)]
+    return {"c": c, "registered": reg}
+
+
+def _stats(fn):
+    return {"c": human_path(), "stats": [fn(i) for i in range(80)]}
+
+
+CASES = {
+    "low_registration": ({"c": steady_path(), "registered": [not (30 <= i < 40) for i in range(80)]},
+                         {"split_trajectory"}),
+    "split_trajectory": ({"c": steady_path(), "registered": [i != 40 for i in range(80)]}, set()),
+    "high_reprojection": ({"c": human_path(), "reprojection_px": 3.0}, set()),
+    "short_tracks": ({"c": human_path(), "track_length": 2.2}, set()),
+    "step_outliers": (_jump(), set()),
+    "rotation_outliers": (_spin(), set()),
+    "scale_inconsistent": (_scales(), {"split_trajectory"}),
+    "dark_frames": (_stats(lambda i: {"brightness": 10.0 if 20 <= i < 35 else 120.0, "sharpness": 10.0}), set()),
+    "motion_blur": (_stats(lambda i: {"brightness": 120.0, "sharpness": 3.0 if 20 <= i < 30 else 10.0}), set()),
+    "textureless": (_stats(lambda i: {"brightness": 120.0, "sharpness": 2.0}), set()),
+    "dropped_frames": ({"c": human_path(), "stamps": [i / 10 + (1.0 if i >= 50 else 0) for i in range(80)]}, set()),
+    "fingers_uncertain": ({"c": human_path(), "low_confidence": [20 <= i < 26 for i in range(80)]}, set()),
+    "too_short": ({"c": human_path()[:20]}, set()),
+}
+
+
 def test_smooth_human_motion_raises_no_flag():
     assert run(human_path()) == set()
+    assert run(human_path(), low_confidence=[i in (10, 30) for i in range(80)]) == set()  # lone doubts
 
 
-def test_a_jump_a_gap_darkness_and_dropped_frames_are_flagged():
-    c = human_path()
-    jumped = [p + (np.array([0.5, 0, 0]) if i >= 40 else 0) for i, p in enumerate(c)]
-    assert "step_outliers" in run(jumped)
-    reg = [not (30 <= i < 40) for i in range(len(c))]
-    flags = run(c, registered=reg)
-    assert {"low_registration", "split_trajectory"} <= flags
-    dark = [{"brightness": 10.0 if 20 <= i < 35 else 120.0, "sharpness": 10.0} for i in range(len(c))]
-    assert "dark_frames" in run(c, stats=dark)
-    stamps = [i / 10 + (1.0 if i >= 50 else 0) for i in range(len(c))]
-    assert "dropped_frames" in run(c, stamps=stamps)
-    assert "too_short" in run(c[:20])
+def test_every_flag_of_the_registry_has_a_case():
+    assert set(CASES) == set(FLAGS)
+
+
+@pytest.mark.parametrize("name", sorted(FLAGS))
+def test_each_flag_is_raised_by_its_defect_only(name):
+    case, also = CASES[name]
+    assert run(**case) == {name} | also
+
+
+@pytest.mark.parametrize(("name", "field", "value"), [
+    ("high_reprojection", "max_reprojection_px", 5.0),
+    ("short_tracks", "min_track_length", 2.0),
+    ("textureless", "min_sharpness", 1.0),
+    ("fingers_uncertain", "min_uncertain_run", 10),
+])
+def test_the_registrys_thresholds_decide(name, field, value):
+    case, also = CASES[name]
+    assert run(**case, t=Thresholds(**{field: value})) == also
+
+
+def test_the_registry_names_its_thresholds():
+    rows = registry_json()
+    assert [r["name"] for r in rows] == list(FLAGS)
+    defaults = Thresholds()
+    for r in rows:
+        assert r["why"] and r["measures"] and r["title"]
+        for k, v in r["thresholds"].items():
+            assert getattr(defaults, k) == v

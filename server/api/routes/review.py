@@ -55,8 +55,11 @@ def claim_demo(demo_id: int, user: AnnotatorUser, db: SessionDep) -> Demo:
 
 @router.post("/{demo_id}/release", status_code=status.HTTP_204_NO_CONTENT)
 def release_demo(demo_id: int, user: AnnotatorUser, db: SessionDep) -> None:
-    """Hand a demo back to the queue without a verdict."""
-    release(db, user, visible_demo(db, user, demo_id))
+    """Hand a demo back to the queue without a verdict (409 when someone else holds it)."""
+    try:
+        release(db, user, visible_demo(db, user, demo_id))
+    except ReviewConflict as e:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(e)) from e
 
 
 @router.get("/reasons")
