@@ -196,12 +196,12 @@ class SlowPolicy:
 def test_the_watchdog_stops_a_silent_loop(sim_robot, tmp_path):
     robot = sim_robot
     robot.reset_fault()
-    robot.safety.limits.watchdog_hold_s, robot.safety.limits.watchdog_stop_s = 0.1, 0.3
+    robot.safety.limits.watchdog_hold_s, robot.safety.limits.watchdog_stop_s = 0.25, 0.6
     try:
         robot.arm("test")
         result = run_episode(
             robot,
-            SlowPolicy(hang_after=3, hang_s=0.6),
+            SlowPolicy(hang_after=3, hang_s=1.0),
             EpisodeSpec(seed=11, split="train", max_steps=20),
             tmp_path / "ep",
         )
