@@ -129,16 +129,12 @@ class RequestLogMiddleware:
 
 
 # The pages' policy: everything from this origin (labs are offline, nothing from a CDN), no
-# framing by other sites, no plugins. viser's client (under /viewer/) builds its scene with inline
-# styles, blob workers and WebAssembly, so it gets a looser script policy of its own.
+# framing by other sites, no plugins. viser's client (under /viewer/) is one self-unpacking page
+# that evaluates its own code; it gets only the framing and plugin rules.
 PAGE_CSP = ("default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; script-src 'self'; "
             "connect-src 'self'; worker-src 'self' blob:; font-src 'self' data:; object-src 'none'; "
             "base-uri 'self'; form-action 'self'; frame-ancestors 'self'")
-VIEWER_CSP = ("default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; "
-              "script-src 'self' 'unsafe-inline' 'unsafe-eval' 'wasm-unsafe-eval' blob:; "
-              "connect-src 'self' data: blob:; "
-              "worker-src 'self' blob:; font-src 'self' data:; object-src 'none'; base-uri 'self'; "
-              "frame-ancestors 'self'")
+VIEWER_CSP = "object-src 'none'; base-uri 'self'; frame-ancestors 'self'"
 SECURITY_HEADERS = [
     (b"x-content-type-options", b"nosniff"),
     (b"x-frame-options", b"SAMEORIGIN"),

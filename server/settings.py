@@ -71,6 +71,7 @@ class Settings(BaseSettings):
     login_max_failures_per_address: int = 20
     # 3D views per annotator (admins may always open one: the oldest view is closed for them)
     max_viewers_per_user: int = 3
+    max_viewers: int = 16  # private viser servers per API process
 
     @model_validator(mode="after")
     def _fill_embedded_defaults(self) -> "Settings":

@@ -12,7 +12,13 @@ which annotator or demo a browser wants. The design (docs/review.md):
   frame on the session, which the page polls, and the page's scrubber posts its frame, which
   highlights the frustum and turns the view to it. Several annotators on different (or the same)
   demos each get their own server and never see each other's selection;
-- sessions idle for ``IDLE_S`` are stopped; at most ``MAX_SESSIONS`` run at once per API process.
+- sessions idle for ``IDLE_S`` are stopped; at most ``max_viewers`` run at once per API process,
+  and ``max_viewers_per_user`` per annotator (opening one more closes that person's least recently
+  used view; an admin opening one when all are taken closes the least recently used of anyone's);
+- the viser port listens on loopback, and every request to it, websocket or not, must carry the
+  session's own secret (``X-DemoAT-Viewer``), which only the relay knows and adds: another local
+  process (or a browser told the port) is refused with 403;
+- the relay re-checks the page's session every few seconds and closes the view after a logout.
 
 Scenes are kept light: at most 20 000 points (float16), 96-pixel JPEG thumbnails on the frustums.
 """
@@ -20,6 +26,7 @@ Scenes are kept light: at most 20 000 points (float16), 96-pixel JPEG thumbnails
 from __future__ import annotations
 
 import contextlib
+import hmac
 import io
 import secrets
 import threading
@@ -28,19 +35,53 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from core.geometry import quat_wxyz_from_matrix
 from server.storage import BlobNotFound, BlobStore, derived_key
 from server.timeline import Timeline, load_points, load_timeline
-from core.geometry import quat_wxyz_from_matrix
 
 IDLE_S = 600.0
-MAX_SESSIONS = 16
 THUMB_PX = 96
 FLAGGED = (230, 40, 40)
 SELECTED = (255, 200, 0)
 
 
+SECRET_HEADER = "X-DemoAT-Viewer"
+
+
 class ViewerBusy(RuntimeError):
     pass
+
+
+# viser has no hook for authenticating its clients: while a server is constructed, its websocket
+# server is created with a process_request that first demands the session's secret.
+_serve_lock = threading.Lock()
+
+
+@contextlib.contextmanager
+def _guarded_serve(secret: str):
+    import http
+
+    import websockets.asyncio.server as ws_server
+    from websockets.datastructures import Headers
+    from websockets.http11 import Response
+
+    real = ws_server.serve
+
+    def serve(*args, process_request=None, **kwargs):
+        def check(connection, request):
+            given = request.headers.get(SECRET_HEADER, "")
+            if not hmac.compare_digest(given.encode(), secret.encode()):
+                return Response(http.HTTPStatus.FORBIDDEN, "Forbidden", Headers({"Content-Length": "9"}), b"Forbidden")
+            return process_request(connection, request) if process_request is not None else None
+
+        return real(*args, process_request=check, **kwargs)
+
+    with _serve_lock:
+        ws_server.serve = serve
+        try:
+            yield
+        finally:
+            ws_server.serve = real
 
 
 def time_colour(t: float) -> tuple[int, int, int]:
@@ -71,6 +112,7 @@ class ViewerSession:
     frustums: dict[int, object]
     colours: dict[int, tuple[int, int, int]]
     points: int
+    secret: str = ""  # the relay sends it to the viser port (SECRET_HEADER); nobody else knows it
     selected: int | None = None
     selected_by: str = ""  # "viewer" when a frustum was clicked, "page" when the scrubber moved
     seq: int = 0  # bumps on every selection, so the page sees a click on the same frustum
@@ -121,7 +163,8 @@ def build_scene(server, timeline: Timeline, store: BlobStore, demo_id: int, on_p
         c = np.array([f["c"] for f in frames])
         first_R = np.array(frames[0]["R"])
         server.initial_camera.look_at = c.mean(0)
-        server.initial_camera.position = c.mean(0) - first_R[:, 2] * 1.2 * _extent(frames) - first_R[:, 1] * 0.6 * _extent(frames)
+        extent = _extent(frames)
+        server.initial_camera.position = c.mean(0) - first_R[:, 2] * 1.2 * extent - first_R[:, 1] * 0.6 * extent
     xyz, rgb = load_points(store, demo_id)
     if len(xyz):
         scene.add_point_cloud("/points", xyz, rgb, point_size=0.004 * _extent(frames), precision="float16")
@@ -167,15 +210,32 @@ class ViewerRegistry:
         self._sessions: dict[str, ViewerSession] = {}
         self._lock = threading.Lock()
 
-    def open(self, store: BlobStore, demo_id: int, user_id: int, flags: list[dict] | None = None) -> ViewerSession:
+    def open(self, store: BlobStore, demo_id: int, user_id: int, flags: list[dict] | None = None,
+             is_admin: bool = False) -> ViewerSession:
         import viser
 
+        from server.settings import get_settings
+
+        settings = get_settings()
         self.reap()
+        evict: list[ViewerSession] = []
         with self._lock:
-            if len(self._sessions) >= MAX_SESSIONS:
-                raise ViewerBusy(f"{MAX_SESSIONS} 3D views are open already; close one or try again shortly")
+            mine = sorted((s for s in self._sessions.values() if s.user_id == user_id), key=lambda s: s.last_seen)
+            while len(mine) >= max(1, settings.max_viewers_per_user):
+                evict.append(self._sessions.pop(mine.pop(0).id))  # one's own least recently used view
+            if len(self._sessions) >= settings.max_viewers:
+                if not is_admin:
+                    for s in evict:
+                        self._sessions[s.id] = s
+                    raise ViewerBusy(f"{settings.max_viewers} 3D views are open already; close one or try again "
+                                     "shortly")
+                oldest = min(self._sessions.values(), key=lambda s: s.last_seen)
+                evict.append(self._sessions.pop(oldest.id))  # admins are never locked out
+        for s in evict:
+            s.stop()
         timeline = load_timeline(store, demo_id, flags)
-        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner whatever `verbose` says
+        secret = secrets.token_urlsafe(32)
+        with contextlib.redirect_stdout(io.StringIO()), _guarded_serve(secret):  # viser prints a banner anyway
             server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         sid = secrets.token_urlsafe(16)
         holder: dict[str, ViewerSession] = {}
@@ -185,7 +245,7 @@ class ViewerRegistry:
         except Exception:
             server.stop()
             raise
-        session = ViewerSession(sid, demo_id, user_id, server, frustums, colours, points)
+        session = ViewerSession(sid, demo_id, user_id, server, frustums, colours, points, secret=secret)
         holder["s"] = session
         with self._lock:
             self._sessions[sid] = session

@@ -24,9 +24,10 @@ from server.api.schemas import Strict
 from server.models import ROLE_RANK, Role, User
 from server.storage import get_blob_store
 from server.timeline import TimelineMissing
-from server.viewer import ViewerBusy, ViewerSession, registry
+from server.viewer import SECRET_HEADER, ViewerBusy, ViewerSession, registry
 
 router = APIRouter(tags=["viewer"])
+RECHECK_S = 3.0  # how often an open 3D view re-checks its page's session
 
 
 class ViewerOut(BaseModel):
@@ -61,7 +62,9 @@ def open_viewer(demo_id: int, user: AnnotatorUser, db: SessionDep, settings: Set
     """Start a private 3D view of this demo for the caller's page."""
     demo = visible_demo(db, user, demo_id)
     try:
-        return _out(registry.open(get_blob_store(settings.storage_dir), demo.id, user.id, demo.quality.get("flags")))
+        is_admin = ROLE_RANK[user.role] >= ROLE_RANK[Role.admin]
+        return _out(registry.open(get_blob_store(settings.storage_dir), demo.id, user.id, demo.quality.get("flags"),
+                                  is_admin=is_admin))
     except TimelineMissing as e:
         raise HTTPException(status.HTTP_409_CONFLICT, f"Demo {demo_id} has not been reconstructed yet") from e
     except ViewerBusy as e:
@@ -118,7 +121,9 @@ async def viewer_socket(websocket: WebSocket, sid: str) -> None:
         await websocket.close(code=1008)  # before accept: the handshake is refused (HTTP 403)
         return
     proto = next((p for p in websocket.scope.get("subprotocols", []) if p.startswith("viser-v")), None)
+    cookie = websocket.cookies.get(SESSION_COOKIE)
     async with websockets.connect(f"ws://127.0.0.1:{session.port}", subprotocols=[proto] if proto else None,
+                                  additional_headers={SECRET_HEADER: session.secret},
                                   max_size=None, compression=None, open_timeout=10) as upstream:
         await websocket.accept(subprotocol=proto)
 
@@ -140,7 +145,16 @@ async def viewer_socket(websocket: WebSocket, sid: str) -> None:
                 elif msg.get("text") is not None:
                     await upstream.send(msg["text"])
 
-        tasks = [asyncio.create_task(to_browser()), asyncio.create_task(to_viewer())]
+        async def still_logged_in() -> None:
+            # a logout (or a revoked session, a lowered role) ends the stream within a few seconds
+            while True:
+                await asyncio.sleep(RECHECK_S)
+                u = await run_in_threadpool(cookie_user, cookie)
+                if u is None or ROLE_RANK[u.role] < ROLE_RANK[Role.annotator] or registry.get(sid) is None:
+                    return
+
+        tasks = [asyncio.create_task(to_browser()), asyncio.create_task(to_viewer()),
+                 asyncio.create_task(still_logged_in())]
         try:
             await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
         finally:
