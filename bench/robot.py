@@ -87,6 +87,58 @@ def latency(driver: str, policy, steps: int, width: int, height: int, out: Path)
     }
 
 
+def cpu_costs(threads: int, calls: int = 30) -> dict:
+    """Wall and CPU time per call of the paper net's predict (1 and ``threads`` torch threads) and of
+    the safety filter. CPU time barely depends on other processes: on a shared machine it is the
+    better estimate of what an idle one would take."""
+    import torch
+
+    from core.action import Action
+    from robot.safety import SafetyLayer, SafetyLimits
+
+    out = {}
+    img = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    for n in sorted({1, threads}):
+        policy = paper_policy(n)
+        for _ in range(3):
+            policy.predict(img)
+        wall, cpu = [], []
+        for _ in range(calls):
+            w, c = time.perf_counter(), time.process_time()
+            policy.predict(img)
+            wall.append(time.perf_counter() - w)
+            cpu.append(time.process_time() - c)
+        out[f"inference, {n} thread{'s' if n > 1 else ''}"] = (np.median(wall) * 1000, np.median(cpu) * 1000)
+    torch.set_num_threads(threads)
+    layer = SafetyLayer(SafetyLimits())
+    layer.arm("bench")
+    ref = (np.eye(3), np.array([0.0, 0.0, 0.5]))
+    a = Action(dx=np.array([0.01, 0.0, 0.005]))
+    wall, cpu = [], []
+    for _ in range(1000):
+        w, c = time.perf_counter(), time.thread_time()
+        layer.filter(a, ref, 0.1)
+        wall.append(time.perf_counter() - w)
+        cpu.append(time.thread_time() - c)
+    out["safety filter"] = (np.median(wall) * 1000, np.median(cpu) * 1000)
+    return out
+
+
+def oracle_loop_rate(driver: str, cache: Path) -> dict:
+    """The loop's own rate with a policy that costs nothing (the oracle), rendering excluded."""
+    folder = record_demos(cache, [("push", 7000)])["push", 7000]
+    robot = make_robot(driver, {"task": "push", "width": 320, "height": 240})
+    with robot, tempfile.TemporaryDirectory() as tmp:
+        robot.arm("bench")
+        policy = ReplayPolicy.from_episode(folder, 10)
+        run_episode(
+            robot, policy, EpisodeSpec(seed=7000, split="heldout", max_steps=len(policy) + 20, record_video=False), tmp
+        )
+        rows = [s["latency"] for s in read_steps(tmp) if "safety_s" in s.get("latency", {})]
+    per = np.array([r["inference_s"] + r["safety_s"] + r["command_s"] for r in rows])
+    return {"steps": len(rows), "median_ms": float(np.median(per)) * 1000, "rate": 1 / float(np.mean(per))}
+
+
 def estop_trials(driver: str, trials: int, out: Path) -> list[float]:
     robot = make_robot(driver, {"task": "push", "width": 160, "height": 120})
     rng = np.random.default_rng(0)
@@ -315,6 +367,18 @@ def main() -> None:
                     f"| {r['rate_no_render']:.1f} | {r['rate_loop']:.1f} |"
                 )
             print("\n(milliseconds, median / 95th percentile)")
+            print(
+                "\nWall and CPU time per call (median of 30; 1000 for the safety filter; CPU time is the "
+                "estimate for an idle machine):\n"
+            )
+            print("| stage | wall (ms) | CPU (ms) |\n| --- | --- | --- |")
+            for name, (wall, cpu) in cpu_costs(args.threads).items():
+                print(f"| {name} | {wall:.2f} | {cpu:.2f} |")
+            print("\nThe loop's own cost with the oracle policy (inference + safety + command, rendering excluded):\n")
+            print("| driver | steps | median per step (ms) | steps/s |\n| --- | --- | --- | --- |")
+            for driver in DRIVERS:
+                r = oracle_loop_rate(driver, args.cache)
+                print(f"| {driver} | {r['steps']} | {r['median_ms']:.2f} | {r['rate']:.0f} |")
             print(
                 "\nE-stop, request to the driver's confirmed stop, during stepwise episodes at 10 Hz (period 100 ms):\n"
             )

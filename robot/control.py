@@ -9,8 +9,9 @@ Two modes:
 
 An episode ends on success (simulation only, from privileged state), max steps, an operator stop,
 an e-stop, the watchdog (no command within the limits' stop time, or a client that stopped
-polling), a stuck tool, or a fault. Every step logs its latencies per stage (capture, inference,
-safety, command), and the episode is recorded (``robot.recording``).
+polling), a stuck tool, a fault, a driver's refusal (an unreachable target) or an error (a policy
+or driver that raised: the robot is stopped and the record kept). Every step logs its latencies
+per stage (capture, inference, safety, command), and the episode is recorded (``robot.recording``).
 
 Example::
 
@@ -33,7 +34,7 @@ import numpy as np
 
 from core.action import GRIPPER, ROTATION_6D, TRANSLATION, Action
 from core.geometry import matrix_from_rot6d
-from robot.base import Robot, RobotFault
+from robot.base import Robot, RobotError, RobotFault
 from robot.policies import Policy, check_policy
 from robot.recording import EpisodeRecorder
 from robot.safety import Refused
@@ -75,7 +76,7 @@ class EpisodeSpec:
 
 @dataclass
 class EpisodeResult:
-    outcome: str  # success, max_steps, operator_stop, estop, watchdog, lost_client, stuck, fault, refused
+    outcome: str  # success max_steps operator_stop estop watchdog lost_client stuck fault driver_refused error
     success: bool | None
     steps: int
     folder: str
@@ -184,119 +185,170 @@ def run_episode(
 
     ``stop``: an operator's stop. ``keep_going``: asked every step; False means the client that
     started the episode has gone silent, and the robot stops safely (outcome ``lost_client``).
+    Refusals before the first step (policy mismatch, disarmed) raise; everything after is recorded.
     """
-    stop = stop or threading.Event()
     task = spec.task or robot.task or policy.config.get("task")
     check_policy(policy, task)
-    period = 1.0 / spec.rate_hz
     length, length_source = step_length(spec.step_length_m, policy.config, robot.safety.limits.max_step_m)
     start = getattr(policy, "start_pose", None) if spec.start_from_policy else None
     robot.begin_episode(seed=spec.seed, split=spec.split, task=task, start=start)
     if hasattr(policy, "reset"):
         policy.reset()
-    first_event = len(robot.safety.events)
     robot.safety.check_may_move(None)  # disarmed, e-stopped or stopped: refuse before any motion
+    episode = _Episode(
+        robot,
+        policy,
+        spec,
+        EpisodeRecorder(folder, fps=spec.rate_hz),
+        length,
+        stop or threading.Event(),
+        keep_going,
+        on_step,
+    )
+    try:
+        episode.run()
+    except Exception as e:  # noqa: BLE001 - a broken policy or driver ends the episode; the record stays
+        episode.outcome, episode.error = "error", f"{type(e).__name__}: {e}"
+        robot.stop("fault", f"episode error: {episode.error}")
+    summary = episode.finish(task, length_source, policy_info)
+    return EpisodeResult(
+        outcome=episode.outcome, success=episode.success, steps=episode.rec.count, folder=str(folder), summary=summary
+    )
 
-    rec = EpisodeRecorder(folder, fps=spec.rate_hz)
-    gripper = GripperHysteresis(spec.gripper_close, spec.gripper_open)
-    outcome, success, t_start = None, None, time.monotonic()
-    latencies: dict[str, list[float]] = {k: [] for k in STAGES}
-    sent_steps = dropped = clipped_steps = 0
-    next_tick = time.monotonic()
-    step = 0
-    with watchdog_thread(robot):
-        for step in range(spec.max_steps):  # noqa: B007 - the count is the result
-            outcome = _check_stops(robot, stop, keep_going, step)
-            if outcome:
-                break
-            t0 = time.perf_counter()
-            obs = robot.get_observation()
-            t1 = time.perf_counter()
-            if robot.last_command is not None and robot.safety.track(
-                (robot.last_command.R, robot.last_command.c), obs.pose, step
-            ):
-                outcome = "stuck"
-                break
-            vector = np.asarray(policy.predict(obs.image), dtype=float)
-            t2 = time.perf_counter()
-            action = to_action(vector, length, gripper)
-            record = {
-                "step": step,
-                "t": round(obs.stamp - t_start, 6),
-                "predicted": vector,
-                "action": action.to_vector(),
-                "pose": {"R": obs.pose[0], "c": obs.pose[1]},
-                "gripper_observed": obs.gripper,
-            }
-            if spec.record_video:
-                rec.frame(obs.image)
-            late = spec.mode == "streaming" and time.monotonic() - obs.stamp > period
-            if late:
-                robot.hold(period)
-                dropped += 1
-                record.update(dropped=True, latency={"capture_s": t1 - t0, "inference_s": t2 - t1})
-            else:
-                try:
-                    sent = robot.send_action(action, period_s=period, step=step, wait=spec.mode == "stepwise")
-                except (Refused, RobotFault):
-                    outcome = _outcome_of_refusal(robot)
-                    record.update(refused=outcome)
-                    rec.step(record, obs.pose, obs.stamp - t_start)
-                    break
-                sent_steps += 1
-                cmd = robot.last_command
-                clipped_steps += bool(cmd.clipped)
-                lat = {"capture_s": t1 - t0, "inference_s": t2 - t1, **robot.last_timing}
-                for k in STAGES:
-                    latencies[k].append(lat.get(k, 0.0))
-                record.update(
-                    sent=sent.to_vector(), clipped=cmd.clipped, latency=lat, commanded={"R": cmd.R, "c": cmd.c}
-                )
-            rec.step(record, obs.pose, obs.stamp - t_start)
-            if on_step is not None:
-                on_step(record)
-            success = robot.privileged_success()
-            if success:
-                outcome = "success"
-                break
-            if spec.mode == "streaming":
-                next_tick = _next_tick(next_tick, period, time.monotonic())
-                time.sleep(max(0.0, next_tick - time.monotonic()))
+
+class _Episode:
+    """One episode's state; :meth:`run` steps it, :meth:`finish` writes its record."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        policy: Policy,
+        spec: EpisodeSpec,
+        rec: EpisodeRecorder,
+        length: float,
+        stop: threading.Event,
+        keep_going: Callable[[], bool] | None,
+        on_step: Callable[[dict], None] | None,
+    ) -> None:
+        self.robot, self.policy, self.spec, self.rec, self.length = robot, policy, spec, rec, length
+        self.stop, self.keep_going, self.on_step = stop, keep_going, on_step
+        self.period = 1.0 / spec.rate_hz
+        self.gripper = GripperHysteresis(spec.gripper_close, spec.gripper_open)
+        self.outcome: str | None = None
+        self.success: bool | None = None
+        self.error: str | None = None
+        self.sent = self.dropped = self.clipped = 0
+        self.latencies: dict[str, list[float]] = {k: [] for k in STAGES}
+        self.first_event = len(robot.safety.events)
+        self.t_start = time.monotonic()
+
+    def run(self) -> None:
+        next_tick = time.monotonic()
+        with watchdog_thread(self.robot):
+            for step in range(self.spec.max_steps):
+                self.outcome = _check_stops(self.robot, self.stop, self.keep_going, step) or self.step(step)
+                if self.outcome:
+                    return
+                if self.spec.mode == "streaming":
+                    next_tick = _next_tick(next_tick, self.period, time.monotonic())
+                    time.sleep(max(0.0, next_tick - time.monotonic()))
+        self.outcome = "max_steps"
+
+    def step(self, step: int) -> str | None:
+        """Observe, infer, send (or drop); the outcome when this step ends the episode."""
+        robot, spec = self.robot, self.spec
+        t0 = time.perf_counter()
+        obs = robot.get_observation()
+        t1 = time.perf_counter()
+        cmd = robot.last_command
+        if cmd is not None and robot.safety.track((cmd.R, cmd.c), obs.pose, step):
+            return "stuck"
+        vector = np.asarray(self.policy.predict(obs.image), dtype=float)
+        t2 = time.perf_counter()
+        action = to_action(vector, self.length, self.gripper)
+        record = {
+            "step": step,
+            "t": round(obs.stamp - self.t_start, 6),
+            "predicted": vector,
+            "action": action.to_vector(),
+            "pose": {"R": obs.pose[0], "c": obs.pose[1]},
+            "gripper_observed": obs.gripper,
+        }
+        if spec.record_video:
+            self.rec.frame(obs.image)
+        outcome = None
+        if spec.mode == "streaming" and time.monotonic() - obs.stamp > self.period:
+            robot.hold(self.period)  # late: this action is stale, the robot holds for its period
+            self.dropped += 1
+            record.update(dropped=True, latency={"capture_s": t1 - t0, "inference_s": t2 - t1})
         else:
-            outcome = "max_steps"
-    steps_taken = rec.count
-    final = robot.get_observation() if robot.connected else None
-    if final is not None and spec.record_video and outcome != "estop":
-        rec.frame(final.image)
-    if success is None:
-        success = robot.privileged_success()
-    elapsed = time.monotonic() - t_start
-    summary = {
-        "outcome": outcome,
-        "success": success,
-        "steps": steps_taken,
-        "sent": sent_steps,
-        "dropped": dropped,
-        "clipped_steps": clipped_steps,
-        "elapsed_s": round(elapsed, 4),
-        "achieved_rate_hz": round(steps_taken / elapsed, 3) if elapsed > 0 else None,
-        "step_length_m": length,
-        "step_length_source": length_source,
-        "spec": spec.to_dict(),
-        "task": task,
-        "driver": robot.name,
-        "features": robot.features.to_dict(),
-        "policy": policy_info or {k: v for k, v in policy.config.items() if isinstance(v, str | int | float)},
-        "latency": {k: _stats(v) for k, v in latencies.items()},
-        "final_pose": {"R": final.pose[0], "c": final.pose[1]} if final is not None else None,
-        "estop_latency_s": (robot.estop_stopped_at - robot.safety.estop_requested_at)
-        if outcome == "estop" and robot.estop_stopped_at and robot.safety.estop_requested_at
-        else None,
-    }
-    events = [e.to_dict() for e in robot.safety.events[first_event:]]
-    summary["events"] = {k: sum(1 for e in events if e["kind"] == k) for k in {e["kind"] for e in events}}
-    summary = rec.finish(summary, events)
-    return EpisodeResult(outcome=outcome, success=success, steps=steps_taken, folder=str(folder), summary=summary)
+            outcome = self._send(action, step, record, {"capture_s": t1 - t0, "inference_s": t2 - t1})
+        self.rec.step(record, obs.pose, obs.stamp - self.t_start)
+        if outcome:
+            return outcome
+        if self.on_step is not None:
+            self.on_step(record)
+        self.success = robot.privileged_success()
+        return "success" if self.success else None
+
+    def _send(self, action: Action, step: int, record: dict, lat: dict) -> str | None:
+        robot = self.robot
+        try:
+            sent = robot.send_action(action, period_s=self.period, step=step, wait=self.spec.mode == "stepwise")
+        except (Refused, RobotFault):
+            outcome = _outcome_of_refusal(robot)
+            record.update(refused=outcome)
+            return outcome
+        except RobotError as e:  # the driver would not (an unreachable target): nothing moved
+            self.error = str(e)
+            record.update(refused="driver_refused", error=self.error)
+            return "driver_refused"
+        cmd = robot.last_command
+        self.sent += 1
+        self.clipped += bool(cmd.clipped)
+        lat.update(robot.last_timing)
+        for k in STAGES:
+            self.latencies[k].append(lat.get(k, 0.0))
+        record.update(sent=sent.to_vector(), clipped=cmd.clipped, latency=lat, commanded={"R": cmd.R, "c": cmd.c})
+        return None
+
+    def finish(self, task: str | None, length_source: str, policy_info: dict | None) -> dict:
+        robot, spec = self.robot, self.spec
+        steps = self.rec.count
+        final = robot.get_observation() if robot.connected else None
+        if final is not None and spec.record_video and self.outcome != "estop":
+            self.rec.frame(final.image)
+        if self.success is None:
+            self.success = robot.privileged_success()
+        elapsed = time.monotonic() - self.t_start
+        s = robot.safety
+        events = [e.to_dict() for e in s.events[self.first_event :]]
+        estop_latency = None
+        if self.outcome == "estop" and robot.estop_stopped_at and s.estop_requested_at:
+            estop_latency = robot.estop_stopped_at - s.estop_requested_at
+        summary = {
+            "outcome": self.outcome,
+            "error": self.error,
+            "success": self.success,
+            "steps": steps,
+            "sent": self.sent,
+            "dropped": self.dropped,
+            "clipped_steps": self.clipped,
+            "elapsed_s": round(elapsed, 4),
+            "achieved_rate_hz": round(steps / elapsed, 3) if elapsed > 0 else None,
+            "step_length_m": self.length,
+            "step_length_source": length_source,
+            "spec": spec.to_dict(),
+            "task": task,
+            "driver": robot.name,
+            "features": robot.features.to_dict(),
+            "policy": policy_info or {k: v for k, v in self.policy.config.items() if isinstance(v, str | int | float)},
+            "latency": {k: _stats(v) for k, v in self.latencies.items()},
+            "final_pose": {"R": final.pose[0], "c": final.pose[1]} if final is not None else None,
+            "estop_latency_s": estop_latency,
+            "events": {k: sum(1 for e in events if e["kind"] == k) for k in {e["kind"] for e in events}},
+        }
+        return self.rec.finish(summary, events)
 
 
 def _next_tick(tick: float, period: float, now: float) -> float:

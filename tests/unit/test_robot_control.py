@@ -148,3 +148,26 @@ def test_streaming_drops_late_actions_and_keeps_the_rate(robots, tmp_path):
     assert robot.frames == 8 * 3  # a dropped step holds for its period: world time keeps the clock
     stamps = np.array([s["t"] for s in steps])
     assert np.all(np.diff(stamps) > 0.09)  # the clock, not the work, sets the pace
+
+
+class Broken:
+    def __init__(self):
+        self.n = 0
+        self.config = {"task": "push", "action_layout": list(ACTION_LAYOUT), "median_step_m": 0.01}
+
+    def predict(self, image):
+        self.n += 1
+        if self.n == 3:
+            raise RuntimeError("inference server crashed")
+        return np.r_[0, 0, 1.0, 1, 0, 0, 0, 1, 0, 0]
+
+
+def test_a_policy_that_raises_ends_the_episode_recorded_and_stopped(robots, tmp_path):
+    robot = robots("sim", "push")
+    robot.reset_fault()
+    robot.arm("test")
+    result = run_episode(robot, Broken(), EpisodeSpec(seed=11, split="train", max_steps=10), tmp_path / "ep")
+    assert result.outcome == "error" and "crashed" in result.summary["error"]
+    assert result.steps == 2 and len(read_steps(tmp_path / "ep")) == 2
+    assert robot.safety.state == "stopped:fault"
+    robot.reset_fault()
