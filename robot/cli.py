@@ -128,6 +128,7 @@ def arm(url, token, operator) -> None:
 @url_option
 @token_option
 def disarm(url, token) -> None:
+    """Disarm the robot: it refuses motion until armed again."""
     _post(url, token, "/api/disarm", {"operator": "cli"})
 
 
@@ -143,6 +144,7 @@ def reset(url, token) -> None:
 @url_option
 @token_option
 def status(url, token) -> None:
+    """Print the service's status (driver, armed, fault, busy, last episode, counts)."""
     with _client(url, token) as c:
         r = c.get("/api/status")
     click.echo(json.dumps(r.json(), indent=1))
