@@ -13,6 +13,7 @@ import os
 import secrets
 import signal
 import socket
+import stat
 import subprocess
 import sys
 import time
@@ -387,6 +388,12 @@ def test_worker_killed_mid_stage_embedded_up_restarts_it_and_recovers(tmp_path, 
         stage = next(s for s in d["stages"] if s["name"] == killed)
         assert stage["status"] in ("done", "skipped") and stage["attempts"] >= 2, d
         wait_for(healthy, timeout=30, what="health to be ok again")
+        # item 10: the database, the broker, the secret, the video and the derived files: owner only
+        data = tmp_path / "data"
+        assert any(data.rglob("video*")) and (data / "demoat.sqlite").exists()
+        loose = [(str(p), oct(stat.S_IMODE(p.lstat().st_mode))) for p in [data, *data.rglob("*")]
+                 if not p.is_symlink() and stat.S_IMODE(p.lstat().st_mode) & 0o077]
+        assert loose == []
     finally:
         proc.send_signal(signal.SIGINT)
         try:
