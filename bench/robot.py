@@ -98,7 +98,7 @@ def cpu_costs(threads: int, calls: int = 30) -> dict:
 
     out = {}
     img = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)
-    for n in sorted({1, threads}):
+    for n in sorted({1, 2, threads}):
         policy = paper_policy(n)
         for _ in range(3):
             policy.predict(img)
@@ -320,7 +320,12 @@ def oracle_table(rows: list[dict]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=60, help="steps per latency episode")
-    ap.add_argument("--threads", type=int, default=2, help="torch threads for the paper net")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads for the paper net (1: two threads on two shared cores wait on each other)",
+    )
     ap.add_argument("--estop-trials", type=int, default=10)
     ap.add_argument("--oracle-demos", type=int, default=50)
     ap.add_argument("--oracle-drivers", default="sim,sim-xarm7")

@@ -96,8 +96,16 @@ class EpisodeRun:
 
 
 class Controller:
-    def __init__(self, robot: Robot, episodes_dir: Path, policy_cache: Path, client_timeout_s: float = 30.0) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        episodes_dir: Path,
+        policy_cache: Path,
+        client_timeout_s: float = 30.0,
+        torch_threads: int | None = 1,
+    ) -> None:
         self.robot = robot
+        self.torch_threads = torch_threads
         self.episodes_dir, self.policy_cache = Path(episodes_dir), Path(policy_cache)
         self.client_timeout_s = client_timeout_s
         self.runs: dict[str, EpisodeRun] = {}
@@ -203,7 +211,7 @@ class Controller:
                 raise Refusal(422, str(e)) from e
             task = spec.task or r.task
             try:
-                resolved = resolve_policy(request["policy"], self.policy_cache, spec.rate_hz, task)
+                resolved = resolve_policy(request["policy"], self.policy_cache, spec.rate_hz, task, self.torch_threads)
                 check_policy(resolved.policy, task or resolved.policy.config.get("task"))
             except PolicyMismatch as e:
                 raise Refusal(422, f"policy refused: {e}") from e

@@ -141,8 +141,16 @@ class ConstantPolicy:
         return self.action.copy()
 
 
-def load_checkpoint(path: str | Path, task: str | None = None) -> Policy:
-    """A trained policy folder, through ``policy.runtime`` (torch is imported only here)."""
+def load_checkpoint(path: str | Path, task: str | None = None, threads: int | None = None) -> Policy:
+    """A trained policy folder, through ``policy.runtime`` (torch is imported only here).
+
+    ``threads``: torch's intra-op threads for inference (on two shared cores one thread was five
+    times faster than two: see docs/benchmarks.md, Robot).
+    """
     from policy.runtime import load_policy  # lazily: the controller must start without torch
 
+    if threads:
+        import torch
+
+        torch.set_num_threads(int(threads))
     return load_policy(path, task=task)

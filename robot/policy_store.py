@@ -105,7 +105,9 @@ def fetch(url: str, sha256: str, cache: Path, timeout_s: float = 60.0) -> Path:
         download.unlink(missing_ok=True)
 
 
-def resolve_policy(source: dict, cache: Path, rate_hz: float, task: str | None = None) -> Resolved:
+def resolve_policy(
+    source: dict, cache: Path, rate_hz: float, task: str | None = None, threads: int | None = None
+) -> Resolved:
     """Load the policy a source names (see the module doc)."""
     kind = source.get("kind", "checkpoint")
     if kind not in KINDS:
@@ -140,6 +142,6 @@ def resolve_policy(source: dict, cache: Path, rate_hz: float, task: str | None =
     try:
         if kind == "replay":
             return Resolved(ReplayPolicy.from_episode(path, rate_hz), info)
-        return Resolved(load_checkpoint(path, task=task), info)
+        return Resolved(load_checkpoint(path, task=task, threads=threads), info)
     except (OSError, KeyError, ValueError) as e:
         raise PolicySourceError(f"could not load the {kind} policy at {path}: {e}") from e

@@ -38,6 +38,7 @@ class ServiceConfig:
     episodes_dir: Path = Path("robot-episodes")
     policy_cache: Path = Path("robot-policy-cache")
     client_timeout_s: float = 30.0
+    torch_threads: int | None = 1  # inference threads for checkpoints (None: torch's default)
     host: str = "127.0.0.1"
     port: int = 8765
 
@@ -78,7 +79,9 @@ def create_app(config: ServiceConfig, controller: Controller | None = None) -> F
         raise ValueError("the robot service needs a token: it moves hardware")
     if controller is None:
         robot = make_robot(config.driver, config.robot)
-        controller = Controller(robot, config.episodes_dir, config.policy_cache, config.client_timeout_s)
+        controller = Controller(
+            robot, config.episodes_dir, config.policy_cache, config.client_timeout_s, config.torch_threads
+        )
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
