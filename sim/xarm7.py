@@ -13,7 +13,8 @@ Targets are tool (camera) poses. :meth:`XArm7.solve` runs damped least squares w
 pull towards the home posture and clamps to the joint limits; a target it cannot reach within
 ``REACH_TOL_M`` / ``REACH_TOL_RAD`` is refused. :class:`XArm7GrabberEnv` is the floating-grabber
 environment with the hand driven through the arm: each control step solves IK for its goal and
-interpolates the joints over the frames of the period (the tool follows the arm's flange).
+moves the tool along the straight path over the period's frames, one warm-started IK solve per
+frame (the simulated grabber follows the flange).
 
 Example::
 
@@ -31,7 +32,7 @@ import mujoco
 import numpy as np
 
 from core.geometry import rot_x, rotvec
-from sim.env import GrabberEnv, Observation
+from sim.env import GrabberEnv, Observation, interpolate_pose
 from sim.scene import TABLE_TOP
 
 JOINT_RANGES = np.array(
@@ -55,6 +56,9 @@ BASE_POS = np.array([0.0, -0.40, TABLE_TOP])  # the arm's mount: on the table's 
 BASE_YAW = np.pi / 2  # the arm's x axis points at the table (+y)
 REACH_TOL_M = 0.002
 REACH_TOL_RAD = np.radians(1.0)
+# IK iterates until this close (the reach test above is looser): residuals would otherwise add up
+# step after step when actions are applied to where the tool really is
+CONVERGED_M, CONVERGED_RAD = 5e-5, np.radians(0.02)
 
 
 def _mjcf(base_pos: np.ndarray, base_yaw: float) -> str:
@@ -152,7 +156,7 @@ class XArm7:
         eye6, eye7 = np.eye(6), np.eye(7)
         for _ in range(iters):
             ep, er = self._error(q, R_t, c_t)
-            if np.linalg.norm(ep) < REACH_TOL_M / 4 and np.linalg.norm(er) < REACH_TOL_RAD / 4:
+            if np.linalg.norm(ep) < CONVERGED_M and np.linalg.norm(er) < CONVERGED_RAD:
                 break
             mujoco.mj_comPos(self.model, self.data)
             mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self._site)
@@ -222,20 +226,29 @@ class XArm7GrabberEnv(GrabberEnv):
         if not ok:
             raise OutOfReach(f"target out of the arm's reach or joint limits ({err * 1000:.0f} mm off)")
         n = self.frames_for(duration_s)
-        # the joints move no faster than the arm can: a too-fast step is slowed (the tool lags)
-        dq = q_goal - self.q
-        most = MAX_JOINT_SPEED * n / self.fps
-        scale = min(1.0, most / max(1e-12, float(np.abs(dq).max())))
         w = self._world()
-        q0, done = self.q.copy(), 0
+        start, goal = self.arm.fk(self.q), (np.asarray(R, dtype=float), np.asarray(c, dtype=float))
+        most = MAX_JOINT_SPEED / self.fps  # per frame
+        done = 0
         for k in range(1, n + 1):
             if should_stop is not None and should_stop():
                 break
-            self.q = q0 + dq * scale * k / n
-            Rk, ck = self.arm.fk(self.q)
-            w.advance(Rk, ck, bool(gripper))
+            # the tool moves along the straight path (as the floating grabber does), solved per frame
+            Rk, ck = interpolate_pose(start, goal, k / n)
+            qk, ok, _ = self.arm.solve(Rk, ck, self.q, iters=50) if k < n else (q_goal, True, 0.0)
+            if not ok:  # an awkward intermediate pose: fall back to the joints' straight line
+                qk = self.q + (q_goal - self.q) / (n - k + 1)
+            dq = qk - self.q
+            # the joints move no faster than the arm can: a too-fast step is slowed (the tool lags)
+            self.q = self.q + dq * min(1.0, most / max(1e-12, float(np.abs(dq).max())))
+            Rq, cq = self.arm.fk(self.q)
+            w.advance(Rq, cq, bool(gripper))
             done += 1
-        self._R, self._c = self.arm.fk(self.q)
+        # the command is the goal once reached (as for the floating grabber); where the arm stopped short
+        # (an e-stop, a joint speed cap) it is where the arm is
+        Rq, cq = self.arm.fk(self.q)
+        reached = done == n and np.linalg.norm(cq - goal[1]) < REACH_TOL_M
+        self._R, self._c = (goal[0].copy(), goal[1].copy()) if reached else (Rq, cq)
         self._gripper = int(gripper)
         self._steps += 1
         return done
