@@ -16,7 +16,7 @@ from sqlalchemy.exc import DataError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api.routes import auth, demos, devices, health, jobs, pages, review, uploads, users, viewer
-from server.api.routes import finger_models, labels
+from server.api.routes import datasets, finger_models, labels, policies
 from server.logs import configure_logging
 from server.metrics import registry
 from server.middleware import (BodyLimitMiddleware, CanonicalPathMiddleware, RequestLogMiddleware,
@@ -50,8 +50,10 @@ def create_app() -> FastAPI:
         redoc_url=None,
         lifespan=lifespan,
     )
-    for module in (pages, health, auth, users, demos, review, viewer, uploads, devices, jobs, labels, finger_models):
+    for module in (pages, health, auth, users, demos, review, viewer, uploads, devices, jobs, labels, finger_models,
+                   datasets, policies):
         app.include_router(module.router)
+    app.include_router(policies.jobs_router)
 
     @app.get("/metrics", include_in_schema=False)
     def metrics() -> Response:

@@ -114,6 +114,8 @@ class JobKind(str, enum.Enum):
     train_fingers = "train_fingers"
     train_policy = "train_policy"
     deploy_policy = "deploy_policy"
+    build_dataset = "build_dataset"  # freeze accepted demos into a snapshot
+    policy_study = "policy_study"  # a grid of training runs (augmentations, data fractions, seeds)
 
 
 class JobStatus(str, enum.Enum):
@@ -426,3 +428,96 @@ class Worker(Base):
     started_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     last_seen: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     stopped_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+
+class DatasetStatus(str, enum.Enum):
+    building = "building"
+    ready = "ready"
+    failed = "failed"
+
+
+class Dataset(Base):
+    """An immutable, versioned snapshot of accepted demos (policy/snapshot.py's folder format,
+    stored under ``key`` in the blob store), with its selection, splits and content hash."""
+
+    __tablename__ = "datasets"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    version: Mapped[int] = mapped_column(Integer, unique=True)
+    name: Mapped[str] = mapped_column(String(200), default="")
+    task: Mapped[Task] = mapped_column(_enum(Task, "dataset_task"))
+    status: Mapped[DatasetStatus] = mapped_column(_enum(DatasetStatus, "dataset_status"),
+                                                  default=DatasetStatus.building)
+    selection: Mapped[dict[str, Any]] = mapped_column(default=dict)  # which accepted demos
+    splits: Mapped[dict[str, Any]] = mapped_column(default=dict)  # the protocol: held-out scenes/objects, seed
+    counts: Mapped[dict[str, Any]] = mapped_column(default=dict)  # episodes and steps per split, scene, object
+    content_hash: Mapped[str | None] = mapped_column(String(64))
+    key: Mapped[str | None] = mapped_column(String(500))  # blob prefix of the snapshot folder
+    size_bytes: Mapped[int | None] = mapped_column(BigInteger)
+    error: Mapped[str | None] = mapped_column(Text)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="SET NULL"))
+    created_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+    created_by: Mapped[User | None] = relationship()
+
+
+class Policy(Base):
+    """A versioned behaviour-cloning policy made by a training job: a checkpoint folder (config,
+    safetensors weights, normalisation) under ``key`` in the blob store."""
+
+    __tablename__ = "policies"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    version: Mapped[int] = mapped_column(Integer, unique=True)
+    status: Mapped[ModelStatus] = mapped_column(_enum(ModelStatus, "policy_status"), default=ModelStatus.trained)
+    task: Mapped[Task] = mapped_column(_enum(Task, "policy_task"))
+    model: Mapped[str] = mapped_column(String(64))
+    dataset_id: Mapped[int | None] = mapped_column(ForeignKey("datasets.id", ondelete="SET NULL"))
+    key: Mapped[str] = mapped_column(String(500))  # blob prefix of the checkpoint folder
+    archive_sha256: Mapped[str | None] = mapped_column(String(64))  # of policies/v<version>.tar
+    config: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    metrics: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    accepted_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    accepted_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+
+    dataset: Mapped[Dataset | None] = relationship()
+
+
+class Robot(Base):
+    """A robot controller service (robot/service.py) registered with the main server."""
+
+    __tablename__ = "robots"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    url: Mapped[str] = mapped_column(String(500))
+    driver: Mapped[str] = mapped_column(String(32))  # sim, sim-xarm7, xarm7
+    token: Mapped[str] = mapped_column(String(200))  # the controller's bearer token (it moves hardware)
+    status: Mapped[dict[str, Any]] = mapped_column(default=dict)  # the controller's last /status answer
+    last_seen: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class EvaluationEpisode(Base):
+    """One closed-loop episode of a deployment job: outcome, and its record in the blob store."""
+
+    __tablename__ = "evaluation_episodes"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    policy_id: Mapped[int | None] = mapped_column(ForeignKey("policies.id", ondelete="SET NULL"))
+    robot_id: Mapped[int | None] = mapped_column(ForeignKey("robots.id", ondelete="SET NULL"))
+    task: Mapped[Task] = mapped_column(_enum(Task, "episode_task"))
+    split: Mapped[str] = mapped_column(String(32), default="")
+    seed: Mapped[int | None] = mapped_column(Integer)
+    index: Mapped[int] = mapped_column(Integer, default=0)  # its place in the job's episode list
+    outcome: Mapped[str] = mapped_column(String(32), default="")  # success, max_steps, estop, watchdog, fault…
+    success: Mapped[bool | None] = mapped_column()  # None until an operator marks a real robot's episode
+    steps: Mapped[int] = mapped_column(Integer, default=0)
+    key: Mapped[str | None] = mapped_column(String(500))  # blob prefix of the episode folder
+    summary: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    operator_note: Mapped[str] = mapped_column(Text, default="")
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)

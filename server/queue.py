@@ -31,6 +31,8 @@ JOB_TASKS = {
     JobKind.train_fingers: "demoat.train_fingers",
     JobKind.train_policy: "demoat.train_policy",
     JobKind.deploy_policy: "demoat.deploy_policy",
+    JobKind.build_dataset: "demoat.build_dataset",
+    JobKind.policy_study: "demoat.policy_study",
 }
 
 # A few threads: a hung broker ties each up only until the transport's socket timeout.

@@ -1,12 +1,20 @@
-"""Versioned models in the database and the blob store: where each version's files live and which
-version is in use (the newest accepted one). Shared by the API and the training jobs."""
+"""Versioned models in the database and the blob store: where each version's files live, which
+version is in use (the newest accepted one), and signed links to a policy's checkpoint archive.
+Shared by the API and the jobs (training, deployment)."""
 
 from __future__ import annotations
+
+import hashlib
+import hmac
+import time
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.models import FingerModel, ModelStatus
+from server.models import FingerModel, ModelStatus, Policy
+from server.settings import Settings
+
+ARCHIVE_TTL_S = 6 * 3600
 
 
 def finger_model_prefix(version: int) -> str:
@@ -16,3 +24,14 @@ def finger_model_prefix(version: int) -> str:
 def newest_accepted_finger_model(db: Session) -> FingerModel | None:
     return db.execute(select(FingerModel).where(FingerModel.status == ModelStatus.accepted)
                       .order_by(FingerModel.version.desc()).limit(1)).scalar_one_or_none()
+
+
+def archive_signature(secret: str, version: int, expires: int) -> str:
+    return hmac.new(secret.encode(), f"policy-archive:{version}:{expires}".encode(), hashlib.sha256).hexdigest()
+
+
+def archive_url(settings: Settings, p: Policy, ttl_s: int = ARCHIVE_TTL_S) -> str:
+    """A URL for ``p``'s checkpoint archive that works without a login until it expires."""
+    expires = int(time.time()) + ttl_s
+    sig = archive_signature(settings.resolved_secret_key(), p.version, expires)
+    return f"{settings.public_base_url.rstrip('/')}/api/policies/{p.version}/archive.tar?expires={expires}&sig={sig}"

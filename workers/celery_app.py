@@ -23,6 +23,8 @@ TASK_QUEUES = {
     "demoat.train_fingers": GPU_QUEUE,
     "demoat.train_policy": GPU_QUEUE,
     "demoat.deploy_policy": CPU_QUEUE,
+    "demoat.build_dataset": CPU_QUEUE,
+    "demoat.policy_study": GPU_QUEUE,
 }
 
 

@@ -78,3 +78,19 @@ def train_fingers(self: Task, job_id: int) -> dict[str, Any] | None:
     from workers.fingers.job import run
 
     return run_job(self, job_id, run)
+
+
+@app.task(name="demoat.build_dataset", bind=True, base=JobTask)
+def build_dataset(self: Task, job_id: int) -> dict[str, Any] | None:
+    """Freeze the accepted demos a Dataset row selects into its snapshot."""
+    from workers.datasets.job import run
+
+    return run_job(self, job_id, run)
+
+
+@app.task(name="demoat.train_policy", bind=True, base=JobTask)
+def train_policy(self: Task, job_id: int) -> dict[str, Any] | None:
+    """Train a policy on a dataset; resumes from the run's last checkpoint when redelivered."""
+    from workers.training import run
+
+    return run_job(self, job_id, run)

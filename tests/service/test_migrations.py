@@ -48,3 +48,24 @@ def test_models_and_migrations_agree(database_url):
         diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
     eng.dispose()
     assert diff == [], f"models changed without a migration: {diff}"
+
+
+def test_every_job_kind_can_be_stored_and_downgrade_removes_the_new_ones(database_url):
+    """Enums are CHECK constraints: a kind added to the model needs its migration too."""
+    from sqlalchemy.orm import Session
+
+    from server.models import Job, JobKind
+
+    upgrade(database_url)
+    eng = make_engine(database_url, pooled=False)
+    with Session(eng) as s:
+        s.add_all([Job(kind=k, params={}, queue="cpu") for k in JobKind])
+        s.commit()
+        assert {j.kind for j in s.query(Job)} == set(JobKind)
+    eng.dispose()
+    downgrade(database_url, "0004")  # the kinds 0005 added go, with their jobs
+    upgrade(database_url)
+    eng = make_engine(database_url, pooled=False)
+    with Session(eng) as s:
+        assert JobKind.build_dataset not in {j.kind for j in s.query(Job)}
+    eng.dispose()

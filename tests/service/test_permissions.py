@@ -79,6 +79,21 @@ ROUTES = {
     ("GET", "/api/finger-models/{version}"): (ANNOTATOR, None),
     ("POST", "/api/finger-models/{version}/accept"): (ADMIN, None),
     ("POST", "/api/finger-models/{version}/reject"): (ADMIN, None),
+    # datasets and policies
+    ("POST", "/api/datasets"): (ADMIN, {"selection": {"task": "push"}}),
+    ("GET", "/api/datasets"): (ADMIN, None),
+    ("GET", "/api/datasets/{dataset_id}"): (ADMIN, None),
+    ("GET", "/api/datasets/{dataset_id}/samples"): (ADMIN, None),
+    ("GET", "/api/datasets/{dataset_id}/frames/{episode}/{name}"): (ADMIN, None),
+    ("GET", "/api/datasets/{dataset_id}/download"): (ADMIN, None),
+    ("GET", "/api/policies"): (ADMIN, None),
+    ("GET", "/api/policies/{version}"): (ADMIN, None),
+    ("POST", "/api/policies/{version}/accept"): (ADMIN, None),
+    ("POST", "/api/policies/{version}/reject"): (ADMIN, None),
+    ("GET", "/api/policies/{version}/curves"): (ADMIN, None),
+    ("GET", "/api/policies/{version}/predictions"): (ADMIN, None),
+    ("GET", "/api/policies/{version}/archive.tar"): (ADMIN, None),
+    ("GET", "/api/jobs/{job_id}/curves"): (ADMIN, None),
 }
 
 
@@ -95,7 +110,8 @@ def concrete(path: str) -> str:
     return path.replace("{token_id}", "999999").replace("{user_id}", "999999").replace(
         "{demo_id}", "999999").replace("{job_id}", "999999").replace("{upload_id}", "0" * 32).replace(
         "{name}", "trajectory.txt").replace("{frame}", "0").replace("{version}", "999999").replace(
-        "{sid}", "no-such-view")
+        "{sid}", "no-such-view").replace("{dataset_id}", "999999").replace("{episode}", "d1").replace(
+        "{name}", "000000.jpg")
 
 
 def call(client, method, path, body, headers=None):

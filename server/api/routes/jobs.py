@@ -15,7 +15,7 @@ from server.queue import BrokerUnavailable, launch_job
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 
 # Kinds whose worker side exists; the others arrive with their issues.
-LAUNCHABLE = {JobKind.selftest, JobKind.train_fingers}
+LAUNCHABLE = {JobKind.selftest, JobKind.train_fingers, JobKind.train_policy}
 
 
 @router.get("", response_model=Page[JobOut])
@@ -54,6 +54,8 @@ def create_job(body: JobCreate, admin: AdminUser, db: SessionDep) -> Job:
             params = train_params(db, params)
         except TrainParamsError as e:
             raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
+    if body.kind == JobKind.train_policy:
+        params = _train_policy_params(db, params)
     try:
         return launch_job(db, body.kind, params, admin)
     except BrokerUnavailable as e:
@@ -80,3 +82,22 @@ def cancel_job(job_id: int, admin: AdminUser, db: SessionDep) -> Job:
     db.add(JobLog(job_id=job.id, message=f"cancelled by {admin.username}"))
     db.commit()
     return job
+
+
+def _train_policy_params(db, params: dict) -> dict:
+    """Known model and augmentations, sane numbers, and a dataset that is ready (422 otherwise)."""
+    from core.training import TrainingParamsError, check_train_params
+    from server.models import Dataset, DatasetStatus
+
+    try:
+        params = check_train_params(params)
+    except TrainingParamsError as e:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
+    ds = db.get(Dataset, params["dataset_id"])
+    if ds is None:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"No dataset {params['dataset_id']}")
+    if ds.status != DatasetStatus.ready:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                            f"Dataset {ds.id} is {ds.status.value}, not ready to train on"
+                            + (f": {ds.error}" if ds.error else ""))
+    return params

@@ -1,0 +1,64 @@
+"""What the API and the training code agree on before any torch is imported: the policy models,
+the augmentations, the splitting protocol's fields. The API checks a job's parameters against these
+(a clear 422 instead of a failed job); ``policy/`` builds exactly these (a test keeps them equal).
+"""
+
+from __future__ import annotations
+
+MODELS = ("paper", "resnet18", "knn")
+AUGMENTATIONS = ("crop", "jitter", "rotate", "cutout", "flip")
+# The paper's best per task (Young et al., CoRL 2020): crop + jitter for push, rotation + jitter for stack
+PAPER_BEST_AUGMENTATIONS = {"push": ("crop", "jitter"), "stack": ("rotate", "jitter")}
+SPLITS = ("train", "val", "test")
+MISSING_GRIPPER = ("refuse", "open", "closed")
+
+
+class TrainingParamsError(ValueError):
+    """Parameters of a dataset or training job that cannot work; the message says what to change."""
+
+
+def check_augmentations(names: list[str] | tuple[str, ...]) -> list[str]:
+    unknown = [n for n in names if n not in AUGMENTATIONS]
+    if unknown:
+        raise TrainingParamsError(f"unknown augmentation {', '.join(map(repr, unknown))}: choose from "
+                                  f"{', '.join(AUGMENTATIONS)} (or none)")
+    return [n for n in AUGMENTATIONS if n in names]
+
+
+def check_model(name: str) -> str:
+    if name not in MODELS:
+        raise TrainingParamsError(f"unknown model {name!r}: choose from {', '.join(MODELS)}")
+    return name
+
+
+# job parameters → policy.train.TrainConfig fields (the rest keep TrainConfig's defaults)
+TRAIN_FIELDS = ("model", "model_params", "augmentations", "steps", "batch_size", "lr", "seed", "fraction",
+                "label_source", "loss", "checkpoint_every", "eval_every")
+
+
+def check_train_params(params: dict) -> dict:
+    """The API's check (no torch needed): a dataset id, known model and augmentations, sane numbers."""
+    unknown = set(params) - {"dataset_id", *TRAIN_FIELDS}
+    if unknown:
+        raise TrainingParamsError(f"unknown train_policy params: {', '.join(sorted(unknown))}; known: dataset_id, "
+                                  + ", ".join(TRAIN_FIELDS))
+    if not isinstance(params.get("dataset_id"), int):
+        raise TrainingParamsError("train_policy needs dataset_id: the dataset to train on")
+    out = dict(params)
+    out["model"] = check_model(params.get("model", "paper"))
+    if "augmentations" in params:
+        if not isinstance(params["augmentations"], list):
+            raise TrainingParamsError("augmentations must be a list of names, e.g. [\"crop\", \"jitter\"]")
+        out["augmentations"] = check_augmentations(params["augmentations"])
+    limits = {"steps": (1, 1_000_000), "batch_size": (1, 1024), "seed": (0, 2**31 - 1),
+              "checkpoint_every": (1, 1_000_000), "eval_every": (1, 1_000_000)}
+    for k, (lo, hi) in limits.items():
+        if k in out and (not isinstance(out[k], int) or isinstance(out[k], bool) or not lo <= out[k] <= hi):
+            raise TrainingParamsError(f"{k} must be a whole number from {lo} to {hi}")
+    if "fraction" in out and not (isinstance(out["fraction"], int | float) and 0 < out["fraction"] <= 1):
+        raise TrainingParamsError("fraction must be above 0 and at most 1 (of the training split)")
+    if "lr" in out and not (isinstance(out["lr"], int | float) and 0 < out["lr"] < 1):
+        raise TrainingParamsError("lr must be a learning rate above 0 and below 1")
+    if out.get("label_source", "pipeline") not in ("pipeline", "ground_truth"):
+        raise TrainingParamsError("label_source must be pipeline or ground_truth")
+    return out

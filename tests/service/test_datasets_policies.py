@@ -1,0 +1,118 @@
+"""Datasets and policies through the API with the real worker: accepted demos frozen into a
+snapshot (splits by held-out scene, counts, samples, download that matches its hash), a
+training job on it (progress, live curves), the versioned policy with offline metrics, accept, and
+its checkpoint archive fetched through a signed link as a robot controller would; bad input refused
+with a message that says what to change."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import tarfile
+
+import pytest
+
+from tests.helpers import wait_for
+
+
+def accepted(client, processed_demo, annotator, scene: str) -> int:
+    d = processed_demo(flags=[], scene=scene, objects=["can"])
+    r = client.post(f"/api/demos/{d.id}/reviews", headers=annotator.headers, json={"verdict": "accept"})
+    assert r.status_code == 201, r.text
+    return d.id
+
+
+def wait_job(client, admin, job_id, timeout=300):
+    def done():
+        j = client.get(f"/api/jobs/{job_id}", headers=admin.headers).json()
+        return j if j["status"] in ("succeeded", "failed", "cancelled") else None
+
+    return wait_for(done, timeout=timeout, interval=0.5, what=f"job {job_id}")
+
+
+@pytest.mark.slow
+def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
+        client, people, processed_demo, celery_worker, tmp_path):
+    from policy.snapshot import load_snapshot
+    from server.db import session_scope
+    from server.models import Policy
+    from server.registry import archive_url
+    from server.settings import get_settings
+
+    admin, ann = people["admin"], people["annotator"]
+    ids = [accepted(client, processed_demo, ann, s) for s in ("kitchen", "kitchen", "garage")]
+    processed_demo(flags=[], scene="kitchen")  # waiting for review: never in a dataset
+    # bad selections are refused before anything is built
+    for body, words in [
+        ({"selection": {"task": "push", "scenes": ["nowhere"]}}, "No accepted demo matches"),
+        ({"selection": {"task": "stack"}}, "No accepted demo matches"),
+        ({"selection": {"task": "push"}, "splits": {"test_scenes": ["moon"]}}, "test split would be empty"),
+        ({"selection": {"task": "push"}, "splits": {"test_scenes": ["kitchen", "garage"]}}, "training split"),
+        ({"selection": {"task": "push", "colour": "red"}}, "unknown selection fields: colour"),
+        ({"selection": {"task": "push"}, "splits": {"val_fraction": 1.5}}, "val_fraction must be"),
+    ]:
+        r = client.post("/api/datasets", headers=admin.headers, json=body)
+        assert r.status_code == 422 and words in r.json()["detail"], (body, r.text)
+    body = {"name": "push kitchen", "selection": {"task": "push"},
+            "splits": {"test_scenes": ["garage"], "val_fraction": 0.0, "missing_gripper": "open"}}
+    r = client.post("/api/datasets", headers=admin.headers, json=body)
+    assert r.status_code == 201, r.text
+    ds = r.json()
+    assert ds["version"] == 1 and ds["status"] == "building" and ds["job_id"]
+    assert wait_job(client, admin, ds["job_id"])["status"] == "succeeded"
+    ds = client.get(f"/api/datasets/{ds['id']}", headers=admin.headers).json()
+    assert ds["status"] == "ready" and ds["counts"]["episodes"] == 3
+    assert {k: v["episodes"] for k, v in ds["counts"]["by_split"].items()} == {"test": 1, "train": 2}
+    assert ds["counts"]["by_scene"]["garage"]["episodes"] == 1 and "can" in ds["counts"]["by_object"]
+    samples = client.get(f"/api/datasets/{ds['id']}/samples", params={"n": 3}, headers=admin.headers).json()
+    assert len(samples["samples"]) == 3 and all(len(s["action"]) == 10 for s in samples["samples"])
+    img = client.get(samples["samples"][0]["image"], headers=admin.headers)
+    assert img.status_code == 200 and img.content[:2] == b"\xff\xd8"
+    # the download is the snapshot whose hash the dataset names
+    tar = client.get(f"/api/datasets/{ds['id']}/download", headers=admin.headers)
+    assert tar.status_code == 200
+    with tarfile.open(fileobj=io.BytesIO(tar.content)) as t:
+        t.extractall(tmp_path, filter="data")
+    snap = load_snapshot(tmp_path / "v1", verify=True)
+    assert snap.hash == ds["content_hash"] and sorted(e.demo_id for e in snap.select("train")) == ids[:2]
+
+    # training: bad parameters refused, then a real (tiny) run
+    for params, words in [({"dataset_id": ds["id"], "augmentations": ["sepia"]}, "unknown augmentation 'sepia'"),
+                          ({"dataset_id": ds["id"], "model": "gpt"}, "unknown model 'gpt'"),
+                          ({"dataset_id": 999}, "No dataset 999"), ({}, "needs dataset_id")]:
+        r = client.post("/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": params})
+        assert r.status_code == 422 and words in r.json()["detail"], (params, r.text)
+    params = {"dataset_id": ds["id"], "model": "paper", "steps": 8, "batch_size": 4, "checkpoint_every": 4,
+              "eval_every": 4, "augmentations": ["crop", "jitter"]}
+    r = client.post("/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": params})
+    assert r.status_code == 201 and r.json()["queue"] == "gpu", r.text
+    job = wait_job(client, admin, r.json()["id"], timeout=600)
+    assert job["status"] == "succeeded", (job["error"], [x["message"] for x in job["logs"]][-5:])
+    assert job["result"]["version"] == 1
+    curves = client.get(f"/api/jobs/{job['id']}/curves", headers=admin.headers).json()
+    assert [s for s, _ in curves["train"]] == list(range(1, 9))
+    policies = client.get("/api/policies", headers=admin.headers).json()
+    assert [(p["version"], p["status"], p["in_use"]) for p in policies] == [(1, "trained", False)]
+    p = policies[0]
+    m = p["metrics"]
+    assert m["split"] == "test" and m["episodes"] == 1 and m["bc_mse"]["value"] > 0
+    assert m["random"]["bc_mse"]["value"] > 0 and p["dataset_id"] == ds["id"] and p["task"] == "push"
+    assert client.get("/api/policies/1/curves", headers=admin.headers).json()["train"]
+    pred = client.get("/api/policies/1/predictions", headers=admin.headers).json()
+    assert len(pred["predicted"]) == len(pred["recorded"]) == len(pred["frames"]) > 0
+    r = client.post("/api/policies/1/accept", headers=admin.headers)
+    assert r.status_code == 200 and r.json()["in_use"]
+    assert client.post("/api/policies/1/accept", headers=admin.headers).status_code == 409
+
+    # a robot controller fetches the archive by a signed link, without a login
+    with session_scope() as db:
+        url = archive_url(get_settings(), db.query(Policy).filter_by(version=1).one())
+    path = url.split("://", 1)[1].split("/", 1)[1]
+    got = client.get(f"/{path}")
+    assert got.status_code == 200 and hashlib.sha256(got.content).hexdigest() == p["archive_sha256"]
+    assert client.get(f"/{path[:-4]}abcd").status_code == 403  # another signature
+    assert client.get("/api/policies/1/archive.tar").status_code == 401
+    with tarfile.open(fileobj=io.BytesIO(got.content)) as t:
+        names = t.getnames()
+    assert "policy-v1/config.json" in names and "policy-v1/model.safetensors" in names
+    assert not any("/training/" in n for n in names)  # the run's resumable state stays out
