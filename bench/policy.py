@@ -65,8 +65,8 @@ def time_augment(steps: SnapshotSteps, batch: int, n: int = 20) -> float:
     return (time.perf_counter() - t) / n
 
 
-def time_inference(policy, frame: np.ndarray, n: int = 50) -> tuple[float, float]:
-    """(ms per predict with preprocessing, ms for the model alone), medians."""
+def time_inference(policy, frame: np.ndarray, n: int = 100) -> tuple[float, float, float]:
+    """ms per predict with preprocessing (median), the model alone (median) and predict's fastest run."""
     x = policy.preprocess(frame)
     full, bare = [], []
     with torch.inference_mode():
@@ -79,7 +79,7 @@ def time_inference(policy, frame: np.ndarray, n: int = 50) -> tuple[float, float
             t = time.perf_counter()
             policy.model(x)
             bare.append(time.perf_counter() - t)
-    return 1000 * statistics.median(full), 1000 * statistics.median(bare)
+    return 1000 * statistics.median(full), 1000 * statistics.median(bare), 1000 * min(full)
 
 
 def main() -> None:
@@ -103,14 +103,15 @@ def main() -> None:
     )
     print(f"augmentation alone (all five, batch {args.batch}): {1000 * time_augment(steps, args.batch):.1f} ms\n")
     print(
-        "| model | train samples/s, aug on | aug off | on/off | predict ms (batch 1, with preprocessing) | model ms |"
+        "| model | train samples/s, aug on | aug off | on/off | predict ms (batch 1, with preprocessing) "
+        "| fastest predict ms | model ms |"
     )
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for name in args.models.split(","):
         cfg = TrainConfig(model=name, model_params=MODELS[name], steps=1, batch_size=2, augmentations=[])
         out = train(cfg, snap, work / name)
         policy = load_policy(out)
-        predict_ms, model_ms = time_inference(policy, frame)
+        predict_ms, model_ms, fastest_ms = time_inference(policy, frame)
         if name == "knn":
             t = time.perf_counter()
             train(cfg, snap, work / "knn-again")
@@ -125,7 +126,10 @@ def main() -> None:
             on.append(time_steps(name, steps, NAMES, args.steps, args.batch, r))
             off.append(time_steps(name, steps, (), args.steps, args.batch, r))
         s_on, s_off = args.batch / statistics.median(on), args.batch / statistics.median(off)
-        print(f"| {name} | {s_on:.1f} | {s_off:.1f} | {100 * s_on / s_off:.0f} % | {predict_ms:.2f} | {model_ms:.2f} |")
+        print(
+            f"| {name} | {s_on:.1f} | {s_off:.1f} | {100 * s_on / s_off:.0f} % | {predict_ms:.2f} | {fastest_ms:.2f} "
+            f"| {model_ms:.2f} |"
+        )
 
 
 if __name__ == "__main__":

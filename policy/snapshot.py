@@ -128,6 +128,10 @@ class Snapshot:
     def normalisation(self) -> dict:
         return self.manifest["normalisation"]
 
+    def counts(self) -> dict[str, int]:
+        """Episodes per split (``{"train": 40, "val": 5, "test": 8}``); unlike :meth:`select`, never raises."""
+        return {s: sum(e.split == s for e in self.episodes) for s in SPLITS}
+
     def select(self, split: str = "train", fraction: float = 1.0) -> list[Episode]:
         """Episodes of ``split`` whose rank is below ``fraction`` (nested fractions); never empty."""
         if split not in SPLITS:
@@ -137,10 +141,9 @@ class Snapshot:
         in_split = [e for e in self.episodes if e.split == split]
         chosen = [e for e in in_split if e.rank < fraction]
         if not chosen:
-            counts = {s: sum(e.split == s for e in self.episodes) for s in SPLITS}
             raise SnapshotError(
                 f"split {split!r} at fraction {fraction} of snapshot {self.id} has no episodes "
-                f"(episodes per split: {counts}): choose another split, a larger fraction, or a snapshot "
+                f"(episodes per split: {self.counts()}): choose another split, a larger fraction, or a snapshot "
                 "whose selection fills this split"
             )
         return chosen

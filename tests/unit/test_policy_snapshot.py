@@ -45,6 +45,7 @@ def test_splits_are_disjoint_and_fractions_nested(snapshot_dir):
     ids = {s: {e.id for e in snap.select(s)} for s in ("train", "val", "test")}
     assert not (ids["train"] & ids["val"]) and not (ids["train"] & ids["test"]) and not (ids["val"] & ids["test"])
     assert sum(map(len, ids.values())) == 40
+    assert snap.counts() == {s: len(ids[s]) for s in ids}
     nested = [{e.id for e in snap.select("train", f)} for f in (0.1, 0.25, 0.5, 1.0)]
     assert all(a <= b for a, b in zip(nested, nested[1:], strict=False))
     assert len(nested[0]) < len(nested[2]) < len(nested[3]) == 20
