@@ -118,7 +118,7 @@ def main() -> None:
             rate = len(steps) / (time.perf_counter() - t)
             print(
                 f"| knn (bank of {policy.model.bank_size}) | fit {rate:.0f} frames/s | – | – | {predict_ms:.2f} "
-                f"| {model_ms:.2f} |"
+                f"| {fastest_ms:.2f} | {model_ms:.2f} |"
             )
             continue
         on, off = [], []
