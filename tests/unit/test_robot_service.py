@@ -243,3 +243,46 @@ def test_a_policy_from_a_url_is_checked_and_cached(service, demo, tmp_path):
         assert (tmp / "cache" / digest / "push" / "meta.json").exists()
     finally:
         server.shutdown()
+
+
+def test_the_cli_estop_and_status(service):
+    client, _ = service
+    url = str(client.base_url)
+    env = {**os.environ, "DEMOAT_ROBOT_TOKEN": TOKEN}
+    run = subprocess.run(
+        [sys.executable, "-m", "robot.cli", "estop", "--url", url],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 0, run.stderr
+    assert client.get("/api/status").json()["estopped"] is True
+    run = subprocess.run(
+        [sys.executable, "-m", "robot.cli", "arm", "--url", url, "--operator", "bob"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 1 and "e-stop" in run.stdout  # refused while e-stopped
+    run = subprocess.run(
+        [sys.executable, "-m", "robot.cli", "reset", "--url", url],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 0 and json.loads(run.stdout)["safety"] == "disarmed"
+    run = subprocess.run(
+        [sys.executable, "-m", "robot.cli", "status", "--url", url, "--token", "wrong"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 1 and "bearer token" in run.stdout
