@@ -1,12 +1,12 @@
 """Policy throughput: training samples/s per model with augmentations on and off, and inference per
 image at batch 1.
 
-    .venv/bin/python bench/policy.py --threads 2 --steps 8 --repeats 3
+    .venv/bin/python bench/policy.py --threads 2 --steps 20
 
 Builds a synthetic snapshot of full-size 240×240 frames (policy.synthetic), then for each model
 times ``policy.train.train_step`` (batch 16, 224 crops, Adam) with every augmentation on
-(crop, jitter, rotate, cutout, flip) and with none, alternating the two so that load from other
-processes falls on both alike, and reports the median of the repeats. Inference is
+(crop, jitter, rotate, cutout, flip) and with none: two runs whose steps alternate one by one, so
+that load from other processes falls on both alike; the median step time of each. Inference is
 ``LoadedPolicy.predict`` on a 640×480 RGB frame (preprocessing included) and the model alone.
 The kNN baseline has no gradient steps: its row gives bank fitting in frames/s. Prints Markdown
 tables; docs/benchmarks.md and docs/policy.md record the figures.
@@ -41,18 +41,35 @@ from policy.train import TrainConfig, train, train_step  # noqa: E402
 MODELS = {"paper": {}, "resnet18": {}, "knn": {}}
 
 
-def time_steps(model_name: str, steps: SnapshotSteps, augmentations, n: int, batch: int, seed: int) -> float:
-    """Seconds per training step (after one warm-up step)."""
-    torch.manual_seed(seed)
-    model = build_model(model_name, MODELS[model_name])
-    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-    gen = torch.Generator().manual_seed(seed)
-    aug, pre, w = Augment(augmentations), Preprocess(), LossWeights()
-    train_step(model, opt, steps, aug, pre, w, batch, gen, torch.device("cpu"))
-    t = time.perf_counter()
+class Trainer:
+    """One model's training steps with a fixed augmentation set (for alternating timings)."""
+
+    def __init__(self, model_name: str, steps: SnapshotSteps, augmentations, batch: int, seed: int) -> None:
+        torch.manual_seed(seed)
+        self.model = build_model(model_name, MODELS[model_name])
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=1e-4)
+        self.gen = torch.Generator().manual_seed(seed)
+        self.aug, self.pre, self.w = Augment(augmentations), Preprocess(), LossWeights()
+        self.steps, self.batch = steps, batch
+        self.step()  # warm-up
+
+    def step(self) -> float:
+        t = time.perf_counter()
+        train_step(
+            self.model, self.opt, self.steps, self.aug, self.pre, self.w, self.batch, self.gen, torch.device("cpu")
+        )
+        return time.perf_counter() - t
+
+
+def time_on_off(model_name: str, steps: SnapshotSteps, n: int, batch: int) -> tuple[float, float]:
+    """Median seconds per step with every augmentation and with none, the two runs' steps
+    alternating one by one, so that other processes' load falls on both alike."""
+    on, off = Trainer(model_name, steps, NAMES, batch, 0), Trainer(model_name, steps, (), batch, 0)
+    t_on, t_off = [], []
     for _ in range(n):
-        train_step(model, opt, steps, aug, pre, w, batch, gen, torch.device("cpu"))
-    return (time.perf_counter() - t) / n
+        t_on.append(on.step())
+        t_off.append(off.step())
+    return statistics.median(t_on), statistics.median(t_off)
 
 
 def time_augment(steps: SnapshotSteps, batch: int, n: int = 20) -> float:
@@ -85,8 +102,7 @@ def time_inference(policy, frame: np.ndarray, n: int = 100) -> tuple[float, floa
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--steps", type=int, default=8, help="timed training steps per repeat")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--steps", type=int, default=20, help="timed training steps with and without augmentation")
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--models", default="paper,resnet18,knn")
     args = ap.parse_args()
@@ -121,11 +137,8 @@ def main() -> None:
                 f"| {fastest_ms:.2f} | {model_ms:.2f} |"
             )
             continue
-        on, off = [], []
-        for r in range(args.repeats):
-            on.append(time_steps(name, steps, NAMES, args.steps, args.batch, r))
-            off.append(time_steps(name, steps, (), args.steps, args.batch, r))
-        s_on, s_off = args.batch / statistics.median(on), args.batch / statistics.median(off)
+        t_on, t_off = time_on_off(name, steps, args.steps, args.batch)
+        s_on, s_off = args.batch / t_on, args.batch / t_off
         print(
             f"| {name} | {s_on:.1f} | {s_off:.1f} | {100 * s_on / s_off:.0f} % | {predict_ms:.2f} | {fastest_ms:.2f} "
             f"| {model_ms:.2f} |"
