@@ -16,7 +16,7 @@ from sqlalchemy.exc import DataError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api.routes import auth, demos, devices, health, jobs, pages, review, uploads, users, viewer
-from server.api.routes import datasets, finger_models, labels, policies
+from server.api.routes import datasets, finger_models, labels, policies, robots
 from server.logs import configure_logging
 from server.metrics import registry
 from server.middleware import (BodyLimitMiddleware, CanonicalPathMiddleware, RequestLogMiddleware,
@@ -51,9 +51,10 @@ def create_app() -> FastAPI:
         lifespan=lifespan,
     )
     for module in (pages, health, auth, users, demos, review, viewer, uploads, devices, jobs, labels, finger_models,
-                   datasets, policies):
+                   datasets, policies, robots):
         app.include_router(module.router)
     app.include_router(policies.jobs_router)
+    app.include_router(robots.episodes_router)
 
     @app.get("/metrics", include_in_schema=False)
     def metrics() -> Response:

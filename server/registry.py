@@ -30,8 +30,10 @@ def archive_signature(secret: str, version: int, expires: int) -> str:
     return hmac.new(secret.encode(), f"policy-archive:{version}:{expires}".encode(), hashlib.sha256).hexdigest()
 
 
-def archive_url(settings: Settings, p: Policy, ttl_s: int = ARCHIVE_TTL_S) -> str:
-    """A URL for ``p``'s checkpoint archive that works without a login until it expires."""
+def archive_url(settings: Settings, p: Policy, ttl_s: int = ARCHIVE_TTL_S, base_url: str | None = None) -> str:
+    """A URL for ``p``'s checkpoint archive that works without a login until it expires, at
+    ``base_url`` (default ``DEMOAT_PUBLIC_BASE_URL``)."""
     expires = int(time.time()) + ttl_s
     sig = archive_signature(settings.resolved_secret_key(), p.version, expires)
-    return f"{settings.public_base_url.rstrip('/')}/api/policies/{p.version}/archive.tar?expires={expires}&sig={sig}"
+    base = (base_url or settings.public_base_url).rstrip("/")
+    return f"{base}/api/policies/{p.version}/archive.tar?expires={expires}&sig={sig}"

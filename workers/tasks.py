@@ -94,3 +94,11 @@ def train_policy(self: Task, job_id: int) -> dict[str, Any] | None:
     from workers.training import run
 
     return run_job(self, job_id, run)
+
+
+@app.task(name="demoat.deploy_policy", bind=True, base=JobTask)
+def deploy_policy(self: Task, job_id: int) -> dict[str, Any] | None:
+    """Run a policy on a robot controller for N episodes, each recorded (resumes after a redelivery)."""
+    from workers.deployment import run
+
+    return run_job(self, job_id, run)

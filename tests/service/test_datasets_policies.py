@@ -32,7 +32,7 @@ def wait_job(client, admin, job_id, timeout=300):
 
 @pytest.mark.slow
 def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
-        client, people, processed_demo, celery_worker, tmp_path):
+        client, people, processed_demo, celery_worker, tmp_path, live_server):
     from policy.snapshot import load_snapshot
     from server.db import session_scope
     from server.models import Policy
@@ -116,3 +116,65 @@ def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
         names = t.getnames()
     assert "policy-v1/config.json" in names and "policy-v1/model.safetensors" in names
     assert not any("/training/" in n for n in names)  # the run's resumable state stays out
+
+    # deployment: the policy runs closed loop on a simulated robot through its controller service
+    for k, ep in enumerate(deploy(client, admin, tmp_path, live_server)):
+        assert ep["index"] == k and ep["task"] == "push" and ep["split"] == "heldout" and ep["steps"] > 0
+
+
+def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
+    from core.evaluation import seed_list
+    from server.settings import get_settings
+    from server.storage import get_blob_store
+    from tests.helpers import robot_service
+
+    token = "robot-token-for-the-suite"
+    service = robot_service(tmp_path / "robot", token)
+    url = next(service)
+    try:
+        body = {"name": "sim-1", "url": url, "driver": "sim", "token": token}
+        assert client.post("/api/robots", headers=admin.headers, json={**body, "token": "wrong-token"}
+                           ).status_code == 422  # the controller refuses the token: not registered
+        assert client.post("/api/robots", headers=admin.headers, json={**body, "driver": "xarm7"}).status_code == 422
+        r = client.post("/api/robots", headers=admin.headers, json=body)
+        assert r.status_code == 201 and r.json()["online"], r.text
+        robot = r.json()
+        params = {"policy_version": 1, "robot_id": robot["id"], "episodes": 2, "split": "heldout", "max_steps": 4,
+                  "step_length_m": 0.01, "registry_url": registry_url}
+        r = client.post("/api/jobs", headers=admin.headers, json={"kind": "deploy_policy", "params": params})
+        assert r.status_code == 409 and "disarmed" in r.json()["detail"], r.text  # nobody armed it
+        r = client.post("/api/jobs", headers=admin.headers, json={"kind": "deploy_policy",
+                                                                  "params": {**params, "episodes": 0}})
+        assert r.status_code == 422 and "episodes must be" in r.json()["detail"]
+        assert client.post(f"/api/robots/{robot['id']}/arm", headers=admin.headers).json()["status"]["armed"]
+        r = client.post("/api/jobs", headers=admin.headers, json={"kind": "deploy_policy", "params": params})
+        assert r.status_code == 201, r.text
+        job = wait_job(client, admin, r.json()["id"], timeout=300)
+        assert job["status"] == "succeeded", (job["error"], [x["message"] for x in job["logs"]][-5:])
+        assert job["result"]["episodes"] == 2 and len(job["result"]["ci95"]) == 2
+        eps = client.get(f"/api/jobs/{job['id']}/episodes", headers=admin.headers).json()
+        assert [e["seed"] for e in eps["items"]] == seed_list("heldout", 2)  # the split's fixed list
+        assert all(e["outcome"] in ("success", "max_steps") for e in eps["items"]), [
+            (e["outcome"], e["summary"]) for e in eps["items"]]
+        store = get_blob_store(get_settings().storage_dir)
+        first = eps["items"][0]
+        video = client.get(f"/api/evaluation-episodes/{first['id']}/files/video.mp4", headers=admin.headers)
+        assert video.status_code == 200 and len(video.content) > 1000
+        steps = client.get(f"/api/evaluation-episodes/{first['id']}/files/steps.jsonl", headers=admin.headers).text
+        assert len(steps.strip().splitlines()) == first["steps"]
+        assert store.exists(f"evaluations/job{job['id']}/0001/summary.json")
+        # an operator's verdict changes the rate
+        for e in eps["items"]:
+            r = client.post(f"/api/evaluation-episodes/{e['id']}/mark", headers=admin.headers,
+                            json={"success": e["index"] == 0, "note": "" if e["index"] == 0 else "missed the object"})
+            assert r.status_code == 200
+        again = client.get(f"/api/jobs/{job['id']}/episodes", headers=admin.headers).json()
+        assert again["successes"] == 1 and again["judged"] == 2 and 0 < again["ci95"][0] < 0.5 < again["ci95"][1]
+        # the big button
+        stopped = client.post(f"/api/robots/{robot['id']}/estop", headers=admin.headers).json()
+        assert stopped["status"]["estopped"] and not stopped["status"]["armed"]
+        cam = client.get(f"/api/robots/{robot['id']}/camera.jpg", headers=admin.headers)
+        assert cam.status_code == 200 and cam.content[:2] == b"\xff\xd8"
+        return eps["items"]
+    finally:
+        service.close()

@@ -94,6 +94,20 @@ ROUTES = {
     ("GET", "/api/policies/{version}/predictions"): (ADMIN, None),
     ("GET", "/api/policies/{version}/archive.tar"): (ADMIN, None),
     ("GET", "/api/jobs/{job_id}/curves"): (ADMIN, None),
+    # robots and closed-loop episodes
+    ("POST", "/api/robots"): (ADMIN, {"name": "r1", "url": "http://127.0.0.1:9", "driver": "sim",
+                                      "token": "t" * 16}),
+    ("GET", "/api/robots"): (ADMIN, None),
+    ("GET", "/api/robots/{robot_id}"): (ADMIN, None),
+    ("DELETE", "/api/robots/{robot_id}"): (ADMIN, None),
+    ("POST", "/api/robots/{robot_id}/arm"): (ADMIN, None),
+    ("POST", "/api/robots/{robot_id}/disarm"): (ADMIN, None),
+    ("POST", "/api/robots/{robot_id}/estop"): (ADMIN, None),
+    ("POST", "/api/robots/{robot_id}/reset"): (ADMIN, None),
+    ("GET", "/api/robots/{robot_id}/camera.jpg"): (ADMIN, None),
+    ("GET", "/api/jobs/{job_id}/episodes"): (ADMIN, None),
+    ("POST", "/api/evaluation-episodes/{episode_id}/mark"): (ADMIN, {"success": True}),
+    ("GET", "/api/evaluation-episodes/{episode_id}/files/{name}"): (ADMIN, None),
 }
 
 
@@ -111,6 +125,7 @@ def concrete(path: str) -> str:
         "{demo_id}", "999999").replace("{job_id}", "999999").replace("{upload_id}", "0" * 32).replace(
         "{name}", "trajectory.txt").replace("{frame}", "0").replace("{version}", "999999").replace(
         "{sid}", "no-such-view").replace("{dataset_id}", "999999").replace("{episode}", "d1").replace(
+        "{robot_id}", "999999").replace("{episode_id}", "999999").replace(
         "{name}", "000000.jpg")
 
 

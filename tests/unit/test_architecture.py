@@ -16,7 +16,8 @@ OURS = ("core", "sim", "policy", "robot", "workers", "server")
 # the part of server/ that workers may use: its data layer (database, storage, settings, logs, and
 # the read models shared with the API)
 SERVER_DATA_LAYER = ("server.db", "server.models", "server.storage", "server.settings", "server.logs",
-                     "server.demo_frames", "server.registry", "server.demo_selection")
+                     "server.demo_frames", "server.registry", "server.demo_selection",
+                     "server.evaluations", "server.robot_client")
 HEAVY = ("torch", "pycolmap", "mujoco")
 
 

@@ -15,7 +15,7 @@ from server.queue import BrokerUnavailable, launch_job
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 
 # Kinds whose worker side exists; the others arrive with their issues.
-LAUNCHABLE = {JobKind.selftest, JobKind.train_fingers, JobKind.train_policy}
+LAUNCHABLE = {JobKind.selftest, JobKind.train_fingers, JobKind.train_policy, JobKind.deploy_policy}
 
 
 @router.get("", response_model=Page[JobOut])
@@ -56,6 +56,8 @@ def create_job(body: JobCreate, admin: AdminUser, db: SessionDep) -> Job:
             raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
     if body.kind == JobKind.train_policy:
         params = _train_policy_params(db, params)
+    if body.kind == JobKind.deploy_policy:
+        params = _deploy_params(db, params)
     try:
         return launch_job(db, body.kind, params, admin)
     except BrokerUnavailable as e:
@@ -100,4 +102,31 @@ def _train_policy_params(db, params: dict) -> dict:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
                             f"Dataset {ds.id} is {ds.status.value}, not ready to train on"
                             + (f": {ds.error}" if ds.error else ""))
+    return params
+
+
+def _deploy_params(db, params: dict) -> dict:
+    """Known fields, and a policy and robot that can run now: 422 for the request, 409 for the robot's
+    state (offline, disarmed, faulted, e-stopped, busy, another task)."""
+    from server.evaluations import DeploymentError, check_deploy_params, preflight
+    from server.models import Policy, Robot
+    from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
+
+    try:
+        params = check_deploy_params(params)
+    except DeploymentError as e:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
+    policy = db.query(Policy).filter_by(version=params["policy_version"]).one_or_none()
+    robot = db.get(Robot, params["robot_id"])
+    if policy is None or robot is None:
+        what = f"policy version {params['policy_version']}" if policy is None else f"robot {params['robot_id']}"
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"No {what}")
+    try:
+        robot_status = RobotClient(robot.url, robot.token, timeout_s=3.0).status()
+    except (RobotUnavailable, RobotRefused) as e:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"Robot {robot.name} is offline: {e}") from e
+    try:
+        preflight(policy, robot, robot_status)
+    except DeploymentError as e:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(e)) from e
     return params

@@ -1,0 +1,108 @@
+"""The ``deploy_policy`` job: run policy vN on robot R for N episodes of a task, and keep each.
+
+The job drives the robot controller service over HTTP (``server/robot_client.py``; the controller
+runs the loop itself: camera → the checkpoint's preprocessing → policy → safety → driver). For each
+episode it sends the policy as a signed archive link with its sha256 (the controller fetches and
+caches it), the seed from the split's fixed list (simulation), and asks about the episode every
+second — which keeps the controller's lease, so if this job dies the robot stops by itself. A
+finished episode's record (summary, steps, events, trajectory, video) is copied to the blob store
+under ``evaluations/job<id>/<k>/`` with an ``EvaluationEpisode`` row; the job's result holds the
+success rate with its Wilson 95 % interval. A cancel stops the running episode on the robot.
+"""
+
+from __future__ import annotations
+
+import time
+
+from core.evaluation import seed_list
+from server.db import session_scope
+from server.evaluations import DeploymentError, check_deploy_params, evaluation_summary, preflight
+from server.models import EvaluationEpisode, Policy, Robot, utcnow
+from server.registry import archive_url
+from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
+from server.settings import get_settings
+from server.storage import get_blob_store
+from workers.jobs import JobCancelled
+
+RECORD_FILES = ("summary.json", "steps.jsonl", "events.json", "trajectory.txt", "video.mp4")
+POLL_S = 1.0
+
+
+def run(params: dict, reporter) -> dict:
+    params = check_deploy_params(params)
+    settings = get_settings()
+    store = get_blob_store(settings.storage_dir)
+    with session_scope() as db:
+        policy = db.query(Policy).filter_by(version=params["policy_version"]).one_or_none()
+        robot = db.get(Robot, params["robot_id"])
+        if policy is None or robot is None:
+            preflight(policy, robot, {})
+        client = RobotClient(robot.url, robot.token)
+        policy_ref = {"kind": "checkpoint", "url": archive_url(settings, policy, base_url=params["registry_url"]), "sha256": policy.archive_sha256}
+        policy_id, robot_id, task, robot_name = policy.id, robot.id, policy.task.value, robot.name
+        try:
+            status = client.status()
+        except RobotUnavailable as e:
+            raise DeploymentError(str(e)) from e
+        preflight(policy, robot, status)
+    seeds = seed_list(params["split"], params["seed_offset"] + params["episodes"])[params["seed_offset"]:]
+    done = _episodes_done(reporter.job_id)
+    for k, seed in enumerate(seeds):
+        if k in done:
+            continue  # a redelivered job keeps the episodes it already recorded
+        request = {"policy": policy_ref, "task": task, "seed": seed, "split": params["split"],
+                   "max_steps": params["max_steps"], "mode": params["mode"], "rate_hz": params["rate_hz"],
+                   "step_length_m": params["step_length_m"], "record_video": True}
+        view = _run_episode(client, request, reporter, k, len(seeds))
+        _record(store, client, view, reporter.job_id, k, seed, params["split"], task, policy_id, robot_id)
+        done.add(k)
+    with session_scope() as db:
+        summary = evaluation_summary(db, reporter.job_id)
+    reporter.log(f"policy v{params['policy_version']} on {robot_name}: {summary['successes']}/{summary['episodes']} "
+                 f"succeeded ({100 * summary['success_rate']:.0f} %, 95 % CI {100 * summary['ci95'][0]:.0f}–"
+                 f"{100 * summary['ci95'][1]:.0f} %)")
+    return summary
+
+
+def _run_episode(client: RobotClient, request: dict, reporter, k: int, n: int) -> dict:
+    try:
+        view = client.start_episode(request)
+    except RobotRefused as e:
+        raise DeploymentError(f"the robot refused episode {k + 1}: {e.detail}") from e
+    except RobotUnavailable as e:
+        raise DeploymentError(str(e)) from e
+    episode_id = view["id"]
+    while view["state"] == "running":
+        time.sleep(POLL_S)
+        try:
+            reporter.progress((k + min(1.0, view.get("step", 0) / max(1, view.get("max_steps") or 1))) / n,
+                              f"episode {k + 1}/{n}: step {view.get('step', 0)}")
+        except JobCancelled:
+            client.stop_episode(episode_id)
+            raise
+        view = client.episode(episode_id)
+    return view
+
+
+def _record(store, client: RobotClient, view: dict, job_id: int, k: int, seed: int, split: str, task: str,
+            policy_id: int, robot_id: int) -> None:
+    prefix = f"evaluations/job{job_id}/{k:04d}"
+    for name in RECORD_FILES:
+        try:
+            store.put(f"{prefix}/{name}", client.episode_file(view["id"], name))
+        except RobotRefused:
+            pass  # e.g. no video when recording was off
+    result = view.get("result") or {}
+    with session_scope() as db:
+        db.add(EvaluationEpisode(
+            job_id=job_id, policy_id=policy_id, robot_id=robot_id, task=task, split=split, seed=seed, index=k,
+            outcome=str(result.get("outcome") or view.get("state")), success=result.get("success"),
+            steps=int(result.get("steps") or view.get("step") or 0), key=prefix,
+            summary={key: result.get(key) for key in ("outcome", "success", "steps", "clipped_steps", "elapsed_s",
+                                                      "achieved_rate_hz", "step_length_m", "latency", "events")},
+            created_at=utcnow()))
+
+
+def _episodes_done(job_id: int) -> set[int]:
+    with session_scope() as db:
+        return {e.index for e in db.query(EvaluationEpisode).filter_by(job_id=job_id)}
