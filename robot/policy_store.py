@@ -72,7 +72,10 @@ def _unpack(archive: Path, dest: Path, name: str) -> Path:
     return dest / single if single else dest
 
 
-def fetch(url: str, sha256: str, cache: Path, timeout_s: float = 60.0) -> Path:
+MAX_DOWNLOAD_BYTES = 4 << 30  # a policy is tens of megabytes; anything near this is not one
+
+
+def fetch(url: str, sha256: str, cache: Path, timeout_s: float = 60.0, max_bytes: int = MAX_DOWNLOAD_BYTES) -> Path:
     """The unpacked download of ``url`` (checked against ``sha256``), from the cache when there."""
     import httpx
 
@@ -90,11 +93,19 @@ def fetch(url: str, sha256: str, cache: Path, timeout_s: float = 60.0) -> Path:
         with httpx.stream("GET", url, timeout=timeout_s, follow_redirects=True) as r:
             if r.status_code != 200:
                 raise PolicySourceError(f"downloading {url} answered HTTP {r.status_code}")
+            size = 0
             with download.open("wb") as f:
                 for chunk in r.iter_bytes():
+                    size += len(chunk)
+                    if size > max_bytes:
+                        raise PolicySourceError(f"{url} is larger than {max_bytes} bytes: not a policy")
                     f.write(chunk)
     except httpx.HTTPError as e:
+        download.unlink(missing_ok=True)
         raise PolicySourceError(f"downloading {url} failed: {e}") from e
+    except PolicySourceError:
+        download.unlink(missing_ok=True)
+        raise
     got = sha256_of(download)
     if got != sha256:
         download.unlink(missing_ok=True)

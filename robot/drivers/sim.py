@@ -65,7 +65,7 @@ class SimRobot(Robot):
         self.frames = 0  # world frames advanced this episode (time = frames / fps)
         # MuJoCo's GL context belongs to the thread that made it: every simulator call runs on one
         # thread of our own, whichever thread (control loop, HTTP handler) asks
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{self.name}-sim")
+        self._executor: ThreadPoolExecutor | None = None
         self._moving = False
 
     @property
@@ -82,15 +82,22 @@ class SimRobot(Robot):
         return GrabberEnv(c.task, width=c.width, height=c.height, fps=c.fps)
 
     def _sim(self, fn: Callable[[], T]) -> T:
+        if self._executor is None:
+            raise RobotError(f"{self.name}: connect() first")
         return self._executor.submit(fn).result()
 
     def _connect(self) -> None:
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{self.name}-sim")
         self.env = self._sim(self._make_env)
 
     def _disconnect(self) -> None:
-        if self.env is not None:
-            self._sim(self.env.close)
-            self.env = None
+        try:
+            if self.env is not None:
+                self._sim(self.env.close)
+                self.env = None
+        finally:
+            self._executor.shutdown(wait=True)
+            self._executor = None
 
     def begin_episode(
         self,
