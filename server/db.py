@@ -5,13 +5,12 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
-
 from pathlib import Path
 
 from sqlalchemy import create_engine, event, make_url
 from sqlalchemy.engine import Engine
-from sqlalchemy.pool import NullPool
 from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.pool import NullPool
 
 from server.settings import get_settings
 
@@ -24,6 +23,8 @@ def make_engine(url: str, *, pooled: bool = True) -> Engine:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
         # Several processes (API, workers) share the file: WAL lets readers and a writer coexist,
         # and busy_timeout waits for the lock instead of failing at once.
+        if pooled:
+            extra = {"pool_size": 10, "max_overflow": 30, "pool_timeout": 10}
         engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, **extra)
 
         @event.listens_for(engine, "connect")
@@ -37,7 +38,9 @@ def make_engine(url: str, *, pooled: bool = True) -> Engine:
         return engine
     if not pooled:
         return create_engine(url, **extra)
-    return create_engine(url, pool_pre_ping=True, pool_size=5, max_overflow=10)
+    # as many connections as the thread pool that runs sync routes (40 threads): a burst of requests
+    # waits for a thread, not for a connection (5 + 10 timed out at 32 concurrent uploads)
+    return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=30, pool_timeout=10)
 
 
 @lru_cache

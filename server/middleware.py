@@ -165,8 +165,8 @@ class SecurityHeadersMiddleware:
 
 class CanonicalPathMiddleware:
     """One spelling per path: ``//review.html``, ``/./review.html`` or ``/review.html/`` would reach
-    the static files around the guarded page routes. GET and HEAD are redirected to the canonical
-    path (where the guard applies); other methods get 404."""
+    the static files around the guarded page routes. A page (GET or HEAD) is redirected to the
+    canonical path, where the guard applies; anything else, and every API path, gets 404."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -177,8 +177,8 @@ class CanonicalPathMiddleware:
 
         clean = posixpath.normpath("/" + path.lstrip("/").replace("\\", "/")) if path else "/"
         clean = "/" + clean.lstrip("/")
-        if path.endswith("/") and clean != "/" and "." not in clean.rsplit("/", 1)[-1]:
-            clean += "/"  # a directory (the viewer's /viewer/{sid}/ page)
+        if path.endswith("/") and clean != "/" and not clean.endswith(".html"):
+            clean += "/"  # a directory (the viewer's /viewer/{sid}/ page); "/review.html/" is the page
         return clean
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
@@ -188,7 +188,8 @@ class CanonicalPathMiddleware:
         clean = self.canonical(path)
         if clean == path:
             return await self.app(scope, receive, send)
-        if scope["method"] not in ("GET", "HEAD"):
+        if scope["method"] not in ("GET", "HEAD") or clean.startswith("/api/"):
+            # the API has one spelling per resource; "..", "//" and friends are simply not found
             return await _send_error(send, 404, f"No such path: {path[:200]}")
         from urllib.parse import quote
 

@@ -17,7 +17,9 @@ router = APIRouter(prefix="/api/auth", tags=["auth"])
 
 
 def _find_user(db, username: str) -> User | None:
-    return db.execute(select(User).where(User.username == username)).scalar_one_or_none()
+    user = db.execute(select(User).where(User.username == username)).scalar_one_or_none()
+    db.commit()  # hand the connection back while the password is hashed
+    return user
 
 
 def _start_session(db, user: User, ttl: timedelta) -> str:

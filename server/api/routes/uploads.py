@@ -12,7 +12,7 @@ import hashlib
 import os
 import time
 import uuid
-from datetime import timedelta, timezone
+from datetime import UTC, timedelta
 from email.utils import format_datetime
 from typing import Annotated
 
@@ -101,6 +101,7 @@ def _claim(db, user, upload_id: str, offset: int | None) -> tuple[Upload, str]:
         raise HTTPException(409, f"Another request is sending upload {up.id} now; resume from its offset when it "
                             "ends (HEAD)", headers={**_upload_headers(up), "Retry-After": "5"})
     db.refresh(up)
+    db.commit()  # end the read: no connection stays checked out while the body streams
     return up, lease
 
 
@@ -233,7 +234,7 @@ def _upload_headers(up: Upload) -> dict[str, str]:
     if up.demo_id is not None:
         h["X-Demo-Id"] = str(up.demo_id)
     if up.status == UploadStatus.receiving and up.updated_at is not None:
-        expires = (up.updated_at + _expiry(get_settings())).astimezone(timezone.utc)
+        expires = (up.updated_at + _expiry(get_settings())).astimezone(UTC)
         h["Upload-Expires"] = format_datetime(expires, usegmt=True)
     return _tus_headers(h)
 
