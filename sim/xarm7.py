@@ -150,11 +150,16 @@ class XArm7:
         iters: int = 200,
         damping: float = 0.02,
         posture_gain: float = 0.05,
+        settle: bool = False,
     ) -> tuple[np.ndarray, bool, float]:
-        """Joint angles reaching ``(R_t, c_t)`` from ``q0``: ``(q, reached, position error m)``."""
+        """Joint angles reaching ``(R_t, c_t)`` from ``q0``: ``(q, reached, position error m)``.
+
+        ``settle``: pull towards the home posture on every iteration (a solve from rest, where the
+        joints may end anywhere), not only on the first (a control step, where they must not jump).
+        """
         q = np.clip(np.asarray(q0, dtype=float).copy(), self.lo, self.hi)
         eye6, eye7 = np.eye(6), np.eye(7)
-        for _ in range(iters):
+        for it in range(iters):
             ep, er = self._error(q, R_t, c_t)
             if np.linalg.norm(ep) < CONVERGED_M and np.linalg.norm(er) < CONVERGED_RAD:
                 break
@@ -164,9 +169,15 @@ class XArm7:
             e = np.concatenate([ep, er])
             JJt = J @ J.T + damping**2 * eye6
             dq = J.T @ np.linalg.solve(JJt, e)
-            # redundancy: drift towards the home posture inside the null space
-            Jpinv = J.T @ np.linalg.solve(JJt, eye6)
-            dq += (eye7 - Jpinv @ J) @ (posture_gain * (self.home - q))
+            # redundancy, inside the null space: away from joint limits always; towards the home
+            # posture once per solve (per control step): on every iteration it dragged the elbow
+            # around, 50° in one step
+            nudge = self._limit_push(q)
+            if it == 0 or settle:
+                nudge = nudge + posture_gain * (self.home - q)
+            if nudge.any():
+                Jpinv = J.T @ np.linalg.solve(JJt, eye6)
+                dq += (eye7 - Jpinv @ J) @ nudge
             step = np.abs(dq).max()
             if step > 0.3:  # keep each iteration local
                 dq *= 0.3 / step
@@ -175,11 +186,17 @@ class XArm7:
         ok = bool(np.linalg.norm(ep) < REACH_TOL_M and np.linalg.norm(er) < REACH_TOL_RAD)
         return q, ok, float(np.linalg.norm(ep))
 
+    def _limit_push(self, q: np.ndarray, margin: float = np.radians(20), gain: float = 0.05) -> np.ndarray:
+        """A push away from any joint within ``margin`` of a limit, growing towards it."""
+        low = np.clip((self.lo + margin - q) / margin, 0, 1)
+        high = np.clip((q - (self.hi - margin)) / margin, 0, 1)
+        return gain * (low - high)
+
     def solve_from_rest(self, R_t: np.ndarray, c_t: np.ndarray) -> tuple[np.ndarray, bool, float]:
         """IK from the home posture and a few others (a far target can trap one start)."""
         best = None
         for dq in _REST_VARIANTS:
-            q, ok, err = self.solve(R_t, c_t, self.home + dq, iters=300)
+            q, ok, err = self.solve(R_t, c_t, self.home + dq, iters=300, settle=True)
             if ok:
                 return q, ok, err
             best = best if best is not None and best[2] <= err else (q, ok, err)
