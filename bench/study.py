@@ -1,0 +1,199 @@
+"""The paper's study in the simulated world, resumable: demonstrations → snapshot → policies →
+closed-loop success on held-out rooms and objects, with each arm's offline BC-MSE beside it.
+
+Every stage caches its results under ``--out`` and skips what is done, so a run that stops (a
+session's end) loses nothing; run it again with the same arguments to go on, or ``--report`` to
+print the tables of what is finished. Closed-loop episodes run through the robot's control loop
+in-process (``robot.control.run_episode`` on the ``sim`` driver: the same loop the controller
+service runs) on the fixed held-out seed list (``core.evaluation.seed_list``), so every arm meets
+the same episodes.
+
+    .venv/bin/python bench/study.py --task push --demos 300 --offline-heldout 30 --episodes 50 --out study/
+    .venv/bin/python bench/study.py --task push --out study/ --report
+
+Arms (``--arms``, comma-separated; default every one): the paper net naive and with the paper's
+best augmentations for the task at 10, 50 and 100 % of the data, and the ResNet-18 with them at 100 %.
+Labels: the simulator's ground truth (``--labels ground_truth``, the default: what the policy could
+learn with perfect labels) — the pipeline-label arms are a later stage of issue #15.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from core.evaluation import seed_list, wilson_interval  # noqa: E402
+from core.training import PAPER_BEST_AUGMENTATIONS  # noqa: E402
+
+RECORD_SEED = {"train": 600_000, "heldout": 650_000}  # demonstrations; evaluation seeds are 700 000+
+
+
+def arms(task: str) -> dict[str, dict]:
+    best = list(PAPER_BEST_AUGMENTATIONS[task])
+    out = {}
+    for frac in (0.1, 0.5, 1.0):
+        out[f"paper-naive-{int(frac * 100)}"] = {"model": "paper", "augmentations": [], "fraction": frac}
+        out[f"paper-aug-{int(frac * 100)}"] = {"model": "paper", "augmentations": best, "fraction": frac}
+    out["resnet18-aug-100"] = {"model": "resnet18", "augmentations": best, "fraction": 1.0}
+    return out
+
+
+def stage_record(task: str, n: int, split: str, out: Path, size: tuple[int, int]) -> list[Path]:
+    from tqdm import tqdm
+
+    from sim.record import EpisodeConfig, record_episode
+
+    folders = []
+    for i in tqdm(range(n), desc=f"record {split}", unit="demo"):
+        seed = RECORD_SEED[split] + i
+        folder = out / "episodes" / split / f"{task}_{seed:06d}"
+        if not (folder / "meta.json").exists():
+            record_episode(EpisodeConfig(task=task, seed=seed, split=split, width=size[0], height=size[1]), folder)
+        meta = json.loads((folder / "meta.json").read_text())
+        if meta["success"]:  # a failed scripted demonstration is no demonstration (the oracle bench checks them)
+            folders.append(folder)
+    return folders
+
+
+def stage_snapshot(task: str, train: list[Path], heldout: list[Path], out: Path) -> Path:
+    from tqdm import tqdm
+
+    from policy.snapshot import assign_splits, write_snapshot
+    from workers.datasets.episodes import from_sim_episode
+
+    folder = out / "snapshots" / f"{task}-gt-{len(train)}-{len(heldout)}"
+    if (folder / "manifest.json").exists():
+        return folder
+    eps = [from_sim_episode(f) for f in tqdm(train + heldout, desc="snapshot", unit="demo")]
+    assign_splits(eps, val_fraction=0.1, seed=0)
+    for ep in eps:
+        if ep.labels.get("sim_split") == "heldout":
+            ep.split = "test"
+    write_snapshot(folder, eps, {"task": task, "label_source": "ground_truth", "seed": 0})
+    return folder
+
+
+def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int) -> Path:
+    from policy.train import train
+
+    folder = out / "arms" / name
+    t0 = time.perf_counter()
+    train({**arm, "steps": steps, "batch_size": 16, "lr": 1e-4, "seed": 0, "checkpoint_every": 250,
+           "eval_every": 250}, snapshot, folder, resume=True)
+    timing = folder / "seconds.json"
+    if not timing.exists():
+        timing.write_text(json.dumps({"train_s": round(time.perf_counter() - t0, 1)}))
+    return folder
+
+
+def stage_offline(folder: Path, snapshot: Path) -> dict:
+    from policy.metrics import evaluate
+    from policy.runtime import load_policy
+    from policy.snapshot import load_snapshot
+
+    cache = folder / "offline.json"
+    if cache.exists():
+        return json.loads(cache.read_text())
+    report = evaluate(load_policy(folder), load_snapshot(snapshot), split="test", bootstrap=500)
+    cache.write_text(json.dumps(report))
+    return report
+
+
+def stage_closed_loop(task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int]) -> list[dict]:
+    from tqdm import tqdm
+
+    from robot.control import EpisodeSpec, run_episode
+    from robot.drivers import make_robot
+    from robot.policies import load_checkpoint
+
+    results = []
+    robot = None
+    policy = None
+    for seed in tqdm(seed_list("heldout", n), desc=f"closed loop {folder.name}", unit="episode"):
+        cache = folder / "closed_loop" / f"{seed}.json"
+        if not cache.exists():
+            if robot is None:
+                policy = load_checkpoint(folder, task=task, threads=1)
+                robot = make_robot("sim", {"task": task, "width": size[0], "height": size[1]})
+                robot.connect()
+            robot.reset_fault("study")
+            robot.arm("study")
+            r = run_episode(robot, policy, EpisodeSpec(task=task, seed=seed, split="heldout", max_steps=max_steps,
+                                                      rate_hz=10, record_video=False), folder / "episodes" / str(seed))
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            cache.write_text(json.dumps({"seed": seed, "outcome": r.outcome, "success": bool(r.success),
+                                         "steps": r.steps}))
+        results.append(json.loads(cache.read_text()))
+    if robot is not None:
+        robot.disconnect()
+    return results
+
+
+def report(out: Path, task: str) -> None:
+    rows = []
+    for name in arms(task):
+        folder = out / "arms" / name
+        offline = json.loads((folder / "offline.json").read_text()) if (folder / "offline.json").exists() else None
+        episodes = [json.loads(p.read_text()) for p in sorted((folder / "closed_loop").glob("*.json"))] \
+            if (folder / "closed_loop").exists() else []
+        k = sum(e["success"] for e in episodes)
+        lo, hi = wilson_interval(k, len(episodes))
+        bc = f"{offline['bc_mse']['value']:.4f}" if offline else "—"
+        ratio = f"{offline['random_over_model_bc_mse']:.1f}×" if offline else "—"
+        rate = f"{k}/{len(episodes)} = {100 * k / len(episodes):.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]" \
+            if episodes else "—"
+        rows.append(f"| {name} | {bc} | {ratio} | {rate} |")
+    print(f"\n### {task}: closed-loop success on held-out rooms and objects (Wilson 95 %), offline BC-MSE\n")
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}\n")
+    print("| arm | BC-MSE (test) | random / policy | success |\n| --- | --- | --- | --- |")
+    print("\n".join(rows))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", choices=["push", "stack"], required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--demos", type=int, default=300, help="training demonstrations (training rooms and objects)")
+    ap.add_argument("--offline-heldout", type=int, default=30, help="held-out demonstrations for offline metrics")
+    ap.add_argument("--episodes", type=int, default=50, help="closed-loop episodes per arm")
+    ap.add_argument("--steps", type=int, default=3000, help="training steps per arm")
+    ap.add_argument("--max-steps", type=int, default=150, help="control steps per closed-loop episode (10 Hz)")
+    ap.add_argument("--arms", default="", help="comma-separated arm names (default: all)")
+    ap.add_argument("--resolution", default="320x240")
+    ap.add_argument("--report", action="store_true", help="only print the tables of what is finished")
+    args = ap.parse_args()
+    if args.report:
+        report(args.out, args.task)
+        return
+    size = tuple(int(v) for v in args.resolution.split("x"))
+    stamps: dict[str, float] = {}
+    t = time.perf_counter()
+    train_eps = stage_record(args.task, args.demos, "train", args.out, size)
+    heldout_eps = stage_record(args.task, args.offline_heldout, "heldout", args.out, size)
+    stamps["record_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    snapshot = stage_snapshot(args.task, train_eps, heldout_eps, args.out)
+    stamps["snapshot_s"] = time.perf_counter() - t
+    chosen = [a for a in args.arms.split(",") if a] or list(arms(args.task))
+    for name in chosen:
+        arm = arms(args.task)[name]
+        t = time.perf_counter()
+        folder = stage_train(name, arm, snapshot, args.out, args.steps)
+        stage_offline(folder, snapshot)
+        stage_closed_loop(args.task, folder, args.episodes, args.max_steps, size)
+        stamps[f"{name}_s"] = time.perf_counter() - t
+    (args.out / f"timing-{int(time.time())}.json").write_text(json.dumps(stamps, indent=1))
+    report(args.out, args.task)
+
+
+if __name__ == "__main__":
+    main()
