@@ -263,7 +263,6 @@ def test_training_job_makes_a_versioned_model_the_pipeline_uses_once_accepted(
     # demos processed after a model was trained are pre-filled from their fingers stage instead
     from server.labels import pipeline_predictions
     from server.models import Demo
-    from server.storage import get_blob_store
 
     db.expire_all()
     from_stage = pipeline_predictions(get_blob_store(), db.get(Demo, d))
