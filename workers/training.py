@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import math
 import shutil
 import tarfile
 import time
@@ -23,6 +22,7 @@ import numpy as np
 import sqlalchemy.exc
 from sqlalchemy import func, select
 
+from core.jsonable import finite
 from core.training import TRAIN_FIELDS, TrainingParamsError, check_train_params
 from server.db import session_scope
 from server.models import Dataset, DatasetStatus, Policy
@@ -183,16 +183,6 @@ def checkpoint_archive(out: Path, files: list[Path], name: str) -> bytes:
     return buf.getvalue()
 
 
-def _finite(value):
-    """NaN and infinities become None: JSON (and PostgreSQL's json type) has no such numbers."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
-
 
 def _register(store, out: Path, params: dict, metrics: dict, dataset_id: int, task: str, job_id: int) -> int:
     """Store the checkpoint folder under the next free version and record it (jobs may race: retry)."""
@@ -212,7 +202,7 @@ def _register(store, out: Path, params: dict, metrics: dict, dataset_id: int, ta
             with session_scope() as db:
                 db.add(Policy(version=version, task=task, model=params["model"], dataset_id=dataset_id, key=prefix,
                               archive_sha256=hashlib.sha256(archive).hexdigest(), config=config,
-                              metrics=_finite(metrics), job_id=job_id))
+                              metrics=finite(metrics), job_id=job_id))
             return version
         except sqlalchemy.exc.IntegrityError:
             continue

@@ -20,11 +20,12 @@ from sqlalchemy.orm import selectinload
 
 from core import coco
 from core.frames import SMALL, from_small, to_small
+from core.jsonable import finite
 from server.db import session_scope
-from server.models import FingerLabel, FingerModel, ModelStatus
-from server.settings import get_settings
 from server.demo_frames import demo_frames, frame_size, frames_version, labellable_demos
+from server.models import FingerLabel, FingerModel, ModelStatus
 from server.registry import finger_model_prefix, newest_accepted_finger_model
+from server.settings import get_settings
 from server.storage import derived_key, get_blob_store
 
 
@@ -139,7 +140,7 @@ def run(params: dict, reporter) -> dict:
             metrics["held_out"] = evaluate(ckpt, test_labels, work / "frames")
         metrics.update(threshold_px=ckpt["gripper"]["threshold_px"], seconds=round(ckpt["seconds"], 1),
                        steps=int(params["steps"]), held_out_demos=sorted({demo_of[i] for i in te}))
-        metrics = _finite(metrics)
+        metrics = finite(metrics)
         ckpt["metrics"] = metrics
         predictions = _predict_all(ckpt, store, reporter)
         version = _record(ckpt, predictions, metrics, len(labels), reporter.job_id, store)
@@ -148,15 +149,6 @@ def run(params: dict, reporter) -> dict:
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
-
-def _finite(v):
-    if isinstance(v, float):
-        return v if np.isfinite(v) else None
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_finite(x) for x in v]
-    return v
 
 
 def _record(ckpt: dict, predictions: dict, metrics: dict, n_labels: int, job_id: int, store) -> int:

@@ -8,12 +8,12 @@ the work without duplicating it.
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
 import structlog
 
+from core.jsonable import finite
 from server.db import session_scope
 from server.models import Demo, DemoStage, DemoStatus, StageStatus, utcnow
 from server.settings import get_settings
@@ -116,7 +116,7 @@ def run_stage(demo_id: int, name: str) -> str:
     ctx = StageContext(ws, inputs, PipelineOptions.from_settings(settings), progress)
     started = time.perf_counter()
     try:
-        summary = _json_safe(STAGES[name](ctx))
+        summary = finite(STAGES[name](ctx))
         keys = publish_outputs(store, demo_id, ws, name)
         _record_success(demo_id, name, summary, keys, time.perf_counter() - started)
     except Exception as e:
@@ -125,16 +125,6 @@ def run_stage(demo_id: int, name: str) -> str:
     log.info("stage.done", demo_id=demo_id, stage=name)
     return "skipped" if "skipped" in summary else "done"
 
-
-def _json_safe(value):
-    """NaN and infinities become None: JSON (and PostgreSQL's json type) has no such numbers."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 def _record_success(demo_id: int, name: str, summary: dict, keys: list[str], seconds: float) -> None:
