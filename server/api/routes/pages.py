@@ -19,7 +19,13 @@ STATIC = Path(__file__).resolve().parents[3] / "web" / "static"
 router = APIRouter(include_in_schema=False)
 
 # page → least role
-GUARDED = {"review.html": Role.annotator, "demo.html": Role.annotator, "label.html": Role.annotator}
+GUARDED = {
+    "review.html": Role.annotator,
+    "demo.html": Role.annotator,
+    "label.html": Role.annotator,
+    "datasets.html": Role.admin,
+    "policies.html": Role.admin,
+}
 
 
 def guarded_page(request: Request, page: str) -> Response:
@@ -30,9 +36,12 @@ def guarded_page(request: Request, page: str) -> Response:
         return RedirectResponse(f"/?next={target}", status_code=303)
     need = GUARDED[page]
     if ROLE_RANK[role] < ROLE_RANK[need]:
-        return HTMLResponse(f"<!doctype html><meta charset=utf-8><link rel=stylesheet href=/style.css>"
-                            f"<main><h1>Not for your role</h1><p>This page is for {need.value}s. "
-                            f"<a href='/upload.html'>Upload a demonstration</a> instead.</p></main>", status_code=403)
+        return HTMLResponse(
+            f"<!doctype html><meta charset=utf-8><link rel=stylesheet href=/style.css>"
+            f"<main><h1>Not for your role</h1><p>This page is for {need.value}s. "
+            f"<a href='/upload.html'>Upload a demonstration</a> instead.</p></main>",
+            status_code=403,
+        )
     return FileResponse(STATIC / page, headers={"Cache-Control": "no-store"})
 
 
