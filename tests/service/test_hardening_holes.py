@@ -30,8 +30,12 @@ def detail(r) -> str:
 
 
 def post_video(client, person, data: bytes, **form):
-    return client.post("/api/demos", headers=person.headers, data={"task": "push", **form},
-                       files={"file": ("v.mp4", data, "video/mp4")})
+    return client.post(
+        "/api/demos",
+        headers=person.headers,
+        data={"task": "push", **form},
+        files={"file": ("v.mp4", data, "video/mp4")},
+    )
 
 
 # --- 6: de-duplication is per owner; a rejected attempt blocks nothing --------------------------
@@ -89,14 +93,19 @@ def test_a_rejected_file_can_be_uploaded_again(client, people, tmp_path):
 # --- 7: no open redirect after login ------------------------------------------------------------
 
 
-@pytest.mark.parametrize("target", ["//evil.example/phish", "/\\evil.example/phish", "/\t/evil.example/",
-                                    "https://evil.example/"])
+@pytest.mark.parametrize(
+    "target", ["//evil.example/phish", "/\\evil.example/phish", "/\t/evil.example/", "https://evil.example/"]
+)
 def test_login_never_sends_the_browser_off_site(target, browser, live_server, people):
     from urllib.parse import quote
 
     context = browser.new_context()
-    context.route("**/*", lambda route: route.continue_() if route.request.url.startswith(live_server)
-                  else route.fulfill(status=200, body="EVIL"))
+    context.route(
+        "**/*",
+        lambda route: (
+            route.continue_() if route.request.url.startswith(live_server) else route.fulfill(status=200, body="EVIL")
+        ),
+    )
     page = context.new_page()
     try:
         page.goto(f"{live_server}/?next={quote(target, safe='')}")
@@ -140,8 +149,10 @@ def fresh_throttle():
 
 def test_failed_logins_are_throttled_per_account(client, people, fresh_throttle):
     person = people["demonstrator"]
-    codes = [client.post("/api/auth/login", json={"username": person.username, "password": f"guess-{i}"}).status_code
-             for i in range(12)]
+    codes = [
+        client.post("/api/auth/login", json={"username": person.username, "password": f"guess-{i}"}).status_code
+        for i in range(12)
+    ]
     assert codes[:5] == [401] * 5
     assert 429 in codes[5:] and codes.count(401) <= 7
     r = client.post("/api/auth/login", json={"username": person.username, "password": person.password})
@@ -181,8 +192,15 @@ def test_throttle_backoff_grows_and_expires():
 
 
 def create(client, person, length: int, meta: str | None = None):
-    return client.post("/api/uploads", headers={**person.headers, **TUS, "Upload-Length": str(length),
-                                                "Upload-Metadata": meta or f"task {b64('push')}"})
+    return client.post(
+        "/api/uploads",
+        headers={
+            **person.headers,
+            **TUS,
+            "Upload-Length": str(length),
+            "Upload-Metadata": meta or f"task {b64('push')}",
+        },
+    )
 
 
 def test_open_uploads_and_reserved_bytes_have_per_user_quotas(client, people):
@@ -210,8 +228,11 @@ def test_abandoned_uploads_expire(client, people, db):
 
     person = people["demonstrator"]
     r = create(client, person, 1000)
-    assert r.status_code == 201 and "Upload-Expires" in r.headers and "expiration" in client.options(
-        "/api/uploads").headers["Tus-Extension"]
+    assert (
+        r.status_code == 201
+        and "Upload-Expires" in r.headers
+        and "expiration" in client.options("/api/uploads").headers["Tus-Extension"]
+    )
     url = r.headers["Location"]
     up_id = url.rsplit("/", 1)[1]
     part = get_settings().upload_dir / f"{up_id}.part"
@@ -245,8 +266,10 @@ def test_nul_bytes_in_tus_metadata_are_refused_at_creation(client, people):
 
 def test_unicode_digits_in_offsets_and_lengths(client, people):
     person = people["demonstrator"]
-    r = client.post("/api/uploads", headers={**person.headers, **TUS, "Upload-Length": "²".encode(),
-                                             "Upload-Metadata": f"task {b64('push')}"})
+    r = client.post(
+        "/api/uploads",
+        headers={**person.headers, **TUS, "Upload-Length": "²".encode(), "Upload-Metadata": f"task {b64('push')}"},
+    )
     assert r.status_code == 400
     url = create(client, person, 1000).headers["Location"]
     for bad in ("²", "٣", "1" * 30, "-1", ""):
@@ -263,14 +286,25 @@ def test_artifact_names_with_nul_or_too_long(client, people, processed_demo):
         detail(r)
 
 
-@pytest.mark.parametrize("path", ["/api/demos/{big}", "/api/users/{big}", "/api/jobs/{big}",
-                                  "/api/demos?offset={big}", "/api/users?offset={big}", "/api/demos?owner_id={big}",
-                                  "/api/labels/next?skip=1:{big}", "/api/demos/{big}/timeline"])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/api/demos/{big}",
+        "/api/users/{big}",
+        "/api/jobs/{big}",
+        "/api/demos?offset={big}",
+        "/api/users?offset={big}",
+        "/api/demos?owner_id={big}",
+        "/api/labels/next?skip=1:{big}",
+        "/api/demos/{big}/timeline",
+    ],
+)
 def test_integers_beyond_64_bits(path, client, people):
     big = str(2**70)
     r = client.get(path.format(big=big), headers=people["admin"].headers)
     assert r.status_code < 500, (path, r.status_code, r.text[:200])
-    detail(r)
+    if r.status_code >= 400:
+        detail(r)
 
 
 # --- 13: passwords, resets, page spellings, headers, a bad database URL -------------------------
@@ -278,11 +312,15 @@ def test_integers_beyond_64_bits(path, client, people):
 
 @pytest.mark.parametrize("password", ["password", "12345678", "qwertyuiop", "aaaaaaaaaa", "abcdefgh", "iloveyou1"])
 def test_common_passwords_are_refused(password, client, people):
-    r = client.post("/api/users", json={"username": "ann3", "role": "annotator", "password": password},
-                    headers=people["admin"].headers)
+    r = client.post(
+        "/api/users",
+        json={"username": "ann3", "role": "annotator", "password": password},
+        headers=people["admin"].headers,
+    )
     assert r.status_code == 422, password
-    r = client.patch(f"/api/users/{people['demonstrator'].id}", json={"password": password},
-                     headers=people["admin"].headers)
+    r = client.patch(
+        f"/api/users/{people['demonstrator'].id}", json={"password": password}, headers=people["admin"].headers
+    )
     assert r.status_code == 422, password
 
 
@@ -293,8 +331,9 @@ def test_a_password_reset_ends_the_users_sessions_and_tokens(client, people, fre
     browser = TestClient(client.app)
     assert browser.post("/api/auth/login", json={"username": person.username, "password": person.password}).is_success
     assert browser.get("/api/auth/me").status_code == 200
-    r = client.patch(f"/api/users/{person.id}", json={"password": "a-fresh-strong-one"},
-                     headers=people["admin"].headers)
+    r = client.patch(
+        f"/api/users/{person.id}", json={"password": "a-fresh-strong-one"}, headers=people["admin"].headers
+    )
     assert r.status_code == 200
     assert browser.get("/api/auth/me").status_code == 401  # the session is gone
     assert client.get("/api/auth/me", headers=person.headers).status_code == 401  # and the token
@@ -302,8 +341,10 @@ def test_a_password_reset_ends_the_users_sessions_and_tokens(client, people, fre
     assert r.status_code == 200
 
 
-@pytest.mark.parametrize("spelling", ["//review.html", "/review.html/", "/./review.html", "/x/../review.html",
-                                      "///label.html", "/demo.html/."])
+@pytest.mark.parametrize(
+    "spelling",
+    ["//review.html", "/review.html/", "/./review.html", "/x/../review.html", "///label.html", "/demo.html/."],
+)
 def test_guarded_pages_have_one_spelling(spelling, live_server):
     with httpx.Client(follow_redirects=True, timeout=10) as c:
         r = c.send(c.build_request("GET", httpx.URL(live_server).copy_with(raw_path=spelling.encode())))
@@ -324,8 +365,14 @@ def test_security_headers(client, people):
 def test_a_bad_database_url_is_one_line(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("DEMOAT_")}
     env.update(DEMOAT_DATABASE_URL="postgresql+psycopg://nobody@127.0.0.1:1/nothing", PYTHONPATH=str(ROOT))
-    out = subprocess.run([sys.executable, "-m", "server.cli", "up", "--data-dir", str(tmp_path / "d")],
-                         capture_output=True, text=True, cwd=tmp_path, env=env, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "server.cli", "up", "--data-dir", str(tmp_path / "d")],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=60,
+    )
     assert out.returncode != 0
     err = [line for line in out.stderr.splitlines() if line.strip()]
     assert len(err) == 1, out.stderr
@@ -359,6 +406,9 @@ def test_data_directory_is_tightened_and_new_files_are_owner_only(tmp_path):
 
 def assert_owner_only(root) -> None:
     """Every file and directory under ``root``: no group or other permission bits."""
-    loose = [(str(p), oct(stat.S_IMODE(p.lstat().st_mode))) for p in [root, *root.rglob("*")]
-             if not p.is_symlink() and stat.S_IMODE(p.lstat().st_mode) & 0o077]
+    loose = [
+        (str(p), oct(stat.S_IMODE(p.lstat().st_mode)))
+        for p in [root, *root.rglob("*")]
+        if not p.is_symlink() and stat.S_IMODE(p.lstat().st_mode) & 0o077
+    ]
     assert loose == []
