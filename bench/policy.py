@@ -105,6 +105,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20, help="timed training steps with and without augmentation")
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--models", default="paper,resnet18,knn")
+    ap.add_argument("--inference-only", action="store_true", help="skip the training throughput")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     work = Path(tempfile.mkdtemp(prefix="policy-bench-"))
@@ -136,6 +137,9 @@ def main() -> None:
                 f"| knn (bank of {policy.model.bank_size}) | fit {rate:.0f} frames/s | – | – | {predict_ms:.2f} "
                 f"| {fastest_ms:.2f} | {model_ms:.2f} |"
             )
+            continue
+        if args.inference_only:
+            print(f"| {name} | – | – | – | {predict_ms:.2f} | {fastest_ms:.2f} | {model_ms:.2f} |")
             continue
         t_on, t_off = time_on_off(name, steps, args.steps, args.batch)
         s_on, s_off = args.batch / t_on, args.batch / t_off
