@@ -28,8 +28,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# Operations whose side effects would end the run's own credentials
-SELF_HARM = {("POST", "/api/auth/logout")}
+# Operations whose side effects would end the run's own credentials, or send requests off this
+# machine (registering a robot makes the API call the URL it is given)
+SELF_HARM = {("POST", "/api/auth/logout"), ("POST", "/api/robots")}
 
 
 @dataclass
