@@ -62,3 +62,52 @@ def check_train_params(params: dict) -> dict:
     if out.get("label_source", "pipeline") not in ("pipeline", "ground_truth"):
         raise TrainingParamsError("label_source must be pipeline or ground_truth")
     return out
+
+
+# --- studies: a grid of training runs ---------------------------------------------------------
+
+STUDY_FIELDS = ("dataset_id", "model", "grid", "fractions", "seeds", "steps", "batch_size", "lr", "label_source")
+
+
+def augmentation_grid(kind: str | list) -> list[list[str]]:
+    """``"pairs"``: none, each augmentation alone, every pair (the paper's heatmap); ``"each"``: none
+    and each alone; or an explicit list of augmentation lists."""
+    if kind == "pairs":
+        return [[]] + [[a] for a in AUGMENTATIONS] + [
+            [a, b] for i, a in enumerate(AUGMENTATIONS) for b in AUGMENTATIONS[i + 1:]]
+    if kind == "each":
+        return [[]] + [[a] for a in AUGMENTATIONS]
+    if isinstance(kind, list) and all(isinstance(x, list) for x in kind):
+        return [check_augmentations(x) for x in kind]
+    raise TrainingParamsError('grid must be "pairs", "each", or a list of augmentation lists')
+
+
+def check_study_params(params: dict) -> dict:
+    """A policy_study job's grid: augmentations × data fractions × seeds, each cell a training run."""
+    unknown = set(params) - set(STUDY_FIELDS)
+    if unknown:
+        raise TrainingParamsError(f"unknown policy_study params: {', '.join(sorted(unknown))}; known: "
+                                  + ", ".join(STUDY_FIELDS))
+    out = {"model": "paper", "grid": "pairs", "fractions": [1.0], "seeds": [0], "steps": 2000, **params}
+    check_train_params({k: out[k] for k in ("dataset_id", "model", "steps") if k in out})
+    augmentation_grid(out["grid"])
+    if not (isinstance(out["fractions"], list) and out["fractions"]
+            and all(isinstance(f, int | float) and 0 < f <= 1 for f in out["fractions"])):
+        raise TrainingParamsError("fractions must be a list of training fractions above 0 and at most 1")
+    if not (isinstance(out["seeds"], list) and out["seeds"] and all(isinstance(s, int) for s in out["seeds"])):
+        raise TrainingParamsError("seeds must be a list of whole numbers")
+    cells = len(augmentation_grid(out["grid"])) * len(out["fractions"]) * len(out["seeds"])
+    if cells > 500:
+        raise TrainingParamsError(f"the grid has {cells} runs; at most 500 per study")
+    return out
+
+
+def study_cells(params: dict) -> list[dict]:
+    """Every run of the study, named ``<augmentations or none>@<fraction>#<seed>``, in a fixed order."""
+    out = []
+    for augs in augmentation_grid(params["grid"]):
+        for frac in params["fractions"]:
+            for seed in params["seeds"]:
+                name = f"{'+'.join(augs) or 'none'}@{frac:g}#{seed}"
+                out.append({"name": name, "augmentations": augs, "fraction": frac, "seed": seed})
+    return out

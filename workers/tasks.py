@@ -102,3 +102,11 @@ def deploy_policy(self: Task, job_id: int) -> dict[str, Any] | None:
     from workers.deployment import run
 
     return run_job(self, job_id, run)
+
+
+@app.task(name="demoat.policy_study", bind=True, base=JobTask)
+def policy_study(self: Task, job_id: int) -> dict[str, Any] | None:
+    """A grid of training runs (augmentations × fractions × seeds); finished runs survive a redelivery."""
+    from workers.study import run
+
+    return run_job(self, job_id, run)

@@ -94,6 +94,7 @@ ROUTES = {
     ("GET", "/api/policies/{version}/predictions"): (ADMIN, None),
     ("GET", "/api/policies/{version}/archive.tar"): (ADMIN, None),
     ("GET", "/api/jobs/{job_id}/curves"): (ADMIN, None),
+    ("GET", "/api/jobs/{job_id}/study"): (ADMIN, None),
     # robots and closed-loop episodes
     ("POST", "/api/robots"): (ADMIN, {"name": "r1", "url": "http://127.0.0.1:9", "driver": "sim",
                                       "token": "t" * 16}),

@@ -15,7 +15,8 @@ from server.queue import BrokerUnavailable, launch_job
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 
 # Kinds whose worker side exists; the others arrive with their issues.
-LAUNCHABLE = {JobKind.selftest, JobKind.train_fingers, JobKind.train_policy, JobKind.deploy_policy}
+LAUNCHABLE = {JobKind.selftest, JobKind.train_fingers, JobKind.train_policy, JobKind.deploy_policy,
+              JobKind.policy_study}
 
 
 @router.get("", response_model=Page[JobOut])
@@ -58,6 +59,8 @@ def create_job(body: JobCreate, admin: AdminUser, db: SessionDep) -> Job:
         params = _train_policy_params(db, params)
     if body.kind == JobKind.deploy_policy:
         params = _deploy_params(db, params)
+    if body.kind == JobKind.policy_study:
+        params = _study_params(db, params)
     try:
         return launch_job(db, body.kind, params, admin)
     except BrokerUnavailable as e:
@@ -86,13 +89,13 @@ def cancel_job(job_id: int, admin: AdminUser, db: SessionDep) -> Job:
     return job
 
 
-def _train_policy_params(db, params: dict) -> dict:
+def _train_policy_params(db, params: dict, check=None) -> dict:
     """Known model and augmentations, sane numbers, and a dataset that is ready (422 otherwise)."""
     from core.training import TrainingParamsError, check_train_params
     from server.models import Dataset, DatasetStatus
 
     try:
-        params = check_train_params(params)
+        params = (check or check_train_params)(params)
     except TrainingParamsError as e:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
     ds = db.get(Dataset, params["dataset_id"])
@@ -130,3 +133,10 @@ def _deploy_params(db, params: dict) -> dict:
     except DeploymentError as e:
         raise HTTPException(status.HTTP_409_CONFLICT, str(e)) from e
     return params
+
+
+def _study_params(db, params: dict) -> dict:
+    """A grid that can run: known augmentations, fractions and seeds, a ready dataset."""
+    from core.training import check_study_params
+
+    return _train_policy_params(db, params, check_study_params)

@@ -156,3 +156,13 @@ def job_curves(job_id: int, admin: AdminUser, db: SessionDep, settings: Settings
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"No job {job_id}")
     curves = _read_json(settings, f"jobs/{job_id}/curves.json") or {"train": [], "val": []}
     return {"job_id": job_id, **curves}
+
+
+@jobs_router.get("/{job_id}/study")
+def job_study(job_id: int, admin: AdminUser, db: SessionDep, settings: SettingsDep) -> dict:
+    """A policy study's finished runs so far (each: augmentations, fraction, seed, BC-MSE and more)."""
+    if db.get(Job, job_id) is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"No job {job_id}")
+    store = get_blob_store(settings.storage_dir)
+    runs = [json.loads(store.read_bytes(k)) for k in sorted(store.list(f"studies/job{job_id}"))]
+    return {"job_id": job_id, "runs": runs}
