@@ -117,6 +117,27 @@ def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
     assert "policy-v1/config.json" in names and "policy-v1/model.safetensors" in names
     assert not any("/training/" in n for n in names)  # the run's resumable state stays out
 
+    # a study: a grid of tiny runs, the augmentation heatmap and the data-fraction curve
+    grid = {"dataset_id": ds["id"], "grid": [[], ["flip"], ["crop", "flip"]], "fractions": [0.01, 1.0], "steps": 3,
+            "batch_size": 4}
+    r = client.post("/api/jobs", headers=admin.headers, json={"kind": "policy_study",
+                                                              "params": {**grid, "grid": [["sepia"]]}})
+    assert r.status_code == 422 and "sepia" in r.json()["detail"]
+    r = client.post("/api/jobs", headers=admin.headers, json={"kind": "policy_study", "params": grid})
+    assert r.status_code == 201, r.text
+    study = wait_job(client, admin, r.json()["id"], timeout=600)
+    assert study["status"] == "succeeded", (study["error"], [x["message"] for x in study["logs"]][-3:])
+    res = study["result"]
+    assert res["runs"] == 6 and res["none_bc_mse"] > 0
+    assert len(res["skipped"]) == 3 and all(n.endswith("@0.01#0") for n in res["skipped"])  # 1 % of 2 episodes
+    names = res["augmentations"]
+    flip, crop = names.index("flip"), names.index("crop")
+    assert res["heatmap_bc_mse"][flip][flip] > 0 and res["heatmap_bc_mse"][crop][flip] == res["heatmap_bc_mse"][flip][crop]
+    assert res["heatmap_bc_mse"][crop][crop] is None  # crop alone was not in the grid
+    assert set(res["fraction_curve_bc_mse"]["flip"]) == {"1"}
+    runs = client.get(f"/api/jobs/{study['id']}/study", headers=admin.headers).json()["runs"]
+    assert sorted(r["name"] for r in runs) == sorted([r["name"] for r in res["results"]] + res["skipped"])
+
     # deployment: the policy runs closed loop on a simulated robot through its controller service
     for k, ep in enumerate(deploy(client, admin, tmp_path, live_server)):
         assert ep["index"] == k and ep["task"] == "push" and ep["split"] == "heldout" and ep["steps"] > 0
