@@ -3,7 +3,8 @@ real worker: an admin builds a dataset from the form (a refused protocol first, 
 beside the form), sees it become ready with its counts and sample frames drawn, launches a tiny
 training run from the page (a refused one first), follows the job's loss curve on the policies page,
 finds the policy with its metrics and held-out predictions, and accepts it (a stale button's 409
-shown first); both pages at desktop and phone width; a demonstrator gets 403 on both."""
+shown first); a long run's curve drawn live and the run cancelled from the page; both pages at
+desktop and phone width, with no page errors; a demonstrator gets 403 on both."""
 
 from __future__ import annotations
 
@@ -142,6 +143,19 @@ def test_an_admin_builds_a_dataset_trains_on_it_and_accepts_the_policy_from_the_
     assert "now in use for push" in page.inner_text("#policy-msg")
     got = httpx.get(f"{live_server}/api/policies/1", headers=admin.headers).json()
     assert got["status"] == "accepted" and got["in_use"]
+
+    # a long run shows its live curve while it trains, and the page's Cancel stops it
+    long = {"dataset_id": ds["id"], "steps": 100_000, "batch_size": 4, "augmentations": []}
+    r = httpx.post(f"{live_server}/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": long})
+    assert r.status_code == 201, r.text
+    running = page.locator(f".job[data-job='{r.json()['id']}']")
+    page.wait_for_selector(f".job[data-job='{r.json()['id']}'][data-status=running]", timeout=120_000)
+    points(page, f".job[data-job='{r.json()['id']}'] canvas", 1)
+    assert "step " in running.locator(".job-message").inner_text() and "ETA" in running.inner_text()
+    page.screenshot(path=str(ARTIFACTS / "policies-desk-running.png"), full_page=True)
+    running.locator("button.cancel").click()
+    page.wait_for_selector(f".job[data-job='{r.json()['id']}'][data-status=cancelled]")
+    assert running.locator("button.cancel").is_hidden()
     assert not errors, errors
     context.close()
 
@@ -171,6 +185,10 @@ def test_a_demonstrator_cannot_reach_the_datasets_and_policies_pages(browser, li
         resp = page.goto(f"{live_server}{path}")
         assert resp.status == 403 and "This page is for admins" in page.inner_text("main"), path
     context.close()
-    # without a session: sent to log in and back
+    # without a session: sent to log in and back, however the path is spelled
     r = httpx.get(f"{live_server}/policies.html", follow_redirects=False)
     assert r.status_code == 303 and r.headers["location"] == "/?next=%2Fpolicies.html"
+    with httpx.Client(follow_redirects=True, timeout=10) as c:
+        for spelling in ("//datasets.html", "/datasets.html/", "/x/../policies.html"):
+            r = c.send(c.build_request("GET", httpx.URL(live_server).copy_with(raw_path=spelling.encode())))
+            assert r.url.path == "/" and "next=" in str(r.url), spelling

@@ -27,9 +27,12 @@ function curveSeries(c: Curves | null): Series[] {
     { name: "validation loss", colour: COLOURS.val, points: c?.val ?? [], width: 2.4 }];
 }
 
-function drawCurves(canvas: HTMLCanvasElement, c: Curves | null, steps?: number): void {
-  linePlot(canvas, curveSeries(c), { xLabel: "training step", yLabel: "loss", log: "auto", xMin: steps ? 0 : undefined,
-    xMax: steps, empty: "waiting for the first training steps…" });
+// The x axis follows the steps done so far (the progress bar shows how far that is of the run), so a
+// long run's first steps are not squeezed against the axis.
+function drawCurves(canvas: HTMLCanvasElement, c: Curves | null): void {
+  const last = Math.max(0, ...(c?.train ?? []).map((p) => p[0]), ...(c?.val ?? []).map((p) => p[0]));
+  linePlot(canvas, curveSeries(c), { xLabel: "training step", yLabel: "loss", log: "auto", xMin: 0, xMax: Math.max(last, 8),
+    xInteger: true, empty: "waiting for the first training steps…" });
 }
 
 function runCard(job: Job): HTMLElement {
@@ -65,11 +68,12 @@ function updateCard(r: Run): void {
   } else if (job.status === "failed") {
     msg.replaceChildren(el("span", { class: "bad" }, `Failed: ${job.error ?? job.message}`));
   } else if (job.status === "cancelled") {
-    msg.replaceChildren(el("span", { class: "muted" }, `Cancelled${job.message ? ` at ${job.message}` : ""}`));
+    const at = job.message.replace(/ ETA .*$/, "");
+    msg.replaceChildren(el("span", { class: "muted" }, `Cancelled${at.startsWith("step") ? ` at ${at}` : ""}`));
   } else {
     msg.textContent = job.message || (job.status === "queued" ? "waiting for a gpu-queue worker…" : "starting…");
   }
-  drawCurves(card.querySelector("canvas")!, r.curves, Number((job.params as Record<string, unknown>).steps) || undefined);
+  drawCurves(card.querySelector("canvas")!, r.curves);
 }
 
 async function cancelJob(id: number): Promise<void> {
@@ -292,7 +296,7 @@ function drawPredPlots(): void {
     predFrames.set(id, linePlot($<HTMLCanvasElement>(id), [
       { name: "recorded", colour: COLOURS.rec, points: pts(pred?.recorded), width: 2 },
       { name: "predicted", colour: COLOURS.pred, points: pts(pred?.predicted), dash: [5, 3], width: 2 }],
-    { xLabel: "frame", yLabel: label, cursor: pred ? cursor : null, yZero: true, xMin: 0, legend: false,
+    { xLabel: "frame", yLabel: label, cursor: pred ? cursor : null, yZero: true, xMin: 0, legend: false, xInteger: true,
       xMax: pred ? Math.max(1, pred.frames.length - 1) : 1, empty: "no held-out predictions" }));
   });
 }

@@ -13,6 +13,7 @@ export interface PlotOptions {
   xMin?: number; xMax?: number;
   yZero?: boolean;         // include y = 0 in the range (signed quantities)
   legend?: boolean;        // false where the page explains the colours (small multiples)
+  xInteger?: boolean;      // x counts things (steps, frames): whole-number ticks only
 }
 // What a caller needs to map pointer positions back to data (click to seek).
 export interface PlotFrame { xAt(clientX: number): number; log: boolean; }
@@ -21,10 +22,10 @@ const FONT = "12px system-ui, -apple-system, 'Segoe UI', Roboto, sans-serif";
 const PAD = { left: 58, right: 14, top: 12, bottom: 40 };
 
 /** Ticks at 1, 2 or 5 × 10^k covering [lo, hi], about ``count`` of them. */
-export function niceTicks(lo: number, hi: number, count = 5): number[] {
+export function niceTicks(lo: number, hi: number, count = 5, minStep = 0): number[] {
   if (!(hi > lo)) return [lo];
   const raw = (hi - lo) / Math.max(1, count), mag = 10 ** Math.floor(Math.log10(raw));
-  const step = [1, 2, 5, 10].map((m) => m * mag).find((s) => s >= raw) ?? 10 * mag;
+  const step = Math.max(minStep, [1, 2, 5, 10].map((m) => m * mag).find((s) => s >= raw) ?? 10 * mag);
   const out: number[] = [];
   for (let v = Math.ceil(lo / step - 1e-9) * step; v <= hi + step * 1e-9; v += step) out.push(Math.abs(v) < step * 1e-9 ? 0 : v);
   return out;
@@ -84,7 +85,7 @@ export function linePlot(canvas: HTMLCanvasElement, series: Series[], opts: Plot
     ctx.beginPath(); ctx.moveTo(x0, y); ctx.lineTo(x1, y); ctx.stroke();
     ctx.fillText(fmtTick(v), x0 - 6, y);
   }
-  const xt = niceTicks(xlo, xhi, Math.max(2, Math.round((x1 - x0) / 70)));
+  const xt = niceTicks(xlo, xhi, Math.max(2, Math.round((x1 - x0) / 70)), opts.xInteger ? 1 : 0);
   ctx.textAlign = "center"; ctx.textBaseline = "top";
   for (const v of xt) {
     const x = xOf(v);
