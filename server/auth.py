@@ -159,9 +159,9 @@ def revoke_all_tokens(db: Session, user: User) -> int:
     return n
 
 
-# Hashing runs on threads of its own: a login flood queues here, not in the pool that serves
-# every other request (and never on the event loop).
-_hash_pool = ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)), thread_name_prefix="hash")
+# Hashing runs on threads of its own, at most half the cores: a login flood queues here, not in
+# the pool that serves every other request (and never on the event loop).
+_hash_pool = ThreadPoolExecutor(max_workers=max(1, min(4, (os.cpu_count() or 2) // 2)), thread_name_prefix="hash")
 
 
 async def verify_password_async(password: str, password_hash: str | None) -> bool:
