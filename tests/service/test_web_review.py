@@ -1,11 +1,12 @@
 """The review pages in a real browser (Playwright driving Debian's Chromium): an annotator takes a
 flagged demo from the queue, the 3D view connects and holds the demo's frames, the scrubber and the
 view stay in step, a key press accepts, and the API shows the verdict and its audit entry; a
-demonstrator cannot reach the review pages; an admin sees the statistics."""
+demonstrator cannot reach the review pages; an admin sees the statistics. D never picks a discard
+reason by itself; leaving the page hands the demo back to the queue; the keys are listed on `?`."""
 
 import httpx
 
-from tests.helpers import ARTIFACTS, DESK, login, wait_for
+from tests.helpers import ARTIFACTS, DESK, PHONE, login, wait_for
 
 FLAG = [{"flag": "step_outliers", "reason": "1 step jumps over 4× both neighbours", "frames": [5]}]
 
@@ -119,5 +120,121 @@ def test_an_admin_sees_review_statistics(webgl_browser, live_server, people, pro
     page.wait_for_selector("#stats:not([hidden])")
     text = page.inner_text("#stats")
     assert "1 demos judged, 1 discarded" in text and "step_outliers" in text and "annotator1" in text
+    assert "the trajectory jumps or slips" in text and "trajectory_jumps" not in text  # reasons in words
     page.screenshot(path=str(ARTIFACTS / "review-stats.png"), full_page=True)
+    context.close()
+
+
+def claimed_by(base, person, demo_id):
+    return httpx.get(f"{base}/api/demos/{demo_id}", headers=person.headers).json()["claimed_by_id"]
+
+
+def open_demo(browser, base, person, demo_id, size=DESK):
+    context = browser.new_context(**size)
+    page = context.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    login(page, base, person, f"/demo.html?id={demo_id}")
+    page.wait_for_selector("body[data-claimed=mine]")
+    page.wait_for_selector("#reason option[value=wrong_scale]", state="attached")
+    page.locator("h1").click()  # the page has the focus, nothing in the form does
+    return context, page, errors
+
+
+def test_d_never_picks_a_discard_reason_by_itself(webgl_browser, live_server, people, processed_demo):
+    d = processed_demo(flags=FLAG)
+    a = people["annotator"]
+    context, page, errors = open_demo(webgl_browser, live_server, a, d.id)
+    page.keyboard.press("d")  # focuses the reason list; the same press must not pick "dark, blurred…"
+    page.wait_for_selector("#verdict-status:text('Pick a reason')")
+    assert page.evaluate("document.activeElement.id") == "reason"
+    assert page.input_value("#reason") == ""
+    page.keyboard.press("d")  # again, now in the list: still no type-ahead
+    page.keyboard.press("w")
+    assert page.input_value("#reason") == ""
+    page.keyboard.press("Enter")  # a discard nobody chose is refused
+    page.wait_for_timeout(500)
+    assert page.input_value("#reason") == ""
+    assert httpx.get(f"{live_server}/api/demos/{d.id}", headers=a.headers).json()["status"] == "needs_review"
+    assert httpx.get(f"{live_server}/api/demos/{d.id}/reviews", headers=a.headers).json() == []
+    page.select_option("#reason", "wrong_scale")  # a person picks one
+    page.keyboard.press("Enter")
+    page.wait_for_selector("body[data-status=discarded]")
+    reviews = httpx.get(f"{live_server}/api/demos/{d.id}/reviews", headers=a.headers).json()
+    assert [(r["verdict"], r["reason"]) for r in reviews] == [("discard", "wrong_scale")]
+    # reason codes are shown as words
+    assert "the scale drifts or segments disagree" in page.inner_text("#audit")
+    assert "wrong_scale" not in page.inner_text("#audit") + page.inner_text("#verdict-status")
+    assert not errors, errors
+    context.close()
+
+
+def test_leaving_the_demo_page_releases_the_claim(webgl_browser, live_server, people, processed_demo):
+    d = processed_demo(flags=[])
+    a, admin = people["annotator"], people["admin"]
+    # back to the list: the claim goes with the page
+    context, page, errors = open_demo(webgl_browser, live_server, a, d.id)
+    assert claimed_by(live_server, a, d.id) == a.id
+    assert httpx.post(f"{live_server}/api/review/{d.id}/claim", headers=admin.headers).status_code == 409
+    page.click("header a[href='/review.html']")
+    page.wait_for_url(lambda u: u.endswith("/review.html"))
+    wait_for(lambda: claimed_by(live_server, a, d.id) is None, timeout=10, what="the claim to be released")
+    # so another reviewer is not locked out
+    assert httpx.post(f"{live_server}/api/review/{d.id}/claim", headers=admin.headers).status_code == 200
+    assert httpx.post(f"{live_server}/api/review/{d.id}/release", headers=admin.headers).status_code == 204
+    assert not errors, errors
+    context.close()
+
+    # closing the tab: the same
+    context, page, errors = open_demo(webgl_browser, live_server, a, d.id)
+    assert claimed_by(live_server, a, d.id) == a.id
+    page.close(run_before_unload=True)
+    wait_for(lambda: claimed_by(live_server, a, d.id) is None, timeout=10, what="the claim to be released on close")
+    context.close()
+
+    # review time counts from when the page opened
+    context, page, errors = open_demo(webgl_browser, live_server, a, d.id)
+    page.wait_for_timeout(1500)
+    page.keyboard.press("a")
+    page.wait_for_selector("body[data-status=accepted]")
+    (r,) = httpx.get(f"{live_server}/api/demos/{d.id}/reviews", headers=a.headers).json()
+    assert 1.4 <= r["seconds"] < 60, r
+    assert not errors, errors
+    context.close()
+
+
+def test_the_demo_page_lists_its_keys_on_question_mark(webgl_browser, live_server, people, processed_demo):
+    d = processed_demo(flags=FLAG)
+    a = people["annotator"]
+    for name, size in (("desk", DESK), ("phone", PHONE)):
+        context, page, errors = open_demo(webgl_browser, live_server, a, d.id, size)
+        page.wait_for_timeout(800)
+        page.screenshot(path=str(ARTIFACTS / f"review-demo-{name}.png"), full_page=True)
+        page.keyboard.press("?")
+        help_ = page.locator("#keys-help")
+        help_.wait_for(state="visible")
+        text = help_.inner_text()
+        assert "previous / next frame" in text and "accept the demo" in text and "pick a reason" in text
+        page.screenshot(path=str(ARTIFACTS / f"review-demo-keys-{name}.png"))
+        page.keyboard.press("a")  # the overlay takes the keys: no verdict behind it
+        page.keyboard.press("ArrowRight")
+        page.wait_for_timeout(400)
+        assert page.locator("body").get_attribute("data-status") == "needs_review"
+        assert page.locator("body").get_attribute("data-frame") == "0"
+        page.keyboard.press("Escape")
+        help_.wait_for(state="hidden")
+        page.keyboard.press("ArrowRight")  # frames are the arrows, as on the label page
+        assert page.locator("body").get_attribute("data-frame") == "1"
+        if name == "phone":
+            page.click("#keys-button")
+            help_.wait_for(state="visible")
+            page.click(".keys-help-close")
+            help_.wait_for(state="hidden")
+        assert not errors, errors
+        context.close()
+    context = webgl_browser.new_context(**PHONE)
+    page = context.new_page()
+    login(page, live_server, a, "/review.html")
+    page.wait_for_selector("#demos tbody tr[data-demo]")
+    page.screenshot(path=str(ARTIFACTS / "review-list-phone.png"), full_page=True)
     context.close()

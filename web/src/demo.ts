@@ -1,6 +1,7 @@
 // One demo under review: frames with the step's action drawn on them, plots over time, the 3D view
 // (viser, in a frame of its own, kept in step with the scrubber both ways) and the verdict.
-import { api, ApiError, currentUser, Demo, el, STATUS_TEXT, User } from "./lib/api";
+import { api, ApiError, CSRF, currentUser, Demo, el, STATUS_TEXT, User } from "./lib/api";
+import { DEMO_KEYS, helpButton, installKeyHelp, is, KEYS, typing } from "./lib/keys";
 
 interface Action { dx: [number, number, number]; rot_deg: number; segment: number; gripper: number | null; }
 interface Frame {
@@ -14,7 +15,6 @@ interface Review { id: number; reviewer: string; reviewer_id: number; verdict: s
 const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
 const params = new URLSearchParams(location.search);
 const demoId = Number(params.get("id"));
-const fromQueue = params.get("queue") === "1";
 let me: User;
 let demo: Demo;
 let tl: Timeline;
@@ -25,6 +25,8 @@ let lastSeq = 0;
 let maxPlane = 1e-9, maxDepth = 1e-9;
 const images = new Map<number, HTMLImageElement>();
 let reasons: Record<string, string> = {};
+// review time counts from when this page opened (not from when the queue handed the demo out)
+let openedAt = performance.now();
 
 function image(k: number): HTMLImageElement {
   let img = images.get(k);
@@ -67,7 +69,7 @@ function draw(): void {
   }
   const g = f.action?.gripper ?? f.gripper;
   ctx.font = "bold 18px system-ui, sans-serif";
-  const label = g == null ? "gripper ?" : g ? "CLOSED" : "open";
+  const label = g == null ? "gripper: no label" : g ? "gripper CLOSED" : "gripper open";
   ctx.fillStyle = g ? "#c62828" : g === 0 ? "#2e7d32" : "#555";
   ctx.fillRect(10, 10, ctx.measureText(label).width + 20, 30);
   ctx.fillStyle = "#fff"; ctx.fillText(label, 20, 32);
@@ -201,14 +203,22 @@ async function refresh(): Promise<void> {
   const held = demo.claimed_by_id != null && demo.claimed_by_id !== me.id && demo.status === "needs_review";
   for (const id of ["accept", "discard"]) $<HTMLButtonElement>(id).disabled = held;
   if (held) say("Another annotator is reviewing this demo now.", "bad");
+  document.body.dataset.claimed = mine() ? "mine" : "";
 }
 
 async function verdict(kind: "accept" | "discard"): Promise<void> {
   const reason = $<HTMLSelectElement>("reason").value, comment = $<HTMLTextAreaElement>("comment").value;
-  if (kind === "discard" && !reason) { say("Choose a reason for the discard, then press D again.", "bad"); $("reason").focus(); return; }
+  if (kind === "discard" && !reason) {
+    say("Pick a reason in the list (↑/↓ or click), then press D or Enter to discard.", "bad");
+    $("reason").focus();
+    return;
+  }
+  const seconds = Math.round((performance.now() - openedAt) / 100) / 10;
   try {
-    await api(`/demos/${demoId}/reviews`, { method: "POST", body: JSON.stringify({ verdict: kind, reason: kind === "discard" ? reason : "", comment }) });
-    say(kind === "accept" ? "Accepted. N: next demo · U: undo" : "Discarded. N: next demo · U: undo", "ok");
+    await api(`/demos/${demoId}/reviews`, { method: "POST",
+      body: JSON.stringify({ verdict: kind, reason: kind === "discard" ? reason : "", comment, seconds }) });
+    say(kind === "accept" ? "Accepted. N: next demo · U: undo"
+      : `Discarded (${reasons[reason] ?? reason}). N: next demo · U: undo`, "ok");
     await refresh();
   } catch (e) { say((e as Error).message, "bad"); }
 }
@@ -234,22 +244,49 @@ function togglePlay(): void {
 
 function keys(e: KeyboardEvent): void {
   const t = e.target as HTMLElement;
-  if (t instanceof HTMLTextAreaElement || (t instanceof HTMLInputElement && t.type !== "range")) return;
+  if (typing(t) || e.ctrlKey || e.metaKey || e.altKey) return;
+  const inReason = t instanceof HTMLSelectElement && t.id === "reason";
   const flagged = tl.frames.filter((f) => f.flags.length).map((f) => f.i);
-  switch (e.key) {
-    case "ArrowRight":
-      e.preventDefault();
-      seek(e.shiftKey ? (flagged.find((k) => k > current) ?? current) : current + 1); break;
-    case "ArrowLeft":
-      e.preventDefault();
-      seek(e.shiftKey ? ([...flagged].reverse().find((k) => k < current) ?? current) : current - 1); break;
-    case " ": e.preventDefault(); togglePlay(); break;
-    case "a": case "A": if (!(t instanceof HTMLSelectElement)) verdict("accept"); break;
-    case "d": case "D": if (!(t instanceof HTMLSelectElement)) verdict("discard"); break;
-    case "u": case "U": undo(); break;
-    case "n": case "N": nextDemo(); break;
-    case "Enter": if (t instanceof HTMLSelectElement && t.id === "reason") { e.preventDefault(); verdict("discard"); } break;
-  }
+  if (e.key === KEYS.nextFrame) {
+    e.preventDefault();
+    seek(e.shiftKey ? (flagged.find((k) => k > current) ?? current) : current + 1);
+  } else if (e.key === KEYS.prevFrame) {
+    e.preventDefault();
+    seek(e.shiftKey ? ([...flagged].reverse().find((k) => k < current) ?? current) : current - 1);
+  } else if (e.key === " " && !inReason) { e.preventDefault(); togglePlay(); }
+  // letters are the page's keys even in the reason list: a letter there must never pick a reason
+  // by type-ahead (D focuses the list; only ↑/↓, a click or a tap chooses one)
+  else if (is(e, "a")) { e.preventDefault(); verdict("accept"); }
+  else if (is(e, "d")) { e.preventDefault(); verdict("discard"); }
+  else if (is(e, KEYS.undo)) { e.preventDefault(); undo(); }
+  else if (is(e, KEYS.next)) { e.preventDefault(); nextDemo(); }
+  else if (e.key === "Enter" && inReason) { e.preventDefault(); verdict("discard"); }
+  else if (inReason && e.key.length === 1) e.preventDefault(); // no type-ahead in the reason list
+}
+
+// The claim is released when the page goes away (closed, reloaded, back to the list), so nobody
+// else is locked out until it expires; it is taken again if the page comes back from the cache.
+function mine(): boolean { return !!demo && !!me && demo.status === "needs_review" && demo.claimed_by_id === me.id; }
+
+function releaseOnLeave(): void {
+  window.addEventListener("pagehide", () => {
+    if (!mine()) return;
+    // sendBeacon cannot send the CSRF header the API asks of cookie requests: fetch keepalive can
+    fetch(`/api/review/${demoId}/release`, { method: "POST", keepalive: true, credentials: "same-origin", headers: { ...CSRF } })
+      .catch(() => undefined);
+    demo.claimed_by_id = null;
+  });
+  window.addEventListener("pageshow", (e) => {
+    if (!e.persisted || !demo) return;
+    openedAt = performance.now();
+    claimIfFree().catch(() => undefined);
+  });
+}
+
+async function claimIfFree(): Promise<void> {
+  await refresh();
+  if (demo.status === "needs_review" && (demo.claimed_by_id == null || demo.claimed_by_id === me.id))
+    await api(`/review/${demoId}/claim`, { method: "POST" }).then(refresh).catch(() => null);
 }
 
 async function main(): Promise<void> {
@@ -257,6 +294,8 @@ async function main(): Promise<void> {
   if (!user) { location.href = "/?next=" + encodeURIComponent(location.pathname + location.search); return; }
   me = user;
   $("who").textContent = `${me.username} (${me.role})`;
+  installKeyHelp("demo page", DEMO_KEYS);
+  $("keys-slot").replaceChildren(helpButton());
   reasons = await api<Record<string, string>>("/review/reasons");
   const sel = $<HTMLSelectElement>("reason");
   for (const [k, v] of Object.entries(reasons)) sel.append(el("option", { value: k }, v));
@@ -288,9 +327,10 @@ async function main(): Promise<void> {
   $("undo").addEventListener("click", undo);
   $("next-demo").addEventListener("click", nextDemo);
   document.addEventListener("keydown", keys);
-  await refresh();
-  if (demo.status === "needs_review" && !fromQueue && demo.claimed_by_id == null)
-    await api(`/review/${demoId}/claim`, { method: "POST" }).then(refresh).catch(() => null);
+  // a demo handed out by the queue is already ours; claiming again renews it (and covers a reload,
+  // whose pagehide released it)
+  await claimIfFree();
+  releaseOnLeave();
   seek(0);
   openViewer();
 }

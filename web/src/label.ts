@@ -6,6 +6,10 @@ import {
   DemoFrames, Edit, FrameInfo, LabelSummary, NextFrame, NextFrames, Tip, Visibility, VISIBILITIES,
   cloneEdit, editFromFrame, sameEdit,
 } from "./lib/label-types";
+import { helpButton, installKeyHelp, KEYS, LABEL_KEYS, SHARED_KEYS } from "./lib/keys";
+
+// what the API asks before it trains a detector (core/coco.py MIN_TRAIN_LABELS, server/labels.py)
+const MIN_TRAIN_LABELS = 8;
 
 const $ = (id: string) => document.getElementById(id)!;
 const canvas = $("stage") as HTMLCanvasElement;
@@ -19,7 +23,9 @@ let saved: Edit = cloneEdit(edit);
 let history: Edit[] = [];
 let active = 0; // the tip the next click places
 let queue: NextFrame[] = [];
-let lastGripper: 0 | 1 | null = null;
+let saves = 0; // saves made on this page: tells the next status line to confirm the last one
+let lastSaved = "";
+let training = false;
 // view: screen = offset + scale · image
 let scale = 1, ox = 0, oy = 0;
 let spaceDown = false;
@@ -121,6 +127,7 @@ function render(): void {
   document.querySelectorAll<HTMLButtonElement>("#gripper [data-g]").forEach((b) => {
     b.setAttribute("aria-pressed", String((edit.gripper === null ? "" : String(edit.gripper)) === b.dataset.g));
   });
+  $("gripper-note").textContent = edit.gripper === null ? "not set (saved as unknown)" : "";
   $("hint").textContent = !edit.tips[active] ? `Click the ${active === 0 ? "left" : "right"} fingertip`
     : edit.fromPrediction ? "The detector's guess: correct it, then S saves (Enter: save and next)"
       : complete() ? (dirty() || !f?.label ? "Unsaved: S saves, Enter saves and moves on" : "Saved") : "";
@@ -147,6 +154,15 @@ async function refreshSummary(): Promise<void> {
   bar.value = Math.min(s.total, s.goal);
   $("goal-text").textContent = `${s.total} / ${s.goal} labelled · ${s.closed} closed, ${s.open} open · ${s.demos} demos`;
   $("model-badge").textContent = s.model_version ? `assisted by detector v${s.model_version}` : "no detector yet";
+  // the train button says what it needs before it is pressed, and stays off until then
+  const enough = s.total >= MIN_TRAIN_LABELS && s.open > 0 && s.closed > 0;
+  ($("train") as HTMLButtonElement).disabled = !enough || training;
+  const why = $("train-why");
+  why.textContent = enough
+    ? `${s.total} labelled frames (${s.closed} closed, ${s.open} open): enough to train.`
+    : `Training needs at least ${MIN_TRAIN_LABELS} labelled frames with both gripper states, open and closed; `
+      + `there are ${s.total} (${s.closed} closed, ${s.open} open).`;
+  why.className = enough ? "muted" : "bad";
 }
 
 async function openFrame(demoId: number, index: number): Promise<void> {
@@ -156,7 +172,9 @@ async function openFrame(demoId: number, index: number): Promise<void> {
   }
   frame = Math.max(0, Math.min(index, demo.frames.length - 1));
   const f = demo.frames[frame];
-  edit = editFromFrame(f, lastGripper);
+  // a frame's own label, else the detector's guess, else nothing: the gripper state is never
+  // carried over from another frame (it changes exactly where it matters)
+  edit = editFromFrame(f, null);
   // a label or the detector's guess is the starting point: only the annotator's changes are unsaved
   saved = f.label || f.prediction ? cloneEdit(edit) : { tips: [null, null], gripper: null };
   history = [];
@@ -181,8 +199,13 @@ function history_replace(): void {
   window.history.replaceState(null, "", u);
 }
 
-async function nextUnlabelled(): Promise<void> {
+// "Saved frame 3" when the move saved the frame being left, for the next status line
+function savedNote(before: number): string { return saves > before ? `${lastSaved} · ` : ""; }
+
+async function nextUnlabelled(note = ""): Promise<void> {
+  const before = saves;
   if (!(await leave())) return;
+  note = note || savedNote(before);
   const here = demo ? `${demo.demo_id}:${frame}` : "";
   queue = queue.filter((q) => `${q.demo_id}:${q.frame}` !== here);
   if (queue.length === 0) {
@@ -190,9 +213,17 @@ async function nextUnlabelled(): Promise<void> {
     queue = (await api<NextFrames>(`/labels/next?limit=10${skip}`)).items;
   }
   const q = queue.shift();
-  if (!q) { status("Nothing left to label: every frame of every processed demo has a label."); return; }
+  if (!q) {
+    if (!demo) { // nothing on the stage: say so once, not "Loading…" beside it
+      $("where").textContent = "No frame to show.";
+      $("hint").textContent = "";
+      document.body.dataset.empty = "1";
+    }
+    status(`${note}Nothing left to label: every frame of every processed demo has a label.`);
+    return;
+  }
   await openFrame(q.demo_id, q.frame);
-  status(q.reason);
+  status(`${note}Next: ${q.reason}`);
 }
 
 // Before leaving a frame: save finished edits, keep unfinished ones only if asked twice.
@@ -213,9 +244,11 @@ async function step(delta: number): Promise<void> {
   if (!demo) return;
   const target = frame + delta;
   if (target < 0 || target >= demo.frames.length) return;
+  const before = saves;
   if (!(await leave())) return;
+  const note = savedNote(before);
   await openFrame(demo.demo_id, target);
-  status("");
+  status(note ? note.slice(0, -3) : "");
 }
 
 // ---- editing ---------------------------------------------------------------------------------
@@ -288,8 +321,9 @@ async function save(): Promise<boolean> {
     f.label = lab;
     edit.fromPrediction = false;
     saved = cloneEdit(edit);
-    lastGripper = edit.gripper;
-    status(`Saved frame ${frame + 1}`);
+    saves += 1;
+    lastSaved = `Saved frame ${frame + 1}` + (edit.gripper === null ? " (gripper unknown)" : edit.gripper ? " (closed)" : " (open)");
+    status(lastSaved);
     warnedLeave = false;
     render();
     refreshSummary().catch(() => undefined);
@@ -367,11 +401,12 @@ window.addEventListener("keydown", async (ev) => {
   const r = canvas.getBoundingClientRect();
   const handled = true;
   switch (k) {
-    case "ArrowRight": case "d": case "D": await step(1); break;
-    case "ArrowLeft": case "a": case "A": await step(-1); break;
+    // frames are the arrows, as on the demo page (A and D are accept / discard there, nothing here)
+    case KEYS.nextFrame: await step(1); break;
+    case KEYS.prevFrame: await step(-1); break;
     case "n": case "N": await nextUnlabelled(); break;
     case "s": case "S": await save(); break;
-    case "Enter": if (await save()) await nextUnlabelled(); break;
+    case "Enter": if (await save()) await nextUnlabelled(`${lastSaved} · `); break;
     case "z": case "Z": case "u": case "U": undo(); break;
     case "v": case "V": cycleVisibility(); break;
     case "1": active = 0; render(); break;
@@ -459,6 +494,7 @@ async function train(): Promise<void> {
     const steps = Number(new URLSearchParams(location.search).get("train_steps")) || undefined;
     let job = await api<Job>("/jobs", { method: "POST",
       body: JSON.stringify({ kind: "train_fingers", params: steps ? { steps } : {} }) });
+    training = true;
     ($("train") as HTMLButtonElement).disabled = true;
     bar.hidden = false;
     while (!["succeeded", "failed", "cancelled"].includes(job.status)) {
@@ -473,8 +509,9 @@ async function train(): Promise<void> {
   } catch (e) {
     msg.textContent = (e as Error).message;
   } finally {
-    ($("train") as HTMLButtonElement).disabled = false;
+    training = false;
     bar.hidden = true;
+    await refreshSummary().catch(() => undefined); // enables the button again if the labels allow
   }
 }
 $("train").addEventListener("click", () => train());
@@ -488,6 +525,15 @@ async function main(): Promise<void> {
     return;
   }
   isAdmin = me.role === "admin";
+  installKeyHelp("label page", LABEL_KEYS);
+  const keyList = $("key-list");
+  keyList.replaceChildren();
+  for (const k of [...LABEL_KEYS, ...SHARED_KEYS]) {
+    const dt = document.createElement("dt"), dd = document.createElement("dd");
+    dt.textContent = k.keys; dd.textContent = k.what;
+    keyList.append(dt, dd);
+  }
+  $("keys-slot").replaceChildren(helpButton());
   $("train-box").hidden = !isAdmin;
   resize();
   refreshModels().catch(() => undefined);

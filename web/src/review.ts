@@ -63,6 +63,8 @@ type Rate = { reviews: number; discarded: number; discard_rate: number | null; m
 async function loadStats(): Promise<void> {
   const s = await api<{ overall: Rate; by_flag: Record<string, Rate>; by_reason: Record<string, number>;
     by_reviewer: (Rate & { username: string })[]; queue: Record<string, number> }>("/review/stats");
+  // reasons in words (GET /api/review/reasons maps each code to what it means)
+  const reasons = await api<Record<string, string>>("/review/reasons").catch(() => ({} as Record<string, string>));
   const secs = (r: Rate) => r.median_seconds == null ? "—" : `${r.median_seconds.toFixed(0)} s`;
   const table = (head: string[], rows: (string | HTMLElement)[][]) => el("table", { class: "stats" },
     el("thead", {}, el("tr", {}, ...head.map((h) => el("th", {}, h)))),
@@ -74,7 +76,7 @@ async function loadStats(): Promise<void> {
     el("h3", {}, "By annotator"),
     table(["annotator", "verdicts", "discard rate", "median time"], s.by_reviewer.map((r) => [r.username, String(r.reviews), bar(r.discard_rate), secs(r)])),
     el("h3", {}, "Discard reasons"),
-    table(["reason", "demos"], Object.entries(s.by_reason).map(([k, n]) => [k, String(n)])));
+    table(["reason", "demos"], Object.entries(s.by_reason).map(([k, n]) => [reasons[k] ?? k, String(n)])));
   $("stats").hidden = false;
 }
 
