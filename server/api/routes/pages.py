@@ -25,6 +25,7 @@ GUARDED = {
     "label.html": Role.annotator,
     "datasets.html": Role.admin,
     "policies.html": Role.admin,
+    "robots.html": Role.admin,
 }
 
 
