@@ -198,7 +198,7 @@ class LoginThrottle:
                     backoff = min(window, 2.0 ** (len(q) - limit + 1))
                     wait = max(wait, q[-1] + backoff - now)
             if len(self._failures) > 100_000:  # bounded memory under a spray of names
-                self._failures = {k: v for k, v in self._failures.items() if v}
+                self._failures = {k: v for k, v in self._failures.items() if v and now - v[-1] <= window}
         return max(0.0, wait)
 
     def failed(self, keys: list[str], now: float | None = None) -> None:
