@@ -192,6 +192,7 @@ def run_episode(
     length, length_source = step_length(spec.step_length_m, policy.config, robot.safety.limits.max_step_m)
     start = getattr(policy, "start_pose", None) if spec.start_from_policy else None
     robot.begin_episode(seed=spec.seed, split=spec.split, task=task, start=start)
+    robot.safety.new_episode()
     if hasattr(policy, "reset"):
         policy.reset()
     robot.safety.check_may_move(None)  # disarmed, e-stopped or stopped: refuse before any motion

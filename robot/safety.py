@@ -254,6 +254,16 @@ class SafetyLayer:
             self._last_velocity = np.zeros(3)
             self.last_command_time = time.monotonic()
 
+    def new_episode(self) -> None:
+        """An episode starts from rest with nothing commanded yet: the watchdog counts from its first
+        command, not from the last one of the episode before (the time between episodes — records
+        fetched, a scene built, a policy loaded — is no silence of a running loop)."""
+        with self._lock:
+            self._last_velocity = np.zeros(3)
+            self._off_track = 0
+            self.last_command_time = None
+            self.holding = False
+
     # --- monitors -------------------------------------------------------------------------------
 
     def watchdog(self, now: float | None = None, step: int | None = None) -> str:

@@ -12,7 +12,11 @@ success rate with its Wilson 95 % interval. A cancel stops the running episode o
 
 from __future__ import annotations
 
+import io
+import shutil
+import tarfile
 import time
+from pathlib import Path
 
 from core.evaluation import seed_list
 from server.db import session_scope
@@ -58,6 +62,8 @@ def run(params: dict, reporter) -> dict:
         done.add(k)
     with session_scope() as db:
         summary = evaluation_summary(db, reporter.job_id)
+    reporter.progress(0.99, "exporting the episodes (LeRobot v3.0)")
+    _export(store, reporter.job_id, task, params["rate_hz"], settings.work_dir)
     reporter.log(f"policy v{params['policy_version']} on {robot_name}: {summary['successes']}/{summary['episodes']} "
                  f"succeeded ({100 * summary['success_rate']:.0f} %, 95 % CI {100 * summary['ci95'][0]:.0f}–"
                  f"{100 * summary['ci95'][1]:.0f} %)")
@@ -101,6 +107,33 @@ def _record(store, client: RobotClient, view: dict, job_id: int, k: int, seed: i
             summary={key: result.get(key) for key in ("outcome", "success", "steps", "clipped_steps", "elapsed_s",
                                                       "achieved_rate_hz", "step_length_m", "latency", "events")},
             created_at=utcnow()))
+
+
+def _export(store, job_id: int, task: str, fps: float, work: Path) -> None:
+    """The job's episodes in the LeRobot layout with ``next.success``: ``evaluations/job<id>/lerobot.tar``."""
+    from workers.datasets.evaluations import export_evaluations
+
+    root = work / "evaluations" / f"job{job_id}"
+    shutil.rmtree(root, ignore_errors=True)
+    with session_scope() as db:
+        eps = [(f"{e.index:04d}", e.key, e.success) for e in db.query(EvaluationEpisode).filter_by(job_id=job_id)]
+    local = []
+    for name, key, success in eps:
+        folder = root / "records" / name
+        folder.mkdir(parents=True)
+        for f in RECORD_FILES:
+            if store.exists(f"{key}/{f}"):
+                (folder / f).write_bytes(store.read_bytes(f"{key}/{f}"))
+        local.append((name, folder, success))
+    try:
+        out = export_evaluations(local, task, root / "lerobot", fps)
+        if out is not None:
+            buf = io.BytesIO()
+            with tarfile.open(fileobj=buf, mode="w") as tar:
+                tar.add(out, arcname=f"evaluation-job{job_id}")
+            store.put(f"evaluations/job{job_id}/lerobot.tar", buf.getvalue())
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
 
 
 def _episodes_done(job_id: int) -> set[int]:

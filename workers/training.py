@@ -63,7 +63,8 @@ def run(params: dict, reporter) -> dict:
     curves: dict[str, list] = _resumed_curves(out)
 
     def progress(p) -> None:
-        eta = time.strftime("%H:%M:%S", time.gmtime(max(0.0, p.eta_s)))
+        left = int(max(0.0, p.eta_s))
+        eta = f"{left // 3600}:{left // 60 % 60:02d}:{left % 60:02d}"  # hours may pass 24
         reporter.progress(0.02 + 0.88 * p.step / max(1, p.steps),
                           f"step {p.step}/{p.steps} loss {p.loss:.4f} ETA {eta}")  # raises JobCancelled
         now = time.monotonic()

@@ -184,6 +184,16 @@ def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
         steps = client.get(f"/api/evaluation-episodes/{first['id']}/files/steps.jsonl", headers=admin.headers).text
         assert len(steps.strip().splitlines()) == first["steps"]
         assert store.exists(f"evaluations/job{job['id']}/0001/summary.json")
+        # the episodes in the LeRobot layout, next.success where an episode succeeded
+        tar = client.get(f"/api/jobs/{job['id']}/episodes/lerobot.tar", headers=admin.headers)
+        assert tar.status_code == 200
+        with tarfile.open(fileobj=io.BytesIO(tar.content)) as t:
+            t.extractall(tmp_path / "eval-export", filter="data")
+        from workers.datasets.lerobot import read_lerobot
+
+        exported = read_lerobot(tmp_path / "eval-export" / f"evaluation-job{job['id']}")
+        assert exported["info"]["total_episodes"] == 2 and "next.success" in exported["info"]["features"]
+        assert exported["info"]["total_frames"] == sum(e["steps"] for e in eps["items"])
         # an operator's verdict changes the rate
         for e in eps["items"]:
             r = client.post(f"/api/evaluation-episodes/{e['id']}/mark", headers=admin.headers,

@@ -244,3 +244,18 @@ def test_an_estop_during_an_episode_stops_within_one_period(sim_robot, tmp_path)
     assert result.summary["estop_latency_s"] < period
     assert result.steps <= 8
     robot.reset_fault()
+
+
+def test_a_new_episode_starts_the_watchdog_afresh():
+    """The time between episodes (records fetched, a scene built) is no silence of a running loop."""
+    import time as _time
+
+    from robot.safety import SafetyLayer, SafetyLimits
+
+    s = SafetyLayer(SafetyLimits(watchdog_hold_s=0.05, watchdog_stop_s=0.1))
+    s.arm("test")
+    s.last_command_time = _time.monotonic() - 1.0  # the last command of the episode before
+    s.new_episode()
+    assert s.watchdog() == "ok" and s.stopped is None
+    s.last_command_time = _time.monotonic() - 1.0
+    assert s.watchdog() == "stop"  # within an episode the watchdog still stops a silent loop

@@ -217,3 +217,16 @@ def episode_file(episode_id: int, name: str, admin: AdminUser, db: SessionDep, s
     except BlobNotFound as exc:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"Episode {episode_id} has no {name}") from exc
     return Response(data, media_type=EPISODE_FILES[name])
+
+
+@episodes_router.get("/api/jobs/{job_id}/episodes/lerobot.tar", response_class=Response)
+def job_episodes_lerobot(job_id: int, admin: AdminUser, db: SessionDep, settings: SettingsDep) -> Response:
+    """The deployment's episodes in the LeRobot dataset v3.0 layout, with ``next.success`` (a tar)."""
+    if db.get(Job, job_id) is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"No job {job_id}")
+    try:
+        data = get_blob_store(settings.storage_dir).read_bytes(f"evaluations/job{job_id}/lerobot.tar")
+    except BlobNotFound as e:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"Job {job_id} has no exported episodes (yet)") from e
+    return Response(data, media_type="application/x-tar",
+                    headers={"Content-Disposition": f'attachment; filename="evaluation-job{job_id}.tar"'})
