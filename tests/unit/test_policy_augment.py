@@ -109,3 +109,16 @@ def test_preprocess_squashes_like_the_pipeline_then_takes_the_centre():
     np.testing.assert_allclose(x[0].permute(1, 2, 0).numpy(), expected, atol=1e-5)
     with pytest.raises(ValueError, match="unknown preprocessing"):
         from_config({"name": "resize-250"})
+
+
+def test_rotation_turns_each_sample_by_its_own_angle_within_five_degrees():
+    x = torch.zeros(16, 3, 240, 240)
+    x[..., 116:124] = 1.0  # a vertical bar through the centre
+    out, _ = Augment(["rotate"])(x, torch.zeros(16, 10), torch.Generator().manual_seed(2))
+    rows = torch.arange(224, dtype=torch.float32)
+    top, bottom = out[:, 0, 20], out[:, 0, 203]  # the bar's centre of mass near the top and the bottom
+    col_top = (top * rows).sum(1) / top.sum(1)
+    col_bottom = (bottom * rows).sum(1) / bottom.sum(1)
+    tilt = torch.rad2deg(torch.atan((col_top - col_bottom) / (203 - 20)))
+    assert tilt.abs().max() <= 5.2 and tilt.std() > 1.0  # per sample, within ±5°
+    assert (tilt > 0).any() and (tilt < 0).any()
