@@ -128,6 +128,7 @@ def test_an_admin_registers_a_robot_arms_it_and_stops_it_from_the_page(browser, 
         page.wait_for_selector(f"{card} .robot-msg:has-text('Arm refused')")
         page.click(f"{card} button[data-cmd=reset]")
         page.wait_for_selector(f"{card}[data-safety=disarmed]")
+        page.wait_for_selector("#estop-msg", state="hidden")  # the banner goes with the e-stop
         assert not httpx.get(f"{live_server}/api/robots/{rid}", headers=admin.headers).json()["status"]["estopped"]
         page.mouse.wheel(0, -5000)
         page.wait_for_timeout(200)
@@ -155,6 +156,8 @@ def test_an_admin_registers_a_robot_arms_it_and_stops_it_from_the_page(browser, 
         assert page.is_enabled(estop)
         page.click(estop)  # still pressable; the failure says to stop it at the robot
         page.wait_for_selector("#estop-msg.failed:has-text('E-STOP of sim-1 FAILED')")
+        page.mouse.wheel(0, -20000)
+        page.wait_for_timeout(200)
         page.screenshot(path=str(ARTIFACTS / "robots-desk-offline.png"), full_page=True)
         assert not errors, errors
         assert not phone_errors, phone_errors
@@ -280,6 +283,7 @@ def test_a_deployment_launched_from_the_page_runs_and_its_episode_is_marked(
         got = httpx.get(f"{live_server}/api/jobs/{job_id}/episodes", headers=admin.headers).json()
         assert got["successes"] == 0 and got["judged"] == 1
         assert got["items"][0]["operator_note"] == "pushed the can off the table"
+        page.mouse.wheel(0, -20000)  # the sticky e-stop bar at the top in the full-page picture
         page.wait_for_timeout(500)
         page.screenshot(path=str(ARTIFACTS / "robots-deployment-desk.png"), full_page=True)
         row.locator("input.reason").fill("")

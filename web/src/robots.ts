@@ -174,6 +174,8 @@ async function command(id: number, cmd: "arm" | "disarm" | "reset"): Promise<voi
     updateCard(c, r);
     msg.textContent = { arm: "Armed: it may move when a deployment runs.", disarm: "Disarmed: nothing moves.",
       reset: "Reset: the e-stop or fault is released; the robot stays disarmed." }[cmd];
+    const banner = $("estop-msg");
+    if (cmd === "reset" && banner.dataset.robot === String(id)) banner.hidden = true;
   } catch (e) {
     msg.className = "robot-msg small bad";
     msg.textContent = `${cmd[0].toUpperCase() + cmd.slice(1)} refused: ${words(e)}`;
@@ -185,6 +187,7 @@ async function emergencyStop(id: number): Promise<void> {
   const name = c?.robot.name ?? `robot ${id}`;
   const msg = $("estop-msg");
   msg.hidden = false;
+  msg.dataset.robot = String(id);
   msg.className = "estop-msg";
   msg.textContent = `Stopping ${name}…`;
   try {
