@@ -35,7 +35,7 @@ class RobotClient:
         try:
             r = httpx.request(method, f"{self.url}{path}", json=json, timeout=timeout_s or self.timeout_s,
                               headers={"Authorization": f"Bearer {self.token}"})
-        except httpx.HTTPError as e:
+        except (httpx.HTTPError, httpx.InvalidURL, ValueError) as e:  # ValueError: a URL httpx cannot use
             raise RobotUnavailable(f"the robot controller at {self.url} does not answer ({type(e).__name__})") from e
         if r.status_code == 401:
             raise RobotUnavailable(f"the robot controller at {self.url} refused our token: register it again")

@@ -135,7 +135,7 @@ def policy_archive(version: int, request: Request, db: SessionDep, settings: Set
             raise HTTPException(status.HTTP_403_FORBIDDEN, "Only admins, or a signed link, may fetch a policy")
     else:
         good = archive_signature(settings.resolved_secret_key(), version, expires)
-        if not hmac.compare_digest(good, sig) or expires < time.time():
+        if not hmac.compare_digest(good.encode(), sig.encode()) or expires < time.time():
             raise HTTPException(status.HTTP_403_FORBIDDEN, "This policy link is invalid or has expired")
     p = _get(db, version)
     store = get_blob_store(settings.storage_dir)
