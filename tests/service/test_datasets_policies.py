@@ -110,7 +110,8 @@ def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
     path = url.split("://", 1)[1].split("/", 1)[1]
     got = client.get(f"/{path}")
     assert got.status_code == 200 and hashlib.sha256(got.content).hexdigest() == p["archive_sha256"]
-    assert client.get(f"/{path[:-4]}abcd").status_code == 403  # another signature
+    tampered = path[:-1] + ("0" if path[-1] != "0" else "1")  # another signature (never the same by chance)
+    assert client.get(f"/{tampered}").status_code == 403
     assert client.get("/api/policies/1/archive.tar").status_code == 401
     with tarfile.open(fileobj=io.BytesIO(got.content)) as t:
         names = t.getnames()

@@ -73,7 +73,15 @@ def test_an_annotator_reviews_a_flagged_demo_in_3d_and_accepts_it_with_the_keybo
 
 
 def test_the_3d_view_answers_a_frustum_pick_on_the_page(webgl_browser, live_server, people, processed_demo):
-    """3D → scrubber: a pick in the view (the frustum's click handler) moves the page's frame."""
+    """3D → scrubber: a mouse click on a frustum in the view moves the page's frame to that frame.
+
+    The test aims the view's camera at one frame's frustum (as a person would orbit to it), then
+    clicks the middle of the canvas: viser's pick, the frustum's click handler, the session, the
+    page's poll, the scrubber."""
+    import time
+
+    import numpy as np
+
     from server.viewer import registry
 
     d = processed_demo(flags=[])
@@ -84,8 +92,28 @@ def test_the_3d_view_answers_a_frustum_pick_on_the_page(webgl_browser, live_serv
     sid = page.locator("#viewer-frame").get_attribute("src").split("/")[2]
     session = registry.get(sid)
     assert session is not None and session.clients() == 1
-    session.select(7, "viewer")  # what the frustum's on_click calls
-    wait_for(lambda: page.locator("body").get_attribute("data-frame") == "7", timeout=10, what="the page to follow")
+    timeline = httpx.get(f"{live_server}/api/demos/{d.id}/timeline", headers=people["annotator"].headers).json()
+    # the last frame: no later frustum stands in front of its picture
+    target = [f for f in timeline["frames"] if f["registered"]][-1]
+    R, c = np.array(target["R"]), np.array(target["c"])
+    size = float(np.linalg.norm(np.ptp(np.array([f["c"] for f in timeline["frames"] if f["registered"]]), 0))) * 0.05
+    (client,) = session.server.get_clients().values()
+    image = c + R[:, 2] * size  # the frustum's picture, a frustum's length in front of its apex
+    client.camera.up_direction = -R[:, 1]
+    client.camera.position = image + R[:, 2] * 2.5 * size  # looking back at the picture, close up
+    client.camera.look_at = image
+    time.sleep(1.5)  # the browser renders the new view
+    canvas = page.frame_locator("#viewer-frame").locator("canvas").first
+    box = canvas.bounding_box()
+    page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    wait_for(lambda: session.selected_by == "viewer", timeout=20, what="the click to reach the frustum's handler")
+    picked = session.selected
+    # that frustum, or one of the frames just before it: where the hand slows at the end, a dozen
+    # frustums overlap within one frustum's length
+    assert target["i"] - 12 <= picked <= target["i"], (picked, target["i"])
+    wait_for(lambda: page.locator("body").get_attribute("data-frame") == str(picked), timeout=10,
+             what="the page to follow")
+    page.screenshot(path=str(ARTIFACTS / "review-frustum-pick.png"))
     context.close()
 
 
