@@ -49,9 +49,23 @@ class Api:
         self.log = open(self.log_path, "w")
         full = {**os.environ, "DEMOAT_SWEEP_INTERVAL_S": "1", **env}
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory", "--host", "127.0.0.1",
-             "--port", str(self.port), "--no-access-log"],
-            cwd=ROOT, env=full, stdout=self.log, stderr=subprocess.STDOUT)
+            [
+                sys.executable,
+                "-m",
+                "uvicorn",
+                "server.app:create_app",
+                "--factory",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(self.port),
+                "--no-access-log",
+            ],
+            cwd=ROOT,
+            env=full,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
 
         def up():
             assert self.proc.poll() is None, self.log_path.read_text()[-3000:]
@@ -80,9 +94,13 @@ def sqlite_env(tmp: Path) -> tuple[dict[str, str], str]:
     data.mkdir()
     url = f"sqlite:///{data / 'demoat.sqlite'}"
     upgrade(url)
-    env = {"DEMOAT_DATA_DIR": str(data), "DEMOAT_DATABASE_URL": url,
-           "DEMOAT_BROKER_URL": f"sqla+sqlite:///{data / 'broker.sqlite'}",
-           "DEMOAT_RESULT_BACKEND": f"db+sqlite:///{data / 'results.sqlite'}", "DEMOAT_STORAGE_DIR": ""}
+    env = {
+        "DEMOAT_DATA_DIR": str(data),
+        "DEMOAT_DATABASE_URL": url,
+        "DEMOAT_BROKER_URL": f"sqla+sqlite:///{data / 'broker.sqlite'}",
+        "DEMOAT_RESULT_BACKEND": f"db+sqlite:///{data / 'results.sqlite'}",
+        "DEMOAT_STORAGE_DIR": "",
+    }
     env = {k: v for k, v in env.items() if v}
     return env, url
 
@@ -113,20 +131,29 @@ def two_patches(base: str, token: str, data_dir: Path) -> None:
     answering meanwhile, and the file must hold exactly the first PATCH's bytes."""
     h = {"Authorization": f"Bearer {token}"}
     length = 300_000
-    r = httpx.post(f"{base}/api/uploads", headers={**h, **TUS, "Upload-Length": str(length),
-                                                   "Upload-Metadata": f"task {b64('push')}"}, timeout=10)
+    r = httpx.post(
+        f"{base}/api/uploads",
+        headers={**h, **TUS, "Upload-Length": str(length), "Upload-Metadata": f"task {b64('push')}"},
+        timeout=10,
+    )
     assert r.status_code == 201, r.text
     url = base + r.headers["Location"]
     first = secrets.token_bytes(200_000)
     u = urlparse(url)
     with socket.create_connection((u.hostname, u.port), timeout=20) as s:
-        s.sendall((f"PATCH {u.path} HTTP/1.1\r\nHost: {u.netloc}\r\nTus-Resumable: 1.0.0\r\n"
-                   f"Authorization: Bearer {token}\r\nContent-Type: application/offset+octet-stream\r\n"
-                   f"Upload-Offset: 0\r\nContent-Length: {len(first)}\r\n\r\n").encode() + first[:50_000])
+        s.sendall(
+            (
+                f"PATCH {u.path} HTTP/1.1\r\nHost: {u.netloc}\r\nTus-Resumable: 1.0.0\r\n"
+                f"Authorization: Bearer {token}\r\nContent-Type: application/offset+octet-stream\r\n"
+                f"Upload-Offset: 0\r\nContent-Length: {len(first)}\r\n\r\n"
+            ).encode()
+            + first[:50_000]
+        )
         time.sleep(0.5)  # the first PATCH holds the upload and waits for the rest of its body
         started = time.monotonic()
-        retry = httpx.patch(url, headers={**h, **OCTETS, "Upload-Offset": "0"}, content=secrets.token_bytes(1000),
-                            timeout=10)
+        retry = httpx.patch(
+            url, headers={**h, **OCTETS, "Upload-Offset": "0"}, content=secrets.token_bytes(1000), timeout=10
+        )
         assert retry.status_code == 409, retry.text
         assert time.monotonic() - started < 3
         health = httpx.get(f"{base}/api/health", timeout=5)  # the event loop is free
@@ -204,10 +231,17 @@ class HungBroker:
 def upload_video(base: str, token: str, video: Path, timeout: float) -> tuple[httpx.Response, float]:
     data = video.read_bytes()
     started = time.monotonic()
-    r = httpx.post(f"{base}/api/uploads", headers={"Authorization": f"Bearer {token}", **OCTETS,
-                                                   "Upload-Length": str(len(data)),
-                                                   "Upload-Metadata": f"task {b64('push')},filename {b64('v.mp4')}"},
-                   content=data, timeout=timeout)
+    r = httpx.post(
+        f"{base}/api/uploads",
+        headers={
+            "Authorization": f"Bearer {token}",
+            **OCTETS,
+            "Upload-Length": str(len(data)),
+            "Upload-Metadata": f"task {b64('push')},filename {b64('v.mp4')}",
+        },
+        content=data,
+        timeout=timeout,
+    )
     return r, time.monotonic() - started
 
 
@@ -248,8 +282,9 @@ def test_a_broker_that_is_down_or_hung_freezes_nothing_and_loses_nothing(broker,
         result = {}
 
         def upload():
-            result["r"], result["s"] = upload_video(api.url, people["demonstrator"].token,
-                                                    sim_videos["push"] / "video.mp4", timeout=30)
+            result["r"], result["s"] = upload_video(
+                api.url, people["demonstrator"].token, sim_videos["push"] / "video.mp4", timeout=30
+            )
 
         latencies = others_keep_answering(api.url, other, upload)
         r, took = result["r"], result["s"]
@@ -264,9 +299,13 @@ def test_a_broker_that_is_down_or_hung_freezes_nothing_and_loses_nothing(broker,
         if hung:
             return
         # the broker comes back: the sweeper sends the queued chain, nothing was lost
-        server = subprocess.Popen(["redis-server", "--port", str(port), "--save", "", "--appendonly", "no"],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        server = subprocess.Popen(
+            ["redis-server", "--port", str(port), "--save", "", "--appendonly", "no"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         try:
+
             def sent():
                 with get_sessionmaker()() as db:
                     return db.get(Demo, demo_id).pipeline_queued_at is None
@@ -341,11 +380,28 @@ def test_worker_killed_mid_stage_embedded_up_restarts_it_and_recovers(tmp_path, 
     port = free_port()
     log_path = tmp_path / "up.log"
     log = open(log_path, "w")
-    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "up", "--port", str(port), "--data-dir",
-                             str(tmp_path / "data"), "--admin-password", "a-long-admin-password"],
-                            cwd=tmp_path, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "up",
+            "--port",
+            str(port),
+            "--data-dir",
+            str(tmp_path / "data"),
+            "--admin-password",
+            "a-long-admin-password",
+        ],
+        cwd=tmp_path,
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     base = f"http://127.0.0.1:{port}"
     try:
+
         def healthy():
             assert proc.poll() is None, log_path.read_text()[-3000:]
             try:
@@ -359,8 +415,12 @@ def test_worker_killed_mid_stage_embedded_up_restarts_it_and_recovers(tmp_path, 
         assert c.post("/api/auth/login", json=login).status_code == 200
         headers = {"X-DemoAT-CSRF": "1"}
         video = sim_videos["push"] / "video.mp4"
-        r = c.post("/api/demos", headers=headers, data={"task": "push"},
-                   files={"file": ("v.mp4", video.read_bytes(), "video/mp4")})
+        r = c.post(
+            "/api/demos",
+            headers=headers,
+            data={"task": "push"},
+            files={"file": ("v.mp4", video.read_bytes(), "video/mp4")},
+        )
         assert r.status_code == 201, r.text
         demo_id = r.json()["id"]
 
@@ -391,8 +451,11 @@ def test_worker_killed_mid_stage_embedded_up_restarts_it_and_recovers(tmp_path, 
         # item 10: the database, the broker, the secret, the video and the derived files: owner only
         data = tmp_path / "data"
         assert any(data.rglob("video*")) and (data / "demoat.sqlite").exists()
-        loose = [(str(p), oct(stat.S_IMODE(p.lstat().st_mode))) for p in [data, *data.rglob("*")]
-                 if not p.is_symlink() and stat.S_IMODE(p.lstat().st_mode) & 0o077]
+        loose = [
+            (str(p), oct(stat.S_IMODE(p.lstat().st_mode)))
+            for p in [data, *data.rglob("*")]
+            if not p.is_symlink() and stat.S_IMODE(p.lstat().st_mode) & 0o077
+        ]
         assert loose == []
     finally:
         proc.send_signal(signal.SIGINT)
@@ -408,27 +471,55 @@ def test_worker_killed_mid_stage_embedded_up_restarts_it_and_recovers(tmp_path, 
 def test_worker_killed_mid_stage_redis_is_recovered_without_an_admin(tmp_path, people, sim_videos):
     """With Redis, the killed stage is sent again within seconds, not after the visibility timeout."""
     prefix = f"hardening-{RUN_ID}:"  # our own queues: the suite's shared worker must not take the task
-    env = {**RECOVERY, "DEMOAT_BROKER_KEY_PREFIX": prefix,
-           "DEMOAT_BROKER_URL": f"{REDIS_SERVER}/{REDIS_DB}", "DEMOAT_RESULT_BACKEND": f"{REDIS_SERVER}/{REDIS_DB}"}
+    env = {
+        **RECOVERY,
+        "DEMOAT_BROKER_KEY_PREFIX": prefix,
+        "DEMOAT_BROKER_URL": f"{REDIS_SERVER}/{REDIS_DB}",
+        "DEMOAT_RESULT_BACKEND": f"{REDIS_SERVER}/{REDIS_DB}",
+    }
     api = Api(tmp_path, env)
     workers: list[subprocess.Popen] = []
     wlog = open(tmp_path / "worker.log", "w")
 
     def start_worker() -> subprocess.Popen:
-        p = subprocess.Popen([sys.executable, "-m", "celery", "-A", "workers.celery_app", "worker", "--queues", "cpu",
-                              "--concurrency", "1", "--hostname", f"hardening-{RUN_ID}-{len(workers)}@localhost",
-                              "--without-gossip", "--without-mingle", "--loglevel", "INFO"],
-                             cwd=ROOT, env={**os.environ, **env}, stdout=wlog, stderr=subprocess.STDOUT,
-                             start_new_session=True)
+        p = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "celery",
+                "-A",
+                "workers.celery_app",
+                "worker",
+                "--queues",
+                "cpu",
+                "--concurrency",
+                "1",
+                "--hostname",
+                f"hardening-{RUN_ID}-{len(workers)}@localhost",
+                "--without-gossip",
+                "--without-mingle",
+                "--loglevel",
+                "INFO",
+            ],
+            cwd=ROOT,
+            env={**os.environ, **env},
+            stdout=wlog,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         workers.append(p)
         return p
 
     try:
         first = start_worker()
         headers = people["admin"].headers
-        r = httpx.post(f"{api.url}/api/demos", headers=headers, data={"task": "push"},
-                       files={"file": ("v.mp4", (sim_videos["push"] / "video.mp4").read_bytes(), "video/mp4")},
-                       timeout=30)
+        r = httpx.post(
+            f"{api.url}/api/demos",
+            headers=headers,
+            data={"task": "push"},
+            files={"file": ("v.mp4", (sim_videos["push"] / "video.mp4").read_bytes(), "video/mp4")},
+            timeout=30,
+        )
         assert r.status_code == 201, r.text
         demo_id = r.json()["id"]
         killed = kill_mid_stage(api.url, headers, demo_id, lambda: first.pid)

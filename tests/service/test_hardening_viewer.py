@@ -60,11 +60,16 @@ def test_an_open_view_stops_streaming_after_logout(live_server, people, processe
     relay = live_server.replace("http://", "ws://") + view["url"].rstrip("/")
 
     async def scenario() -> float:
-        async with websockets.connect(relay, additional_headers={"Cookie": f"demoat_session={cookie}"},
-                                      subprotocols=_proto(), open_timeout=10) as ws:
+        async with websockets.connect(
+            relay, additional_headers={"Cookie": f"demoat_session={cookie}"}, subprotocols=_proto(), open_timeout=10
+        ) as ws:
             await asyncio.wait_for(ws.recv(), timeout=10)
-            r = await asyncio.to_thread(httpx.post, f"{live_server}/api/auth/logout",
-                                        cookies={"demoat_session": cookie}, headers={"X-DemoAT-CSRF": "1"})
+            r = await asyncio.to_thread(
+                httpx.post,
+                f"{live_server}/api/auth/logout",
+                cookies={"demoat_session": cookie},
+                headers={"X-DemoAT-CSRF": "1"},
+            )
             assert r.status_code == 204
             t = time.monotonic()
             with pytest.raises(websockets.exceptions.ConnectionClosed):
