@@ -38,9 +38,10 @@ def test_validation_errors_do_not_echo_secrets(client):
     assert r.status_code == 422 and "hunter2-secret" not in r.text
 
 
-def test_job_kind_without_a_worker_yet(client, admin):
-    r = client.post("/api/jobs", json={"kind": "train_policy"}, headers=admin)
-    assert r.status_code == 422 and "cannot be launched yet" in detail(r)
+def test_job_kinds_that_are_not_launched_directly(client, admin):
+    for kind in ("process_demo", "build_dataset"):  # uploads and POST /api/datasets launch these
+        r = client.post("/api/jobs", json={"kind": kind}, headers=admin)
+        assert r.status_code == 422 and "cannot be launched" in detail(r), kind
 
 
 def test_unknown_and_malformed_ids(client, admin):

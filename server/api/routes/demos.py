@@ -121,7 +121,7 @@ def get_timeline(demo_id: int, user: CurrentUser, db: SessionDep, settings: Sett
 
 @router.post("", response_model=DemoDetail, status_code=status.HTTP_201_CREATED,
              responses={200: {"model": DemoDetail, "description": "The same video was already uploaded"}})
-async def upload_demo(
+def upload_demo(
     response: Response,
     user: CurrentUser,
     db: SessionDep,
@@ -136,12 +136,13 @@ async def upload_demo(
     """A plain multipart upload for small files and scripts (large files: use tus, /api/uploads).
 
     The same bytes uploaded twice return the existing demo (200). A file that cannot be a
-    demonstration is kept as a rejected demo with the reason (422 says why).
+    demonstration is kept as a rejected demo with the reason (422 says why). A plain ``def``: FastAPI
+    runs it on its thread pool, so copying, hashing and probing the file never block the event loop.
     """
     settings.upload_dir.mkdir(parents=True, exist_ok=True)
     part = settings.upload_dir / f"multipart-{uuid.uuid4().hex}.part"
     with open(part, "wb") as out:
-        while chunk := await file.read(1 << 20):
+        while chunk := file.file.read(1 << 20):
             out.write(chunk)
     fields = DemoFields(task=task, scene=scene, objects=[o.strip() for o in objects.split(",") if o.strip()],
                         notes=notes, filename=file.filename or "video", content_type=file.content_type or "",

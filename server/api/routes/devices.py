@@ -21,7 +21,7 @@ def list_devices(user: CurrentUser, db: SessionDep) -> list[Device]:
 
 
 @router.post("", response_model=DeviceOut, status_code=status.HTTP_201_CREATED)
-async def add_device(
+def add_device(
     admin: AdminUser, db: SessionDep, settings: SettingsDep,
     name: Annotated[str, Form(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.-]+$")],
     width: Annotated[int, Form(ge=16, le=8192)],
@@ -43,7 +43,7 @@ async def add_device(
     db.add(device)
     db.flush()
     if mask is not None:
-        data = await mask.read()
+        data = mask.file.read()
         if not data.startswith(b"\x89PNG"):
             db.rollback()
             raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, "The mask must be a PNG image")

@@ -44,7 +44,8 @@ def create_job(body: JobCreate, admin: AdminUser, db: SessionDep) -> Job:
     if body.kind not in LAUNCHABLE:
         raise HTTPException(
             status.HTTP_422_UNPROCESSABLE_CONTENT,
-            f"Jobs of kind {body.kind.value!r} cannot be launched yet; launchable: "
+            f"Jobs of kind {body.kind.value!r} cannot be launched here (uploads start the pipeline, "
+            "POST /api/datasets builds datasets); launchable: "
             + ", ".join(sorted(k.value for k in LAUNCHABLE)),
         )
     params = body.params

@@ -9,6 +9,7 @@ import json
 from datetime import datetime
 from typing import Annotated, Literal
 
+from fastapi.concurrency import run_in_threadpool
 from fastapi import APIRouter, HTTPException, Query, Request, Response, status
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy import func, select
@@ -174,7 +175,7 @@ def next_frames(
     exclude = set()
     for s in skip[:500]:
         a, _, b = s.partition(":")
-        if not (a.isdigit() and b.isdigit()):
+        if not (a.isascii() and b.isascii() and a.isdigit() and b.isdigit()):
             raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"skip must be 'demo_id:frame', not {s[:40]!r}")
         exclude.add((int(a), int(b)))
     return L.next_frames(db, get_blob_store(settings.storage_dir), limit=limit, demo_id=demo_id, exclude=exclude)
@@ -204,8 +205,14 @@ async def import_labels(
     """Labels from a COCO keypoints file (the body). Frames are named by ``images[].demo_id`` and
     ``frame``, or by a ``file_name`` like ``demos/<id>/frames/full/<name>.jpg`` as exported.
     Existing labels stay unless ``replace``; the whole file is checked before anything is stored."""
+    body = await request.body()
+    # the checks and the database work block: on the thread pool, not the event loop
+    return await run_in_threadpool(_import_labels, body, user, db, settings, replace)
+
+
+def _import_labels(body: bytes, user, db: Session, settings, replace: bool) -> dict:
     try:
-        data = json.loads(await request.body())
+        data = json.loads(body)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"The body is not JSON: {e}") from e
     try:
