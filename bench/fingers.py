@@ -24,8 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
 
-from sim.record import EpisodeConfig, record_episode  # noqa: E402
 from core import coco  # noqa: E402
+from sim.record import EpisodeConfig, record_episode  # noqa: E402
 from workers.fingers.sim_labels import from_sim_episodes  # noqa: E402
 
 
@@ -93,8 +93,10 @@ def main() -> None:
     from workers.fingers.train import evaluate, train
 
     torch.set_num_threads(2)
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
-          f"torch {torch.__version__}, {args.steps} training steps, batch 16")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
+        f"torch {torch.__version__}, {args.steps} training steps, batch 16"
+    )
     t0 = time.perf_counter()
     eps = {"train": [], "heldout": []}
     for split, n, base in (("train", args.train_episodes, 500), ("heldout", args.test_episodes, 900)):
@@ -111,9 +113,11 @@ def main() -> None:
     if not test_path.exists():
         from_sim_episodes(eps["heldout"], args.out / "test", every=6)
     pool, test = coco.read(pool_path), coco.read(test_path)
-    print(f"episodes recorded and labelled in {time.perf_counter() - t0:.0f} s: pool {len(pool)} frames "
-          f"from {len(eps['train'])} training episodes, test {len(test)} frames from "
-          f"{len(eps['heldout'])} held-out episodes (other rooms and objects), 640×480 video, 240×240 frames")
+    print(
+        f"episodes recorded and labelled in {time.perf_counter() - t0:.0f} s: pool {len(pool)} frames "
+        f"from {len(eps['train'])} training episodes, test {len(test)} frames from "
+        f"{len(eps['heldout'])} held-out episodes (other rooms and objects), 640×480 video, 240×240 frames"
+    )
 
     sizes = [int(s) for s in args.sizes.split(",")]
     curve, ckpts = [], {}
@@ -125,15 +129,20 @@ def main() -> None:
         m = evaluate(ckpt, test, args.out / "test")
         curve.append({"labels": len(labels), "seconds": secs, **m})
         ckpts[n] = ckpt
-        print(f"  trained on {len(labels)} frames in {secs:.0f} s: PCK@5 {m['pck5']:.3f}, "
-              f"gripper {m['gripper_accuracy']:.3f}", flush=True)
+        print(
+            f"  trained on {len(labels)} frames in {secs:.0f} s: PCK@5 {m['pck5']:.3f}, "
+            f"gripper {m['gripper_accuracy']:.3f}",
+            flush=True,
+        )
 
     print("\n### Held-out labelled frames (learning curve)\n")
     print("| labelled frames | training (s) | PCK@5px | mean tip error (px) | gripper accuracy |")
     print("| --- | --- | --- | --- | --- |")
     for r in curve:
-        print(f"| {r['labels']} | {r['seconds']:.0f} | {100 * r['pck5']:.1f} % | {r['mean_error_px']:.2f} | "
-              f"{100 * r['gripper_accuracy']:.1f} % |")
+        print(
+            f"| {r['labels']} | {r['seconds']:.0f} | {100 * r['pck5']:.1f} % | {r['mean_error_px']:.2f} | "
+            f"{100 * r['gripper_accuracy']:.1f} % |"
+        )
 
     best = ckpts[sizes[-1]]
     print(f"\n### Whole held-out videos, every frame at 30 fps (detector from {sizes[-1]} labels)\n")
@@ -151,11 +160,15 @@ def main() -> None:
         all_errs += errs
         spurious_total += spurious
         shown = ", ".join(str(e) if e < 10**6 else "missed" for e in errs) or "–"
-        print(f"| {ep.name} | {len(truth)} | {100 * np.mean(truth == pred):.1f} % | "
-              f"{len(transitions(truth))} / {len(transitions(pred))} | {shown} |")
+        print(
+            f"| {ep.name} | {len(truth)} | {100 * np.mean(truth == pred):.1f} % | "
+            f"{len(transitions(truth))} / {len(transitions(pred))} | {shown} |"
+        )
     worst = max(all_errs) if all_errs else 0
-    print(f"| all | {all_frames} | {100 * all_correct / all_frames:.1f} % | {len(all_errs)} true, "
-          f"{spurious_total} spurious | max {worst if worst < 10**6 else 'missed'} |")
+    print(
+        f"| all | {all_frames} | {100 * all_correct / all_frames:.1f} % | {len(all_errs)} true, "
+        f"{spurious_total} spurious | max {worst if worst < 10**6 else 'missed'} |"
+    )
 
     speed = fps_240(best)
     print("\n### Inference at 240×240 on the CPU (torch.set_num_threads(2))\n")

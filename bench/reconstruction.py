@@ -18,13 +18,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import sim  # noqa: E402,F401
-
 import numpy as np  # noqa: E402
 
-from sim.record import ABERRATIONS, EpisodeConfig, record_episode  # noqa: E402
+import sim  # noqa: E402,F401
 from core.geometry import relative_motion, rotation_angle  # noqa: E402
 from core.trajectory import Trajectory, ate_rmse, path_length, read_tum  # noqa: E402
+from sim.record import ABERRATIONS, EpisodeConfig, record_episode  # noqa: E402
 from workers.pipeline.offline import run_offline  # noqa: E402
 from workers.pipeline.options import PipelineOptions  # noqa: E402
 
@@ -41,9 +40,13 @@ def evaluate(est: Trajectory, gt: Trajectory) -> dict:
         if np.linalg.norm(dx_g) > 0.002 and np.linalg.norm(dx_e) > 0:
             cos = dx_e @ dx_g / (np.linalg.norm(dx_e) * np.linalg.norm(dx_g))
             dir_err.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
-    return {"ate_m": ate, "ate_frac": ate / max(length, 1e-9), "path_m": length,
-            "rot_med_deg": float(np.median(rot_err)) if rot_err else float("nan"),
-            "dir_med_deg": float(np.median(dir_err)) if dir_err else float("nan")}
+    return {
+        "ate_m": ate,
+        "ate_frac": ate / max(length, 1e-9),
+        "path_m": length,
+        "rot_med_deg": float(np.median(rot_err)) if rot_err else float("nan"),
+        "dir_med_deg": float(np.median(dir_err)) if dir_err else float("nan"),
+    }
 
 
 def matched(est_path: Path, gt: Trajectory, stamp_to_index) -> tuple[Trajectory, Trajectory]:
@@ -61,8 +64,9 @@ def sim_rows(n: int, n_aberrant: int, out: Path, sfm: dict, seed_offset: int = 0
     good, bad = [], []
     base_good, base_bad = 20_000 + seed_offset, 30_000 + seed_offset
     good_plan = [("push" if i % 2 == 0 else "stack", base_good + i, None) for i in range(n)]
-    bad_plan = [("push" if i % 2 == 0 else "stack", base_bad + i, ABERRATIONS[i % len(ABERRATIONS)])
-                for i in range(n_aberrant)]
+    bad_plan = [
+        ("push" if i % 2 == 0 else "stack", base_bad + i, ABERRATIONS[i % len(ABERRATIONS)]) for i in range(n_aberrant)
+    ]
     # interleaved, so that a run cut short has measured both kinds in proportion
     order = {p: k / len(good_plan) for k, p in enumerate(good_plan)}
     order.update({p: (k + 0.5) / len(bad_plan) for k, p in enumerate(bad_plan)})
@@ -89,18 +93,29 @@ def sim_rows(n: int, n_aberrant: int, out: Path, sfm: dict, seed_offset: int = 0
         except ValueError as e:  # nothing reconstructed: a failure the annotator would see
             report = {"frames": 0, "registered": 0, "flags": [{"flag": "failed", "reason": str(e)}], "seconds": {}}
         secs = time.perf_counter() - t
-        row = {"task": task, "seed": seed, "aberrant": ab, "frames": report["frames"],
-               "registered": report["registered"], "flags": [f["flag"] for f in report["flags"]],
-               "seconds": secs, "video_frames": len(meta["frames"])}
+        row = {
+            "task": task,
+            "seed": seed,
+            "aberrant": ab,
+            "frames": report["frames"],
+            "registered": report["registered"],
+            "flags": [f["flag"] for f in report["flags"]],
+            "seconds": secs,
+            "video_frames": len(meta["frames"]),
+        }
         if report["registered"] >= 2:
             stamp_index = {round(s, 4): i for i, s in enumerate(gt.stamps)}
-            est, g = matched(recon / "trajectory.txt", gt, lambda s: stamp_index[round(s, 4)])
+            est, g = matched(recon / "trajectory.txt", gt, lambda s, index=stamp_index: index[round(s, 4)])
             row.update(evaluate(est, g))
         (bad if ab else good).append(row)
         with open(done_file, "a") as f:
             f.write(json.dumps(row) + "\n")
-        print(f"  {k + 1}/{len(plan)} {task} {seed} {ab or 'good'}: {row['registered']}/{row['frames']} "
-              f"flags={row['flags']} {secs:.0f}s", file=sys.stderr, flush=True)
+        print(
+            f"  {k + 1}/{len(plan)} {task} {seed} {ab or 'good'}: {row['registered']}/{row['frames']} "
+            f"flags={row['flags']} {secs:.0f}s",
+            file=sys.stderr,
+            flush=True,
+        )
     return good, bad
 
 
@@ -124,9 +139,16 @@ def real_rows(sfm: dict, out: Path) -> list[dict]:
             report = run_offline(d / "images", recon, PipelineOptions(**sfm), intrinsics=intr)
             secs = time.perf_counter() - t
             est, g = matched(recon / "trajectory.txt", gt, lambda s: int(round(s)))
-            rows.append({"set": name, "intrinsics": "given" if known else "self-calibrated",
-                         "frames": report["frames"], "registered": report["registered"], "seconds": secs,
-                         **evaluate(est, g)})
+            rows.append(
+                {
+                    "set": name,
+                    "intrinsics": "given" if known else "self-calibrated",
+                    "frames": report["frames"],
+                    "registered": report["registered"],
+                    "seconds": secs,
+                    **evaluate(est, g),
+                }
+            )
     return rows
 
 
@@ -139,8 +161,12 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("/tmp/demoat-recon-bench"))
     ap.add_argument("--skip-sim", action="store_true")
     ap.add_argument("--skip-real", action="store_true", help="only the simulated episodes")
-    ap.add_argument("--seed-offset", type=int, default=0,
-                    help="shift episode seeds (good from 20000, aberrant from 30000) to measure on unseen episodes")
+    ap.add_argument(
+        "--seed-offset",
+        type=int,
+        default=0,
+        help="shift episode seeds (good from 20000, aberrant from 30000) to measure on unseen episodes",
+    )
     ap.add_argument("--reassess", action="store_true", help="only recompute flags of the run in --out")
     ap.add_argument("--report", action="store_true", help="only print the tables of the episodes measured so far")
     args = ap.parse_args()
@@ -152,26 +178,37 @@ def main() -> None:
         reassess(args.out, sfm)
         return
     args.out.mkdir(parents=True, exist_ok=True)
-    print(f"machine: {platform.machine()}, python {platform.python_version()}, {run_tag(sfm)}, "
-          f"seed offset {args.seed_offset}\n")
+    print(
+        f"machine: {platform.machine()}, python {platform.python_version()}, {run_tag(sfm)}, "
+        f"seed offset {args.seed_offset}\n"
+    )
 
     real = [] if args.skip_real else real_rows(sfm, args.out)
     if real:
-        print("| set | intrinsics | registered | ATE | ATE / path | median rel. rotation error | "
-              "median action direction error | seconds |\n| --- | --- | --- | --- | --- | --- | --- | --- |")
+        print(
+            "| set | intrinsics | registered | ATE | ATE / path | median rel. rotation error | "
+            "median action direction error | seconds |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
+        )
         for r in real:
-            print(f"| {r['set']} | {r['intrinsics']} | {r['registered']}/{r['frames']} | {1000 * r['ate_m']:.1f} mm | "
-                  f"{100 * r['ate_frac']:.2f} % | {r['rot_med_deg']:.3f}° | {r['dir_med_deg']:.2f}° | {r['seconds']:.0f} |")
+            print(
+                f"| {r['set']} | {r['intrinsics']} | {r['registered']}/{r['frames']} | {1000 * r['ate_m']:.1f} mm | "
+                f"{100 * r['ate_frac']:.2f} % | {r['rot_med_deg']:.3f}° | {r['dir_med_deg']:.2f}° | "
+                f"{r['seconds']:.0f} |"
+            )
     if args.skip_sim:
         return
     good, bad = sim_rows(args.episodes, args.aberrant, args.out, sfm, args.seed_offset)
     print_sim(good, bad)
-    (args.out / f"rows-{run_tag(sfm)}.json").write_text(json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1))
+    (args.out / f"rows-{run_tag(sfm)}.json").write_text(
+        json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1)
+    )
 
 
 def print_sim(good: list[dict], bad: list[dict]) -> None:
-    print("\n| task | episodes | fully registered | frames registered | ATE / path (median, worst) | "
-          "median rel. rotation error | median action direction error | s per sampled frame | s per video frame |")
+    print(
+        "\n| task | episodes | fully registered | frames registered | ATE / path (median, worst) | "
+        "median rel. rotation error | median action direction error | s per sampled frame | s per video frame |"
+    )
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for task in ("push", "stack", "all"):
         rows = [r for r in good if task in ("all", r["task"])]
@@ -181,11 +218,13 @@ def print_sim(good: list[dict], bad: list[dict]) -> None:
         reg = sum(r["registered"] for r in rows) / max(1, sum(r["frames"] for r in rows))
         ok = [r for r in rows if "ate_frac" in r]
         fr = np.array([r["ate_frac"] for r in ok])
-        print(f"| {task} | {len(rows)} | {full}/{len(rows)} ({100 * full / len(rows):.0f} %) | {100 * reg:.1f} % | "
-              f"{100 * np.median(fr):.3f} %, {100 * fr.max():.3f} % | {np.median([r['rot_med_deg'] for r in ok]):.3f}° | "
-              f"{np.nanmedian([r['dir_med_deg'] for r in ok]):.2f}° | "
-              f"{sum(r['seconds'] for r in rows) / sum(r['frames'] for r in rows):.2f} | "
-              f"{sum(r['seconds'] for r in rows) / sum(r['video_frames'] for r in rows):.3f} |")
+        print(
+            f"| {task} | {len(rows)} | {full}/{len(rows)} ({100 * full / len(rows):.0f} %) | {100 * reg:.1f} % | "
+            f"{100 * np.median(fr):.3f} %, {100 * fr.max():.3f} % | {np.median([r['rot_med_deg'] for r in ok]):.3f}° | "
+            f"{np.nanmedian([r['dir_med_deg'] for r in ok]):.2f}° | "
+            f"{sum(r['seconds'] for r in rows) / sum(r['frames'] for r in rows):.2f} | "
+            f"{sum(r['seconds'] for r in rows) / sum(r['video_frames'] for r in rows):.3f} |"
+        )
     print_flags(good, bad)
 
 
@@ -197,14 +236,18 @@ def report(out: Path, sfm: dict) -> None:
 
 def print_flags(good: list[dict], bad: list[dict]) -> None:
     flagged_good = [r for r in good if r["flags"]]
-    print(f"\ngood episodes flagged: {len(flagged_good)}/{len(good)} "
-          f"({', '.join(sorted({f for r in flagged_good for f in r['flags']})) or 'none'})")
+    print(
+        f"\ngood episodes flagged: {len(flagged_good)}/{len(good)} "
+        f"({', '.join(sorted({f for r in flagged_good for f in r['flags']})) or 'none'})"
+    )
     print("\n| aberration | episodes | flagged | flags raised |\n| --- | --- | --- | --- |")
     for ab in ABERRATIONS:
         rows = [r for r in bad if r["aberrant"] == ab]
         if rows:
             n = sum(bool(r["flags"]) for r in rows)
-            print(f"| {ab} | {len(rows)} | {n}/{len(rows)} | {', '.join(sorted({f for r in rows for f in r['flags']}))} |")
+            print(
+                f"| {ab} | {len(rows)} | {n}/{len(rows)} | {', '.join(sorted({f for r in rows for f in r['flags']}))} |"
+            )
     if bad:
         n = sum(bool(r["flags"]) for r in bad)
         print(f"\naberrant episodes flagged: {n}/{len(bad)} ({100 * n / len(bad):.0f} %)")

@@ -49,22 +49,57 @@ def populate(n: int) -> str:
     statuses = [DemoStatus.needs_review] * 5 + [DemoStatus.accepted] * 3 + [DemoStatus.discarded, DemoStatus.processing]
     rows = []
     for i in range(n):
-        flags = [{"flag": f, "reason": "…", "frames": [rng.randrange(300)]} for f in rng.sample(FLAGS, rng.choice([0, 0, 0, 1, 2]))]
-        rows.append({"owner_id": rng.choice(owner_ids), "task": rng.choice([Task.push, Task.stack]),
-                     "scene": f"room{rng.randrange(16)}", "objects": ["cube"], "notes": "",
-                     "status": rng.choice(statuses), "filename": f"demo{i}.mp4", "size_bytes": 5_000_000,
-                     "sha256": f"{i:064x}", "video": {"codec": "h264", "fps": 30.0, "width": 640, "height": 480},
-                     "quality": {"metrics": {"frames": 300, "registered": 300 - len(flags), "registered_ratio": 0.99,
-                                             "reprojection_px": 0.6, "track_length": 9.0}, "flags": flags},
-                     "flag_count": len(flags), "scale": 0.01})
+        flags = [
+            {"flag": f, "reason": "…", "frames": [rng.randrange(300)]}
+            for f in rng.sample(FLAGS, rng.choice([0, 0, 0, 1, 2]))
+        ]
+        rows.append(
+            {
+                "owner_id": rng.choice(owner_ids),
+                "task": rng.choice([Task.push, Task.stack]),
+                "scene": f"room{rng.randrange(16)}",
+                "objects": ["cube"],
+                "notes": "",
+                "status": rng.choice(statuses),
+                "filename": f"demo{i}.mp4",
+                "size_bytes": 5_000_000,
+                "sha256": f"{i:064x}",
+                "video": {"codec": "h264", "fps": 30.0, "width": 640, "height": 480},
+                "quality": {
+                    "metrics": {
+                        "frames": 300,
+                        "registered": 300 - len(flags),
+                        "registered_ratio": 0.99,
+                        "reprojection_px": 0.6,
+                        "track_length": 9.0,
+                    },
+                    "flags": flags,
+                },
+                "flag_count": len(flags),
+                "scale": 0.01,
+            }
+        )
     from server.db import get_engine
 
     with get_engine().begin() as c:
         for k in range(0, n, 2000):
-            c.execute(insert(Demo), rows[k:k + 2000])
+            c.execute(insert(Demo), rows[k : k + 2000])
         ids = [r[0] for r in c.exec_driver_sql("SELECT id FROM demos WHERE status IN ('accepted', 'discarded')")]
-        c.execute(insert(Review), [{"demo_id": d, "reviewer_id": annotator_id, "verdict": Verdict.accept,
-                                    "reason": "", "comment": "", "flags": [], "seconds": 20.0} for d in ids])
+        c.execute(
+            insert(Review),
+            [
+                {
+                    "demo_id": d,
+                    "reviewer_id": annotator_id,
+                    "verdict": Verdict.accept,
+                    "reason": "",
+                    "comment": "",
+                    "flags": [],
+                    "seconds": 20.0,
+                }
+                for d in ids
+            ],
+        )
         c.exec_driver_sql("ANALYZE")
     return token
 
@@ -97,8 +132,10 @@ def main() -> None:
     try:
         t = time.perf_counter()
         token = populate(args.demos)
-        print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, python {platform.python_version()}; "
-              f"{args.demos} demos inserted in {time.perf_counter() - t:.1f} s\n")
+        print(
+            f"machine: {platform.machine()}, {os.cpu_count()} CPUs, python {platform.python_version()}; "
+            f"{args.demos} demos inserted in {time.perf_counter() - t:.1f} s\n"
+        )
         base = serve()
         queries = {
             "first page (newest)": "limit=50",
@@ -121,7 +158,9 @@ def main() -> None:
                     r.raise_for_status()
                 times.sort()
                 p95 = times[int(0.95 * (len(times) - 1))]
-                print(f"| {name} | {statistics.median(times):.1f} | {p95:.1f} | {times[-1]:.1f} | {r.json()['total']} |")
+                print(
+                    f"| {name} | {statistics.median(times):.1f} | {p95:.1f} | {times[-1]:.1f} | {r.json()['total']} |"
+                )
             times = []
             for _ in range(args.requests // 4):
                 t = time.perf_counter()
@@ -129,8 +168,10 @@ def main() -> None:
                 c.post(f"/api/review/{d['id']}/release")
                 times.append(1000 * (time.perf_counter() - t))
             times.sort()
-            print(f"| queue: take + release | {statistics.median(times):.1f} | {times[int(0.95 * (len(times) - 1))]:.1f} "
-                  f"| {times[-1]:.1f} | — |")
+            print(
+                f"| queue: take + release | {statistics.median(times):.1f} | {times[int(0.95 * (len(times) - 1))]:.1f} "
+                f"| {times[-1]:.1f} | — |"
+            )
     finally:
         from server.db import get_engine
 

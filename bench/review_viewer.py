@@ -22,9 +22,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import sim  # noqa: E402,F401
-
 import numpy as np  # noqa: E402
+
+import sim  # noqa: E402,F401
 
 
 def processed_episode(work: Path) -> Path:
@@ -56,14 +56,17 @@ def tiled_demo(store, ws: Path, demo_id: int, n: int) -> None:
         for size in ("full", "small"):
             store.put(derived_key(demo_id, "frames", size, name), (ws / "frames" / size / r["name"]).read_bytes())
     store.put(derived_key(demo_id, "frames.json"), json.dumps({**frames, "frames": rows}).encode())
-    store.put(derived_key(demo_id, "reconstruction.json"), json.dumps({**rec, "names": [r["name"] for r in rows],
-                                                                       "poses": poses}).encode())
+    store.put(
+        derived_key(demo_id, "reconstruction.json"),
+        json.dumps({**rec, "names": [r["name"] for r in rows], "poses": poses}).encode(),
+    )
     pts = np.load(ws / "points.npz")
     rng = np.random.default_rng(0)
     idx = rng.integers(0, len(pts["xyz"]), 20_000)
     buf = io.BytesIO()
-    np.savez_compressed(buf, xyz=pts["xyz"][idx] + rng.normal(0, 0.01, (20_000, 3)).astype(np.float32),
-                        rgb=pts["rgb"][idx])
+    np.savez_compressed(
+        buf, xyz=pts["xyz"][idx] + rng.normal(0, 0.01, (20_000, 3)).astype(np.float32), rgb=pts["rgb"][idx]
+    )
     store.put(derived_key(demo_id, "points.npz"), buf.getvalue())
     for name in ("quality.json", "probe.json"):
         store.put(derived_key(demo_id, name), (ws / name).read_bytes())
@@ -76,8 +79,9 @@ async def receive_scene(port: int) -> tuple[float, int, int]:
 
     t = time.perf_counter()
     last, total, n = t, 0, 0
-    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],
-                                  max_size=None) as ws:
+    async with websockets.connect(
+        f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None
+    ) as ws:
         while True:
             try:
                 msg = await asyncio.wait_for(ws.recv(), timeout=1.0)
@@ -100,9 +104,13 @@ def main() -> None:
         store = LocalBlobStore(work / "blobs")
         tiled_demo(store, ws, 1, args.frames)
         registry = ViewerRegistry()
-        print(f"machine: {platform.machine()}, python {platform.python_version()}; {args.frames} frames, "
-              f"20000 points\n")
-        print("| run | build scene s | scene streamed s | total s | MB sent | messages |\n| --- | --- | --- | --- | --- | --- |")
+        print(
+            f"machine: {platform.machine()}, python {platform.python_version()}; {args.frames} frames, 20000 points\n"
+        )
+        print(
+            "| run | build scene s | scene streamed s | total s | MB sent | messages |\n"
+            "| --- | --- | --- | --- | --- | --- |"
+        )
         totals = []
         for k in range(args.runs):
             t = time.perf_counter()

@@ -16,10 +16,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import sim  # noqa: E402,F401
-
 import numpy as np  # noqa: E402
 
+import sim  # noqa: E402,F401
 from sim.record import EpisodeConfig, random_streams, record_episode  # noqa: E402
 from sim.tasks import task_scene  # noqa: E402
 from sim.tool import camera_centre_for_tcp, tool_orientation  # noqa: E402
@@ -68,12 +67,17 @@ def main() -> None:
         for i in range(per):
             seed = 10_000 + 1000 * cells.index((task, split)) + i
             t = time.perf_counter()
-            r = record_episode(EpisodeConfig(task=task, seed=seed, split=split, width=args.width, height=args.height),
-                               args.out / f"{task}_{split}_{seed}")
+            r = record_episode(
+                EpisodeConfig(task=task, seed=seed, split=split, width=args.width, height=args.height),
+                args.out / f"{task}_{split}_{seed}",
+            )
             stats[(task, split)].append((r.success, r.frames, time.perf_counter() - t))
             n += 1
-            print(f"  {n}/{per * 4} {task} {split} seed {seed}: success={r.success} frames={r.frames}",
-                  file=sys.stderr, flush=True)
+            print(
+                f"  {n}/{per * 4} {task} {split} seed {seed}: success={r.success} frames={r.frames}",
+                file=sys.stderr,
+                flush=True,
+            )
     total = time.perf_counter() - t0
     print("\n| task | split | episodes | success | mean frames | seconds/episode | recorded frames/s |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
@@ -81,10 +85,13 @@ def main() -> None:
         ok = sum(r[0] for r in rows)
         frames = sum(r[1] for r in rows)
         secs = sum(r[2] for r in rows)
-        print(f"| {task} | {split} | {len(rows)} | {ok}/{len(rows)} ({100 * ok / len(rows):.0f} %) | "
-              f"{frames / len(rows):.0f} | {secs / len(rows):.1f} | {frames / secs:.0f} |")
-    print(f"\n{n} episodes at {args.width}×{args.height} recorded in {total / 60:.1f} min "
-          f"({total / n:.1f} s per episode)")
+        print(
+            f"| {task} | {split} | {len(rows)} | {ok}/{len(rows)} ({100 * ok / len(rows):.0f} %) | "
+            f"{frames / len(rows):.0f} | {secs / len(rows):.1f} | {frames / secs:.0f} |"
+        )
+    print(
+        f"\n{n} episodes at {args.width}×{args.height} recorded in {total / 60:.1f} min ({total / n:.1f} s per episode)"
+    )
 
 
 if __name__ == "__main__":

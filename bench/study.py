@@ -87,8 +87,12 @@ def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int) -> 
 
     folder = out / "arms" / name
     t0 = time.perf_counter()
-    train({**arm, "steps": steps, "batch_size": 16, "lr": 1e-4, "seed": 0, "checkpoint_every": 250,
-           "eval_every": 250}, snapshot, folder, resume=True)
+    train(
+        {**arm, "steps": steps, "batch_size": 16, "lr": 1e-4, "seed": 0, "checkpoint_every": 250, "eval_every": 250},
+        snapshot,
+        folder,
+        resume=True,
+    )
     timing = folder / "seconds.json"
     if not timing.exists():
         timing.write_text(json.dumps({"train_s": round(time.perf_counter() - t0, 1)}))
@@ -127,11 +131,16 @@ def stage_closed_loop(task: str, folder: Path, n: int, max_steps: int, size: tup
                 robot.connect()
             robot.reset_fault("study")
             robot.arm("study")
-            r = run_episode(robot, policy, EpisodeSpec(task=task, seed=seed, split="heldout", max_steps=max_steps,
-                                                      rate_hz=10, record_video=False), folder / "episodes" / str(seed))
+            r = run_episode(
+                robot,
+                policy,
+                EpisodeSpec(task=task, seed=seed, split="heldout", max_steps=max_steps, rate_hz=10, record_video=False),
+                folder / "episodes" / str(seed),
+            )
             cache.parent.mkdir(parents=True, exist_ok=True)
-            cache.write_text(json.dumps({"seed": seed, "outcome": r.outcome, "success": bool(r.success),
-                                         "steps": r.steps}))
+            cache.write_text(
+                json.dumps({"seed": seed, "outcome": r.outcome, "success": bool(r.success), "steps": r.steps})
+            )
         results.append(json.loads(cache.read_text()))
     if robot is not None:
         robot.disconnect()
@@ -143,14 +152,20 @@ def report(out: Path, task: str) -> None:
     for name in arms(task):
         folder = out / "arms" / name
         offline = json.loads((folder / "offline.json").read_text()) if (folder / "offline.json").exists() else None
-        episodes = [json.loads(p.read_text()) for p in sorted((folder / "closed_loop").glob("*.json"))] \
-            if (folder / "closed_loop").exists() else []
+        episodes = (
+            [json.loads(p.read_text()) for p in sorted((folder / "closed_loop").glob("*.json"))]
+            if (folder / "closed_loop").exists()
+            else []
+        )
         k = sum(e["success"] for e in episodes)
         lo, hi = wilson_interval(k, len(episodes))
         bc = f"{offline['bc_mse']['value']:.4f}" if offline else "—"
         ratio = f"{offline['random_over_model_bc_mse']:.1f}×" if offline else "—"
-        rate = f"{k}/{len(episodes)} = {100 * k / len(episodes):.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]" \
-            if episodes else "—"
+        rate = (
+            f"{k}/{len(episodes)} = {100 * k / len(episodes):.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
+            if episodes
+            else "—"
+        )
         rows.append(f"| {name} | {bc} | {ratio} | {rate} |")
     print(f"\n### {task}: closed-loop success on held-out rooms and objects (Wilson 95 %), offline BC-MSE\n")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}\n")

@@ -50,12 +50,12 @@ class Action:
         v = np.asarray(v, dtype=float)
         if v.shape != (ACTION_DIM,):
             raise ValueError(f"an action vector has {ACTION_DIM} entries {ACTION_LAYOUT}, got shape {v.shape}")
-        return cls(dx=v[TRANSLATION].copy(), dR=matrix_from_rot6d(v[ROTATION_6D]),
-                   gripper=int(v[GRIPPER] >= gripper_threshold))
+        return cls(
+            dx=v[TRANSLATION].copy(), dR=matrix_from_rot6d(v[ROTATION_6D]), gripper=int(v[GRIPPER] >= gripper_threshold)
+        )
 
     def to_vector(self) -> np.ndarray:
-        return np.concatenate([np.asarray(self.dx, dtype=float), rot6d_from_matrix(self.dR),
-                               [float(self.gripper)]])
+        return np.concatenate([np.asarray(self.dx, dtype=float), rot6d_from_matrix(self.dR), [float(self.gripper)]])
 
 
 def flip_action(dx: np.ndarray, dR: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -17,8 +17,13 @@ COCO_TO_VIS = {v: k for k, v in VIS_TO_COCO.items()}
 # fills in what is missing (one statement of each default).
 MIN_TRAIN_LABELS = 8
 FINGER_TRAIN_DEFAULTS = {"steps": 800, "batch": 16, "seed": 0, "holdout": 0.2}
-CATEGORY = {"id": 1, "name": "grabber", "supercategory": "tool", "keypoints": ["left_tip", "right_tip"],
-            "skeleton": [[1, 2]]}
+CATEGORY = {
+    "id": 1,
+    "name": "grabber",
+    "supercategory": "tool",
+    "keypoints": ["left_tip", "right_tip"],
+    "skeleton": [[1, 2]],
+}
 
 
 @dataclass
@@ -41,14 +46,25 @@ def to_coco(labels: list[FingerLabel]) -> dict:
             kps += [round(float(u), 3), round(float(v), 3), VIS_TO_COCO[vis]]
         xs = [kps[0], kps[3]]
         ys = [kps[1], kps[4]]
-        annotations.append({
-            "id": i, "image_id": i, "category_id": 1, "keypoints": kps,
-            "num_keypoints": sum(1 for k in kps[2::3] if k > 0),
-            "bbox": [min(xs), min(ys), max(xs) - min(xs), max(ys) - min(ys)], "iscrowd": 0, "area": 0,
-            "attributes": {"gripper": lab.gripper, "labeller": lab.labeller, "labelled_at": lab.labelled_at},
-        })
-    return {"info": {"description": "DemoAT fingertip labels"}, "images": images, "annotations": annotations,
-            "categories": [CATEGORY]}
+        annotations.append(
+            {
+                "id": i,
+                "image_id": i,
+                "category_id": 1,
+                "keypoints": kps,
+                "num_keypoints": sum(1 for k in kps[2::3] if k > 0),
+                "bbox": [min(xs), min(ys), max(xs) - min(xs), max(ys) - min(ys)],
+                "iscrowd": 0,
+                "area": 0,
+                "attributes": {"gripper": lab.gripper, "labeller": lab.labeller, "labelled_at": lab.labelled_at},
+            }
+        )
+    return {
+        "info": {"description": "DemoAT fingertip labels"},
+        "images": images,
+        "annotations": annotations,
+        "categories": [CATEGORY],
+    }
 
 
 def from_coco(data: dict) -> list[FingerLabel]:
@@ -62,11 +78,17 @@ def from_coco(data: dict) -> list[FingerLabel]:
         if len(k) != 6:
             raise ValueError(f"annotation {a['id']}: expected 2 keypoints, got {len(k) // 3}")
         attrs = a.get("attributes") or {}
-        out.append(FingerLabel(
-            file_name=im["file_name"], width=im["width"], height=im["height"],
-            tips=[(k[0], k[1], COCO_TO_VIS[k[2]]), (k[3], k[4], COCO_TO_VIS[k[5]])],
-            gripper=attrs.get("gripper"), labeller=attrs.get("labeller", ""), labelled_at=attrs.get("labelled_at", ""),
-        ))
+        out.append(
+            FingerLabel(
+                file_name=im["file_name"],
+                width=im["width"],
+                height=im["height"],
+                tips=[(k[0], k[1], COCO_TO_VIS[k[2]]), (k[3], k[4], COCO_TO_VIS[k[5]])],
+                gripper=attrs.get("gripper"),
+                labeller=attrs.get("labeller", ""),
+                labelled_at=attrs.get("labelled_at", ""),
+            )
+        )
     return out
 
 

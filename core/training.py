@@ -20,8 +20,9 @@ class TrainingParamsError(ValueError):
 def check_augmentations(names: list[str] | tuple[str, ...]) -> list[str]:
     unknown = [n for n in names if n not in AUGMENTATIONS]
     if unknown:
-        raise TrainingParamsError(f"unknown augmentation {', '.join(map(repr, unknown))}: choose from "
-                                  f"{', '.join(AUGMENTATIONS)} (or none)")
+        raise TrainingParamsError(
+            f"unknown augmentation {', '.join(map(repr, unknown))}: choose from {', '.join(AUGMENTATIONS)} (or none)"
+        )
     return [n for n in AUGMENTATIONS if n in names]
 
 
@@ -32,26 +33,44 @@ def check_model(name: str) -> str:
 
 
 # job parameters → policy.train.TrainConfig fields (the rest keep TrainConfig's defaults)
-TRAIN_FIELDS = ("model", "model_params", "augmentations", "steps", "batch_size", "lr", "seed", "fraction",
-                "label_source", "loss", "checkpoint_every", "eval_every")
+TRAIN_FIELDS = (
+    "model",
+    "model_params",
+    "augmentations",
+    "steps",
+    "batch_size",
+    "lr",
+    "seed",
+    "fraction",
+    "label_source",
+    "loss",
+    "checkpoint_every",
+    "eval_every",
+)
 
 
 def check_train_params(params: dict) -> dict:
     """The API's check (no torch needed): a dataset id, known model and augmentations, sane numbers."""
     unknown = set(params) - {"dataset_id", *TRAIN_FIELDS}
     if unknown:
-        raise TrainingParamsError(f"unknown train_policy params: {', '.join(sorted(unknown))}; known: dataset_id, "
-                                  + ", ".join(TRAIN_FIELDS))
+        raise TrainingParamsError(
+            f"unknown train_policy params: {', '.join(sorted(unknown))}; known: dataset_id, " + ", ".join(TRAIN_FIELDS)
+        )
     if not isinstance(params.get("dataset_id"), int):
         raise TrainingParamsError("train_policy needs dataset_id: the dataset to train on")
     out = dict(params)
     out["model"] = check_model(params.get("model", "paper"))
     if "augmentations" in params:
         if not isinstance(params["augmentations"], list):
-            raise TrainingParamsError("augmentations must be a list of names, e.g. [\"crop\", \"jitter\"]")
+            raise TrainingParamsError('augmentations must be a list of names, e.g. ["crop", "jitter"]')
         out["augmentations"] = check_augmentations(params["augmentations"])
-    limits = {"steps": (1, 1_000_000), "batch_size": (1, 1024), "seed": (0, 2**31 - 1),
-              "checkpoint_every": (1, 1_000_000), "eval_every": (1, 1_000_000)}
+    limits = {
+        "steps": (1, 1_000_000),
+        "batch_size": (1, 1024),
+        "seed": (0, 2**31 - 1),
+        "checkpoint_every": (1, 1_000_000),
+        "eval_every": (1, 1_000_000),
+    }
     for k, (lo, hi) in limits.items():
         if k in out and (not isinstance(out[k], int) or isinstance(out[k], bool) or not lo <= out[k] <= hi):
             raise TrainingParamsError(f"{k} must be a whole number from {lo} to {hi}")
@@ -73,8 +92,11 @@ def augmentation_grid(kind: str | list) -> list[list[str]]:
     """``"pairs"``: none, each augmentation alone, every pair (the paper's heatmap); ``"each"``: none
     and each alone; or an explicit list of augmentation lists."""
     if kind == "pairs":
-        return [[]] + [[a] for a in AUGMENTATIONS] + [
-            [a, b] for i, a in enumerate(AUGMENTATIONS) for b in AUGMENTATIONS[i + 1:]]
+        return (
+            [[]]
+            + [[a] for a in AUGMENTATIONS]
+            + [[a, b] for i, a in enumerate(AUGMENTATIONS) for b in AUGMENTATIONS[i + 1 :]]
+        )
     if kind == "each":
         return [[]] + [[a] for a in AUGMENTATIONS]
     if isinstance(kind, list) and all(isinstance(x, list) for x in kind):
@@ -86,13 +108,17 @@ def check_study_params(params: dict) -> dict:
     """A policy_study job's grid: augmentations × data fractions × seeds, each cell a training run."""
     unknown = set(params) - set(STUDY_FIELDS)
     if unknown:
-        raise TrainingParamsError(f"unknown policy_study params: {', '.join(sorted(unknown))}; known: "
-                                  + ", ".join(STUDY_FIELDS))
+        raise TrainingParamsError(
+            f"unknown policy_study params: {', '.join(sorted(unknown))}; known: " + ", ".join(STUDY_FIELDS)
+        )
     out = {"model": "paper", "grid": "pairs", "fractions": [1.0], "seeds": [0], "steps": 2000, **params}
     check_train_params({k: out[k] for k in ("dataset_id", "model", "steps") if k in out})
     augmentation_grid(out["grid"])
-    if not (isinstance(out["fractions"], list) and out["fractions"]
-            and all(isinstance(f, int | float) and 0 < f <= 1 for f in out["fractions"])):
+    if not (
+        isinstance(out["fractions"], list)
+        and out["fractions"]
+        and all(isinstance(f, int | float) and 0 < f <= 1 for f in out["fractions"])
+    ):
         raise TrainingParamsError("fractions must be a list of training fractions above 0 and at most 1")
     if not (isinstance(out["seeds"], list) and out["seeds"] and all(isinstance(s, int) for s in out["seeds"])):
         raise TrainingParamsError("seeds must be a list of whole numbers")

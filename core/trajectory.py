@@ -16,6 +16,7 @@ import numpy as np
 
 from core.geometry import matrix_from_quat_xyzw, quat_xyzw_from_matrix
 
+
 @dataclass
 class Trajectory:
     """Camera-to-world poses with time stamps."""
@@ -33,9 +34,7 @@ def tum_lines(traj: Trajectory) -> list[str]:
     out = []
     for s, R, c in zip(traj.stamps, traj.R, traj.c, strict=True):
         q = quat_xyzw_from_matrix(R)
-        out.append(
-            f"{s:.6f} {c[0]:.9f} {c[1]:.9f} {c[2]:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}"
-        )
+        out.append(f"{s:.6f} {c[0]:.9f} {c[1]:.9f} {c[2]:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}")
     return out
 
 

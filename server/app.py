@@ -15,12 +15,31 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from sqlalchemy.exc import DataError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.api.routes import auth, demos, devices, health, jobs, pages, review, uploads, users, viewer
-from server.api.routes import datasets, finger_models, labels, policies, robots
+from server.api.routes import (
+    auth,
+    datasets,
+    demos,
+    devices,
+    finger_models,
+    health,
+    jobs,
+    labels,
+    pages,
+    policies,
+    review,
+    robots,
+    uploads,
+    users,
+    viewer,
+)
 from server.logs import configure_logging
 from server.metrics import registry
-from server.middleware import (BodyLimitMiddleware, CanonicalPathMiddleware, RequestLogMiddleware,
-                               SecurityHeadersMiddleware)
+from server.middleware import (
+    BodyLimitMiddleware,
+    CanonicalPathMiddleware,
+    RequestLogMiddleware,
+    SecurityHeadersMiddleware,
+)
 from server.queue import sweeper_loop
 from server.settings import get_settings
 from server.viewer import registry as viewer_registry
@@ -50,8 +69,23 @@ def create_app() -> FastAPI:
         redoc_url=None,
         lifespan=lifespan,
     )
-    for module in (pages, health, auth, users, demos, review, viewer, uploads, devices, jobs, labels, finger_models,
-                   datasets, policies, robots):
+    for module in (
+        pages,
+        health,
+        auth,
+        users,
+        demos,
+        review,
+        viewer,
+        uploads,
+        devices,
+        jobs,
+        labels,
+        finger_models,
+        datasets,
+        policies,
+        robots,
+    ):
         app.include_router(module.router)
     app.include_router(policies.jobs_router)
     app.include_router(robots.episodes_router)
@@ -89,10 +123,17 @@ def create_app() -> FastAPI:
     if (WEB_DIR / "static").is_dir():
         app.mount("/", StaticFiles(directory=WEB_DIR / "static", html=True), name="web")
 
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_request_bytes,
-                       max_upload_bytes=settings.max_upload_bytes,
-                       upload_routes=(("POST", "/api/demos"), ("PATCH", "/api/uploads/"), ("POST", "/api/uploads"),
-                                      ("POST", "/api/devices")))
+    app.add_middleware(
+        BodyLimitMiddleware,
+        max_bytes=settings.max_request_bytes,
+        max_upload_bytes=settings.max_upload_bytes,
+        upload_routes=(
+            ("POST", "/api/demos"),
+            ("PATCH", "/api/uploads/"),
+            ("POST", "/api/uploads"),
+            ("POST", "/api/devices"),
+        ),
+    )
     app.add_middleware(SecurityHeadersMiddleware)
     app.add_middleware(CanonicalPathMiddleware)
     app.add_middleware(RequestLogMiddleware)

@@ -101,7 +101,8 @@ _DUMMY_HASH = hash_password("not-a-real-password")
 
 # The most common passwords of published breach corpora (NIST SP 800-63B asks to refuse them),
 # the ones of at least MIN_PASSWORD_LENGTH characters; plus the patterns checked in password_problem.
-COMMON_PASSWORDS = frozenset("""
+COMMON_PASSWORDS = frozenset(
+    """
 password password1 password12 password123 password1234 passw0rd p@ssw0rd p@ssword pa55word pa$$word
 12345678 123456789 1234567890 0123456789 12341234 11111111 00000000 88888888 87654321 987654321
 123123123 12344321 11223344 1q2w3e4r 1q2w3e4r5t 1qaz2wsx qwertyui qwertyuiop qwerty123 qwerty12
@@ -113,7 +114,8 @@ changeme changeme1 default1 secret123 admin123 administrator adminadmin root1234
 testing1 demo1234 guest123 user1234 login123 hello123 freedom1 shadow12 football1 basketball
 chocolate butterfly jordan23 liverpool arsenal1 chelsea1 barcelona manchester pokemon1 naruto123
 minecraft fortnite 666666666 7777777 77777777 99999999 12121212 69696969 11112222 13579246
-""".split())
+""".split()
+)
 
 
 _SEQUENCES = ("01234567890123456789", "abcdefghijklmnopqrstuvwxyz", "qwertyuiopasdfghjklzxcvbnm")

@@ -91,5 +91,7 @@ def describe_database_error(database_url: str, exc: BaseException) -> str:
         shown = "(not a database URL)"
     reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()
     first = reason[0] if reason else type(exc).__name__
-    return (f"cannot use DEMOAT_DATABASE_URL={shown}: {first[:300]} "
-            "(fix the URL, or start the database; e.g. postgresql+psycopg://user:password@host:5432/demoat)")
+    return (
+        f"cannot use DEMOAT_DATABASE_URL={shown}: {first[:300]} "
+        "(fix the URL, or start the database; e.g. postgresql+psycopg://user:password@host:5432/demoat)"
+    )

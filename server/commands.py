@@ -36,10 +36,20 @@ data_dir_option = click.option(
 @click.option("--host", default="127.0.0.1", show_default=True, help="Address the API listens on.")
 @click.option("--port", default=8000, show_default=True, type=int, help="Port of the API and web pages.")
 @data_dir_option
-@click.option("--workers", "concurrency", default=1, show_default=True, type=click.IntRange(1, 64),
-              help="Celery worker processes for the cpu and gpu queues.")
-@click.option("--admin-password", envvar="DEMOAT_ADMIN_PASSWORD", default=None,
-              help="Password for the first admin (default: random, printed once).")
+@click.option(
+    "--workers",
+    "concurrency",
+    default=1,
+    show_default=True,
+    type=click.IntRange(1, 64),
+    help="Celery worker processes for the cpu and gpu queues.",
+)
+@click.option(
+    "--admin-password",
+    envvar="DEMOAT_ADMIN_PASSWORD",
+    default=None,
+    help="Password for the first admin (default: random, printed once).",
+)
 def up(host: str, port: int, data_dir: Path | None, concurrency: int, admin_password: str | None) -> None:
     """Start the whole product on this machine: API, web pages and a worker.
 

@@ -30,8 +30,11 @@ _FRAMES: OrderedDict[tuple[int, str], list[dict]] = OrderedDict()
 
 
 def frames_stage_done(db: Session, demo_id: int) -> DemoStage | None:
-    return db.execute(select(DemoStage).where(DemoStage.demo_id == demo_id, DemoStage.name == "frames",
-                                              DemoStage.status == StageStatus.done)).scalar_one_or_none()
+    return db.execute(
+        select(DemoStage).where(
+            DemoStage.demo_id == demo_id, DemoStage.name == "frames", DemoStage.status == StageStatus.done
+        )
+    ).scalar_one_or_none()
 
 
 def demo_frames(store: BlobStore, demo_id: int, version: str = "") -> list[dict] | None:
@@ -53,9 +56,12 @@ def demo_frames(store: BlobStore, demo_id: int, version: str = "") -> list[dict]
 
 def labellable_demos(db: Session) -> list[tuple[Demo, str]]:
     """Demos whose frames are published, with the frames stage's version stamp."""
-    rows = db.execute(select(Demo, DemoStage.finished_at).join(DemoStage, DemoStage.demo_id == Demo.id)
-                      .where(DemoStage.name == "frames", DemoStage.status == StageStatus.done)
-                      .order_by(Demo.id)).all()
+    rows = db.execute(
+        select(Demo, DemoStage.finished_at)
+        .join(DemoStage, DemoStage.demo_id == Demo.id)
+        .where(DemoStage.name == "frames", DemoStage.status == StageStatus.done)
+        .order_by(Demo.id)
+    ).all()
     return [(d, str(t)) for d, t in rows]
 
 

@@ -10,7 +10,7 @@ Example::
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import select
@@ -33,11 +33,12 @@ class Selection:
     @classmethod
     def parse(cls, data: dict[str, Any]) -> Selection:
         if not isinstance(data, dict):
-            raise TrainingParamsError("the selection must be an object such as {\"task\": \"push\"}")
+            raise TrainingParamsError('the selection must be an object such as {"task": "push"}')
         unknown = set(data) - {f for f in cls.__dataclass_fields__}
         if unknown:
-            raise TrainingParamsError(f"unknown selection fields: {', '.join(sorted(unknown))}; known: "
-                                      f"{', '.join(cls.__dataclass_fields__)}")
+            raise TrainingParamsError(
+                f"unknown selection fields: {', '.join(sorted(unknown))}; known: {', '.join(cls.__dataclass_fields__)}"
+            )
         task = data.get("task")
         if task not in {t.value for t in Task}:
             raise TrainingParamsError(f"the selection needs a task: {', '.join(t.value for t in Task)}")
@@ -48,8 +49,9 @@ class Selection:
                 raise TrainingParamsError(f"{k} must be a list of names")
             lists[k] = v
         ids = data.get("demo_ids") or []
-        if not isinstance(ids, list) or not all(isinstance(i, int) and not isinstance(i, bool) and 0 < i < 2**31
-                                                for i in ids):
+        if not isinstance(ids, list) or not all(
+            isinstance(i, int) and not isinstance(i, bool) and 0 < i < 2**31 for i in ids
+        ):
             raise TrainingParamsError("demo_ids must be a list of demo ids")
         for k in ("since", "until"):
             if data.get(k) is not None:
@@ -65,7 +67,7 @@ def _when(value: Any, name: str) -> datetime:
         t = datetime.fromisoformat(str(value).replace("Z", "+00:00"))
     except ValueError as e:
         raise TrainingParamsError(f"{name} must be an ISO date such as 2026-12-01") from e
-    return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
+    return t if t.tzinfo else t.replace(tzinfo=UTC)
 
 
 def accepted_demos(db: Session, sel: Selection) -> list[Demo]:
@@ -104,8 +106,9 @@ class SplitProtocol:
         data = data or {}
         unknown = set(data) - set(cls.__dataclass_fields__)
         if unknown:
-            raise TrainingParamsError(f"unknown split fields: {', '.join(sorted(unknown))}; known: "
-                                      f"{', '.join(cls.__dataclass_fields__)}")
+            raise TrainingParamsError(
+                f"unknown split fields: {', '.join(sorted(unknown))}; known: {', '.join(cls.__dataclass_fields__)}"
+            )
         out = cls(**{**asdict(cls()), **data})
         for k in ("test_fraction", "val_fraction"):
             v = getattr(out, k)

@@ -10,9 +10,16 @@ from sqlalchemy.orm import Session
 from core.evaluation import wilson_interval
 from server.models import EvaluationEpisode, ModelStatus, Policy, Robot
 
-DEFAULTS = {"episodes": 10, "split": "heldout", "max_steps": 300, "mode": "stepwise", "rate_hz": 10.0,
-            "step_length_m": None, "seed_offset": 0,
-            "registry_url": None}  # where the robot fetches the policy; None: DEMOAT_PUBLIC_BASE_URL
+DEFAULTS = {
+    "episodes": 10,
+    "split": "heldout",
+    "max_steps": 300,
+    "mode": "stepwise",
+    "rate_hz": 10.0,
+    "step_length_m": None,
+    "seed_offset": 0,
+    "registry_url": None,
+}  # where the robot fetches the policy; None: DEMOAT_PUBLIC_BASE_URL
 
 
 def evaluation_summary(db: Session, job_id: int) -> dict:
@@ -23,8 +30,14 @@ def evaluation_summary(db: Session, job_id: int) -> dict:
     judged = [e for e in eps if e.success is not None]
     wins = sum(1 for e in judged if e.success)
     lo, hi = wilson_interval(wins, len(judged))
-    return {"episodes": len(eps), "judged": len(judged), "successes": wins,
-            "success_rate": wins / len(judged) if judged else 0.0, "ci95": [lo, hi], "outcomes": outcomes}
+    return {
+        "episodes": len(eps),
+        "judged": len(judged),
+        "successes": wins,
+        "success_rate": wins / len(judged) if judged else 0.0,
+        "ci95": [lo, hi],
+        "outcomes": outcomes,
+    }
 
 
 class DeploymentError(ValueError):
@@ -35,8 +48,10 @@ def check_deploy_params(params: dict) -> dict:
     """Known fields and sane values (the API's check; the robot's state is checked when it runs)."""
     unknown = set(params) - {"policy_version", "robot_id", *DEFAULTS}
     if unknown:
-        raise DeploymentError(f"unknown deploy_policy params: {', '.join(sorted(unknown))}; known: policy_version, "
-                              f"robot_id, {', '.join(DEFAULTS)}")
+        raise DeploymentError(
+            f"unknown deploy_policy params: {', '.join(sorted(unknown))}; known: policy_version, "
+            f"robot_id, {', '.join(DEFAULTS)}"
+        )
     out = {**DEFAULTS, **params}
     for k in ("policy_version", "robot_id"):
         if not isinstance(out.get(k), int) or isinstance(out.get(k), bool):
@@ -51,8 +66,9 @@ def check_deploy_params(params: dict) -> dict:
         raise DeploymentError("max_steps must be a whole number from 1 to 10000")
     if not isinstance(out["rate_hz"], int | float) or not 0.5 <= out["rate_hz"] <= 100:
         raise DeploymentError("rate_hz must be from 0.5 to 100")
-    if out["step_length_m"] is not None and not (isinstance(out["step_length_m"], int | float)
-                                                 and 0 < out["step_length_m"] <= 0.2):
+    if out["step_length_m"] is not None and not (
+        isinstance(out["step_length_m"], int | float) and 0 < out["step_length_m"] <= 0.2
+    ):
         raise DeploymentError("step_length_m must be above 0 and at most 0.2 m (the controller caps it further)")
     url = out["registry_url"]
     if url is not None and not (isinstance(url, str) and url.startswith(("http://", "https://")) and len(url) < 500):
@@ -70,8 +86,9 @@ def preflight(policy: Policy | None, robot: Robot | None, status: dict) -> None:
         raise DeploymentError("no such robot")
     task = status.get("task")
     if task and task != policy.task.value:
-        raise DeploymentError(f"robot {robot.name} is set up for {task}, but policy v{policy.version} does "
-                              f"{policy.task.value}")
+        raise DeploymentError(
+            f"robot {robot.name} is set up for {task}, but policy v{policy.version} does {policy.task.value}"
+        )
     if status.get("fault"):
         raise DeploymentError(f"robot {robot.name} is faulted ({status['fault']}): clear it on the robot first")
     if status.get("estopped"):

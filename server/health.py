@@ -39,8 +39,13 @@ def check_broker(broker_url: str, timeout: float = 2.0) -> str:
     if broker_url.startswith(("redis://", "rediss://", "unix://")):
         import redis
 
-        client = redis.Redis.from_url(broker_url, socket_timeout=timeout, socket_connect_timeout=timeout,
-                                      retry_on_timeout=False, single_connection_client=True)
+        client = redis.Redis.from_url(
+            broker_url,
+            socket_timeout=timeout,
+            socket_connect_timeout=timeout,
+            retry_on_timeout=False,
+            single_connection_client=True,
+        )
         try:
             client.ping()
         finally:

@@ -12,16 +12,16 @@ from __future__ import annotations
 import json
 from collections import OrderedDict
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from core.frames import from_small
-from server.models import Demo, FingerLabel, FingerModel, User
 from core.coco import FINGER_TRAIN_DEFAULTS, MIN_TRAIN_LABELS
+from core.frames import from_small
 from server.demo_frames import demo_frames, frame_size, frames_version, labellable_demos
+from server.models import Demo, FingerLabel, FingerModel, User
 from server.registry import finger_model_prefix, newest_accepted_finger_model
 from server.storage import BlobNotFound, BlobStore, StorageError, derived_key
 
@@ -30,6 +30,7 @@ VISIBILITIES = ("visible", "occluded", "out_of_frame")
 
 
 # ---- COCO --------------------------------------------------------------------------------------
+
 
 def coco_file_name(demo_id: int, name: str) -> str:
     return f"demos/{demo_id}/frames/full/{name}"
@@ -47,22 +48,37 @@ def export_coco(db: Session, store: BlobStore, labels: list[FingerLabel]) -> dic
         rows = frames[lab.demo_id] or []
         name = rows[lab.frame]["name"] if lab.frame < len(rows) else f"frame{lab.frame:06d}.jpg"
         w, h = frame_size(lab.demo)
-        one = coco.to_coco([coco.FingerLabel(
-            coco_file_name(lab.demo_id, name), w, h,
-            [(t["u"], t["v"], t["visibility"]) for t in lab.tips], lab.gripper,
-            labeller=lab.labelled_by.username if lab.labelled_by else "",
-            labelled_at=lab.updated_at.astimezone(timezone.utc).isoformat().replace("+00:00", "Z"))])
+        one = coco.to_coco(
+            [
+                coco.FingerLabel(
+                    coco_file_name(lab.demo_id, name),
+                    w,
+                    h,
+                    [(t["u"], t["v"], t["visibility"]) for t in lab.tips],
+                    lab.gripper,
+                    labeller=lab.labelled_by.username if lab.labelled_by else "",
+                    labelled_at=lab.updated_at.astimezone(UTC).isoformat().replace("+00:00", "Z"),
+                )
+            ]
+        )
         image, ann = one["images"][0], one["annotations"][0]
         image.update(id=i, demo_id=lab.demo_id, frame=lab.frame)
         ann.update(id=i, image_id=i)
         ann["attributes"]["source"] = lab.source
         images.append(image)
         annotations.append(ann)
-    return {"info": {"description": "DemoAT fingertip labels", "version": "1",
-                     "date_created": datetime.now(timezone.utc).isoformat(),
-                     "coordinates": "pixels of the full-resolution frames; images[].demo_id and frame "
-                                    "name the frame (index into the demo's frames.json)"},
-            "images": images, "annotations": annotations, "categories": [coco.CATEGORY]}
+    return {
+        "info": {
+            "description": "DemoAT fingertip labels",
+            "version": "1",
+            "date_created": datetime.now(UTC).isoformat(),
+            "coordinates": "pixels of the full-resolution frames; images[].demo_id and frame "
+            "name the frame (index into the demo's frames.json)",
+        },
+        "images": images,
+        "annotations": annotations,
+        "categories": [coco.CATEGORY],
+    }
 
 
 class LabelError(ValueError):
@@ -86,7 +102,7 @@ def _parse_when(s: str) -> datetime | None:
         t = datetime.fromisoformat(s.replace("Z", "+00:00"))
     except ValueError:
         return None
-    return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
+    return t if t.tzinfo else t.replace(tzinfo=UTC)
 
 
 def _locate(image: dict) -> tuple[int, int | None, str | None]:
@@ -96,14 +112,19 @@ def _locate(image: dict) -> tuple[int, int | None, str | None]:
     parts = str(image.get("file_name", "")).split("/")
     if len(parts) >= 3 and parts[0] == "demos" and parts[1].isdigit():
         return int(parts[1]), None, parts[-1]
-    raise LabelError(f"image {image.get('id')}: cannot tell which demo frame it is; give demo_id and frame, "
-                       "or a file_name like demos/<id>/frames/full/<name>.jpg")
+    raise LabelError(
+        f"image {image.get('id')}: cannot tell which demo frame it is; give demo_id and frame, "
+        "or a file_name like demos/<id>/frames/full/<name>.jpg"
+    )
 
 
 def parse_coco(db: Session, store: BlobStore, data: Any) -> list[ParsedLabel]:
     """Check a COCO keypoints document against the demos it names; raise LabelError on the first problem."""
-    if not isinstance(data, dict) or not isinstance(data.get("images"), list) or \
-            not isinstance(data.get("annotations"), list):
+    if (
+        not isinstance(data, dict)
+        or not isinstance(data.get("images"), list)
+        or not isinstance(data.get("annotations"), list)
+    ):
         raise LabelError("not a COCO keypoints file: it needs 'images' and 'annotations' lists")
     images = {}
     for im in data["images"]:
@@ -157,8 +178,16 @@ def parse_coco(db: Session, store: BlobStore, data: Any) -> list[ParsedLabel]:
         if (demo_id, frame) in seen:
             raise LabelError(f"annotation {aid}: demo {demo_id} frame {frame} is labelled twice in the file")
         seen.add((demo_id, frame))
-        out.append(ParsedLabel(demo_id, frame, tips, g, str(attrs.get("labeller") or ""),
-                               _parse_when(str(attrs.get("labelled_at") or ""))))
+        out.append(
+            ParsedLabel(
+                demo_id,
+                frame,
+                tips,
+                g,
+                str(attrs.get("labeller") or ""),
+                _parse_when(str(attrs.get("labelled_at") or "")),
+            )
+        )
     return out
 
 
@@ -166,9 +195,16 @@ def check_tips(tips: list[dict], size: tuple[int, int]) -> None:
     """Visible and occluded tips lie inside the frame (half a pixel of slack at the borders)."""
     w, h = size
     for name, t in zip(("left", "right"), tips, strict=True):
-        if t["visibility"] != "out_of_frame" and w and h and not (-0.5 <= t["u"] <= w - 0.5 and -0.5 <= t["v"] <= h - 0.5):
-            raise LabelError(f"the {name} tip ({t['u']:.1f}, {t['v']:.1f}) is outside the {w}×{h} frame; "
-                               "mark it out_of_frame instead")
+        if (
+            t["visibility"] != "out_of_frame"
+            and w
+            and h
+            and not (-0.5 <= t["u"] <= w - 0.5 and -0.5 <= t["v"] <= h - 0.5)
+        ):
+            raise LabelError(
+                f"the {name} tip ({t['u']:.1f}, {t['v']:.1f}) is outside the {w}×{h} frame; "
+                "mark it out_of_frame instead"
+            )
 
 
 def labeller_ids(db: Session, names: set[str]) -> dict[str, int]:
@@ -210,19 +246,32 @@ def pipeline_predictions(store: BlobStore, demo: Demo) -> dict[int, dict]:
     out = {}
     for i, f in enumerate(grip.get("frames") or []):
         tips = [from_small(u, v, size) for u, v in f["tips"]]
-        out[i] = {"frame": i, "tips": [[round(u, 2), round(v, 2)] for u, v in tips],
-                  "confidence": float(f["confidence"]), "state": int(f["state"]), "version": version}
+        out[i] = {
+            "frame": i,
+            "tips": [[round(u, 2), round(v, 2)] for u, v in tips],
+            "confidence": float(f["confidence"]),
+            "state": int(f["state"]),
+            "version": version,
+        }
     return out
 
 
 def prediction_for_label(p: dict, model_version: int | None) -> dict:
-    return {"tips": [{"u": u, "v": v, "visibility": "visible"} for u, v in p["tips"]],
-            "gripper": int(p["state"]), "confidence": round(float(p["confidence"]), 4),
-            "model_version": p.get("version", model_version)}  # the pipeline may have used an older one
+    return {
+        "tips": [{"u": u, "v": v, "visibility": "visible"} for u, v in p["tips"]],
+        "gripper": int(p["state"]),
+        "confidence": round(float(p["confidence"]), 4),
+        "model_version": p.get("version", model_version),
+    }  # the pipeline may have used an older one
 
 
-def next_frames(db: Session, store: BlobStore, limit: int = 10, demo_id: int | None = None,
-                exclude: set[tuple[int, int]] | None = None) -> dict:
+def next_frames(
+    db: Session,
+    store: BlobStore,
+    limit: int = 10,
+    demo_id: int | None = None,
+    exclude: set[tuple[int, int]] | None = None,
+) -> dict:
     """Frames to label next.
 
     With an accepted detector: its least confident unlabelled frames first (a frame's confidence is
@@ -234,7 +283,7 @@ def next_frames(db: Session, store: BlobStore, limit: int = 10, demo_id: int | N
     exclude = exclude or set()
     demos = [(d, v) for d, v in labellable_demos(db) if demo_id is None or d.id == demo_id]
     labelled: dict[int, set[int]] = {}
-    for d_id, fr, g in db.execute(select(FingerLabel.demo_id, FingerLabel.frame, FingerLabel.gripper)):
+    for d_id, fr in db.execute(select(FingerLabel.demo_id, FingerLabel.frame)):
         labelled.setdefault(d_id, set()).add(fr)
     counts = _gripper_counts(db)
     model = newest_accepted_finger_model(db)
@@ -255,10 +304,19 @@ def next_frames(db: Session, store: BlobStore, limit: int = 10, demo_id: int | N
 
     def item(demo: Demo, rows: list[dict], i: int, pred: dict | None, reason: str) -> dict:
         w, h = frame_size(demo)
-        return {"demo_id": demo.id, "frame": i, "name": rows[i]["name"], "stamp": rows[i]["stamp"],
-                "frames": len(rows), "scene": demo.scene, "task": demo.task.value, "width": w, "height": h,
-                "prediction": prediction_for_label(pred, model.version if model else None) if pred else None,
-                "reason": reason}
+        return {
+            "demo_id": demo.id,
+            "frame": i,
+            "name": rows[i]["name"],
+            "stamp": rows[i]["stamp"],
+            "frames": len(rows),
+            "scene": demo.scene,
+            "task": demo.task.value,
+            "width": w,
+            "height": h,
+            "prediction": prediction_for_label(pred, model.version if model else None) if pred else None,
+            "reason": reason,
+        }
 
     if model and any(p for _d, _r, p in pool):
         cands = []
@@ -338,18 +396,34 @@ def summary(db: Session) -> dict:
     counts = _gripper_counts(db)
     total = sum(counts.values())
     per_demo = db.execute(select(FingerLabel.demo_id, func.count()).group_by(FingerLabel.demo_id)).all()
-    by_user = db.execute(select(User.username, func.count()).select_from(FingerLabel)
-                         .join(User, User.id == FingerLabel.labelled_by_id).group_by(User.username)).all()
-    scenes = db.execute(select(func.count(func.distinct(Demo.scene))).select_from(FingerLabel)
-                        .join(Demo, FingerLabel.demo_id == Demo.id)).scalar()
+    by_user = db.execute(
+        select(User.username, func.count())
+        .select_from(FingerLabel)
+        .join(User, User.id == FingerLabel.labelled_by_id)
+        .group_by(User.username)
+    ).all()
+    scenes = db.execute(
+        select(func.count(func.distinct(Demo.scene)))
+        .select_from(FingerLabel)
+        .join(Demo, FingerLabel.demo_id == Demo.id)
+    ).scalar()
     model = newest_accepted_finger_model(db)
-    return {"total": total, "goal": GOAL, "remaining": max(0, GOAL - total),
-            "closed": counts.get(1, 0), "open": counts.get(0, 0), "gripper_unknown": counts.get(None, 0),
-            "demos": len(per_demo), "scenes": scenes or 0,
-            "by_labeller": {u: n for u, n in by_user}, "model_version": model.version if model else None}
+    return {
+        "total": total,
+        "goal": GOAL,
+        "remaining": max(0, GOAL - total),
+        "closed": counts.get(1, 0),
+        "open": counts.get(0, 0),
+        "gripper_unknown": counts.get(None, 0),
+        "demos": len(per_demo),
+        "scenes": scenes or 0,
+        "by_labeller": {u: n for u, n in by_user},
+        "model_version": model.version if model else None,
+    }
 
 
 # ---- training jobs -------------------------------------------------------------------------------
+
 
 class TrainParamsError(ValueError):
     pass
@@ -359,8 +433,9 @@ def train_params(db: Session, params: dict) -> dict:
     """Checked parameters of a ``train_fingers`` job, defaults filled in; and enough labels to train."""
     unknown = set(params) - set(FINGER_TRAIN_DEFAULTS)
     if unknown:
-        raise TrainParamsError(f"Unknown train_fingers params: {', '.join(sorted(unknown))}; "
-                               f"known: {', '.join(FINGER_TRAIN_DEFAULTS)}")
+        raise TrainParamsError(
+            f"Unknown train_fingers params: {', '.join(sorted(unknown))}; known: {', '.join(FINGER_TRAIN_DEFAULTS)}"
+        )
     out = {**FINGER_TRAIN_DEFAULTS, **params}
     limits = {"steps": (10, 20000), "batch": (1, 64), "seed": (0, 2**31 - 1)}
     for k, (lo, hi) in limits.items():
@@ -373,5 +448,6 @@ def train_params(db: Session, params: dict) -> dict:
     if total < MIN_TRAIN_LABELS or not counts.get(0) or not counts.get(1):
         raise TrainParamsError(
             f"Training needs at least {MIN_TRAIN_LABELS} labelled frames including both gripper states; "
-            f"there are {total} ({counts.get(1, 0)} closed, {counts.get(0, 0)} open)")
+            f"there are {total} ({counts.get(1, 0)} closed, {counts.get(0, 0)} open)"
+        )
     return out

@@ -11,9 +11,7 @@ from server.models import Demo, Job
 
 registry = CollectorRegistry()
 
-http_requests = Counter(
-    "demoat_http_requests", "HTTP requests", ["method", "route", "status"], registry=registry
-)
+http_requests = Counter("demoat_http_requests", "HTTP requests", ["method", "route", "status"], registry=registry)
 http_latency = Histogram(
     "demoat_http_request_seconds",
     "HTTP request latency",

@@ -41,14 +41,16 @@ class BodyLimitMiddleware:
     Upload routes (method and path, or path prefix ending in ``/``) get the larger upload limit.
     """
 
-    def __init__(self, app: ASGIApp, max_bytes: int, max_upload_bytes: int,
-                 upload_routes: tuple[tuple[str, str], ...] = ()) -> None:
+    def __init__(
+        self, app: ASGIApp, max_bytes: int, max_upload_bytes: int, upload_routes: tuple[tuple[str, str], ...] = ()
+    ) -> None:
         self.app, self.max_bytes, self.max_upload_bytes = app, max_bytes, max_upload_bytes
         self.upload_routes = upload_routes
 
     def _is_upload(self, method: str, path: str) -> bool:
-        return any(method == m and (path == p or (p.endswith("/") and path.startswith(p)))
-                   for m, p in self.upload_routes)
+        return any(
+            method == m and (path == p or (p.endswith("/") and path.startswith(p))) for m, p in self.upload_routes
+        )
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -131,9 +133,11 @@ class RequestLogMiddleware:
 # The pages' policy: everything from this origin (labs are offline, nothing from a CDN), no
 # framing by other sites, no plugins. viser's client (under /viewer/) is one self-unpacking page
 # that evaluates its own code; it gets only the framing and plugin rules.
-PAGE_CSP = ("default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; script-src 'self'; "
-            "connect-src 'self'; worker-src 'self' blob:; font-src 'self' data:; object-src 'none'; "
-            "base-uri 'self'; form-action 'self'; frame-ancestors 'self'")
+PAGE_CSP = (
+    "default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; script-src 'self'; "
+    "connect-src 'self'; worker-src 'self' blob:; font-src 'self' data:; object-src 'none'; "
+    "base-uri 'self'; form-action 'self'; frame-ancestors 'self'"
+)
 VIEWER_CSP = "object-src 'none'; base-uri 'self'; frame-ancestors 'self'"
 SECURITY_HEADERS = [
     (b"x-content-type-options", b"nosniff"),
@@ -194,6 +198,11 @@ class CanonicalPathMiddleware:
         from urllib.parse import quote
 
         location = quote(clean) + (("?" + scope["query_string"].decode("latin-1")) if scope.get("query_string") else "")
-        await send({"type": "http.response.start", "status": 308,
-                    "headers": [(b"location", location.encode()), (b"content-length", b"0")]})
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 308,
+                "headers": [(b"location", location.encode()), (b"content-length", b"0")],
+            }
+        )
         await send({"type": "http.response.body", "body": b""})

@@ -8,7 +8,7 @@ labels, datasets, models, robots and episodes as their own tables pointing at th
 from __future__ import annotations
 
 import enum
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import (
@@ -24,12 +24,12 @@ from sqlalchemy import (
     Text,
     UniqueConstraint,
 )
-from sqlalchemy.types import TypeDecorator
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.types import TypeDecorator
 
 
 def utcnow() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
 class UTCDateTime(TypeDecorator):
@@ -40,12 +40,12 @@ class UTCDateTime(TypeDecorator):
 
     def process_bind_param(self, value: datetime | None, dialect) -> datetime | None:
         if value is not None and value.tzinfo is None:
-            value = value.replace(tzinfo=timezone.utc)
-        return value.astimezone(timezone.utc) if value is not None else None
+            value = value.replace(tzinfo=UTC)
+        return value.astimezone(UTC) if value is not None else None
 
     def process_result_value(self, value: datetime | None, dialect) -> datetime | None:
         if value is not None and value.tzinfo is None:
-            value = value.replace(tzinfo=timezone.utc)
+            value = value.replace(tzinfo=UTC)
         return value
 
 
@@ -217,7 +217,8 @@ class Demo(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     owner_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
     device_id: Mapped[int | None] = mapped_column(
-        ForeignKey("devices.id", ondelete="SET NULL", name="fk_demos_device_id"))
+        ForeignKey("devices.id", ondelete="SET NULL", name="fk_demos_device_id")
+    )
     task: Mapped[Task] = mapped_column(_enum(Task, "demo_task"))
     scene: Mapped[str] = mapped_column(String(200), default="")
     objects: Mapped[list[Any]] = mapped_column(default=list)
@@ -245,7 +246,8 @@ class Demo(Base):
 
     # The review queue's lease: who is reviewing this demo now, since when (expires after a while)
     claimed_by_id: Mapped[int | None] = mapped_column(
-        ForeignKey("users.id", ondelete="SET NULL", name="fk_demos_claimed_by_id"))
+        ForeignKey("users.id", ondelete="SET NULL", name="fk_demos_claimed_by_id")
+    )
     claimed_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
 
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, index=True)
@@ -326,9 +328,7 @@ class Job(Base):
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
 
     launched_by: Mapped[User | None] = relationship()
-    logs: Mapped[list[JobLog]] = relationship(
-        back_populates="job", cascade="all, delete-orphan", order_by="JobLog.id"
-    )
+    logs: Mapped[list[JobLog]] = relationship(back_populates="job", cascade="all, delete-orphan", order_by="JobLog.id")
 
 
 class JobLog(Base):
@@ -446,8 +446,9 @@ class Dataset(Base):
     version: Mapped[int] = mapped_column(Integer, unique=True)
     name: Mapped[str] = mapped_column(String(200), default="")
     task: Mapped[Task] = mapped_column(_enum(Task, "dataset_task"))
-    status: Mapped[DatasetStatus] = mapped_column(_enum(DatasetStatus, "dataset_status"),
-                                                  default=DatasetStatus.building)
+    status: Mapped[DatasetStatus] = mapped_column(
+        _enum(DatasetStatus, "dataset_status"), default=DatasetStatus.building
+    )
     selection: Mapped[dict[str, Any]] = mapped_column(default=dict)  # which accepted demos
     splits: Mapped[dict[str, Any]] = mapped_column(default=dict)  # the protocol: held-out scenes/objects, seed
     counts: Mapped[dict[str, Any]] = mapped_column(default=dict)  # episodes and steps per split, scene, object

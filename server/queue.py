@@ -80,8 +80,7 @@ def launch_job(db: Session, kind: JobKind, params: dict, user: User | None) -> J
     db.add(job)
     db.commit()
     try:
-        result = publish(lambda conn: app.send_task(task, args=[job.id], queue=job.queue, retry=False,
-                                                    connection=conn))
+        result = publish(lambda conn: app.send_task(task, args=[job.id], queue=job.queue, retry=False, connection=conn))
     except BrokerUnavailable as e:
         job.status = JobStatus.failed
         job.error = f"could not reach the broker: {e}"
@@ -174,15 +173,23 @@ def _send_queued(db: Session, limit: int = 50) -> int:
 def _requeue_stale_stages(db: Session, stale_s: float) -> int:
     """Running stages whose task has not beaten for ``stale_s``: back to pending, chain sent again."""
     cutoff = utcnow() - timedelta(seconds=stale_s)
-    stale = db.execute(select(DemoStage.id, DemoStage.demo_id).where(
-        DemoStage.status == StageStatus.running, DemoStage.beat_at.is_not(None), DemoStage.beat_at < cutoff)).all()
+    stale = db.execute(
+        select(DemoStage.id, DemoStage.demo_id).where(
+            DemoStage.status == StageStatus.running, DemoStage.beat_at.is_not(None), DemoStage.beat_at < cutoff
+        )
+    ).all()
     demo_ids = set()
     for stage_id, demo_id in stale:
         # a claim: only one sweeper (of several API processes) resets each stage
-        claimed = db.execute(update(DemoStage).where(
-            DemoStage.id == stage_id, DemoStage.status == StageStatus.running, DemoStage.beat_at < cutoff,
-        ).values(status=StageStatus.pending, progress=0.0, beat_at=None,
-                 error="its worker stopped; sent again")).rowcount
+        claimed = db.execute(
+            update(DemoStage)
+            .where(
+                DemoStage.id == stage_id,
+                DemoStage.status == StageStatus.running,
+                DemoStage.beat_at < cutoff,
+            )
+            .values(status=StageStatus.pending, progress=0.0, beat_at=None, error="its worker stopped; sent again")
+        ).rowcount
         db.commit()
         if claimed:
             demo_ids.add(demo_id)

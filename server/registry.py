@@ -22,8 +22,12 @@ def finger_model_prefix(version: int) -> str:
 
 
 def newest_accepted_finger_model(db: Session) -> FingerModel | None:
-    return db.execute(select(FingerModel).where(FingerModel.status == ModelStatus.accepted)
-                      .order_by(FingerModel.version.desc()).limit(1)).scalar_one_or_none()
+    return db.execute(
+        select(FingerModel)
+        .where(FingerModel.status == ModelStatus.accepted)
+        .order_by(FingerModel.version.desc())
+        .limit(1)
+    ).scalar_one_or_none()
 
 
 def archive_signature(secret: str, version: int, expires: int) -> str:

@@ -47,16 +47,28 @@ def claim_next(db: Session, user: User, skip: set[int] | frozenset[int] = frozen
     A demo the annotator already holds comes back first (a reload does not lose their place).
     """
     now = utcnow()
-    held = db.scalar(select(Demo).where(Demo.status == DemoStatus.needs_review, Demo.claimed_by_id == user.id,
-                                        Demo.claimed_at >= now - CLAIM_TTL, Demo.id.not_in(skip or {-1}))
-                     .order_by(Demo.claimed_at.desc()).limit(1))
+    held = db.scalar(
+        select(Demo)
+        .where(
+            Demo.status == DemoStatus.needs_review,
+            Demo.claimed_by_id == user.id,
+            Demo.claimed_at >= now - CLAIM_TTL,
+            Demo.id.not_in(skip or {-1}),
+        )
+        .order_by(Demo.claimed_at.desc())
+        .limit(1)
+    )
     if held is not None:
         held.claimed_at = now
         db.commit()
         return held
     for _ in range(20):  # each round loses only to a concurrent claim of the same row
-        q = (select(Demo.id).where(Demo.status == DemoStatus.needs_review, _claimable(user, now))
-             .order_by(Demo.flag_count.desc(), Demo.created_at, Demo.id).limit(1))
+        q = (
+            select(Demo.id)
+            .where(Demo.status == DemoStatus.needs_review, _claimable(user, now))
+            .order_by(Demo.flag_count.desc(), Demo.created_at, Demo.id)
+            .limit(1)
+        )
         if skip:
             q = q.where(Demo.id.not_in(skip))
         if db.get_bind().dialect.name == "postgresql":
@@ -65,9 +77,12 @@ def claim_next(db: Session, user: User, skip: set[int] | frozenset[int] = frozen
         if demo_id is None:
             db.rollback()
             return None
-        res = db.execute(update(Demo).where(Demo.id == demo_id, Demo.status == DemoStatus.needs_review,
-                                            _claimable(user, now))
-                         .values(claimed_by_id=user.id, claimed_at=now).execution_options(synchronize_session=False))
+        res = db.execute(
+            update(Demo)
+            .where(Demo.id == demo_id, Demo.status == DemoStatus.needs_review, _claimable(user, now))
+            .values(claimed_by_id=user.id, claimed_at=now)
+            .execution_options(synchronize_session=False)
+        )
         db.commit()
         if res.rowcount == 1:
             demo = db.get(Demo, demo_id)
@@ -81,8 +96,12 @@ def claim(db: Session, user: User, demo: Demo) -> Demo:
     if demo.status != DemoStatus.needs_review:
         raise ReviewConflict(f"Demo {demo.id} is {demo.status.value}, not waiting for review")
     now = utcnow()
-    res = db.execute(update(Demo).where(Demo.id == demo.id, _claimable(user, now))
-                     .values(claimed_by_id=user.id, claimed_at=now).execution_options(synchronize_session=False))
+    res = db.execute(
+        update(Demo)
+        .where(Demo.id == demo.id, _claimable(user, now))
+        .values(claimed_by_id=user.id, claimed_at=now)
+        .execution_options(synchronize_session=False)
+    )
     db.commit()
     db.refresh(demo)
     if res.rowcount != 1:
@@ -102,12 +121,17 @@ def release(db: Session, user: User, demo: Demo) -> None:
 
 def held_by_other(demo: Demo, user: User, now: datetime | None = None) -> bool:
     now = now or utcnow()
-    return (demo.claimed_by_id is not None and demo.claimed_by_id != user.id
-            and demo.claimed_at is not None and demo.claimed_at >= now - CLAIM_TTL)
+    return (
+        demo.claimed_by_id is not None
+        and demo.claimed_by_id != user.id
+        and demo.claimed_at is not None
+        and demo.claimed_at >= now - CLAIM_TTL
+    )
 
 
-def record_verdict(db: Session, demo: Demo, user: User, verdict: Verdict, reason: str, comment: str,
-                   seconds: float | None = None) -> Review:
+def record_verdict(
+    db: Session, demo: Demo, user: User, verdict: Verdict, reason: str, comment: str, seconds: float | None = None
+) -> Review:
     """Accept or discard, keeping the flags the demo had and how long the review took."""
     if demo.status not in REVIEWABLE:
         raise ReviewConflict(f"Demo {demo.id} is {demo.status.value}, not ready for review")
@@ -121,8 +145,15 @@ def record_verdict(db: Session, demo: Demo, user: User, verdict: Verdict, reason
         raise ValueError(f"Unknown reason {reason!r}")
     if seconds is None and demo.claimed_by_id == user.id and demo.claimed_at is not None:
         seconds = (utcnow() - demo.claimed_at).total_seconds()
-    review = Review(demo=demo, reviewer=user, verdict=verdict, reason=reason, comment=comment,
-                    flags=sorted({f["flag"] for f in demo.quality.get("flags", [])}), seconds=seconds)
+    review = Review(
+        demo=demo,
+        reviewer=user,
+        verdict=verdict,
+        reason=reason,
+        comment=comment,
+        flags=sorted({f["flag"] for f in demo.quality.get("flags", [])}),
+        seconds=seconds,
+    )
     db.add(review)
     demo.status = DemoStatus.accepted if verdict == Verdict.accept else DemoStatus.discarded
     demo.claimed_by_id = demo.claimed_at = None
@@ -151,9 +182,13 @@ def _rate(reviews: list[Review]) -> dict:
     n = len(reviews)
     discarded = sum(r.verdict == Verdict.discard for r in reviews)
     secs = [r.seconds for r in reviews if r.seconds is not None]
-    return {"reviews": n, "discarded": discarded, "discard_rate": discarded / n if n else None,
-            "median_seconds": statistics.median(secs) if secs else None,
-            "mean_seconds": statistics.fmean(secs) if secs else None}
+    return {
+        "reviews": n,
+        "discarded": discarded,
+        "discard_rate": discarded / n if n else None,
+        "median_seconds": statistics.median(secs) if secs else None,
+        "mean_seconds": statistics.fmean(secs) if secs else None,
+    }
 
 
 def stats(db: Session, since: datetime | None = None) -> dict:
@@ -182,8 +217,10 @@ def stats(db: Session, since: datetime | None = None) -> dict:
     return {
         "overall": _rate(current),
         "by_flag": {f: _rate(rs) for f, rs in sorted(by_flag.items())},
-        "by_reviewer": [{"reviewer_id": uid, "username": names.get(uid, "?"), **_rate(rs)}
-                        for uid, rs in sorted(by_reviewer.items())],
+        "by_reviewer": [
+            {"reviewer_id": uid, "username": names.get(uid, "?"), **_rate(rs)}
+            for uid, rs in sorted(by_reviewer.items())
+        ],
         "by_reason": dict(sorted(by_reason.items())),
         "queue": queue_size(db),
     }

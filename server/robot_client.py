@@ -33,8 +33,13 @@ class RobotClient:
 
     def _call(self, method: str, path: str, json: dict | None = None, timeout_s: float | None = None) -> httpx.Response:
         try:
-            r = httpx.request(method, f"{self.url}{path}", json=json, timeout=timeout_s or self.timeout_s,
-                              headers={"Authorization": f"Bearer {self.token}"})
+            r = httpx.request(
+                method,
+                f"{self.url}{path}",
+                json=json,
+                timeout=timeout_s or self.timeout_s,
+                headers={"Authorization": f"Bearer {self.token}"},
+            )
         except (httpx.HTTPError, httpx.InvalidURL, ValueError) as e:  # ValueError: a URL httpx cannot use
             raise RobotUnavailable(f"the robot controller at {self.url} does not answer ({type(e).__name__})") from e
         if r.status_code == 401:

@@ -74,7 +74,7 @@ class Settings(BaseSettings):
     max_viewers: int = 16  # private viser servers per API process
 
     @model_validator(mode="after")
-    def _fill_embedded_defaults(self) -> "Settings":
+    def _fill_embedded_defaults(self) -> Settings:
         data = self.data_dir.expanduser().resolve()
         self.data_dir = data
         if not self.database_url:

@@ -82,8 +82,14 @@ MAX_KEY_PART = 255  # one file name on common filesystems
 
 def _validate_key(key: str) -> str:
     parts = key.split("/")
-    if (not key or key.startswith("/") or len(key) > 1024 or "\x00" in key or "\\" in key
-            or any(p in ("", ".", "..") or len(p.encode()) > MAX_KEY_PART for p in parts)):
+    if (
+        not key
+        or key.startswith("/")
+        or len(key) > 1024
+        or "\x00" in key
+        or "\\" in key
+        or any(p in ("", ".", "..") or len(p.encode()) > MAX_KEY_PART for p in parts)
+    ):
         raise StorageError(f"invalid blob key {key[:100]!r}")
     return key
 

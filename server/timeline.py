@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from server.storage import BlobNotFound, BlobStore, derived_key
 from core.geometry import matrix_from_rot6d, rotation_angle
+from server.storage import BlobNotFound, BlobStore, derived_key
 
 
 class TimelineMissing(LookupError):
@@ -32,8 +32,14 @@ class Timeline:
     size: tuple[int, int]  # width, height of the full frames
 
     def to_json(self) -> dict:
-        return {"frames": self.frames, "flags": self.flags, "camera": self.camera, "scale": self.scale,
-                "width": self.size[0], "height": self.size[1]}
+        return {
+            "frames": self.frames,
+            "flags": self.flags,
+            "camera": self.camera,
+            "scale": self.scale,
+            "width": self.size[0],
+            "height": self.size[1],
+        }
 
 
 def _json(store: BlobStore, demo_id: int, name: str, default=None):
@@ -68,9 +74,15 @@ def load_timeline(store: BlobStore, demo_id: int, flags: list[dict] | None = Non
     out = []
     for k, fr in enumerate(frames_doc["frames"]):
         pose = rec["poses"].get(fr["name"])
-        item = {"i": k, "name": fr["name"], "stamp": fr["stamp"], "registered": pose is not None,
-                "brightness": fr.get("brightness"), "sharpness": fr.get("sharpness"),
-                "flags": flagged.get(k, [])}
+        item = {
+            "i": k,
+            "name": fr["name"],
+            "stamp": fr["stamp"],
+            "registered": pose is not None,
+            "brightness": fr.get("brightness"),
+            "sharpness": fr.get("sharpness"),
+            "flags": flagged.get(k, []),
+        }
         if pose is not None:
             item["R"] = np.round(np.asarray(pose["R"]), 6).tolist()
             item["c"] = np.round(np.asarray(pose["c"]), 6).tolist()
@@ -82,9 +94,12 @@ def load_timeline(store: BlobStore, demo_id: int, flags: list[dict] | None = Non
         if row is not None:
             dx = [float(row["dx"]), float(row["dy"]), float(row["dz"])]
             dR = matrix_from_rot6d(np.array([float(row[c]) for c in ("r11", "r21", "r31", "r12", "r22", "r32")]))
-            item["action"] = {"dx": dx, "rot_deg": round(float(np.degrees(rotation_angle(dR))), 4),
-                              "segment": int(row["segment"]),
-                              "gripper": int(row["gripper"]) if row.get("gripper") not in (None, "") else None}
+            item["action"] = {
+                "dx": dx,
+                "rot_deg": round(float(np.degrees(rotation_angle(dR))), 4),
+                "segment": int(row["segment"]),
+                "gripper": int(row["gripper"]) if row.get("gripper") not in (None, "") else None,
+            }
         out.append(item)
     cam = rec.get("camera") or {}
     size = (int(probe.get("width") or cam.get("width") or 0), int(probe.get("height") or cam.get("height") or 0))

@@ -33,16 +33,39 @@ class Child:
 
 def api_argv(host: str, port: int) -> list[str]:
     return [
-        sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory",
-        "--host", host, "--port", str(port), "--no-access-log", "--timeout-graceful-shutdown", "5",
+        sys.executable,
+        "-m",
+        "uvicorn",
+        "server.app:create_app",
+        "--factory",
+        "--host",
+        host,
+        "--port",
+        str(port),
+        "--no-access-log",
+        "--timeout-graceful-shutdown",
+        "5",
     ]
 
 
 def worker_argv(concurrency: int, queues: str, hostname: str) -> list[str]:
     return [
-        sys.executable, "-m", "celery", "-A", "workers.celery_app", "worker",
-        "--queues", queues, "--concurrency", str(concurrency), "--hostname", hostname,
-        "--loglevel", "INFO", "--without-gossip", "--without-mingle",
+        sys.executable,
+        "-m",
+        "celery",
+        "-A",
+        "workers.celery_app",
+        "worker",
+        "--queues",
+        queues,
+        "--concurrency",
+        str(concurrency),
+        "--hostname",
+        hostname,
+        "--loglevel",
+        "INFO",
+        "--without-gossip",
+        "--without-mingle",
     ]
 
 
@@ -74,10 +97,13 @@ class Supervisor:
             pass
         c.quick_deaths = c.quick_deaths + 1 if ran < HEALTHY_RUN_S else 0
         if c.quick_deaths >= MAX_QUICK_DEATHS:
-            print(f"demoat: {c.name} exited with status {rc} {c.quick_deaths} times right after starting; "
-                  "stopping the rest", file=sys.stderr)
+            print(
+                f"demoat: {c.name} exited with status {rc} {c.quick_deaths} times right after starting; "
+                "stopping the rest",
+                file=sys.stderr,
+            )
             return rc or 1
-        pause = min(30.0, 2.0 ** c.quick_deaths)
+        pause = min(30.0, 2.0**c.quick_deaths)
         print(f"demoat: {c.name} exited with status {rc}; starting it again in {pause:.0f} s", file=sys.stderr)
         c.proc, c.restart_at = None, time.monotonic() + pause
         return None

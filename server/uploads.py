@@ -128,11 +128,15 @@ def check_video(path: Path, settings: Settings) -> dict:
     if info.codec not in settings.video_codecs:
         raise UploadError(f"Unsupported video codec {info.codec!r}; record H.264, HEVC, VP9 or AV1")
     if info.duration_s < settings.min_video_seconds:
-        raise UploadError(f"The video is too short ({info.duration_s:.1f} s); a demonstration needs at least "
-                          f"{settings.min_video_seconds:.0f} s")
+        raise UploadError(
+            f"The video is too short ({info.duration_s:.1f} s); a demonstration needs at least "
+            f"{settings.min_video_seconds:.0f} s"
+        )
     if info.duration_s > settings.max_video_seconds:
-        raise UploadError(f"The video is too long ({info.duration_s:.0f} s); keep one demonstration under "
-                          f"{settings.max_video_seconds:.0f} s")
+        raise UploadError(
+            f"The video is too long ({info.duration_s:.0f} s); keep one demonstration under "
+            f"{settings.max_video_seconds:.0f} s"
+        )
     return info.to_json()
 
 
@@ -159,9 +163,17 @@ def complete(db: Session, settings: Settings, owner: User, data: Path, fields: D
         existing.sha256 = None
         db.flush()
     demo = Demo(
-        owner=owner, task=fields.task, scene=fields.scene, objects=fields.objects or [], notes=fields.notes,
-        filename=fields.filename, content_type=fields.content_type, size_bytes=data.stat().st_size,
-        sha256=digest, status=DemoStatus.uploaded, device=device,
+        owner=owner,
+        task=fields.task,
+        scene=fields.scene,
+        objects=fields.objects or [],
+        notes=fields.notes,
+        filename=fields.filename,
+        content_type=fields.content_type,
+        size_bytes=data.stat().st_size,
+        sha256=digest,
+        status=DemoStatus.uploaded,
+        device=device,
     )
     db.add(demo)
     try:

@@ -138,9 +138,16 @@ class ViewerSession:
         self.last_seen = time.monotonic()
 
     def state(self) -> dict:
-        return {"id": self.id, "demo_id": self.demo_id, "frustums": len(self.frustums), "points": self.points,
-                "clients": self.clients(), "selected": self.selected, "selected_by": self.selected_by,
-                "seq": self.seq}
+        return {
+            "id": self.id,
+            "demo_id": self.demo_id,
+            "frustums": len(self.frustums),
+            "points": self.points,
+            "clients": self.clients(),
+            "selected": self.selected,
+            "selected_by": self.selected_by,
+            "seq": self.seq,
+        }
 
     def stop(self) -> None:
         try:
@@ -172,13 +179,15 @@ def build_scene(server, timeline: Timeline, store: BlobStore, demo_id: int, on_p
     n = len(timeline.frames)
     if len(centres) >= 2:
         seg = np.stack([centres[:-1], centres[1:]], axis=1)
-        cols = np.array([[time_colour(frames[k]["i"] / max(1, n - 1))] * 2 for k in range(len(frames) - 1)],
-                        np.uint8)
+        cols = np.array([[time_colour(frames[k]["i"] / max(1, n - 1))] * 2 for k in range(len(frames) - 1)], np.uint8)
         scene.add_line_segments("/trajectory", seg, cols, thickness=0.002 * _extent(frames))
     w, h = timeline.size or (1, 1)
     params = timeline.camera.get("params") or []
-    fy = params[1] if timeline.camera.get("model") in ("PINHOLE", "OPENCV") and len(params) > 1 else (
-        params[0] if params else max(w, h))
+    fy = (
+        params[1]
+        if timeline.camera.get("model") in ("PINHOLE", "OPENCV") and len(params) > 1
+        else (params[0] if params else max(w, h))
+    )
     cam_h = timeline.camera.get("height") or h or 1
     fov = float(2 * np.arctan2(cam_h / 2, fy))
     aspect = (w / h) if w and h else 4 / 3
@@ -188,9 +197,18 @@ def build_scene(server, timeline: Timeline, store: BlobStore, demo_id: int, on_p
         k = f["i"]
         colour = FLAGGED if f["flags"] else time_colour(k / max(1, n - 1))
         handle = scene.add_camera_frustum(
-            f"/frames/{k:05d}", fov=fov, aspect=aspect, scale=size, thickness=0.06 * size, color=colour,
-            image=_thumbnail(store, demo_id, f["name"]), format="jpeg", jpeg_quality=70,
-            wxyz=quat_wxyz_from_matrix(np.array(f["R"])), position=np.array(f["c"]))
+            f"/frames/{k:05d}",
+            fov=fov,
+            aspect=aspect,
+            scale=size,
+            thickness=0.06 * size,
+            color=colour,
+            image=_thumbnail(store, demo_id, f["name"]),
+            format="jpeg",
+            jpeg_quality=70,
+            wxyz=quat_wxyz_from_matrix(np.array(f["R"])),
+            position=np.array(f["c"]),
+        )
         handle.on_click(lambda _event, k=k: on_pick(k))
         handles[k], colours[k] = handle, colour
     return handles, colours, len(xyz)
@@ -210,8 +228,9 @@ class ViewerRegistry:
         self._sessions: dict[str, ViewerSession] = {}
         self._lock = threading.Lock()
 
-    def open(self, store: BlobStore, demo_id: int, user_id: int, flags: list[dict] | None = None,
-             is_admin: bool = False) -> ViewerSession:
+    def open(
+        self, store: BlobStore, demo_id: int, user_id: int, flags: list[dict] | None = None, is_admin: bool = False
+    ) -> ViewerSession:
         import viser
 
         from server.settings import get_settings
@@ -227,8 +246,9 @@ class ViewerRegistry:
                 if not is_admin:
                     for s in evict:
                         self._sessions[s.id] = s
-                    raise ViewerBusy(f"{settings.max_viewers} 3D views are open already; close one or try again "
-                                     "shortly")
+                    raise ViewerBusy(
+                        f"{settings.max_viewers} 3D views are open already; close one or try again shortly"
+                    )
                 oldest = min(self._sessions.values(), key=lambda s: s.last_seen)
                 evict.append(self._sessions.pop(oldest.id))  # admins are never locked out
         for s in evict:
@@ -240,8 +260,9 @@ class ViewerRegistry:
         sid = secrets.token_urlsafe(16)
         holder: dict[str, ViewerSession] = {}
         try:
-            frustums, colours, points = build_scene(server, timeline, store, demo_id,
-                                                    lambda k: holder["s"].select(k, "viewer"))
+            frustums, colours, points = build_scene(
+                server, timeline, store, demo_id, lambda k: holder["s"].select(k, "viewer")
+            )
         except Exception:
             server.stop()
             raise
@@ -277,4 +298,3 @@ class ViewerRegistry:
 
 
 registry = ViewerRegistry()
-

@@ -28,12 +28,22 @@ def _resolution(_ctx, _param, value: str) -> tuple[int, int]:
 @click.option("--episodes", type=click.IntRange(1, 100000), default=1, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Episode i uses seed SEED+i.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
-@click.option("--split", type=click.Choice(["train", "heldout"]), default="train", show_default=True,
-              help="Training or held-out objects and rooms.")
+@click.option(
+    "--split",
+    type=click.Choice(["train", "heldout"]),
+    default="train",
+    show_default=True,
+    help="Training or held-out objects and rooms.",
+)
 @click.option("--fps", type=click.IntRange(5, 120), default=30, show_default=True)
 @click.option("--resolution", default="640x480", show_default=True, callback=_resolution)
-@click.option("--aberrant-rate", type=click.FloatRange(0, 1), default=0.0, show_default=True,
-              help="Share of episodes recorded the way real ones go wrong.")
+@click.option(
+    "--aberrant-rate",
+    type=click.FloatRange(0, 1),
+    default=0.0,
+    show_default=True,
+    help="Share of episodes recorded the way real ones go wrong.",
+)
 def sim_record(task, episodes, seed, out, split, fps, resolution, aberrant_rate) -> None:
     """Record scripted demonstrations: video.mp4, groundtruth.txt and meta.json per episode."""
     from tqdm import tqdm
@@ -47,8 +57,15 @@ def sim_record(task, episodes, seed, out, split, fps, resolution, aberrant_rate)
     with tqdm(configs, unit="episode", desc=f"recording {task}") as bar:
         for cfg in bar:
             r = record_episode(cfg, out / f"{task}_{cfg.seed:06d}")
-            rows.append({"episode": Path(r.path).name, "seed": cfg.seed, "frames": r.frames,
-                         "success": r.success, "aberrant": r.aberrant})
+            rows.append(
+                {
+                    "episode": Path(r.path).name,
+                    "seed": cfg.seed,
+                    "frames": r.frames,
+                    "success": r.success,
+                    "aberrant": r.aberrant,
+                }
+            )
             bar.set_postfix(success=f"{sum(x['success'] for x in rows)}/{len(rows)}")
     index = out / "index.json"
     previous = json.loads(index.read_text()) if index.exists() else []

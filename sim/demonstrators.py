@@ -89,8 +89,12 @@ class Script:
     def retreat(self) -> Iterator[Frame]:
         p = self.hand.pose
         back = -np.array([np.cos(p.yaw), np.sin(p.yaw), 0.0]) * self.rng.uniform(0.05, 0.12)
-        yield from self.move(p.moved(tcp=p.tcp + back + np.array([0, 0, self.rng.uniform(0.08, 0.14)]),
-                                     pitch=p.pitch - self.rng.uniform(0.0, 0.2)))
+        yield from self.move(
+            p.moved(
+                tcp=p.tcp + back + np.array([0, 0, self.rng.uniform(0.08, 0.14)]),
+                pitch=p.pitch - self.rng.uniform(0.0, 0.2),
+            )
+        )
         yield from self.pause(self.rng.uniform(0.3, 0.7))
 
     def task(self) -> Iterator[Frame]:
@@ -145,8 +149,11 @@ class PushScript(Script):
                 # aim the pusher through the object's centre towards the target
                 aim = o - dn * float(np.linalg.norm(o - tcp))
                 goal_xy = aim + dn * step
-                yield from self.move(ToolPose(np.array([*goal_xy, self.height]), nyaw, self.pitch, 0.0),
-                                     speed=self.rng.uniform(0.06, 0.1), bow=0.0)
+                yield from self.move(
+                    ToolPose(np.array([*goal_xy, self.height]), nyaw, self.pitch, 0.0),
+                    speed=self.rng.uniform(0.06, 0.1),
+                    bow=0.0,
+                )
             else:
                 pass
             o = self._object_xy()

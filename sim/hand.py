@@ -47,7 +47,11 @@ class Tremor:
 
     def __init__(self, rng: np.random.Generator, scale: float = 1.0) -> None:
         def bank(n, f_lo, f_hi, amp):
-            return (rng.uniform(f_lo, f_hi, (n, 6)), rng.uniform(0, 2 * np.pi, (n, 6)), amp * rng.uniform(0.5, 1.0, (n, 6)))
+            return (
+                rng.uniform(f_lo, f_hi, (n, 6)),
+                rng.uniform(0, 2 * np.pi, (n, 6)),
+                amp * rng.uniform(0.5, 1.0, (n, 6)),
+            )
 
         self.banks = [
             bank(3, 8.0, 12.0, np.array([0.00025] * 3 + [0.0012] * 3) * scale),  # tremor
@@ -83,8 +87,16 @@ class Hand:
         """The frame for the present pose (for the first image of an episode)."""
         return self._frame(self.pose)
 
-    def move(self, goal: ToolPose, *, speed: float = 0.25, bow: float | None = None,
-             min_s: float = 0.35, duration: float | None = None, blur: bool = False) -> Iterator[Frame]:
+    def move(
+        self,
+        goal: ToolPose,
+        *,
+        speed: float = 0.25,
+        bow: float | None = None,
+        min_s: float = 0.35,
+        duration: float | None = None,
+        blur: bool = False,
+    ) -> Iterator[Frame]:
         """Reach ``goal`` along a bowed minimum-jerk path; ``speed`` in m/s before the person's pace."""
         start = self.pose
         d = goal.tcp - start.tcp
@@ -102,8 +114,12 @@ class Hand:
         for k in range(1, n + 1):
             s = float(min_jerk(np.array(k / n)))
             p = (1 - s) ** 2 * start.tcp + 2 * (1 - s) * s * via + s**2 * goal.tcp
-            pose = ToolPose(p, start.yaw + s * dyaw, start.pitch + s * (goal.pitch - start.pitch),
-                            start.roll + s * (goal.roll - start.roll))
+            pose = ToolPose(
+                p,
+                start.yaw + s * dyaw,
+                start.pitch + s * (goal.pitch - start.pitch),
+                start.roll + s * (goal.roll - start.roll),
+            )
             self.pose = pose
             yield self._frame(pose, blur)
         self.pose = goal
@@ -120,7 +136,8 @@ class Hand:
     def swing(self) -> Iterator[Frame]:
         """A careless fast swing away and back (an aberrant recording: motion blur)."""
         home = self.pose
-        away = home.moved(yaw=home.yaw + self.rng.choice([-1, 1]) * self.rng.uniform(0.6, 0.9),
-                          tcp=home.tcp + np.array([0, 0, 0.05]))
+        away = home.moved(
+            yaw=home.yaw + self.rng.choice([-1, 1]) * self.rng.uniform(0.6, 0.9), tcp=home.tcp + np.array([0, 0, 0.05])
+        )
         yield from self.move(away, duration=0.2, blur=True, bow=0.0)
         yield from self.move(home, duration=0.2, blur=True, bow=0.0)

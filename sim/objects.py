@@ -75,14 +75,18 @@ def pushable(kind: ObjectKind) -> bool:
     return kind.size_hi[2] <= 0.04 and max(kind.size_hi[:2]) <= 0.04
 
 
-def kinds(split: str, *, graspable: bool | None = None, shapes: tuple[str, ...] | None = None,
-          push: bool = False) -> list[ObjectKind]:
+def kinds(
+    split: str, *, graspable: bool | None = None, shapes: tuple[str, ...] | None = None, push: bool = False
+) -> list[ObjectKind]:
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, not {split!r}")
     return [
-        k for k in KINDS
-        if k.split == split and (graspable is None or k.graspable == graspable)
-        and (shapes is None or k.shape in shapes) and (not push or pushable(k))
+        k
+        for k in KINDS
+        if k.split == split
+        and (graspable is None or k.graspable == graspable)
+        and (shapes is None or k.shape in shapes)
+        and (not push or pushable(k))
     ]
 
 

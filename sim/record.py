@@ -15,13 +15,13 @@ from pathlib import Path
 import av
 import numpy as np
 
+from core.trajectory import Trajectory, write_tum
 from sim.demonstrators import SCRIPTS, SUCCESS, Plan, start_pose
 from sim.hand import Hand
 from sim.tasks import task_scene
 from sim.textures import png_bytes
-from sim.tool import TCP, TIP_Z, FINGER_Y
+from sim.tool import FINGER_Y, TCP, TIP_Z
 from sim.world import World
-from core.trajectory import Trajectory, write_tum
 
 ABERRATIONS = ("textureless", "motion_blur", "lens_covered", "dropped_frames", "gave_up")
 MAX_SECONDS = 25.0
@@ -114,7 +114,9 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
     script = SCRIPTS[cfg.task](world, hand, rs["script"], plan)
     first = hand.current()
     world.set_tool_pose(first.R_wc, first.c)
-    (out / "tool_mask.png").write_bytes(png_bytes(np.where(world.tool_mask(), 0, 255).astype(np.uint8)[..., None].repeat(3, 2)))
+    (out / "tool_mask.png").write_bytes(
+        png_bytes(np.where(world.tool_mask(), 0, 255).astype(np.uint8)[..., None].repeat(3, 2))
+    )
 
     writer = VideoWriter(out / "video.mp4", cfg.fps, cfg.width, cfg.height)
     stamps, Rs, cs, per_frame = [], [], [], []
@@ -137,17 +139,19 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
                 stamps.append(index / cfg.fps)
                 Rs.append(R)
                 cs.append(c)
-                per_frame.append({
-                    "index": index,
-                    "stamp": round(index / cfg.fps, 6),
-                    "gripper": int(world.gripper_closed),
-                    "opening_m": round(world.finger_opening(), 6),
-                    "finger_travel_m": [round(q, 7) for q in world.finger_travel()],
-                    "fingertips": [
-                        {"u": round(t["u"], 3), "v": round(t["v"], 3), "visibility": t["visibility"]}
-                        for t in world.fingertips()
-                    ],
-                })
+                per_frame.append(
+                    {
+                        "index": index,
+                        "stamp": round(index / cfg.fps, 6),
+                        "gripper": int(world.gripper_closed),
+                        "opening_m": round(world.finger_opening(), 6),
+                        "finger_travel_m": [round(q, 7) for q in world.finger_travel()],
+                        "fingertips": [
+                            {"u": round(t["u"], 3), "v": round(t["v"], 3), "visibility": t["visibility"]}
+                            for t in world.fingertips()
+                        ],
+                    }
+                )
             index += 1
             frame = next(frames, None)
             if frame is None:
@@ -179,8 +183,12 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
         "target_radius": 0.05 if spec.target else None,
         "success": success,
         "aberrant": cfg.aberrant,
-        "tool": {"tcp_camera_frame": TCP.tolist(), "fingertip_depth": TIP_Z, "finger_y": FINGER_Y,
-                 "mask": "tool_mask.png"},
+        "tool": {
+            "tcp_camera_frame": TCP.tolist(),
+            "fingertip_depth": TIP_Z,
+            "finger_y": FINGER_Y,
+            "mask": "tool_mask.png",
+        },
         "frames": per_frame,
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")

@@ -83,18 +83,26 @@ def random_scene(rng: np.random.Generator, split: str, *, textureless: bool = Fa
             x, y = (1 if side == 1 else -1) * rng.uniform(0.35, 0.52), rng.uniform(-0.3, 0.35)
         h = rng.uniform(0.03, 0.12)
         spec.clutter.append(
-            Clutter(shape=str(rng.choice(["box", "cylinder"])), pos=[float(x), float(y), TABLE_TOP + h],
-                    size=[float(rng.uniform(0.025, 0.05)), float(rng.uniform(0.025, 0.05)), float(h)],
-                    yaw=float(rng.uniform(0, np.pi)), texture_seed=int(rng.integers(1 << 31)))
+            Clutter(
+                shape=str(rng.choice(["box", "cylinder"])),
+                pos=[float(x), float(y), TABLE_TOP + h],
+                size=[float(rng.uniform(0.025, 0.05)), float(rng.uniform(0.025, 0.05)), float(h)],
+                yaw=float(rng.uniform(0, np.pi)),
+                texture_seed=int(rng.integers(1 << 31)),
+            )
         )
     for _ in range(int(rng.integers(3, 6))):
         a = rng.uniform(0, 2 * np.pi)
         r = rng.uniform(1.2, 1.7)
         h = rng.uniform(0.2, 0.7)
         spec.clutter.append(
-            Clutter(shape="box", pos=[float(r * np.cos(a)), float(r * np.sin(a)), float(h)],
-                    size=[float(rng.uniform(0.15, 0.3)), float(rng.uniform(0.15, 0.3)), float(h)],
-                    yaw=float(a), texture_seed=int(rng.integers(1 << 31)))
+            Clutter(
+                shape="box",
+                pos=[float(r * np.cos(a)), float(r * np.sin(a)), float(h)],
+                size=[float(rng.uniform(0.15, 0.3)), float(rng.uniform(0.15, 0.3)), float(h)],
+                yaw=float(a),
+                texture_seed=int(rng.integers(1 << 31)),
+            )
         )
     spec.flat_colours = {k: [float(v) for v in rng.uniform(0.3, 0.8, 3)] for k in ("floor", "wall", "table", "clutter")}
     return spec
@@ -127,7 +135,9 @@ def _object_xml(o: ObjectSpec, index: int) -> str:
     if o.shape == "box":
         geoms = f'<geom name="{name}" type="box" size="{_vec(o.size)}" mass="{o.mass:.5f}" {common}/>'
     elif o.shape == "cylinder":
-        geoms = f'<geom name="{name}" type="cylinder" size="{o.size[0]:.5f} {o.size[2]:.5f}" mass="{o.mass:.5f}" {common}/>'
+        geoms = (
+            f'<geom name="{name}" type="cylinder" size="{o.size[0]:.5f} {o.size[2]:.5f}" mass="{o.mass:.5f}" {common}/>'
+        )
     else:  # mug: a cylinder with a handle
         r, h = o.size[0], o.size[2]
         geoms = (
@@ -162,18 +172,18 @@ def _tool_xml() -> str:
         '<body name="tool" pos="0 -0.5 1.1" gravcomp="1">'
         '<freejoint name="tool_free"/>'
         '<inertial pos="0 0.03 0.1" mass="0.4" diaginertia="0.004 0.004 0.0005"/>'
-        '<camera name="grabber" pos="0 0 0" xyaxes="1 0 0 0 -1 0" fovy="%.2f"/>' % FOVY_DEG
-        + f'<geom name="stick" type="capsule" fromto="0 {STICK_Y} {STICK_FROM_Z} 0 {STICK_Y} {STICK_TO_Z}" size="{STICK_RADIUS}" '
+        f'<camera name="grabber" pos="0 0 0" xyaxes="1 0 0 0 -1 0" fovy="{FOVY_DEG:.2f}"/>'
+        f'<geom name="stick" type="capsule" fromto="0 {STICK_Y} {STICK_FROM_Z} 0 {STICK_Y} {STICK_TO_Z}" size="{STICK_RADIUS}" '
         'rgba="0.55 0.56 0.6 1" contype="0" conaffinity="0"/>'
         f'<geom name="jaw" type="box" pos="0 {FINGER_Y + 0.002} {STICK_TO_Z}" size="0.03 0.006 0.012" rgba="0.2 0.2 0.22 1" '
         'contype="0" conaffinity="0"/>'
-        '<site name="tcp" pos="0 0.055 0.36" size="0.002"/>'
-        + "".join(fingers)
-        + "</body>"
+        '<site name="tcp" pos="0 0.055 0.36" size="0.002"/>' + "".join(fingers) + "</body>"
     )
 
 
-def build_mjcf(spec: SceneSpec, *, timestep: float, width: int, height: int, samples: int = 2) -> tuple[str, dict[str, bytes]]:
+def build_mjcf(
+    spec: SceneSpec, *, timestep: float, width: int, height: int, samples: int = 2
+) -> tuple[str, dict[str, bytes]]:
     """The scene as an MJCF string and the PNG assets it names."""
     assets: dict[str, bytes] = {}
     xml_assets: list[str] = []
@@ -229,7 +239,8 @@ def build_mjcf(spec: SceneSpec, *, timestep: float, width: int, height: int, sam
     legs = "".join(
         f'<geom type="box" pos="{sx * (W - 0.04):.3f} {sy * (H - 0.04):.3f} {(TABLE_TOP - 0.03) / 2:.4f}" '
         f'size="0.025 0.025 {(TABLE_TOP - 0.03) / 2:.4f}" rgba="0.3 0.25 0.2 1" contype="0" conaffinity="0"/>'
-        for sx in (-1, 1) for sy in (-1, 1)
+        for sx in (-1, 1)
+        for sy in (-1, 1)
     )
     target_xml = ""
     if spec.target is not None:
@@ -247,7 +258,7 @@ def build_mjcf(spec: SceneSpec, *, timestep: float, width: int, height: int, sam
     <headlight ambient="0.35 0.35 0.35" diffuse="0.25 0.25 0.25" specular="0 0 0"/>
     <map znear="0.01" zfar="20"/>
   </visual>
-  <asset>{''.join(xml_assets)}</asset>
+  <asset>{"".join(xml_assets)}</asset>
   <worldbody>
     {lights_xml}
     <geom name="floor" type="plane" size="{ROOM_HALF} {ROOM_HALF} 0.1" material="floor"/>
@@ -257,7 +268,7 @@ def build_mjcf(spec: SceneSpec, *, timestep: float, width: int, height: int, sam
       <geom name="table_cloth" type="plane" pos="0 0 {TABLE_TOP + 0.0002}" size="{W} {H} 0.01" material="table" contype="0" conaffinity="0"/>
       {legs}
     </body>
-    {''.join(clutter_xml)}
+    {"".join(clutter_xml)}
     {target_xml}
     {objects_xml}
     {_tool_xml()}

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import sim  # noqa: F401  (chooses the GL backend before MuJoCo loads)
-
 import math
 
 import mujoco
 import numpy as np
 
+import sim  # noqa: F401  (chooses the GL backend before MuJoCo loads)
 from sim.scene import SceneSpec, build_mjcf
 from sim.tool import FINGER_TRAVEL, Intrinsics
 
@@ -36,12 +35,22 @@ def _quat_wxyz(R: np.ndarray) -> np.ndarray:
 class World:
     """One episode's world. Drive the tool with :meth:`advance`, read the camera with :meth:`render`."""
 
-    def __init__(self, spec: SceneSpec, *, width: int = 640, height: int = 480, fps: float = 30.0,
-                 physics_dt: float = 0.002, samples: int = 2) -> None:
+    def __init__(
+        self,
+        spec: SceneSpec,
+        *,
+        width: int = 640,
+        height: int = 480,
+        fps: float = 30.0,
+        physics_dt: float = 0.002,
+        samples: int = 2,
+    ) -> None:
         self.spec = spec
         self.fps = fps
         self.substeps = max(1, math.ceil(1.0 / (fps * physics_dt)))
-        xml, assets = build_mjcf(spec, timestep=1.0 / (fps * self.substeps), width=width, height=height, samples=samples)
+        xml, assets = build_mjcf(
+            spec, timestep=1.0 / (fps * self.substeps), width=width, height=height, samples=samples
+        )
         self.model = mujoco.MjModel.from_xml_string(xml, assets)
         self.data = mujoco.MjData(self.model)
         self.intrinsics = Intrinsics.for_size(width, height)
@@ -67,9 +76,9 @@ class World:
         self.data.mocap_pos[self._hand] = c
         self.data.mocap_quat[self._hand] = q
         a = self._tool_qpos
-        self.data.qpos[a:a + 3] = c
-        self.data.qpos[a + 3:a + 7] = q
-        self.data.qvel[self._tool_dof:self._tool_dof + 6] = 0
+        self.data.qpos[a : a + 3] = c
+        self.data.qpos[a + 3 : a + 7] = q
+        self.data.qvel[self._tool_dof : self._tool_dof + 6] = 0
         self._set_fingers_now()
         mujoco.mj_forward(self.model, self.data)
 
@@ -123,17 +132,17 @@ class World:
         Only the tool's pose is swept (kinematics, no physics), then restored.
         """
         a = self._tool_qpos
-        saved = self.data.qpos[a:a + 7].copy()
+        saved = self.data.qpos[a : a + 7].copy()
         q0, q1 = _quat_wxyz(since[0]), saved[3:7].copy()
         acc = np.zeros((self.intrinsics.height, self.intrinsics.width, 3))
         for k in range(samples):
             t = (k + 1) / samples
-            self.data.qpos[a:a + 3] = since[1] + t * (saved[:3] - since[1])
-            self.data.qpos[a + 3:a + 7] = _slerp(q0, q1, t)
+            self.data.qpos[a : a + 3] = since[1] + t * (saved[:3] - since[1])
+            self.data.qpos[a + 3 : a + 7] = _slerp(q0, q1, t)
             mujoco.mj_kinematics(self.model, self.data)
             mujoco.mj_camlight(self.model, self.data)
             acc += self.render()
-        self.data.qpos[a:a + 7] = saved
+        self.data.qpos[a : a + 7] = saved
         mujoco.mj_forward(self.model, self.data)
         return (acc / samples).astype(np.uint8)
 
@@ -230,7 +239,7 @@ class World:
 
     def object_speed(self, index: int) -> float:
         adr = self.model.joint(f"obj{index}_free").dofadr[0]
-        return float(np.linalg.norm(self.data.qvel[adr:adr + 3]))
+        return float(np.linalg.norm(self.data.qvel[adr : adr + 3]))
 
     def tcp(self) -> np.ndarray:
         return self.data.site_xpos[self.model.site("tcp").id].copy()

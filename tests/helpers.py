@@ -112,8 +112,13 @@ def make_demo(db, owner_id: int, episode, scene: str, tmp_path) -> int:
     data = tmp_path / f"{scene}.mp4"
     shutil.copy(episode / "video.mp4", data)
     meta = json.loads((episode / "meta.json").read_text())
-    demo, _ = complete(db, get_settings(), db.get(User, owner_id), data,
-                       DemoFields(task=Task(meta.get("task", "push")), scene=scene, filename="video.mp4"))
+    demo, _ = complete(
+        db,
+        get_settings(),
+        db.get(User, owner_id),
+        data,
+        DemoFields(task=Task(meta.get("task", "push")), scene=scene, filename="video.mp4"),
+    )
     assert run_stage(demo.id, "probe") == "done"
     assert run_stage(demo.id, "frames") == "done"
     return demo.id
@@ -123,22 +128,40 @@ def truth(episode, frames_json: dict, frame: int) -> dict:
     """The simulator's ground truth for one sampled frame, as a label body (full-resolution pixels)."""
     meta = json.loads((episode / "meta.json").read_text())
     rec = meta["frames"][frames_json["frames"][frame]["index"]]
-    return {"tips": [{"u": t["u"], "v": t["v"], "visibility": t["visibility"]} for t in rec["fingertips"]],
-            "gripper": rec["gripper"]}
+    return {
+        "tips": [{"u": t["u"], "v": t["v"], "visibility": t["visibility"]} for t in rec["fingertips"]],
+        "gripper": rec["gripper"],
+    }
 
 
 # --- the browser ------------------------------------------------------------------------------
 
 CHROMIUM = os.environ.get("DEMOAT_CHROMIUM", "/usr/bin/chromium")
-BROWSER_FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+BROWSER_FLAGS = [
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 PHONE = {"viewport": {"width": 390, "height": 844}, "device_scale_factor": 2, "is_mobile": True, "has_touch": True}
 
 
 # WebGL for viser's client: software rendering (SwiftShader) instead of no GPU at all
-WEBGL_BROWSER_FLAGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-                       "--disable-quic", "--no-first-run", "--disable-background-networking",
-                       "--disable-component-update", "--disable-sync"]
+WEBGL_BROWSER_FLAGS = [
+    "--headless=new",
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 DESK = {"viewport": {"width": 1440, "height": 1000}}
 
 
@@ -182,8 +205,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def robot_service(folder: Path, token: str, task: str = "push", driver: str = "sim", size=(64, 48),
-                  watchdog_stop_s: float = 10.0):
+def robot_service(
+    folder: Path, token: str, task: str = "push", driver: str = "sim", size=(64, 48), watchdog_stop_s: float = 10.0
+):
     """``demoat robot serve`` in its own process on a free loopback port (a generator for
     fixtures): yields its URL; the simulated robot renders ``size`` frames. The watchdog waits
     longer than on a robot (a loaded 2-core test machine can take seconds for a step; the
@@ -194,17 +218,30 @@ def robot_service(folder: Path, token: str, task: str = "push", driver: str = "s
     import httpx
 
     folder.mkdir(parents=True, exist_ok=True)
-    cfg = {"driver": driver, "token": token, "episodes_dir": str(folder / "episodes"),
-           "policy_cache": str(folder / "cache"),
-           "robot": {"task": task, "width": size[0], "height": size[1],
-                     "safety": {"watchdog_hold_s": watchdog_stop_s / 2, "watchdog_stop_s": watchdog_stop_s}}}
+    cfg = {
+        "driver": driver,
+        "token": token,
+        "episodes_dir": str(folder / "episodes"),
+        "policy_cache": str(folder / "cache"),
+        "robot": {
+            "task": task,
+            "width": size[0],
+            "height": size[1],
+            "safety": {"watchdog_hold_s": watchdog_stop_s / 2, "watchdog_stop_s": watchdog_stop_s},
+        },
+    }
     (folder / "robot.json").write_text(json.dumps(cfg))
     port = free_port()
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     env.pop("DEMOAT_ROBOT_TOKEN", None)
     log = open(folder / "robot.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "robot.cli", "serve", "--config", str(folder / "robot.json"),
-                             "--port", str(port)], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "robot.cli", "serve", "--config", str(folder / "robot.json"), "--port", str(port)],
+        cwd=ROOT,
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
     url = f"http://127.0.0.1:{port}"
 
     def up():

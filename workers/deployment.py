@@ -42,21 +42,33 @@ def run(params: dict, reporter) -> dict:
         if policy is None or robot is None:
             preflight(policy, robot, {})
         client = RobotClient(robot.url, robot.token)
-        policy_ref = {"kind": "checkpoint", "url": archive_url(settings, policy, base_url=params["registry_url"]), "sha256": policy.archive_sha256}
+        policy_ref = {
+            "kind": "checkpoint",
+            "url": archive_url(settings, policy, base_url=params["registry_url"]),
+            "sha256": policy.archive_sha256,
+        }
         policy_id, robot_id, task, robot_name = policy.id, robot.id, policy.task.value, robot.name
         try:
             status = client.status()
         except RobotUnavailable as e:
             raise DeploymentError(str(e)) from e
         preflight(policy, robot, status)
-    seeds = seed_list(params["split"], params["seed_offset"] + params["episodes"])[params["seed_offset"]:]
+    seeds = seed_list(params["split"], params["seed_offset"] + params["episodes"])[params["seed_offset"] :]
     done = _episodes_done(reporter.job_id)
     for k, seed in enumerate(seeds):
         if k in done:
             continue  # a redelivered job keeps the episodes it already recorded
-        request = {"policy": policy_ref, "task": task, "seed": seed, "split": params["split"],
-                   "max_steps": params["max_steps"], "mode": params["mode"], "rate_hz": params["rate_hz"],
-                   "step_length_m": params["step_length_m"], "record_video": True}
+        request = {
+            "policy": policy_ref,
+            "task": task,
+            "seed": seed,
+            "split": params["split"],
+            "max_steps": params["max_steps"],
+            "mode": params["mode"],
+            "rate_hz": params["rate_hz"],
+            "step_length_m": params["step_length_m"],
+            "record_video": True,
+        }
         view = _run_episode(client, request, reporter, k, len(seeds))
         _record(store, client, view, reporter.job_id, k, seed, params["split"], task, policy_id, robot_id)
         done.add(k)
@@ -64,9 +76,11 @@ def run(params: dict, reporter) -> dict:
         summary = evaluation_summary(db, reporter.job_id)
     reporter.progress(0.99, "exporting the episodes (LeRobot v3.0)")
     _export(store, reporter.job_id, task, params["rate_hz"], settings.work_dir)
-    reporter.log(f"policy v{params['policy_version']} on {robot_name}: {summary['successes']}/{summary['episodes']} "
-                 f"succeeded ({100 * summary['success_rate']:.0f} %, 95 % CI {100 * summary['ci95'][0]:.0f}–"
-                 f"{100 * summary['ci95'][1]:.0f} %)")
+    reporter.log(
+        f"policy v{params['policy_version']} on {robot_name}: {summary['successes']}/{summary['episodes']} "
+        f"succeeded ({100 * summary['success_rate']:.0f} %, 95 % CI {100 * summary['ci95'][0]:.0f}–"
+        f"{100 * summary['ci95'][1]:.0f} %)"
+    )
     return summary
 
 
@@ -81,8 +95,10 @@ def _run_episode(client: RobotClient, request: dict, reporter, k: int, n: int) -
     while view["state"] == "running":
         time.sleep(POLL_S)
         try:
-            reporter.progress((k + min(1.0, view.get("step", 0) / max(1, view.get("max_steps") or 1))) / n,
-                              f"episode {k + 1}/{n}: step {view.get('step', 0)}")
+            reporter.progress(
+                (k + min(1.0, view.get("step", 0) / max(1, view.get("max_steps") or 1))) / n,
+                f"episode {k + 1}/{n}: step {view.get('step', 0)}",
+            )
         except JobCancelled:
             client.stop_episode(episode_id)
             raise
@@ -90,8 +106,18 @@ def _run_episode(client: RobotClient, request: dict, reporter, k: int, n: int) -
     return view
 
 
-def _record(store, client: RobotClient, view: dict, job_id: int, k: int, seed: int, split: str, task: str,
-            policy_id: int, robot_id: int) -> None:
+def _record(
+    store,
+    client: RobotClient,
+    view: dict,
+    job_id: int,
+    k: int,
+    seed: int,
+    split: str,
+    task: str,
+    policy_id: int,
+    robot_id: int,
+) -> None:
     prefix = f"evaluations/job{job_id}/{k:04d}"
     for name in RECORD_FILES:
         try:
@@ -100,13 +126,36 @@ def _record(store, client: RobotClient, view: dict, job_id: int, k: int, seed: i
             pass  # e.g. no video when recording was off
     result = view.get("result") or {}
     with session_scope() as db:
-        db.add(EvaluationEpisode(
-            job_id=job_id, policy_id=policy_id, robot_id=robot_id, task=task, split=split, seed=seed, index=k,
-            outcome=str(result.get("outcome") or view.get("state")), success=result.get("success"),
-            steps=int(result.get("steps") or view.get("step") or 0), key=prefix,
-            summary={key: result.get(key) for key in ("outcome", "success", "steps", "clipped_steps", "elapsed_s",
-                                                      "achieved_rate_hz", "step_length_m", "latency", "events")},
-            created_at=utcnow()))
+        db.add(
+            EvaluationEpisode(
+                job_id=job_id,
+                policy_id=policy_id,
+                robot_id=robot_id,
+                task=task,
+                split=split,
+                seed=seed,
+                index=k,
+                outcome=str(result.get("outcome") or view.get("state")),
+                success=result.get("success"),
+                steps=int(result.get("steps") or view.get("step") or 0),
+                key=prefix,
+                summary={
+                    key: result.get(key)
+                    for key in (
+                        "outcome",
+                        "success",
+                        "steps",
+                        "clipped_steps",
+                        "elapsed_s",
+                        "achieved_rate_hz",
+                        "step_length_m",
+                        "latency",
+                        "events",
+                    )
+                },
+                created_at=utcnow(),
+            )
+        )
 
 
 def _export(store, job_id: int, task: str, fps: float, work: Path) -> None:

@@ -77,8 +77,11 @@ class StageBeat:
         from server.models import DemoStage
 
         with session_scope() as s:
-            s.execute(update(DemoStage).where(DemoStage.demo_id == self.demo_id, DemoStage.name == self.name)
-                      .values(beat_at=utcnow()))
+            s.execute(
+                update(DemoStage)
+                .where(DemoStage.demo_id == self.demo_id, DemoStage.name == self.name)
+                .values(beat_at=utcnow())
+            )
 
     def _loop(self) -> None:
         while not self._stop.wait(self.every):

@@ -16,9 +16,20 @@ def image_stats(img: np.ndarray) -> dict[str, float]:
     return {"brightness": float(g.mean()), "sharpness": sharp}
 
 
-def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, frame_stats: list[dict],
-           reprojection_px: float, track_length: float, source_fps: float, segments: list,
-           low_confidence: list[bool] | None = None, t: Thresholds | None = None) -> dict:
+def assess(
+    *,
+    stamps: list[float],
+    registered: list[bool],
+    R: list,
+    c: list,
+    frame_stats: list[dict],
+    reprojection_px: float,
+    track_length: float,
+    source_fps: float,
+    segments: list,
+    low_confidence: list[bool] | None = None,
+    t: Thresholds | None = None,
+) -> dict:
     """Metrics and flags (``[{"flag", "reason", "frames"}]``) for one demo."""
     t = t or Thresholds()
     n = len(stamps)
@@ -30,8 +41,11 @@ def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, fra
 
     reg_ratio = sum(registered) / max(1, n)
     if reg_ratio < t.min_registered:
-        flag("low_registration", f"only {reg_ratio:.0%} of frames were reconstructed",
-             [i for i, ok in enumerate(registered) if not ok])
+        flag(
+            "low_registration",
+            f"only {reg_ratio:.0%} of frames were reconstructed",
+            [i for i, ok in enumerate(registered) if not ok],
+        )
     if len(segments) > 1:
         flag("split_trajectory", f"the trajectory breaks into {len(segments)} segments")
     if not np.isfinite(reprojection_px) or reprojection_px > t.max_reprojection_px:
@@ -63,8 +77,11 @@ def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, fra
         spins = [step_frames[k] for k in np.nonzero(rots_a > t.max_rotation_step_deg)[0]]
         if spins:
             flag("rotation_outliers", f"{len(spins)} steps turn more than {t.max_rotation_step_deg:g}°", spins)
-    seg_medians = [float(np.median(np.linalg.norm(s.actions.dx, axis=1) * s.actions.scale)) for s in segments
-                   if len(s.actions.dx) >= 3]
+    seg_medians = [
+        float(np.median(np.linalg.norm(s.actions.dx, axis=1) * s.actions.scale))
+        for s in segments
+        if len(s.actions.dx) >= 3
+    ]
     if len(seg_medians) > 1 and min(seg_medians) > 0 and max(seg_medians) / min(seg_medians) > t.scale_ratio:
         flag("scale_inconsistent", "segments move at very different scales")
 
@@ -96,8 +113,11 @@ def assess(*, stamps: list[float], registered: list[bool], R: list, c: list, fra
                 run = []
         spans = [r for r in runs if len(r) >= t.min_uncertain_run]
         if spans:
-            flag("fingers_uncertain", f"the finger detector is unsure over {len(spans)} spans",
-                 [i for r in spans for i in r])
+            flag(
+                "fingers_uncertain",
+                f"the finger detector is unsure over {len(spans)} spans",
+                [i for r in spans for i in r],
+            )
     duration = (stamps[-1] - stamps[0]) if n > 1 else 0.0
     if duration < t.min_duration_s:
         flag("too_short", f"the demonstration lasts only {duration:.1f} s")

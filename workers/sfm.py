@@ -59,8 +59,13 @@ class SfmResult:
         return len(self.poses) / max(1, len(self.image_names))
 
 
-def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, options: SfmOptions | None = None,
-                progress: Callable[[float, str], None] | None = None) -> SfmResult:
+def reconstruct(
+    image_dir: Path,
+    image_names: list[str],
+    work_dir: Path,
+    options: SfmOptions | None = None,
+    progress: Callable[[float, str], None] | None = None,
+) -> SfmResult:
     """Reconstruct the images ``image_names`` (in sequence order) under ``image_dir``."""
     import time
 
@@ -86,8 +91,15 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, options
     extraction.sift.first_octave = opts.first_octave
     t = time.perf_counter()
     report(0.05, "extracting features")
-    pycolmap.extract_features(db, image_dir, image_names=image_names, camera_mode=pycolmap.CameraMode.SINGLE,
-                              reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
+    pycolmap.extract_features(
+        db,
+        image_dir,
+        image_names=image_names,
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader,
+        extraction_options=extraction,
+        device=pycolmap.Device.cpu,
+    )
     seconds["features"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -137,7 +149,7 @@ def loop_pairs(names: list[str], every: int, overlap: int) -> list[tuple[str, st
     if every <= 0:
         return []
     keys = list(range(0, len(names), every))
-    return [(names[i], names[j]) for a, i in enumerate(keys) for j in keys[a + 1:] if j - i > overlap]
+    return [(names[i], names[j]) for a, i in enumerate(keys) for j in keys[a + 1 :] if j - i > overlap]
 
 
 def _result(models: dict, image_names: list[str], seconds: dict[str, float]) -> SfmResult:
@@ -160,7 +172,12 @@ def _result(models: dict, image_names: list[str], seconds: dict[str, float]) -> 
     return SfmResult(
         image_names=image_names,
         poses=poses,
-        camera={"model": cam.model.name, "width": cam.width, "height": cam.height, "params": list(map(float, cam.params))},
+        camera={
+            "model": cam.model.name,
+            "width": cam.width,
+            "height": cam.height,
+            "params": list(map(float, cam.params)),
+        },
         points=xyz,
         colors=rgb,
         mean_reprojection_error=float(rec.compute_mean_reprojection_error()),

@@ -51,14 +51,23 @@ def run(params: dict, reporter) -> dict:
         except BlobNotFound:
             pass
         out = settings.work_dir / "studies" / f"job{reporter.job_id}" / cell["name"].replace("#", "_s")
-        config = {"model": params["model"], "augmentations": cell["augmentations"], "fraction": cell["fraction"],
-                  "seed": cell["seed"], "steps": params["steps"], "batch_size": params.get("batch_size", 16),
-                  "lr": params.get("lr", 1e-4), "label_source": params.get("label_source", "pipeline"),
-                  "checkpoint_every": max(50, params["steps"] // 4)}
+        config = {
+            "model": params["model"],
+            "augmentations": cell["augmentations"],
+            "fraction": cell["fraction"],
+            "seed": cell["seed"],
+            "steps": params["steps"],
+            "batch_size": params.get("batch_size", 16),
+            "lr": params.get("lr", 1e-4),
+            "label_source": params.get("label_source", "pipeline"),
+            "checkpoint_every": max(50, params["steps"] // 4),
+        }
 
         def progress(p, k=k, cell=cell) -> None:
-            reporter.progress((k + p.step / max(1, p.steps)) / len(cells),
-                              f"run {k + 1}/{len(cells)} {cell['name']}: step {p.step}/{p.steps}")
+            reporter.progress(
+                (k + p.step / max(1, p.steps)) / len(cells),
+                f"run {k + 1}/{len(cells)} {cell['name']}: step {p.step}/{p.steps}",
+            )
 
         try:
             train(config, snap, out, progress=progress, resume=True)
@@ -71,9 +80,16 @@ def run(params: dict, reporter) -> dict:
             reporter.log(f"run {cell['name']} skipped: {e}", level="warning")
             continue
         report = evaluate(load_policy(out), snap, split=split, bootstrap=200)
-        result = finite({**cell, "split": split, "bc_mse": report["bc_mse"], "random_bc_mse": report["random"]["bc_mse"],
-                         "direction_error_deg": report.get("direction_error_deg"),
-                         "gripper_accuracy": report.get("gripper_accuracy")})
+        result = finite(
+            {
+                **cell,
+                "split": split,
+                "bc_mse": report["bc_mse"],
+                "random_bc_mse": report["random"]["bc_mse"],
+                "direction_error_deg": report.get("direction_error_deg"),
+                "gripper_accuracy": report.get("gripper_accuracy"),
+            }
+        )
         store.put(cell_key(reporter.job_id, cell["name"]), json.dumps(result).encode())
         results.append(result)
         shutil.rmtree(out, ignore_errors=True)
@@ -100,7 +116,14 @@ def summarise(results: list[dict]) -> dict:
     for r in results:
         key = "+".join(r["augmentations"]) or "none"
         curve.setdefault(key, {}).setdefault(f"{r['fraction']:g}", []).append(r["bc_mse"]["value"])
-    curve = {k: {f: float(np.mean(v)) for f, v in sorted(fr.items(), key=lambda x: float(x[0]))}
-             for k, fr in curve.items()}
-    return {"augmentations": names, "heatmap_bc_mse": heat, "none_bc_mse": float(np.mean(none)) if none else None,
-            "fraction_curve_bc_mse": curve, "results": results, "skipped": skipped}
+    curve = {
+        k: {f: float(np.mean(v)) for f, v in sorted(fr.items(), key=lambda x: float(x[0]))} for k, fr in curve.items()
+    }
+    return {
+        "augmentations": names,
+        "heatmap_bc_mse": heat,
+        "none_bc_mse": float(np.mean(none)) if none else None,
+        "fraction_curve_bc_mse": curve,
+        "results": results,
+        "skipped": skipped,
+    }

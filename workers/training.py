@@ -33,6 +33,7 @@ from workers.jobs import JobCancelled
 
 STATE_DIR, LATEST = "training", "latest.json"  # policy.resume's layout of a run's folder
 
+
 def policy_prefix(version: int) -> str:
     return f"policies/v{version}"
 
@@ -65,8 +66,9 @@ def run(params: dict, reporter) -> dict:
     def progress(p) -> None:
         left = int(max(0.0, p.eta_s))
         eta = f"{left // 3600}:{left // 60 % 60:02d}:{left % 60:02d}"  # hours may pass 24
-        reporter.progress(0.02 + 0.88 * p.step / max(1, p.steps),
-                          f"step {p.step}/{p.steps} loss {p.loss:.4f} ETA {eta}")  # raises JobCancelled
+        reporter.progress(
+            0.02 + 0.88 * p.step / max(1, p.steps), f"step {p.step}/{p.steps} loss {p.loss:.4f} ETA {eta}"
+        )  # raises JobCancelled
         now = time.monotonic()
         if (latest := _latest(out)) != synced[0]:
             _save_state(store, state_key, out)
@@ -89,12 +91,17 @@ def run(params: dict, reporter) -> dict:
     split = "test" if snap.select("test") else "val" if snap.select("val") else "train"
     metrics = {"split": split, **evaluate(policy, snap, split=split, bootstrap=200)}
     if split != "train":
-        metrics["train"] = {k: v for k, v in evaluate(policy, snap, split="train", bootstrap=50).items()
-                            if k in ("bc_mse", "episodes", "steps")}
+        metrics["train"] = {
+            k: v
+            for k, v in evaluate(policy, snap, split="train", bootstrap=50).items()
+            if k in ("bc_mse", "episodes", "steps")
+        }
     _write_heldout_predictions(out, policy, snap.select(split)[0], dataset_id)
     version_out = _register(store, out, params, metrics, dataset_id, task, reporter.job_id)
-    reporter.log(f"policy v{version_out}: BC-MSE {metrics['bc_mse']['value']:.4f} on {split} "
-                 f"(random {metrics['random']['bc_mse']['value']:.4f})")
+    reporter.log(
+        f"policy v{version_out}: BC-MSE {metrics['bc_mse']['value']:.4f} on {split} "
+        f"(random {metrics['random']['bc_mse']['value']:.4f})"
+    )
     shutil.rmtree(out, ignore_errors=True)
     store_delete_prefix(store, f"jobs/{reporter.job_id}/training-state")
     return {"version": version_out, "metrics": metrics}
@@ -106,10 +113,17 @@ def _write_heldout_predictions(out: Path, policy, episode, dataset_id: int) -> N
 
     predicted = predict_episode(policy, episode)
     recorded = episode.actions()
-    (out / "heldout_predictions.json").write_text(json.dumps({
-        "dataset_id": dataset_id, "episode": episode.id,
-        "frames": [f"/api/datasets/{dataset_id}/frames/{episode.id}/{t:06d}.jpg" for t in range(len(recorded))],
-        "predicted": np.round(predicted, 5).tolist(), "recorded": np.round(recorded, 5).tolist()}))
+    (out / "heldout_predictions.json").write_text(
+        json.dumps(
+            {
+                "dataset_id": dataset_id,
+                "episode": episode.id,
+                "frames": [f"/api/datasets/{dataset_id}/frames/{episode.id}/{t:06d}.jpg" for t in range(len(recorded))],
+                "predicted": np.round(predicted, 5).tolist(),
+                "recorded": np.round(recorded, 5).tolist(),
+            }
+        )
+    )
 
 
 def _latest(out: Path) -> str:
@@ -149,7 +163,7 @@ def _restore_state(store, key: str, out: Path) -> None:
     if not keys:
         return
     for k in keys:
-        target = out / k[len(key) + 1:]
+        target = out / k[len(key) + 1 :]
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_bytes(store.read_bytes(k))
 
@@ -184,7 +198,6 @@ def checkpoint_archive(out: Path, files: list[Path], name: str) -> bytes:
     return buf.getvalue()
 
 
-
 def _register(store, out: Path, params: dict, metrics: dict, dataset_id: int, task: str, job_id: int) -> int:
     """Store the checkpoint folder under the next free version and record it (jobs may race: retry)."""
     from policy.checkpoint import read_config
@@ -201,9 +214,19 @@ def _register(store, out: Path, params: dict, metrics: dict, dataset_id: int, ta
         store.put(f"{prefix}.tar", archive)
         try:
             with session_scope() as db:
-                db.add(Policy(version=version, task=task, model=params["model"], dataset_id=dataset_id, key=prefix,
-                              archive_sha256=hashlib.sha256(archive).hexdigest(), config=config,
-                              metrics=finite(metrics), job_id=job_id))
+                db.add(
+                    Policy(
+                        version=version,
+                        task=task,
+                        model=params["model"],
+                        dataset_id=dataset_id,
+                        key=prefix,
+                        archive_sha256=hashlib.sha256(archive).hexdigest(),
+                        config=config,
+                        metrics=finite(metrics),
+                        job_id=job_id,
+                    )
+                )
             return version
         except sqlalchemy.exc.IntegrityError:
             continue

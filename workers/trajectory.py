@@ -8,9 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core.trajectory import Trajectory, write_tum
-
 from core.action import Actions, actions_from_poses
+from core.trajectory import Trajectory, write_tum
 
 
 @dataclass
@@ -40,13 +39,30 @@ def segments(registered: list[bool], R: list, c: list, min_len: int = 2) -> list
 
 def write_trajectory(path: Path, stamps: list[float], R: list, c: list, registered: list[bool]) -> None:
     keep = [i for i, ok in enumerate(registered) if ok]
-    traj = Trajectory(np.array([stamps[i] for i in keep]), np.array([R[i] for i in keep]).reshape(-1, 3, 3),
-                      np.array([c[i] for i in keep]).reshape(-1, 3))
+    traj = Trajectory(
+        np.array([stamps[i] for i in keep]),
+        np.array([R[i] for i in keep]).reshape(-1, 3, 3),
+        np.array([c[i] for i in keep]).reshape(-1, 3),
+    )
     write_tum(path, traj)
 
 
-ACTION_COLUMNS = ["stamp", "next_stamp", "segment", "dx", "dy", "dz", "r11", "r21", "r31", "r12", "r22", "r32",
-                  "scale", "gripper"]
+ACTION_COLUMNS = [
+    "stamp",
+    "next_stamp",
+    "segment",
+    "dx",
+    "dy",
+    "dz",
+    "r11",
+    "r21",
+    "r31",
+    "r12",
+    "r22",
+    "r32",
+    "scale",
+    "gripper",
+]
 
 
 def write_actions(path: Path, segs: list[Segment], stamps: list[float], gripper: list[int] | None = None) -> None:
@@ -62,8 +78,17 @@ def write_actions(path: Path, segs: list[Segment], stamps: list[float], gripper:
             for k in range(len(s.indices) - 1):
                 i, j = s.indices[k], s.indices[k + 1]
                 g = "" if gripper is None else gripper[j]
-                w.writerow([f"{stamps[i]:.6f}", f"{stamps[j]:.6f}", s.id, *(f"{v:.8f}" for v in s.actions.dx[k]),
-                            *(f"{v:.8f}" for v in s.actions.rot6d[k]), f"{s.actions.scale:.8f}", g])
+                w.writerow(
+                    [
+                        f"{stamps[i]:.6f}",
+                        f"{stamps[j]:.6f}",
+                        s.id,
+                        *(f"{v:.8f}" for v in s.actions.dx[k]),
+                        *(f"{v:.8f}" for v in s.actions.rot6d[k]),
+                        f"{s.actions.scale:.8f}",
+                        g,
+                    ]
+                )
 
 
 def read_actions(path: Path) -> list[dict]:

@@ -122,8 +122,9 @@ class ReviewIn(Strict):
     verdict: Verdict
     reason: str = Field(default="", max_length=64, description="required for a discard: GET /api/review/reasons")
     comment: str = Field(default="", max_length=2000)
-    seconds: float | None = Field(default=None, ge=0, le=86400,
-                                  description="time spent; default: since the demo was taken from the queue")
+    seconds: float | None = Field(
+        default=None, ge=0, le=86400, description="time spent; default: since the demo was taken from the queue"
+    )
 
 
 class ReviewOut(BaseModel):

@@ -7,14 +7,25 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from pathlib import Path
-
-from tests.helpers import (BROWSER_FLAGS, PG_SERVER, REDIS_DB, REDIS_SERVER, ROOT, RUN_ID, TEST_DB,
-                           WEBGL_BROWSER_FLAGS, Person, create_pg_database, drop_pg_database, launch_chromium,
-                           wait_for)
+from tests.helpers import (
+    BROWSER_FLAGS,
+    PG_SERVER,
+    REDIS_DB,
+    REDIS_SERVER,
+    ROOT,
+    RUN_ID,
+    TEST_DB,
+    WEBGL_BROWSER_FLAGS,
+    Person,
+    create_pg_database,
+    drop_pg_database,
+    launch_chromium,
+    wait_for,
+)
 
 DATA_DIR = Path(os.environ["DEMOAT_DATA_DIR"])  # set by tests/conftest.py
 
@@ -105,10 +116,28 @@ def celery_worker():
     hostname = f"test-{RUN_ID}@localhost"
     log = open(DATA_DIR / "worker.log", "w")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "celery", "-A", "workers.celery_app", "worker", "--queues", "cpu,gpu",
-         "--concurrency", "1", "--hostname", hostname, "--loglevel", "INFO", "--without-gossip",
-         "--without-mingle"],
-        cwd=ROOT, env=dict(os.environ), stdout=log, stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            "-m",
+            "celery",
+            "-A",
+            "workers.celery_app",
+            "worker",
+            "--queues",
+            "cpu,gpu",
+            "--concurrency",
+            "1",
+            "--hostname",
+            hostname,
+            "--loglevel",
+            "INFO",
+            "--without-gossip",
+            "--without-mingle",
+        ],
+        cwd=ROOT,
+        env=dict(os.environ),
+        stdout=log,
+        stderr=subprocess.STDOUT,
     )
 
     def ready():
@@ -167,8 +196,15 @@ def processed_demo(db, people, processed_episode):
 
     def make(owner: str = "demonstrator", flags: list[dict] | None = None, **fields) -> Demo:
         q = {"metrics": quality["metrics"], "flags": quality["flags"] if flags is None else flags}
-        demo = Demo(owner_id=people[owner].id, task=Task.push, status=DemoStatus.needs_review, quality=q,
-                    flag_count=len(q["flags"]), filename="push.mp4", **fields)
+        demo = Demo(
+            owner_id=people[owner].id,
+            task=Task.push,
+            status=DemoStatus.needs_review,
+            quality=q,
+            flag_count=len(q["flags"]),
+            filename="push.mp4",
+            **fields,
+        )
         db.add(demo)
         db.commit()
         for stage in OUTPUTS:

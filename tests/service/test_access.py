@@ -17,8 +17,14 @@ def test_a_demonstrator_never_reads_another_demonstrators_demo(client, people, p
     headers = {"Authorization": f"Bearer {issue_token(db, other, TokenKind.api)[1]}"}
     db.commit()
     owner = people["demonstrator"].headers
-    for path in ("", "/timeline", "/artifacts/trajectory.txt", "/artifacts/actions.csv", "/artifacts/frames.json",
-                 "/artifacts/frames/small/000000.jpg"):
+    for path in (
+        "",
+        "/timeline",
+        "/artifacts/trajectory.txt",
+        "/artifacts/actions.csv",
+        "/artifacts/frames.json",
+        "/artifacts/frames/small/000000.jpg",
+    ):
         assert client.get(f"/api/demos/{theirs.id}{path}", headers=owner).status_code == 200, path
         r = client.get(f"/api/demos/{theirs.id}{path}", headers=headers)
         assert r.status_code == 404, (path, r.status_code)  # not even whether it exists
@@ -61,10 +67,14 @@ def test_a_claim_expires_and_only_its_holder_releases_it(client, people, process
 
 
 def test_the_label_page_refuses_demonstrators(live_server, people):
-    cookie = httpx.post(f"{live_server}/api/auth/login", json={"username": people["demonstrator"].username,
-                                                              "password": people["demonstrator"].password})
+    cookie = httpx.post(
+        f"{live_server}/api/auth/login",
+        json={"username": people["demonstrator"].username, "password": people["demonstrator"].password},
+    )
     page = httpx.get(f"{live_server}/label.html", cookies=cookie.cookies)
     assert page.status_code == 403
-    cookie = httpx.post(f"{live_server}/api/auth/login", json={"username": people["annotator"].username,
-                                                              "password": people["annotator"].password})
+    cookie = httpx.post(
+        f"{live_server}/api/auth/login",
+        json={"username": people["annotator"].username, "password": people["annotator"].password},
+    )
     assert httpx.get(f"{live_server}/label.html", cookies=cookie.cookies).status_code == 200

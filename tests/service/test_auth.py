@@ -71,14 +71,18 @@ def test_malformed_authorization_header(client):
 
 def test_admin_manages_users(client, people):
     admin = people["admin"]
-    r = client.post("/api/users", json={"username": "ann2", "role": "annotator", "password": "longenough"},
-                    headers=admin.headers)
+    r = client.post(
+        "/api/users", json={"username": "ann2", "role": "annotator", "password": "longenough"}, headers=admin.headers
+    )
     assert r.status_code == 201
     uid = r.json()["id"]
-    assert client.post("/api/users", json={"username": "ann2", "role": "annotator"},
-                       headers=admin.headers).status_code == 409
-    r = client.post("/api/users", json={"username": "x", "role": "annotator", "password": "short"},
-                    headers=admin.headers)
+    assert (
+        client.post("/api/users", json={"username": "ann2", "role": "annotator"}, headers=admin.headers).status_code
+        == 409
+    )
+    r = client.post(
+        "/api/users", json={"username": "x", "role": "annotator", "password": "short"}, headers=admin.headers
+    )
     assert r.status_code == 422
     r = client.patch(f"/api/users/{uid}", json={"role": "admin"}, headers=admin.headers)
     assert r.json()["role"] == "admin"
@@ -93,7 +97,10 @@ def test_admin_manages_users(client, people):
 def test_cli_user_create_prints_a_working_token(client, clean_db):
     out = subprocess.run(
         [sys.executable, "-m", "server.cli", "user", "create", "--role", "annotator", "cli-ann"],
-        cwd=ROOT, capture_output=True, text=True, timeout=60,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert out.returncode == 0, out.stderr
     token = out.stdout.strip().splitlines()[-1]
@@ -101,6 +108,9 @@ def test_cli_user_create_prints_a_working_token(client, clean_db):
     assert r.status_code == 200 and r.json() == {**r.json(), "username": "cli-ann", "role": "annotator"}
     again = subprocess.run(
         [sys.executable, "-m", "server.cli", "user", "create", "--role", "annotator", "cli-ann"],
-        cwd=ROOT, capture_output=True, text=True, timeout=60,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert again.returncode != 0 and "already exists" in again.stderr

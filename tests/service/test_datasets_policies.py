@@ -32,7 +32,8 @@ def wait_job(client, admin, job_id, timeout=300):
 
 @pytest.mark.slow
 def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
-        client, people, processed_demo, celery_worker, tmp_path, live_server):
+    client, people, processed_demo, celery_worker, tmp_path, live_server
+):
     from policy.snapshot import load_snapshot
     from server.db import session_scope
     from server.models import Policy
@@ -53,8 +54,11 @@ def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
     ]:
         r = client.post("/api/datasets", headers=admin.headers, json=body)
         assert r.status_code == 422 and words in r.json()["detail"], (body, r.text)
-    body = {"name": "push kitchen", "selection": {"task": "push"},
-            "splits": {"test_scenes": ["garage"], "val_fraction": 0.0, "missing_gripper": "open"}}
+    body = {
+        "name": "push kitchen",
+        "selection": {"task": "push"},
+        "splits": {"test_scenes": ["garage"], "val_fraction": 0.0, "missing_gripper": "open"},
+    }
     r = client.post("/api/datasets", headers=admin.headers, json=body)
     assert r.status_code == 201, r.text
     ds = r.json()
@@ -77,13 +81,23 @@ def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
     assert snap.hash == ds["content_hash"] and sorted(e.demo_id for e in snap.select("train")) == ids[:2]
 
     # training: bad parameters refused, then a real (tiny) run
-    for params, words in [({"dataset_id": ds["id"], "augmentations": ["sepia"]}, "unknown augmentation 'sepia'"),
-                          ({"dataset_id": ds["id"], "model": "gpt"}, "unknown model 'gpt'"),
-                          ({"dataset_id": 999}, "No dataset 999"), ({}, "needs dataset_id")]:
+    for params, words in [
+        ({"dataset_id": ds["id"], "augmentations": ["sepia"]}, "unknown augmentation 'sepia'"),
+        ({"dataset_id": ds["id"], "model": "gpt"}, "unknown model 'gpt'"),
+        ({"dataset_id": 999}, "No dataset 999"),
+        ({}, "needs dataset_id"),
+    ]:
         r = client.post("/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": params})
         assert r.status_code == 422 and words in r.json()["detail"], (params, r.text)
-    params = {"dataset_id": ds["id"], "model": "paper", "steps": 8, "batch_size": 4, "checkpoint_every": 4,
-              "eval_every": 4, "augmentations": ["crop", "jitter"]}
+    params = {
+        "dataset_id": ds["id"],
+        "model": "paper",
+        "steps": 8,
+        "batch_size": 4,
+        "checkpoint_every": 4,
+        "eval_every": 4,
+        "augmentations": ["crop", "jitter"],
+    }
     r = client.post("/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": params})
     assert r.status_code == 201 and r.json()["queue"] == "gpu", r.text
     job = wait_job(client, admin, r.json()["id"], timeout=600)
@@ -119,10 +133,16 @@ def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
     assert not any("/training/" in n for n in names)  # the run's resumable state stays out
 
     # a study: a grid of tiny runs, the augmentation heatmap and the data-fraction curve
-    grid = {"dataset_id": ds["id"], "grid": [[], ["flip"], ["crop", "flip"]], "fractions": [0.01, 1.0], "steps": 3,
-            "batch_size": 4}
-    r = client.post("/api/jobs", headers=admin.headers, json={"kind": "policy_study",
-                                                              "params": {**grid, "grid": [["sepia"]]}})
+    grid = {
+        "dataset_id": ds["id"],
+        "grid": [[], ["flip"], ["crop", "flip"]],
+        "fractions": [0.01, 1.0],
+        "steps": 3,
+        "batch_size": 4,
+    }
+    r = client.post(
+        "/api/jobs", headers=admin.headers, json={"kind": "policy_study", "params": {**grid, "grid": [["sepia"]]}}
+    )
     assert r.status_code == 422 and "sepia" in r.json()["detail"]
     r = client.post("/api/jobs", headers=admin.headers, json={"kind": "policy_study", "params": grid})
     assert r.status_code == 201, r.text
@@ -133,7 +153,9 @@ def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
     assert len(res["skipped"]) == 3 and all(n.endswith("@0.01#0") for n in res["skipped"])  # 1 % of 2 episodes
     names = res["augmentations"]
     flip, crop = names.index("flip"), names.index("crop")
-    assert res["heatmap_bc_mse"][flip][flip] > 0 and res["heatmap_bc_mse"][crop][flip] == res["heatmap_bc_mse"][flip][crop]
+    assert (
+        res["heatmap_bc_mse"][flip][flip] > 0 and res["heatmap_bc_mse"][crop][flip] == res["heatmap_bc_mse"][flip][crop]
+    )
     assert res["heatmap_bc_mse"][crop][crop] is None  # crop alone was not in the grid
     assert set(res["fraction_curve_bc_mse"]["flip"]) == {"1"}
     runs = client.get(f"/api/jobs/{study['id']}/study", headers=admin.headers).json()["runs"]
@@ -155,18 +177,27 @@ def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
     url = next(service)
     try:
         body = {"name": "sim-1", "url": url, "driver": "sim", "token": token}
-        assert client.post("/api/robots", headers=admin.headers, json={**body, "token": "wrong-token"}
-                           ).status_code == 422  # the controller refuses the token: not registered
+        assert (
+            client.post("/api/robots", headers=admin.headers, json={**body, "token": "wrong-token"}).status_code == 422
+        )  # the controller refuses the token: not registered
         assert client.post("/api/robots", headers=admin.headers, json={**body, "driver": "xarm7"}).status_code == 422
         r = client.post("/api/robots", headers=admin.headers, json=body)
         assert r.status_code == 201 and r.json()["online"], r.text
         robot = r.json()
-        params = {"policy_version": 1, "robot_id": robot["id"], "episodes": 2, "split": "heldout", "max_steps": 4,
-                  "step_length_m": 0.01, "registry_url": registry_url}
+        params = {
+            "policy_version": 1,
+            "robot_id": robot["id"],
+            "episodes": 2,
+            "split": "heldout",
+            "max_steps": 4,
+            "step_length_m": 0.01,
+            "registry_url": registry_url,
+        }
         r = client.post("/api/jobs", headers=admin.headers, json={"kind": "deploy_policy", "params": params})
         assert r.status_code == 409 and "disarmed" in r.json()["detail"], r.text  # nobody armed it
-        r = client.post("/api/jobs", headers=admin.headers, json={"kind": "deploy_policy",
-                                                                  "params": {**params, "episodes": 0}})
+        r = client.post(
+            "/api/jobs", headers=admin.headers, json={"kind": "deploy_policy", "params": {**params, "episodes": 0}}
+        )
         assert r.status_code == 422 and "episodes must be" in r.json()["detail"]
         assert client.post(f"/api/robots/{robot['id']}/arm", headers=admin.headers).json()["status"]["armed"]
         r = client.post("/api/jobs", headers=admin.headers, json={"kind": "deploy_policy", "params": params})
@@ -177,7 +208,8 @@ def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
         eps = client.get(f"/api/jobs/{job['id']}/episodes", headers=admin.headers).json()
         assert [e["seed"] for e in eps["items"]] == seed_list("heldout", 2)  # the split's fixed list
         assert all(e["outcome"] in ("success", "max_steps") for e in eps["items"]), [
-            (e["outcome"], e["summary"]) for e in eps["items"]]
+            (e["outcome"], e["summary"]) for e in eps["items"]
+        ]
         store = get_blob_store(get_settings().storage_dir)
         first = eps["items"][0]
         video = client.get(f"/api/evaluation-episodes/{first['id']}/files/video.mp4", headers=admin.headers)
@@ -197,8 +229,11 @@ def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
         assert exported["info"]["total_frames"] == sum(e["steps"] for e in eps["items"])
         # an operator's verdict changes the rate
         for e in eps["items"]:
-            r = client.post(f"/api/evaluation-episodes/{e['id']}/mark", headers=admin.headers,
-                            json={"success": e["index"] == 0, "note": "" if e["index"] == 0 else "missed the object"})
+            r = client.post(
+                f"/api/evaluation-episodes/{e['id']}/mark",
+                headers=admin.headers,
+                json={"success": e["index"] == 0, "note": "" if e["index"] == 0 else "missed the object"},
+            )
             assert r.status_code == 200
         again = client.get(f"/api/jobs/{job['id']}/episodes", headers=admin.headers).json()
         assert again["successes"] == 1 and again["judged"] == 2 and 0 < again["ci95"][0] < 0.5 < again["ci95"][1]

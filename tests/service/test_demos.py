@@ -10,8 +10,14 @@ def demos(db, people):
     rows = []
     for i in range(7):
         owner = people["demonstrator"] if i < 5 else people["annotator"]
-        rows.append(Demo(owner_id=owner.id, task=Task.push if i % 2 else Task.stack, scene=f"kitchen-{i}",
-                         status=DemoStatus.needs_review if i < 4 else DemoStatus.processing))
+        rows.append(
+            Demo(
+                owner_id=owner.id,
+                task=Task.push if i % 2 else Task.stack,
+                scene=f"kitchen-{i}",
+                status=DemoStatus.needs_review if i < 4 else DemoStatus.processing,
+            )
+        )
     db.add_all(rows)
     db.commit()
     return rows
@@ -42,8 +48,9 @@ def test_review_accept_discard_undo_and_audit(client, people, demos):
     demo = demos[0]
     r = client.post(f"/api/demos/{demo.id}/reviews", json={"verdict": "discard"}, headers=ann.headers)
     assert r.status_code == 422 and "reason" in r.json()["detail"]
-    r = client.post(f"/api/demos/{demo.id}/reviews", json={"verdict": "discard", "reason": "wrong_scale"},
-                    headers=ann.headers)
+    r = client.post(
+        f"/api/demos/{demo.id}/reviews", json={"verdict": "discard", "reason": "wrong_scale"}, headers=ann.headers
+    )
     assert r.status_code == 201
     assert client.get(f"/api/demos/{demo.id}", headers=ann.headers).json()["status"] == "discarded"
     # an admin overrides; the annotator cannot undo the admin's verdict
@@ -53,7 +60,9 @@ def test_review_accept_discard_undo_and_audit(client, people, demos):
     assert client.get(f"/api/demos/{demo.id}", headers=ann.headers).json()["status"] == "discarded"
     trail = client.get(f"/api/demos/{demo.id}/reviews", headers=ann.headers).json()
     assert [(t["verdict"], t["reviewer_id"], t["undone_at"] is None) for t in trail] == [
-        ("discard", ann.id, True), ("accept", admin.id, False)]
+        ("discard", ann.id, True),
+        ("accept", admin.id, False),
+    ]
     # a demo still processing cannot be reviewed
     busy = demos[5]
     r = client.post(f"/api/demos/{busy.id}/reviews", json={"verdict": "accept"}, headers=ann.headers)

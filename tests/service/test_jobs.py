@@ -69,8 +69,11 @@ def test_health_reports_each_part_that_is_down(db, tmp_path):
     base = get_settings()
     (tmp_path / "not-a-dir").write_text("x")
     broken = Settings(
-        data_dir=tmp_path, database_url=base.database_url, broker_url="redis://127.0.0.1:1/0",
-        storage_dir=tmp_path / "not-a-dir", worker_stale_seconds=0.000001,
+        data_dir=tmp_path,
+        database_url=base.database_url,
+        broker_url="redis://127.0.0.1:1/0",
+        storage_dir=tmp_path / "not-a-dir",
+        worker_stale_seconds=0.000001,
     )
     report = health(db, broken)
     assert report.status == "degraded"
@@ -83,8 +86,7 @@ def test_health_reports_each_part_that_is_down(db, tmp_path):
 def test_health_endpoint_is_503_when_a_part_is_down(client, tmp_path):
     from server.settings import get_settings as dependency
 
-    down = Settings(data_dir=tmp_path, database_url=get_settings().database_url,
-                    broker_url="redis://127.0.0.1:1/0")
+    down = Settings(data_dir=tmp_path, database_url=get_settings().database_url, broker_url="redis://127.0.0.1:1/0")
     client.app.dependency_overrides[dependency] = lambda: down
     r = client.get("/api/health")
     assert r.status_code == 503

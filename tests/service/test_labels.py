@@ -14,8 +14,10 @@ from tests.helpers import make_demo, truth, wait_for
 
 @pytest.fixture
 def two_demos(db, people, sim_videos, tmp_path):
-    ids = [make_demo(db, people["demonstrator"].id, sim_videos["push"], "kitchen", tmp_path),
-           make_demo(db, people["demonstrator"].id, sim_videos["stack"], "garage", tmp_path)]
+    ids = [
+        make_demo(db, people["demonstrator"].id, sim_videos["push"], "kitchen", tmp_path),
+        make_demo(db, people["demonstrator"].id, sim_videos["stack"], "garage", tmp_path),
+    ]
     return dict(zip(("push", "stack"), ids, strict=True))
 
 
@@ -81,8 +83,9 @@ def test_demonstrators_cannot_label(client, people, two_demos, sim_videos):
     for path in ("/api/labels", "/api/labels/next", "/api/labels/export", f"/api/labels/demos/{d}"):
         assert client.get(path, headers=demo.headers).status_code == 403, path
     assert client.post("/api/labels/import", content=b"{}", headers=demo.headers).status_code == 403
-    assert client.put(f"/api/labels/demos/{d}/frames/0", json=body,
-                      headers=people["annotator"].headers).status_code == 201
+    assert (
+        client.put(f"/api/labels/demos/{d}/frames/0", json=body, headers=people["annotator"].headers).status_code == 201
+    )
 
 
 def test_coco_export_import_round_trip(client, people, two_demos, sim_videos):
@@ -109,8 +112,10 @@ def test_coco_export_import_round_trip(client, people, two_demos, sim_videos):
     assert 1 in [x["keypoints"][2] for x in exported["annotations"]]  # the occluded tip
 
     for lab in client.get("/api/labels", headers=ann.headers).json()["items"]:
-        assert client.delete(f"/api/labels/demos/{lab['demo_id']}/frames/{lab['frame']}",
-                             headers=ann.headers).status_code == 204
+        assert (
+            client.delete(f"/api/labels/demos/{lab['demo_id']}/frames/{lab['frame']}", headers=ann.headers).status_code
+            == 204
+        )
     r = client.post("/api/labels/import", content=json.dumps(exported), headers=admin.headers)
     assert r.status_code == 200, r.text
     assert r.json() == {"created": 7, "updated": 0, "skipped": 0}
@@ -121,15 +126,28 @@ def test_coco_export_import_round_trip(client, people, two_demos, sim_videos):
     for x in exported["annotations"]:
         x["attributes"].pop("source")
     assert strip(again) == strip(exported)  # who, when, where, visibility and gripper survive
-    assert client.post("/api/labels/import", content=json.dumps(exported),
-                       headers=admin.headers).json() == {"created": 0, "updated": 0, "skipped": 7}
-    assert client.post("/api/labels/import", params={"replace": "true"}, content=json.dumps(exported),
-                       headers=admin.headers).json() == {"created": 0, "updated": 7, "skipped": 0}
+    assert client.post("/api/labels/import", content=json.dumps(exported), headers=admin.headers).json() == {
+        "created": 0,
+        "updated": 0,
+        "skipped": 7,
+    }
+    assert client.post(
+        "/api/labels/import", params={"replace": "true"}, content=json.dumps(exported), headers=admin.headers
+    ).json() == {"created": 0, "updated": 7, "skipped": 0}
 
     # a file another tool wrote: frames named by file name only, in another pixel size (240×240)
-    other = {"images": [{"id": 1, "file_name": im["file_name"], "width": 240, "height": 240}],
-             "annotations": [{"id": 1, "image_id": 1, "category_id": 1,
-                              "keypoints": [119.5, 59.5, 2, 0, 0, 0], "attributes": {"gripper": 1}}]}
+    other = {
+        "images": [{"id": 1, "file_name": im["file_name"], "width": 240, "height": 240}],
+        "annotations": [
+            {
+                "id": 1,
+                "image_id": 1,
+                "category_id": 1,
+                "keypoints": [119.5, 59.5, 2, 0, 0, 0],
+                "attributes": {"gripper": 1},
+            }
+        ],
+    }
     r = client.post("/api/labels/import", params={"replace": "true"}, content=json.dumps(other), headers=ann.headers)
     assert r.json() == {"created": 0, "updated": 1, "skipped": 0}
     lab = client.get(f"/api/labels/demos/{two_demos['push']}/frames/0", headers=ann.headers).json()
@@ -160,14 +178,18 @@ def test_next_frames_spread_over_demos_and_skip_labelled(client, people, two_dem
     assert {i["scene"] for i in nxt["items"]} == {"kitchen", "garage"}
     for d in two_demos.values():  # spread in time: no two picks of a demo are neighbours
         fr = sorted(f for dd, f in picks if dd == d)
-        assert all(b - a > 3 for a, b in zip(fr, fr[1:])), fr
+        assert all(b - a > 3 for a, b in zip(fr, fr[1:], strict=False)), fr
     first = nxt["items"][0]
     fj = frames_json(client, ann, first["demo_id"])
     kind = next(k for k, v in two_demos.items() if v == first["demo_id"])
-    client.put(f"/api/labels/demos/{first['demo_id']}/frames/{first['frame']}",
-               json=truth(sim_videos[kind], fj, first["frame"]), headers=ann.headers)
-    again = client.get("/api/labels/next", params={"limit": 6, "skip": [f"{d}:{f}" for d, f in picks[1:3]]},
-                       headers=ann.headers).json()
+    client.put(
+        f"/api/labels/demos/{first['demo_id']}/frames/{first['frame']}",
+        json=truth(sim_videos[kind], fj, first["frame"]),
+        headers=ann.headers,
+    )
+    again = client.get(
+        "/api/labels/next", params={"limit": 6, "skip": [f"{d}:{f}" for d, f in picks[1:3]]}, headers=ann.headers
+    ).json()
     got = {(i["demo_id"], i["frame"]) for i in again["items"]}
     assert (first["demo_id"], first["frame"]) not in got and not got & set(picks[1:3])
     assert client.get("/api/labels/next", params={"skip": "x"}, headers=ann.headers).status_code == 422
@@ -175,7 +197,8 @@ def test_next_frames_spread_over_demos_and_skip_labelled(client, people, two_dem
 
 @pytest.mark.slow
 def test_training_job_makes_a_versioned_model_the_pipeline_uses_once_accepted(
-        client, people, two_demos, sim_videos, celery_worker, db):
+    client, people, two_demos, sim_videos, celery_worker, db
+):
     from server.models import DemoStage, StageStatus
     from workers.celery_app import app as celery_app
     from workers.fingers.job import model_for_pipeline
@@ -189,13 +212,15 @@ def test_training_job_makes_a_versioned_model_the_pipeline_uses_once_accepted(
         for i in range(0, len(fj["frames"]), 4):
             client.put(f"/api/labels/demos/{d}/frames/{i}", json=truth(sim_videos[kind], fj, i), headers=ann.headers)
             labelled += 1
-    r = client.post("/api/jobs", json={"kind": "train_fingers", "params": {"steps": 20, "lr": 1}},
-                    headers=admin.headers)
+    r = client.post(
+        "/api/jobs", json={"kind": "train_fingers", "params": {"steps": 20, "lr": 1}}, headers=admin.headers
+    )
     assert r.status_code == 422 and "Unknown train_fingers params: lr" in r.json()["detail"]
 
     def train() -> dict:
-        r = client.post("/api/jobs", json={"kind": "train_fingers", "params": {"steps": 15, "batch": 8}},
-                        headers=admin.headers)
+        r = client.post(
+            "/api/jobs", json={"kind": "train_fingers", "params": {"steps": 15, "batch": 8}}, headers=admin.headers
+        )
         assert r.status_code == 201, r.text
         assert r.json()["queue"] == "gpu"
         job_id = r.json()["id"]

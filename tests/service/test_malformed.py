@@ -77,6 +77,7 @@ def test_oversized_body_streamed_without_length(client, admin):
 
 
 def test_bad_content_length(client, admin):
-    r = client.post("/api/jobs", content=b"{}", headers={**admin, "content-type": "application/json",
-                                                          "content-length": "abc"})
+    r = client.post(
+        "/api/jobs", content=b"{}", headers={**admin, "content-type": "application/json", "content-length": "abc"}
+    )
     assert r.status_code == 400

@@ -73,7 +73,9 @@ ROUTES = {
     ("GET", "/api/labels/demos/{demo_id}"): (ANNOTATOR, None),
     ("GET", "/api/labels/demos/{demo_id}/frames/{frame}"): (ANNOTATOR, None),
     ("PUT", "/api/labels/demos/{demo_id}/frames/{frame}"): (
-        ANNOTATOR, {"tips": [{"u": 1, "v": 1}, {"u": 2, "v": 2}], "gripper": 0}),
+        ANNOTATOR,
+        {"tips": [{"u": 1, "v": 1}, {"u": 2, "v": 2}], "gripper": 0},
+    ),
     ("DELETE", "/api/labels/demos/{demo_id}/frames/{frame}"): (ANNOTATOR, None),
     ("GET", "/api/finger-models"): (ANNOTATOR, None),
     ("GET", "/api/finger-models/{version}"): (ANNOTATOR, None),
@@ -96,8 +98,7 @@ ROUTES = {
     ("GET", "/api/jobs/{job_id}/curves"): (ADMIN, None),
     ("GET", "/api/jobs/{job_id}/study"): (ADMIN, None),
     # robots and closed-loop episodes
-    ("POST", "/api/robots"): (ADMIN, {"name": "r1", "url": "http://127.0.0.1:9", "driver": "sim",
-                                      "token": "t" * 16}),
+    ("POST", "/api/robots"): (ADMIN, {"name": "r1", "url": "http://127.0.0.1:9", "driver": "sim", "token": "t" * 16}),
     ("GET", "/api/robots"): (ADMIN, None),
     ("GET", "/api/robots/{robot_id}"): (ADMIN, None),
     ("DELETE", "/api/robots/{robot_id}"): (ADMIN, None),
@@ -123,12 +124,22 @@ def test_every_route_is_in_the_matrix():
 
 
 def concrete(path: str) -> str:
-    return path.replace("{token_id}", "999999").replace("{user_id}", "999999").replace(
-        "{demo_id}", "999999").replace("{job_id}", "999999").replace("{upload_id}", "0" * 32).replace(
-        "{name}", "trajectory.txt").replace("{frame}", "0").replace("{version}", "999999").replace(
-        "{sid}", "no-such-view").replace("{dataset_id}", "999999").replace("{episode}", "d1").replace(
-        "{robot_id}", "999999").replace("{episode_id}", "999999").replace(
-        "{name}", "000000.jpg")
+    return (
+        path.replace("{token_id}", "999999")
+        .replace("{user_id}", "999999")
+        .replace("{demo_id}", "999999")
+        .replace("{job_id}", "999999")
+        .replace("{upload_id}", "0" * 32)
+        .replace("{name}", "trajectory.txt")
+        .replace("{frame}", "0")
+        .replace("{version}", "999999")
+        .replace("{sid}", "no-such-view")
+        .replace("{dataset_id}", "999999")
+        .replace("{episode}", "d1")
+        .replace("{robot_id}", "999999")
+        .replace("{episode_id}", "999999")
+        .replace("{name}", "000000.jpg")
+    )
 
 
 def call(client, method, path, body, headers=None):

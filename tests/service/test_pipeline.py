@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from tusclient import client as tus
 
+from core.trajectory import ate_rmse, path_length, read_tum
 from server.models import Demo, DemoStage
 from server.storage import get_blob_store
 from tests.helpers import wait_for
-from core.trajectory import ate_rmse, path_length, read_tum
 
 
 def register_device(client_or_url, admin, episode):
@@ -40,8 +40,10 @@ def test_tus_upload_to_needs_review_with_an_accurate_trajectory(live_server, peo
     admin, person = people["admin"], people["demonstrator"]
     register_device(live_server, admin, ep)
     up = tus.TusClient(f"{live_server}/api/uploads", headers=person.headers).uploader(
-        str(ep / "video.mp4"), chunk_size=100_000, metadata={"task": "push", "device": "sim-grabber",
-                                                             "filename": "push.mp4"})
+        str(ep / "video.mp4"),
+        chunk_size=100_000,
+        metadata={"task": "push", "device": "sim-grabber", "filename": "push.mp4"},
+    )
     up.upload()
     demo_id = int(httpx.head(up.url, headers={**person.headers, "Tus-Resumable": "1.0.0"}).headers["X-Demo-Id"])
     running: dict[str, list[float]] = {}  # the progress seen of each stage while it ran
@@ -78,15 +80,18 @@ def test_tus_upload_to_needs_review_with_an_accurate_trajectory(live_server, peo
     frame = httpx.get(f"{live_server}/api/demos/{demo_id}/artifacts/frames/small/000000.jpg", headers=person.headers)
     assert frame.status_code == 200 and frame.content[:2] == b"\xff\xd8"
     for bad in ("frames/full/%2E%2E/%2E%2E/secret.jpg", "sfm/database.db", "frames/full/000000.png"):
-        assert httpx.get(f"{live_server}/api/demos/{demo_id}/artifacts/{bad}", headers=person.headers).status_code == 404
+        assert (
+            httpx.get(f"{live_server}/api/demos/{demo_id}/artifacts/{bad}", headers=person.headers).status_code == 404
+        )
 
 
 @pytest.mark.slow
 def test_a_failed_stage_keeps_its_inputs_and_can_be_retried(client, people, celery_worker, tmp_path, db):
     person, admin = people["demonstrator"], people["admin"]
     blank = tmp_path / "blank.mp4"
-    import av
     from fractions import Fraction
+
+    import av
 
     with av.open(str(blank), "w") as c:  # a grey wall: nothing to reconstruct
         s = c.add_stream("libx264", rate=30)
@@ -99,8 +104,12 @@ def test_a_failed_stage_keeps_its_inputs_and_can_be_retried(client, people, cele
                 c.mux(p)
         for p in s.encode():
             c.mux(p)
-    r = client.post("/api/demos", headers=person.headers, data={"task": "stack"},
-                    files={"file": ("blank.mp4", blank.read_bytes(), "video/mp4")})
+    r = client.post(
+        "/api/demos",
+        headers=person.headers,
+        data={"task": "stack"},
+        files={"file": ("blank.mp4", blank.read_bytes(), "video/mp4")},
+    )
     assert r.status_code == 201, r.text
     demo_id = r.json()["id"]
 
@@ -136,8 +145,9 @@ def pool_children(pid: int) -> list[int]:
 def test_a_worker_killed_mid_stage_has_it_redelivered(client, people, sim_videos, celery_worker, db):
     person = people["demonstrator"]
     video = (sim_videos["stack"] / "video.mp4").read_bytes()
-    r = client.post("/api/demos", headers=person.headers, data={"task": "stack"},
-                    files={"file": ("stack.mp4", video, "video/mp4")})
+    r = client.post(
+        "/api/demos", headers=person.headers, data={"task": "stack"}, files={"file": ("stack.mp4", video, "video/mp4")}
+    )
     demo_id = r.json()["id"]
 
     def reconstructing():
@@ -150,8 +160,16 @@ def test_a_worker_killed_mid_stage_has_it_redelivered(client, people, sim_videos
     assert children, "the prefork worker has a pool process"
     for pid in children:
         os.kill(pid, signal.SIGKILL)  # the machine running the stage dies
-    d = wait_for(lambda: (x := client.get(f"/api/demos/{demo_id}", headers=person.headers).json())["status"]
-                 in ("needs_review", "failed") and x, timeout=300, interval=1.0, what="the redelivered stage")
+    d = wait_for(
+        lambda: (
+            (x := client.get(f"/api/demos/{demo_id}", headers=person.headers).json())["status"]
+            in ("needs_review", "failed")
+            and x
+        ),
+        timeout=300,
+        interval=1.0,
+        what="the redelivered stage",
+    )
     assert d["status"] == "needs_review", d
     stages = {s["name"]: s for s in d["stages"]}
     assert stages["reconstruct"]["attempts"] == 2 and stages["frames"]["attempts"] == 1

@@ -87,11 +87,15 @@ def test_verdicts_reasons_undo_audit_and_stats(client, people, processed_demo):
     client.post("/api/review/next", headers=a.headers)
     r = client.post(f"/api/demos/{d1.id}/reviews", headers=a.headers, json={"verdict": "discard"})
     assert r.status_code == 422 and "reason" in r.json()["detail"]
-    r = client.post(f"/api/demos/{d1.id}/reviews", headers=a.headers,
-                    json={"verdict": "discard", "reason": "no_such_reason"})
+    r = client.post(
+        f"/api/demos/{d1.id}/reviews", headers=a.headers, json={"verdict": "discard", "reason": "no_such_reason"}
+    )
     assert r.status_code == 422
-    r = client.post(f"/api/demos/{d1.id}/reviews", headers=a.headers,
-                    json={"verdict": "discard", "reason": "trajectory_jumps", "comment": "slips at frame 3"})
+    r = client.post(
+        f"/api/demos/{d1.id}/reviews",
+        headers=a.headers,
+        json={"verdict": "discard", "reason": "trajectory_jumps", "comment": "slips at frame 3"},
+    )
     assert r.status_code == 201, r.text
     review = r.json()
     assert review["flags"] == ["step_outliers"] and review["seconds"] is not None
@@ -104,13 +108,18 @@ def test_verdicts_reasons_undo_audit_and_stats(client, people, processed_demo):
     assert client.post(f"/api/demos/{d1.id}/reviews/undo", headers=a.headers).status_code == 200
     assert client.get(f"/api/demos/{d1.id}", headers=a.headers).json()["status"] == "needs_review"
     client.post(f"/api/demos/{d1.id}/reviews", headers=a.headers, json={"verdict": "accept", "seconds": 12.5})
-    client.post(f"/api/demos/{d2.id}/reviews", headers=admin.headers,
-                json={"verdict": "discard", "reason": "other", "comment": "wrong room"})
+    client.post(
+        f"/api/demos/{d2.id}/reviews",
+        headers=admin.headers,
+        json={"verdict": "discard", "reason": "other", "comment": "wrong room"},
+    )
     audit = client.get("/api/review/audit", headers=admin.headers).json()
     assert audit["total"] == 3
     assert [(e["demo_id"], e["verdict"], e["reviewer"], e["undone_at"] is not None) for e in audit["items"]] == [
-        (d2.id, "discard", "admin1", False), (d1.id, "accept", "annotator1", False),
-        (d1.id, "discard", "annotator1", True)]
+        (d2.id, "discard", "admin1", False),
+        (d1.id, "accept", "annotator1", False),
+        (d1.id, "discard", "annotator1", True),
+    ]
     stats = client.get("/api/review/stats", headers=admin.headers).json()
     assert stats["overall"]["reviews"] == 2 and stats["overall"]["discard_rate"] == 0.5
     assert stats["by_flag"]["step_outliers"]["discard_rate"] == 0.0
@@ -152,8 +161,12 @@ def test_the_timeline_carries_poses_actions_and_flags(client, people, processed_
     dx = np.array(f0["R"]).T @ (np.array(f1["c"]) - np.array(f0["c"])) / tl["scale"]
     assert np.allclose(dx, f0["action"]["dx"], atol=1e-4)
     assert tl["frames"][3]["flags"] == ["step_outliers"]
-    empty = client.post("/api/demos", headers=people["demonstrator"].headers,
-                        files={"file": ("x.mp4", b"nope", "video/mp4")}, data={"task": "push"})
+    empty = client.post(
+        "/api/demos",
+        headers=people["demonstrator"].headers,
+        files={"file": ("x.mp4", b"nope", "video/mp4")},
+        data={"task": "push"},
+    )
     rejected = empty.json()["detail"].split("rejected demo ")[1].rstrip(")")
     assert client.get(f"/api/demos/{rejected}/timeline", headers=people["annotator"].headers).status_code == 404
 
@@ -163,15 +176,17 @@ def _cookie(client_or_url, person) -> str:
     return r.cookies["demoat_session"]
 
 
-def test_the_3d_view_serves_each_page_its_own_scene_behind_auth(live_server, people, processed_demo,
-                                                                  processed_episode):
+def test_the_3d_view_serves_each_page_its_own_scene_behind_auth(live_server, people, processed_demo, processed_episode):
     d = processed_demo(flags=FLAG)
     a, admin, owner = people["annotator"], people["admin"], people["demonstrator"]
     r = httpx.post(f"{live_server}/api/demos/{d.id}/viewer", headers=a.headers)
     assert r.status_code == 201, r.text
     view = r.json()
-    registered = sum(1 for f in httpx.get(f"{live_server}/api/demos/{d.id}/timeline", headers=a.headers)
-                     .json()["frames"] if f["registered"])
+    registered = sum(
+        1
+        for f in httpx.get(f"{live_server}/api/demos/{d.id}/timeline", headers=a.headers).json()["frames"]
+        if f["registered"]
+    )
     assert view["frustums"] == registered and view["points"] > 100 and view["clients"] == 0
     other = httpx.post(f"{live_server}/api/demos/{d.id}/viewer", headers=admin.headers).json()
     assert other["id"] != view["id"]
@@ -186,8 +201,9 @@ def test_the_3d_view_serves_each_page_its_own_scene_behind_auth(live_server, peo
 
     async def talk(cookie: str | None, origin: str | None = None) -> int:
         headers = {"Cookie": f"demoat_session={cookie}"} if cookie else {}
-        async with websockets.connect(ws_url, additional_headers=headers, origin=origin,
-                                      subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+        async with websockets.connect(
+            ws_url, additional_headers=headers, origin=origin, subprotocols=[f"viser-v{viser.__version__}"]
+        ) as ws:
             n = 0
             while True:
                 try:
@@ -209,4 +225,3 @@ def test_the_3d_view_serves_each_page_its_own_scene_behind_auth(live_server, peo
     assert httpx.get(f"{live_server}/api/viewer/{other['id']}", headers=admin.headers).json()["selected"] is None
     assert httpx.delete(f"{live_server}/api/viewer/{view['id']}", headers=a.headers).status_code == 204
     assert httpx.get(f"{live_server}/api/viewer/{view['id']}", headers=a.headers).status_code == 404
-

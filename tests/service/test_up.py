@@ -22,8 +22,9 @@ def free_port() -> int:
 
 
 def test_up_help_lists_the_options():
-    out = subprocess.run([sys.executable, "-m", "server.cli", "up", "--help"], capture_output=True,
-                         text=True, cwd=ROOT, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "server.cli", "up", "--help"], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
     assert out.returncode == 0
     for option in ("--host", "--port", "--data-dir", "--workers"):
         assert option in out.stdout
@@ -36,11 +37,15 @@ def test_up_serves_runs_a_job_and_stops_cleanly(tmp_path):
     log = open(tmp_path / "up.log", "w+")
     proc = subprocess.Popen(
         [sys.executable, "-m", "server.cli", "up", "--port", str(port), "--data-dir", str(data)],
-        cwd=tmp_path, env=dict(EMBEDDED_ENV, DEMOAT_WORKER_HEARTBEAT_SECONDS="1"),
-        stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+        cwd=tmp_path,
+        env=dict(EMBEDDED_ENV, DEMOAT_WORKER_HEARTBEAT_SECONDS="1"),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
     )
     base = f"http://127.0.0.1:{port}"
     try:
+
         def healthy():
             assert proc.poll() is None, (tmp_path / "up.log").read_text()[-3000:]
             try:
@@ -63,8 +68,11 @@ def test_up_serves_runs_a_job_and_stops_cleanly(tmp_path):
             r = c.post("/api/jobs", json={"kind": "selftest", "params": {"n": 777}}, headers=csrf)
             assert r.status_code == 201, r.text
             job_id = r.json()["id"]
-            job = wait_for(lambda: (j := c.get(f"/api/jobs/{job_id}").json())["status"] == "succeeded" and j,
-                           timeout=60, what="the self-test job over the embedded broker")
+            job = wait_for(
+                lambda: (j := c.get(f"/api/jobs/{job_id}").json())["status"] == "succeeded" and j,
+                timeout=60,
+                what="the self-test job over the embedded broker",
+            )
             assert job["result"]["sum_of_squares"] == sum(k * k for k in range(777))
             assert c.get("/").status_code == 200 and "DemoAT" in c.get("/").text
     finally:
@@ -106,10 +114,15 @@ def test_second_start_keeps_the_first_admin(tmp_path):
 def test_api_alone_serves_for_a_multi_machine_deployment(tmp_path):
     """`demoat api` (docker-compose's api service) starts and answers health."""
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "api", "--host", "127.0.0.1", "--port", str(port)],
-                            cwd=tmp_path, env=dict(EMBEDDED_ENV, DEMOAT_DATA_DIR=str(tmp_path / "d")),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "api", "--host", "127.0.0.1", "--port", str(port)],
+        cwd=tmp_path,
+        env=dict(EMBEDDED_ENV, DEMOAT_DATA_DIR=str(tmp_path / "d")),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     try:
+
         def answers():
             assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
             try:

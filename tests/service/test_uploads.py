@@ -30,9 +30,17 @@ def test_tus_upload_resumes_after_a_cut_connection(live_server, people, sim_vide
     data = video.read_bytes()
     person = people["demonstrator"]
     c = tus.TusClient(f"{live_server}/api/uploads", headers=person.headers)
-    up = c.uploader(str(video), chunk_size=64 * 1024, metadata={"filename": "clip.mp4", "filetype": "video/mp4",
-                                                                 "task": "push", "scene": "kitchen",
-                                                                 "objects": "red cube, mug"})
+    up = c.uploader(
+        str(video),
+        chunk_size=64 * 1024,
+        metadata={
+            "filename": "clip.mp4",
+            "filetype": "video/mp4",
+            "task": "push",
+            "scene": "kitchen",
+            "objects": "red cube, mug",
+        },
+    )
     up.upload_chunk()
     up.upload_chunk()
     url = up.url
@@ -41,21 +49,26 @@ def test_tus_upload_resumes_after_a_cut_connection(live_server, people, sim_vide
     u = urlparse(url)
     sent = 20_000
     with socket.create_connection((u.hostname, u.port)) as s:
-        head = (f"PATCH {u.path} HTTP/1.1\r\nHost: {u.netloc}\r\nTus-Resumable: 1.0.0\r\n"
-                f"Authorization: Bearer {person.token}\r\nContent-Type: application/offset+octet-stream\r\n"
-                f"Upload-Offset: {offset}\r\nContent-Length: {64 * 1024}\r\n\r\n").encode()
-        s.sendall(head + data[offset:offset + sent])
+        head = (
+            f"PATCH {u.path} HTTP/1.1\r\nHost: {u.netloc}\r\nTus-Resumable: 1.0.0\r\n"
+            f"Authorization: Bearer {person.token}\r\nContent-Type: application/offset+octet-stream\r\n"
+            f"Upload-Offset: {offset}\r\nContent-Length: {64 * 1024}\r\n\r\n"
+        ).encode()
+        s.sendall(head + data[offset : offset + sent])
         time.sleep(0.5)  # the bytes travel, then the connection drops (phone goes into a tunnel)
+
     def offset_now():
         r = httpx.head(url, headers={**person.headers, "Tus-Resumable": "1.0.0"})
         return int(r.headers["Upload-Offset"]) if int(r.headers["Upload-Offset"]) > offset else None
+
     from tests.helpers import wait_for
 
     kept = wait_for(offset_now, timeout=10, what="the server to keep the partial chunk")
     assert kept == offset + sent  # what arrived before the cut is kept
     # a fresh client (think: the page after a reload) resumes from the server's offset
     resumed = tus.TusClient(f"{live_server}/api/uploads", headers=person.headers).uploader(
-        str(video), url=url, chunk_size=256 * 1024, upload_checksum=True)
+        str(video), url=url, chunk_size=256 * 1024, upload_checksum=True
+    )
     assert resumed.offset == kept
     resumed.upload()
     head = httpx.head(url, headers={**person.headers, "Tus-Resumable": "1.0.0"})
@@ -70,7 +83,8 @@ def test_tus_upload_resumes_after_a_cut_connection(live_server, people, sim_vide
 
     # the same bytes again, through tus: the existing demo
     again = tus.TusClient(f"{live_server}/api/uploads", headers=person.headers).uploader(
-        str(video), chunk_size=1 << 20, metadata={"task": "push", "filename": "again.mp4"})
+        str(video), chunk_size=1 << 20, metadata={"task": "push", "filename": "again.mp4"}
+    )
     again.upload()
     head2 = httpx.head(again.url, headers={**person.headers, "Tus-Resumable": "1.0.0"})
     assert int(head2.headers["X-Demo-Id"]) == demo_id
@@ -80,16 +94,33 @@ def test_tus_upload_resumes_after_a_cut_connection(live_server, people, sim_vide
 def test_tus_protocol_details(live_server, people):
     h = {**people["demonstrator"].headers, "Tus-Resumable": "1.0.0"}
     r = httpx.options(f"{live_server}/api/uploads")
-    assert r.status_code == 204 and "creation" in r.headers["Tus-Extension"] and "checksum" in r.headers["Tus-Extension"]
+    assert (
+        r.status_code == 204 and "creation" in r.headers["Tus-Extension"] and "checksum" in r.headers["Tus-Extension"]
+    )
     assert httpx.post(f"{live_server}/api/uploads", headers={"Tus-Resumable": "1.0.0"}).status_code == 401
     r = httpx.post(f"{live_server}/api/uploads", headers={**h, "Upload-Length": "100"})
     assert r.status_code == 400 and "task" in r.json()["detail"]
     meta = "task " + __import__("base64").b64encode(b"push").decode()
-    assert httpx.post(f"{live_server}/api/uploads", headers={**h, "Upload-Length": "0", "Upload-Metadata": meta}).status_code == 422
+    assert (
+        httpx.post(
+            f"{live_server}/api/uploads", headers={**h, "Upload-Length": "0", "Upload-Metadata": meta}
+        ).status_code
+        == 422
+    )
     big = str(get_settings().max_upload_bytes + 1)
-    assert httpx.post(f"{live_server}/api/uploads", headers={**h, "Upload-Length": big, "Upload-Metadata": meta}).status_code == 413
-    assert httpx.post(f"{live_server}/api/uploads", headers={**people["demonstrator"].headers, "Upload-Length": "10",
-                                                             "Upload-Metadata": meta}).status_code == 412
+    assert (
+        httpx.post(
+            f"{live_server}/api/uploads", headers={**h, "Upload-Length": big, "Upload-Metadata": meta}
+        ).status_code
+        == 413
+    )
+    assert (
+        httpx.post(
+            f"{live_server}/api/uploads",
+            headers={**people["demonstrator"].headers, "Upload-Length": "10", "Upload-Metadata": meta},
+        ).status_code
+        == 412
+    )
     r = httpx.post(f"{live_server}/api/uploads", headers={**h, "Upload-Length": "10", "Upload-Metadata": meta})
     assert r.status_code == 201
     url = live_server + r.headers["Location"]
@@ -135,13 +166,21 @@ def bad_file(kind, tmp_path, good):
 def test_bad_videos_are_rejected_clearly_and_nothing_else_changes(kind, client, people, sim_videos, tmp_path, db):
     person = people["demonstrator"]
     good = sim_videos["stack"] / "video.mp4"
-    r = client.post("/api/demos", headers=person.headers, data={"task": "stack"},
-                    files={"file": ("good.mp4", good.read_bytes(), "video/mp4")})
+    r = client.post(
+        "/api/demos",
+        headers=person.headers,
+        data={"task": "stack"},
+        files={"file": ("good.mp4", good.read_bytes(), "video/mp4")},
+    )
     assert r.status_code == 201, r.text
     before, good_demo = originals(), r.json()
     path = bad_file(kind, tmp_path, good)
-    r = client.post("/api/demos", headers=person.headers, data={"task": "push"},
-                    files={"file": (path.name, path.read_bytes(), "video/mp4")})
+    r = client.post(
+        "/api/demos",
+        headers=person.headers,
+        data={"task": "push"},
+        files={"file": (path.name, path.read_bytes(), "video/mp4")},
+    )
     assert r.status_code == 422 and BAD[kind] in r.json()["detail"], r.text
     assert originals() == before
     assert client.get(f"/api/demos/{good_demo['id']}", headers=person.headers).json()["sha256"] == good_demo["sha256"]
@@ -153,30 +192,44 @@ def test_bad_videos_are_rejected_clearly_and_nothing_else_changes(kind, client, 
 
 
 def test_too_long_videos_are_rejected(client, people, tmp_path):
-    from server.settings import Settings, get_settings as dependency
+    from server.settings import Settings
+    from server.settings import get_settings as dependency
 
     strict = Settings(**{**get_settings().model_dump(), "max_video_seconds": 2.0})
     client.app.dependency_overrides[dependency] = lambda: strict
     p = make_video(tmp_path / "long.mp4", seconds=3.0)
-    r = client.post("/api/demos", headers=people["demonstrator"].headers, data={"task": "push"},
-                    files={"file": ("long.mp4", p.read_bytes(), "video/mp4")})
+    r = client.post(
+        "/api/demos",
+        headers=people["demonstrator"].headers,
+        data={"task": "push"},
+        files={"file": ("long.mp4", p.read_bytes(), "video/mp4")},
+    )
     assert r.status_code == 422 and "too long" in r.json()["detail"]
 
 
 def test_multipart_duplicates_and_bad_fields(client, people, sim_videos):
     p = people["demonstrator"]
     video = (sim_videos["push"] / "video.mp4").read_bytes()
-    r1 = client.post("/api/demos", headers=p.headers, data={"task": "push", "objects": "cube"},
-                     files={"file": ("a.mp4", video, "video/mp4")})
-    r2 = client.post("/api/demos", headers=p.headers, data={"task": "push"},
-                     files={"file": ("b.mp4", video, "video/mp4")})
+    r1 = client.post(
+        "/api/demos",
+        headers=p.headers,
+        data={"task": "push", "objects": "cube"},
+        files={"file": ("a.mp4", video, "video/mp4")},
+    )
+    r2 = client.post(
+        "/api/demos", headers=p.headers, data={"task": "push"}, files={"file": ("b.mp4", video, "video/mp4")}
+    )
     assert r1.status_code == 201 and r2.status_code == 200 and r1.json()["id"] == r2.json()["id"]
     r = client.post("/api/demos", headers=p.headers, data={"task": "juggle"}, files={"file": ("a.mp4", video)})
     assert r.status_code == 422
     r = client.post("/api/demos", headers=p.headers, data={"task": "push"})
     assert r.status_code == 422
-    r = client.post("/api/demos", headers=p.headers, data={"task": "push", "device": "nope"},
-                    files={"file": ("c.mp4", video + b"x")})
+    r = client.post(
+        "/api/demos",
+        headers=p.headers,
+        data={"task": "push", "device": "nope"},
+        files={"file": ("c.mp4", video + b"x")},
+    )
     assert r.status_code == 422 and "Unknown device" in r.json()["detail"]
 
 

@@ -8,19 +8,17 @@ import json
 
 import httpx
 
-from tests.helpers import ARTIFACTS
-from tests.helpers import PHONE
-from tests.helpers import make_demo
-from tests.helpers import login
-from tests.helpers import wait_for
+from tests.helpers import ARTIFACTS, PHONE, login, make_demo, wait_for
 
 DESKTOP = {"viewport": {"width": 1280, "height": 800}}
 
 
 def screen_point(page, u: float, v: float, size=(320, 240)) -> tuple[float, float]:
     """Where a frame pixel is on screen with the page's fitted view (the frame centred in the canvas)."""
-    r = page.evaluate("(() => { const b = document.getElementById('stage').getBoundingClientRect();"
-                      " return [b.left, b.top, b.width, b.height]; })()")
+    r = page.evaluate(
+        "(() => { const b = document.getElementById('stage').getBoundingClientRect();"
+        " return [b.left, b.top, b.width, b.height]; })()"
+    )
     s = min(r[2] / size[0], r[3] / size[1])
     ox, oy = (r[2] - size[0] * s) / 2, (r[3] - size[1] * s) / 2
     return r[0] + ox + (u + 0.5) * s, r[1] + oy + (v + 0.5) * s
@@ -33,12 +31,19 @@ def until(page, js: str, timeout: float = 30, what: str = "the page") -> None:
 
 
 def pressed_gripper(page) -> str | None:
-    return page.evaluate("(() => { const b = document.querySelector('#gripper [aria-pressed=true]');"
-                         " return b ? b.dataset.g : null; })()")
+    return page.evaluate(
+        "(() => { const b = document.querySelector('#gripper [aria-pressed=true]'); return b ? b.dataset.g : null; })()"
+    )
 
 
-def test_annotator_labels_a_frame_with_mouse_and_keyboard(browser, live_server, people, sim_videos, db,  # noqa: F811
-                                                          tmp_path):
+def test_annotator_labels_a_frame_with_mouse_and_keyboard(
+    browser,
+    live_server,
+    people,
+    sim_videos,
+    db,  # noqa: F811
+    tmp_path,
+):
     ann = people["annotator"]
     d = make_demo(db, people["demonstrator"].id, sim_videos["stack"], "garage", tmp_path)
     ep = sim_videos["stack"]
@@ -111,8 +116,15 @@ def test_annotator_labels_a_frame_with_mouse_and_keyboard(browser, live_server, 
     context.close()
 
 
-def test_admin_trains_and_accepts_a_detector_then_labels_with_its_guess(browser, live_server, people,  # noqa: F811
-                                                                       sim_videos, db, tmp_path, celery_worker):
+def test_admin_trains_and_accepts_a_detector_then_labels_with_its_guess(
+    browser,
+    live_server,
+    people,  # noqa: F811
+    sim_videos,
+    db,
+    tmp_path,
+    celery_worker,
+):
     from tests.helpers import truth
 
     admin = people["admin"]
@@ -157,8 +169,9 @@ def test_nothing_to_label_says_so_without_loading(browser, live_server, people):
     context.close()
 
 
-def test_the_train_button_says_what_it_needs_before_it_is_pressed(browser, live_server, people, sim_videos, db,
-                                                                 tmp_path):
+def test_the_train_button_says_what_it_needs_before_it_is_pressed(
+    browser, live_server, people, sim_videos, db, tmp_path
+):
     from tests.helpers import truth
 
     admin = people["admin"]
@@ -186,7 +199,7 @@ def test_the_label_page_lists_its_keys_on_question_mark(browser, live_server, pe
         context = browser.new_context(**size)
         page = context.new_page()
         errors = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.on("pageerror", lambda e, errors=errors: errors.append(str(e)))
         login(page, live_server, ann, f"/label.html?demo={d}&frame=1")
         page.wait_for_selector("#stage[data-frame='1']")
         page.screenshot(path=str(ARTIFACTS / f"label-{name}.png"), full_page=True)

@@ -12,7 +12,8 @@ FLAG = [{"flag": "step_outliers", "reason": "1 step jumps over 4× both neighbou
 
 
 def test_an_annotator_reviews_a_flagged_demo_in_3d_and_accepts_it_with_the_keyboard(
-        webgl_browser, live_server, people, processed_demo):
+    webgl_browser, live_server, people, processed_demo
+):
     ARTIFACTS.mkdir(exist_ok=True)
     processed_demo(flags=[], scene="kitchen")
     flagged = processed_demo(flags=FLAG, scene="lab")
@@ -55,8 +56,9 @@ def test_an_annotator_reviews_a_flagged_demo_in_3d_and_accepts_it_with_the_keybo
     page.wait_for_selector("body[data-status=accepted]")
     d = httpx.get(f"{live_server}/api/demos/{flagged.id}", headers=a.headers).json()
     assert d["status"] == "accepted" and d["verdict"]["verdict"] == "accept"
-    audit = httpx.get(f"{live_server}/api/review/audit", headers=people["admin"].headers,
-                      params={"demo_id": flagged.id}).json()
+    audit = httpx.get(
+        f"{live_server}/api/review/audit", headers=people["admin"].headers, params={"demo_id": flagged.id}
+    ).json()
     assert audit["total"] == 1 and audit["items"][0]["reviewer"] == a.username
     assert audit["items"][0]["flags"] == ["step_outliers"]
     assert "annotator1: accept" in page.inner_text("#audit")
@@ -111,17 +113,22 @@ def test_the_3d_view_answers_a_frustum_pick_on_the_page(webgl_browser, live_serv
     # that frustum, or one of the frames just before it: where the hand slows at the end, a dozen
     # frustums overlap within one frustum's length
     assert target["i"] - 12 <= picked <= target["i"], (picked, target["i"])
-    wait_for(lambda: page.locator("body").get_attribute("data-frame") == str(picked), timeout=10,
-             what="the page to follow")
+    wait_for(
+        lambda: page.locator("body").get_attribute("data-frame") == str(picked), timeout=10, what="the page to follow"
+    )
     page.screenshot(path=str(ARTIFACTS / "review-frustum-pick.png"))
     context.close()
 
 
 def test_a_demonstrator_cannot_reach_the_review_pages_and_learns_why_a_demo_was_discarded(
-        webgl_browser, live_server, people, processed_demo):
+    webgl_browser, live_server, people, processed_demo
+):
     d = processed_demo(flags=[])
-    r = httpx.post(f"{live_server}/api/demos/{d.id}/reviews", headers=people["annotator"].headers,
-                   json={"verdict": "discard", "reason": "bad_video", "comment": "lens covered at the end"})
+    r = httpx.post(
+        f"{live_server}/api/demos/{d.id}/reviews",
+        headers=people["annotator"].headers,
+        json={"verdict": "discard", "reason": "bad_video", "comment": "lens covered at the end"},
+    )
     assert r.status_code == 201
     context = webgl_browser.new_context()
     page = context.new_page()
@@ -139,8 +146,11 @@ def test_a_demonstrator_cannot_reach_the_review_pages_and_learns_why_a_demo_was_
 
 def test_an_admin_sees_review_statistics(webgl_browser, live_server, people, processed_demo):
     d = processed_demo(flags=FLAG)
-    r = httpx.post(f"{live_server}/api/demos/{d.id}/reviews", headers=people["annotator"].headers,
-                   json={"verdict": "discard", "reason": "trajectory_jumps"})
+    r = httpx.post(
+        f"{live_server}/api/demos/{d.id}/reviews",
+        headers=people["annotator"].headers,
+        json={"verdict": "discard", "reason": "trajectory_jumps"},
+    )
     assert r.status_code == 201
     context = webgl_browser.new_context(**DESK)
     page = context.new_page()

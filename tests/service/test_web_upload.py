@@ -2,9 +2,9 @@
 
 import hashlib
 
-
 from server.models import Demo
 from tests.helpers import ARTIFACTS, PHONE, login
+
 
 def test_phone_upload_survives_a_dropped_connection(browser, live_server, people, sim_videos, db):
     ARTIFACTS.mkdir(exist_ok=True)
@@ -34,8 +34,8 @@ def test_phone_upload_survives_a_dropped_connection(browser, live_server, people
     try:
         page.wait_for_selector("#status:text-matches('demo [0-9]+', 'i')", timeout=60_000)
     except Exception:
-        raise AssertionError(f"{page.inner_text('#status')!r} {seen} {console}")
-    assert seen.count("PATCH") >= 3 and "HEAD" in seen[seen.index("PATCH") + 1:]  # it asked where to resume
+        raise AssertionError(f"{page.inner_text('#status')!r} {seen} {console}") from None
+    assert seen.count("PATCH") >= 3 and "HEAD" in seen[seen.index("PATCH") + 1 :]  # it asked where to resume
     page.screenshot(path=str(ARTIFACTS / "upload-phone.png"), full_page=True)
     demo = db.query(Demo).one()
     assert demo.sha256 == hashlib.sha256(video.read_bytes()).hexdigest() and demo.objects == ["red cube"]

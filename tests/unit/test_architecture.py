@@ -15,9 +15,18 @@ from tests.helpers import ROOT
 OURS = ("core", "sim", "policy", "robot", "workers", "server")
 # the part of server/ that workers may use: its data layer (database, storage, settings, logs, and
 # the read models shared with the API)
-SERVER_DATA_LAYER = ("server.db", "server.models", "server.storage", "server.settings", "server.logs",
-                     "server.demo_frames", "server.registry", "server.demo_selection",
-                     "server.evaluations", "server.robot_client")
+SERVER_DATA_LAYER = (
+    "server.db",
+    "server.models",
+    "server.storage",
+    "server.settings",
+    "server.logs",
+    "server.demo_frames",
+    "server.registry",
+    "server.demo_selection",
+    "server.evaluations",
+    "server.robot_client",
+)
 HEAVY = ("torch", "pycolmap", "mujoco")
 
 
@@ -168,18 +177,21 @@ def _plant(root: Path, files: dict[str, str]) -> Path:
     return root
 
 
-@pytest.mark.parametrize(("files", "expected"), [
-    ({"core/geometry.py": "from server.models import Demo\n"}, "core imports nothing of ours"),
-    ({"core/geometry.py": "def f():\n    import torch\n"}, "core is NumPy"),
-    ({"sim/world.py": "from workers.video import frames\n"}, "sim imports core only"),
-    ({"policy/train.py": "import sim.env\n"}, "policy imports core only"),
-    ({"robot/control.py": "from sim.env import GrabberEnv\n"}, "only inside its simulated drivers"),
-    ({"robot/service.py": "from server import models\n"}, "robot never imports server"),
-    ({"workers/fingers/job.py": "from server import labels as L\n"}, "only server's data layer"),
-    ({"server/cli.py": "def f():\n    from workers.fingers.train import train\n"}, "task-queue module"),
-    ({"server/viewer.py": "import mujoco\n"}, "never imports torch"),
-    ({"server/queue.py": "from ..workers import celery_app\n"}, None),  # resolved, and allowed there
-])
+@pytest.mark.parametrize(
+    ("files", "expected"),
+    [
+        ({"core/geometry.py": "from server.models import Demo\n"}, "core imports nothing of ours"),
+        ({"core/geometry.py": "def f():\n    import torch\n"}, "core is NumPy"),
+        ({"sim/world.py": "from workers.video import frames\n"}, "sim imports core only"),
+        ({"policy/train.py": "import sim.env\n"}, "policy imports core only"),
+        ({"robot/control.py": "from sim.env import GrabberEnv\n"}, "only inside its simulated drivers"),
+        ({"robot/service.py": "from server import models\n"}, "robot never imports server"),
+        ({"workers/fingers/job.py": "from server import labels as L\n"}, "only server's data layer"),
+        ({"server/cli.py": "def f():\n    from workers.fingers.train import train\n"}, "task-queue module"),
+        ({"server/viewer.py": "import mujoco\n"}, "never imports torch"),
+        ({"server/queue.py": "from ..workers import celery_app\n"}, None),  # resolved, and allowed there
+    ],
+)
 def test_a_planted_violation_is_caught(tmp_path, files, expected):
     found = violations(_plant(tmp_path, files))
     if expected is None:
@@ -189,20 +201,28 @@ def test_a_planted_violation_is_caught(tmp_path, files, expected):
 
 
 def test_allowed_imports_pass(tmp_path):
-    root = _plant(tmp_path, {
-        "robot/drivers/sim.py": "from sim.env import GrabberEnv\nfrom core.action import Action\n",
-        "workers/fingers/job.py": "from server.models import FingerModel\nfrom server.storage import get_blob_store\n",
-        "server/queue.py": "from workers.celery_app import app\n",
-        "policy/runtime.py": "import torch\nfrom core.action import ACTION_LAYOUT\n",
-    })
+    root = _plant(
+        tmp_path,
+        {
+            "robot/drivers/sim.py": "from sim.env import GrabberEnv\nfrom core.action import Action\n",
+            "workers/fingers/job.py": (
+                "from server.models import FingerModel\nfrom server.storage import get_blob_store\n"
+            ),
+            "server/queue.py": "from workers.celery_app import app\n",
+            "policy/runtime.py": "import torch\nfrom core.action import ACTION_LAYOUT\n",
+        },
+    )
     assert violations(root) == []
 
 
 def test_a_planted_cycle_is_caught_even_through_lazy_imports(tmp_path):
-    root = _plant(tmp_path, {
-        "workers/__init__.py": "",
-        "workers/a.py": "from workers.b import g\n",
-        "workers/b.py": "def g():\n    from workers import a\n",
-        "workers/c.py": "from workers.a import x\n",
-    })
+    root = _plant(
+        tmp_path,
+        {
+            "workers/__init__.py": "",
+            "workers/a.py": "from workers.b import g\n",
+            "workers/b.py": "def g():\n    from workers import a\n",
+            "workers/c.py": "from workers.a import x\n",
+        },
+    )
     assert cycles(module_graph(root)) == [["workers.a", "workers.b"]]

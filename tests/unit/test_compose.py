@@ -37,7 +37,8 @@ def test_compose_file_parses():
         env_ = services[name]["environment"]
         assert env_["DEMOAT_BROKER_URL"].startswith("redis://redis")
         assert env_["DEMOAT_DATABASE_URL"].startswith("postgresql+psycopg://")
-    missing = subprocess.run([*cmd, "config"], cwd=ROOT, capture_output=True, text=True,
-                             env={"PATH": env["PATH"]}, timeout=60)
+    missing = subprocess.run(
+        [*cmd, "config"], cwd=ROOT, capture_output=True, text=True, env={"PATH": env["PATH"]}, timeout=60
+    )
     assert missing.returncode != 0 and "DEMOAT_SECRET_KEY" in missing.stderr + missing.stdout
     json.dumps(config)  # plain data, no YAML-only types

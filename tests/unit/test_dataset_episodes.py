@@ -16,8 +16,13 @@ from workers.datasets.episodes import EpisodeError, from_sim_episode, from_works
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "server.cli", "dataset", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "server.cli", "dataset", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_a_workspace_becomes_an_episode_whose_actions_are_the_pipelines(processed_episode):

@@ -10,18 +10,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from core import coco
 from sim.record import EpisodeConfig, record_episode
 from tests.helpers import ROOT
-from core import coco
-from workers.fingers.sim_labels import from_sim_episodes
-from workers.fingers.gripper import calibrate, states
 from workers.fingers.detector import save
+from workers.fingers.gripper import calibrate, states
+from workers.fingers.sim_labels import from_sim_episodes
 from workers.fingers.train import evaluate, train
 
 
 def test_coco_round_trip(tmp_path):
     labels = [
-        coco.FingerLabel("a.jpg", 240, 240, [(10.5, 20.25, "visible"), (30.0, 40.0, "occluded")], 1, "ann1", "2026-12-14T10:00:00Z"),
+        coco.FingerLabel(
+            "a.jpg", 240, 240, [(10.5, 20.25, "visible"), (30.0, 40.0, "occluded")], 1, "ann1", "2026-12-14T10:00:00Z"
+        ),
         coco.FingerLabel("b.jpg", 240, 240, [(0.0, 0.0, "out_of_frame"), (99.0, 150.0, "visible")], 0, "ann2", ""),
     ]
     coco.write(tmp_path / "l.json", labels)
@@ -72,9 +74,24 @@ def test_detector_beats_the_bar_on_held_out_frames(detector):
 @pytest.mark.slow
 def test_cli_predicts_gripper_csv(detector, tmp_path):
     _ckpt, root, _labels, _test, ep = detector
-    run = subprocess.run([sys.executable, "-m", "server.cli", "fingers", "predict", "--model", str(root / "model.pt"),
-                          str(ep / "video.mp4"), "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
-                         timeout=300)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "fingers",
+            "predict",
+            "--model",
+            str(root / "model.pt"),
+            str(ep / "video.mp4"),
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr
     rows = list(csv.DictReader(open(tmp_path / "gripper.csv")))
     meta = json.loads((ep / "meta.json").read_text())
@@ -136,8 +153,7 @@ def test_label_pixels_map_onto_the_detectors_frames(size):
 def test_held_out_split_keeps_whole_demos_and_both_states():
     from workers.fingers.job import split
 
-    labels = [coco.FingerLabel(f"{i}.jpg", 240, 240, [(1, 1, "visible"), (2, 2, "visible")], i % 2)
-              for i in range(60)]
+    labels = [coco.FingerLabel(f"{i}.jpg", 240, 240, [(1, 1, "visible"), (2, 2, "visible")], i % 2) for i in range(60)]
     demo_of = [i // 10 for i in range(60)]  # six demos of ten frames
     train_i, test_i = split(labels, demo_of, 0.2, seed=0)
     assert sorted(train_i + test_i) == list(range(60)) and 10 <= len(test_i) <= 20
@@ -180,14 +196,45 @@ def test_cli_trains_on_full_resolution_labels_and_labels_small_frames_right(sim_
         eps.append(tmp_path / task)
         record_episode(EpisodeConfig(task=task, seed=seed, width=640, height=480), eps[-1])
     labels = full_resolution_labels(eps, tmp_path / "labels", every=8)
-    train_run = subprocess.run([sys.executable, "-m", "server.cli", "fingers", "train", "--labels", str(labels),
-                                "--out", str(tmp_path / "full.pt"), "--steps", "300"],
-                               cwd=ROOT, capture_output=True, text=True, timeout=900)
+    train_run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "fingers",
+            "train",
+            "--labels",
+            str(labels),
+            "--out",
+            str(tmp_path / "full.pt"),
+            "--steps",
+            "300",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert train_run.returncode == 0, train_run.stderr
     assert "gripper accuracy" in train_run.stdout
-    run = subprocess.run([sys.executable, "-m", "server.cli", "fingers", "predict", "--model", str(tmp_path / "full.pt"),
-                          str(held_out / "video.mp4"), "--out", str(tmp_path / "pred")], cwd=ROOT,
-                         capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "fingers",
+            "predict",
+            "--model",
+            str(tmp_path / "full.pt"),
+            str(held_out / "video.mp4"),
+            "--out",
+            str(tmp_path / "pred"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr
     rows = list(csv.DictReader(open(tmp_path / "pred" / "gripper.csv")))
     truth = np.array([f["gripper"] for f in json.loads((held_out / "meta.json").read_text())["frames"]])
@@ -197,9 +244,24 @@ def test_cli_trains_on_full_resolution_labels_and_labels_small_frames_right(sim_
 
 
 def test_cli_labels_from_sim_writes_small_frame_labels(sim_videos, tmp_path):
-    run = subprocess.run([sys.executable, "-m", "server.cli", "fingers", "labels-from-sim", str(sim_videos["push"]),
-                          "--out", str(tmp_path), "--every", "10"], cwd=ROOT, capture_output=True, text=True,
-                         timeout=120)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "fingers",
+            "labels-from-sim",
+            str(sim_videos["push"]),
+            "--out",
+            str(tmp_path),
+            "--every",
+            "10",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode == 0, run.stderr
     labels = coco.read(tmp_path / "labels.json")
     meta = json.loads((sim_videos["push"] / "meta.json").read_text())

@@ -34,7 +34,9 @@ def test_a_clean_episode_gives_an_accurate_trajectory_and_no_flag(processed_epis
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("aberration", "flag"), [("lens_covered", "dark_frames"), ("dropped_frames", "dropped_frames")])
+@pytest.mark.parametrize(
+    ("aberration", "flag"), [("lens_covered", "dark_frames"), ("dropped_frames", "dropped_frames")]
+)
 def test_an_aberrant_episode_is_flagged_for_what_went_wrong(tmp_path, aberration, flag):
     ep = tmp_path / "ep"
     record_episode(EpisodeConfig(task="push", seed=34, width=320, height=240, aberrant=aberration), ep)

@@ -11,8 +11,17 @@ from workers.quality import assess
 from workers.trajectory import segments
 
 
-def run(c, registered=None, stats=None, stamps=None, R=None, reprojection_px=0.5, track_length=12.0,
-        low_confidence=None, t=None):
+def run(
+    c,
+    registered=None,
+    stats=None,
+    stamps=None,
+    R=None,
+    reprojection_px=0.5,
+    track_length=12.0,
+    low_confidence=None,
+    t=None,
+):
     n = len(c)
     registered = registered or [True] * n
     R = R or [np.eye(3)] * n
@@ -21,9 +30,19 @@ def run(c, registered=None, stats=None, stamps=None, R=None, reprojection_px=0.5
     stamps = stamps or [i / 10 for i in range(n)]
     stats = stats or [{"brightness": 120.0, "sharpness": 10.0}] * n
     segs = segments(registered, Rs, cs)
-    report = assess(stamps=stamps, registered=registered, R=Rs, c=cs, frame_stats=stats,
-                    reprojection_px=reprojection_px, track_length=track_length, source_fps=30, segments=segs,
-                    low_confidence=low_confidence, t=t)
+    report = assess(
+        stamps=stamps,
+        registered=registered,
+        R=Rs,
+        c=cs,
+        frame_stats=stats,
+        reprojection_px=reprojection_px,
+        track_length=track_length,
+        source_fps=30,
+        segments=segs,
+        low_confidence=low_confidence,
+        t=t,
+    )
     return {f["flag"] for f in report["flags"]}
 
 
@@ -59,8 +78,10 @@ def _stats(fn):
 
 
 CASES = {
-    "low_registration": ({"c": steady_path(), "registered": [not (30 <= i < 40) for i in range(80)]},
-                         {"split_trajectory"}),
+    "low_registration": (
+        {"c": steady_path(), "registered": [not (30 <= i < 40) for i in range(80)]},
+        {"split_trajectory"},
+    ),
     "split_trajectory": ({"c": steady_path(), "registered": [i != 40 for i in range(80)]}, set()),
     "high_reprojection": ({"c": human_path(), "reprojection_px": 3.0}, set()),
     "short_tracks": ({"c": human_path(), "track_length": 2.2}, set()),
@@ -91,12 +112,15 @@ def test_each_flag_is_raised_by_its_defect_only(name):
     assert run(**case) == {name} | also
 
 
-@pytest.mark.parametrize(("name", "field", "value"), [
-    ("high_reprojection", "max_reprojection_px", 5.0),
-    ("short_tracks", "min_track_length", 2.0),
-    ("textureless", "min_sharpness", 1.0),
-    ("fingers_uncertain", "min_uncertain_run", 10),
-])
+@pytest.mark.parametrize(
+    ("name", "field", "value"),
+    [
+        ("high_reprojection", "max_reprojection_px", 5.0),
+        ("short_tracks", "min_track_length", 2.0),
+        ("textureless", "min_sharpness", 1.0),
+        ("fingers_uncertain", "min_uncertain_run", 10),
+    ],
+)
 def test_the_registrys_thresholds_decide(name, field, value):
     case, also = CASES[name]
     assert run(**case, t=Thresholds(**{field: value})) == also

@@ -23,8 +23,9 @@ def test_rotation_dominant_footage_is_never_passed_as_good(tmp_path):
     est, gt = read_tum(tmp_path / "ws" / "trajectory.txt"), read_tum(RPY / "groundtruth.txt")
     idx = [int(np.argmin(np.abs(gt.stamps - s))) for s in est.stamps]
     _ate, (_s, R_align, _t) = ate_rmse(est.c, gt.c[idx])
-    err = np.median([np.degrees(rotation_angle((R_align @ Re).T @ Rg)) for Re, Rg in zip(est.R, gt.R[idx],
-                                                                                         strict=True)])
+    err = np.median(
+        [np.degrees(rotation_angle((R_align @ Re).T @ Rg)) for Re, Rg in zip(est.R, gt.R[idx], strict=True)]
+    )
     assert flags or err < 5.0, f"passed as good with a median orientation error of {err:.1f}°"
     # and the page can say why: every raised flag is in the registry with its reason
     quality = json.loads((tmp_path / "ws" / "quality.json").read_text())

@@ -186,8 +186,9 @@ def _video_sharpness_reference(tmp_path):
     return float(np.median([_sharpness(img) for _, img in _video(r.path + "/video.mp4")]))
 
 
-@pytest.mark.parametrize("task,split,seed",
-                         [("push", "heldout", 201), ("stack", "train", 5), ("stack", "heldout", 202)])
+@pytest.mark.parametrize(
+    "task,split,seed", [("push", "heldout", 201), ("stack", "train", 5), ("stack", "heldout", 202)]
+)
 def test_demonstrators_succeed(task, split, seed, tmp_path):
     r = record_episode(EpisodeConfig(task=task, seed=seed, split=split, width=96, height=72), tmp_path / "ep")
     meta = json.loads((tmp_path / "ep" / "meta.json").read_text())
@@ -238,9 +239,29 @@ def test_a_control_step_lasts_its_period(push_episode):
 def test_cli_records_with_a_progress_bar(tmp_path):
     out = tmp_path / "eps"
     run = subprocess.run(
-        [sys.executable, "-m", "server.cli", "sim", "record", "--task", "push", "--episodes", "2", "--seed", "40",
-         "--out", str(out), "--resolution", "96x72", "--aberrant-rate", "0"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "sim",
+            "record",
+            "--task",
+            "push",
+            "--episodes",
+            "2",
+            "--seed",
+            "40",
+            "--out",
+            str(out),
+            "--resolution",
+            "96x72",
+            "--aberrant-rate",
+            "0",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert run.returncode == 0, run.stderr
     assert "recording push" in run.stderr and "2/2" in run.stderr  # tqdm's bar
@@ -248,6 +269,23 @@ def test_cli_records_with_a_progress_bar(tmp_path):
     assert [e["episode"] for e in index] == ["push_000040", "push_000041"]
     for e in index:
         assert (out / e["episode"] / "video.mp4").stat().st_size > 1000
-    bad = subprocess.run([sys.executable, "-m", "server.cli", "sim", "record", "--task", "push", "--out", str(out),
-                          "--resolution", "big"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    bad = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "sim",
+            "record",
+            "--task",
+            "push",
+            "--out",
+            str(out),
+            "--resolution",
+            "big",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert bad.returncode == 2 and "WIDTHxHEIGHT" in bad.stderr

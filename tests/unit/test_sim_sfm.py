@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from sim.record import EpisodeConfig, record_episode
 from core.trajectory import ate_rmse, path_length, read_tum
+from sim.record import EpisodeConfig, record_episode
 from workers.sfm import SfmOptions, reconstruct
 from workers.video import write_frames
 
@@ -19,8 +19,12 @@ def test_sfm_registers_and_tracks_a_simulated_episode(tmp_path):
     assert meta["aberrant"] is None
     gt = read_tum(ep / "groundtruth.txt")
     sampled = write_frames(ep / "video.mp4", tmp_path / "frames", every=3)
-    result = reconstruct(tmp_path / "frames", [f.name for f in sampled], tmp_path / "sfm",
-                         SfmOptions(mask_path=ep / "tool_mask.png", max_num_features=2048))
+    result = reconstruct(
+        tmp_path / "frames",
+        [f.name for f in sampled],
+        tmp_path / "sfm",
+        SfmOptions(mask_path=ep / "tool_mask.png", max_num_features=2048),
+    )
     assert result.registered_ratio >= 0.95, f"{len(result.poses)}/{len(sampled)} registered"
     names = [f.name for f in sampled if f.name in result.poses]
     est = np.array([result.poses[n][1] for n in names])
@@ -61,8 +65,9 @@ def test_a_revisited_view_is_matched_across_the_loop(tmp_path):
     for k, n in enumerate(there_and_back):
         shutil.copy(tmp_path / "frames" / n, loop_dir / f"{k:06d}.jpg")
         order.append(f"{k:06d}.jpg")
-    result = reconstruct(loop_dir, order, tmp_path / "sfm", SfmOptions(mask_path=ep / "tool_mask.png",
-                                                                      max_num_features=1024))
+    result = reconstruct(
+        loop_dir, order, tmp_path / "sfm", SfmOptions(mask_path=ep / "tool_mask.png", max_num_features=1024)
+    )
     assert result.registered_ratio >= 0.95
     db = sqlite3.connect(tmp_path / "sfm" / "database.db")
     ids = dict(db.execute("SELECT name, image_id FROM images"))

@@ -5,16 +5,16 @@ import cv2
 import numpy as np
 import pytest
 
+from core.video import probe as probe_video
 from tests.helpers import make_video
 from workers.pipeline.options import PipelineOptions
 from workers.pipeline.stages import StageContext, StageInputs, frames, probe
-from core.video import probe as probe_video
 
 
 def upright_image(h=96, w=64) -> np.ndarray:
     img = np.full((h, w, 3), 40, np.uint8)
     img[4:28, 4:24] = (230, 30, 30)  # a red block top left, as the person held the phone
-    img[h - 20:h - 4, w - 16:w - 4] = (30, 30, 230)  # a blue one bottom right
+    img[h - 20 : h - 4, w - 16 : w - 4] = (30, 30, 230)  # a blue one bottom right
     return img
 
 

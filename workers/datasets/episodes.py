@@ -37,9 +37,17 @@ class EpisodeError(ValueError):
     """A demo or recording that cannot become a snapshot episode; the message says why."""
 
 
-def from_workspace(ws: Path, *, episode_id: str, scene: str = "", objects: list[str] | None = None,
-                   demo_id: int | None = None, missing_gripper: str = "refuse", labels: dict | None = None,
-                   metric_scale: float | None = None) -> list[EpisodeData]:
+def from_workspace(
+    ws: Path,
+    *,
+    episode_id: str,
+    scene: str = "",
+    objects: list[str] | None = None,
+    demo_id: int | None = None,
+    missing_gripper: str = "refuse",
+    labels: dict | None = None,
+    metric_scale: float | None = None,
+) -> list[EpisodeData]:
     """The demo's trajectory segments as episodes (split "train"; :func:`assign_splits` decides).
 
     ``missing_gripper`` says what to do when the fingers stage left no gripper labels: refuse
@@ -69,13 +77,24 @@ def from_workspace(ws: Path, *, episode_id: str, scene: str = "", objects: list[
             actions[t, :9] = [float(r[k]) for k in ("dx", "dy", "dz", "r11", "r21", "r31", "r12", "r22", "r32")]
             actions[t, 9] = _gripper(r["gripper"], missing_gripper, episode_id)
         scale = float(steps[0]["scale"])
-        out.append(EpisodeData(
-            id=f"{episode_id}_s{seg}" if len(segments) > 1 else episode_id,
-            frames=[ws / "frames" / "small" / frames[k]["name"] for k in idx], actions=actions, split="train",
-            scene=scene, objects=list(objects or []), demo_id=demo_id, scale=scale,
-            metric_scale_m=scale * metric_scale if metric_scale else None,
-            labels={**(labels or {}), "segment": seg, "gripper": "fingers stage" if steps[0]["gripper"] != ""
-                    else f"assumed {missing_gripper}"}))
+        out.append(
+            EpisodeData(
+                id=f"{episode_id}_s{seg}" if len(segments) > 1 else episode_id,
+                frames=[ws / "frames" / "small" / frames[k]["name"] for k in idx],
+                actions=actions,
+                split="train",
+                scene=scene,
+                objects=list(objects or []),
+                demo_id=demo_id,
+                scale=scale,
+                metric_scale_m=scale * metric_scale if metric_scale else None,
+                labels={
+                    **(labels or {}),
+                    "segment": seg,
+                    "gripper": "fingers stage" if steps[0]["gripper"] != "" else f"assumed {missing_gripper}",
+                },
+            )
+        )
     if not out:
         raise EpisodeError(f"{episode_id}: no trajectory segment of {MIN_STEPS} steps or more")
     return out
@@ -85,9 +104,11 @@ def _gripper(value: str, missing: str, episode_id: str) -> float:
     if value != "":
         return float(value)
     if missing == "refuse":
-        raise EpisodeError(f"{episode_id} has no gripper labels (no finger detector was accepted when it was "
-                           "processed): accept a detector and re-run its fingers stage, or build with "
-                           "missing_gripper 'open' or 'closed'")
+        raise EpisodeError(
+            f"{episode_id} has no gripper labels (no finger detector was accepted when it was "
+            "processed): accept a detector and re-run its fingers stage, or build with "
+            "missing_gripper 'open' or 'closed'"
+        )
     return 1.0 if missing == "closed" else 0.0
 
 
@@ -120,12 +141,22 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
     grip = np.array([meta["frames"][i]["gripper"] for i in index], np.float32)
     truth = np.concatenate([acts.dx, acts.rot6d, grip[1:, None]], axis=1).astype(np.float32)
     objects = [o["kind"] for o in meta.get("objects", []) if o.get("role") in ("object", "top", "base")]
-    common = {"scene": f"room{meta['room']}", "objects": objects, "split": "train",
-              "labels": {"source": "simulator", "seed": meta["seed"], "sim_split": meta["split"],
-                         "success": meta["success"], "aberrant": meta["aberrant"]}}
+    common = {
+        "scene": f"room{meta['room']}",
+        "objects": objects,
+        "split": "train",
+        "labels": {
+            "source": "simulator",
+            "seed": meta["seed"],
+            "sim_split": meta["split"],
+            "success": meta["success"],
+            "aberrant": meta["aberrant"],
+        },
+    }
     if workspace is None:
-        return EpisodeData(id=folder.name, frames=np.stack(imgs[:-1]), actions=truth, scale=acts.scale,
-                           metric_scale_m=1.0, **common)
+        return EpisodeData(
+            id=folder.name, frames=np.stack(imgs[:-1]), actions=truth, scale=acts.scale, metric_scale_m=1.0, **common
+        )
     (pipe,) = from_workspace(workspace, episode_id=folder.name, missing_gripper="open")[:1]
     names = [Path(p).name for p in pipe.frames]
     sampled = {f"{i:06d}.jpg": k for k, i in enumerate(index)}
@@ -133,6 +164,12 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
     actions = pipe.actions[: len(keep)].copy()
     if pipe.labels["gripper"] != "fingers stage":  # no detector ran: the gripper is the simulator's
         actions[:, 9] = truth[keep][:, 9]
-    return EpisodeData(id=folder.name, frames=[Path(p) for p in pipe.frames][: len(keep)],
-                       actions=actions, actions_gt=truth[keep], scale=pipe.scale,
-                       metric_scale_m=None, **{**common, "labels": {**common["labels"], "source": "pipeline"}})
+    return EpisodeData(
+        id=folder.name,
+        frames=[Path(p) for p in pipe.frames][: len(keep)],
+        actions=actions,
+        actions_gt=truth[keep],
+        scale=pipe.scale,
+        metric_scale_m=None,
+        **{**common, "labels": {**common["labels"], "source": "pipeline"}},
+    )

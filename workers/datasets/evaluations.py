@@ -30,8 +30,10 @@ def evaluation_episode(episode_id: str, folder: Path, success: bool | None) -> E
     steps = [json.loads(line) for line in (folder / "steps.jsonl").read_text().splitlines() if line.strip()]
     if not steps or not (folder / "video.mp4").exists():
         return None
-    imgs = [cv2.resize(np.ascontiguousarray(img), (SMALL, SMALL), interpolation=cv2.INTER_AREA)
-            for _i, _t, img in decode(folder / "video.mp4")]
+    imgs = [
+        cv2.resize(np.ascontiguousarray(img), (SMALL, SMALL), interpolation=cv2.INTER_AREA)
+        for _i, _t, img in decode(folder / "video.mp4")
+    ]
     n = min(len(steps), len(imgs))
     if n == 0:
         return None
@@ -41,14 +43,23 @@ def evaluation_episode(episode_id: str, folder: Path, success: bool | None) -> E
         if s.get("sent") is not None:
             actions[t] = s["sent"]
     summary = json.loads((folder / "summary.json").read_text()) if (folder / "summary.json").exists() else {}
-    return EpisodeData(id=episode_id, frames=np.stack(imgs[:n]), actions=actions, split="train",
-                       scale=1.0, metric_scale_m=1.0,
-                       labels={"source": "closed-loop evaluation", "success": success,
-                               "outcome": summary.get("outcome"), "seed": summary.get("spec", {}).get("seed")})
+    return EpisodeData(
+        id=episode_id,
+        frames=np.stack(imgs[:n]),
+        actions=actions,
+        split="train",
+        scale=1.0,
+        metric_scale_m=1.0,
+        labels={
+            "source": "closed-loop evaluation",
+            "success": success,
+            "outcome": summary.get("outcome"),
+            "seed": summary.get("spec", {}).get("seed"),
+        },
+    )
 
 
-def export_evaluations(episodes: list[tuple[str, Path, bool | None]], task: str, out: Path,
-                       fps: float) -> Path | None:
+def export_evaluations(episodes: list[tuple[str, Path, bool | None]], task: str, out: Path, fps: float) -> Path | None:
     """The episodes ``(id, record folder, success)`` in the LeRobot layout at ``out``; None if none
     of them has a step."""
     eps = [e for e in (evaluation_episode(i, f, s) for i, f, s in episodes) if e is not None]
@@ -56,8 +67,9 @@ def export_evaluations(episodes: list[tuple[str, Path, bool | None]], task: str,
         return None
     tmp = Path(tempfile.mkdtemp(prefix="evaluation-snapshot-"))
     try:
-        write_snapshot(tmp / "snapshot", eps, {"task": task, "label_source": "ground_truth",
-                                               "source": "closed-loop evaluation"})
+        write_snapshot(
+            tmp / "snapshot", eps, {"task": task, "label_source": "ground_truth", "source": "closed-loop evaluation"}
+        )
         success = {e.id: bool(e.labels["success"]) for e in eps if e.labels["success"] is not None}
         return export_lerobot(tmp / "snapshot", out, fps=fps, success=success)
     finally:

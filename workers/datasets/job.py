@@ -54,24 +54,47 @@ def run(params: dict, reporter) -> dict:
         for k, (demo_id, scene, objects, _scale) in enumerate(demos):
             ws = _fetch_demo(store, demo_id, work / "demos" / str(demo_id))
             try:
-                episodes += from_workspace(ws, episode_id=f"d{demo_id}", scene=scene, objects=objects,
-                                           demo_id=demo_id, missing_gripper=protocol.missing_gripper,
-                                           labels=_provenance(ws))
+                episodes += from_workspace(
+                    ws,
+                    episode_id=f"d{demo_id}",
+                    scene=scene,
+                    objects=objects,
+                    demo_id=demo_id,
+                    missing_gripper=protocol.missing_gripper,
+                    labels=_provenance(ws),
+                )
             except EpisodeError as e:
                 raise DatasetBuildError(str(e)) from e
             reporter.progress(0.7 * (k + 1) / len(demos), f"demo {k + 1}/{len(demos)}")
-        assign_splits(episodes, protocol.test_scenes, protocol.test_objects, protocol.test_fraction,
-                      protocol.val_fraction, protocol.seed)
+        assign_splits(
+            episodes,
+            protocol.test_scenes,
+            protocol.test_objects,
+            protocol.test_fraction,
+            protocol.val_fraction,
+            protocol.seed,
+        )
         splits = Counter(ep.split for ep in episodes)
         if (protocol.test_scenes or protocol.test_objects or protocol.test_fraction) and not splits["test"]:
-            raise DatasetBuildError("the split protocol holds out nothing: no selected demo is in the held-out "
-                                    "scenes or objects; name ones that the selection contains")
+            raise DatasetBuildError(
+                "the split protocol holds out nothing: no selected demo is in the held-out "
+                "scenes or objects; name ones that the selection contains"
+            )
         if not splits["train"]:
             raise DatasetBuildError("the split protocol leaves nothing to train on: hold out fewer scenes or objects")
         folder = work / "snapshot"
-        manifest = write_snapshot(folder, episodes, {
-            "task": sel.task, "id": f"{sel.task}-v{version}", "seed": protocol.seed, "name": name,
-            "selection": sel.to_json(), "split_protocol": protocol.to_json()})
+        manifest = write_snapshot(
+            folder,
+            episodes,
+            {
+                "task": sel.task,
+                "id": f"{sel.task}-v{version}",
+                "seed": protocol.seed,
+                "name": name,
+                "selection": sel.to_json(),
+                "split_protocol": protocol.to_json(),
+            },
+        )
         reporter.progress(0.8, "uploading the snapshot")
         size = _upload(store, folder, dataset_prefix(version))
         counts = snapshot_counts(folder)
@@ -79,8 +102,9 @@ def run(params: dict, reporter) -> dict:
             ds = db.get(Dataset, dataset_id)
             ds.status, ds.content_hash, ds.key = DatasetStatus.ready, manifest["hash"], dataset_prefix(version)
             ds.size_bytes, ds.counts, ds.error = size, counts, None
-        reporter.log(f"dataset v{version}: {counts['episodes']} episodes, {counts['steps']} steps, "
-                     f"hash {manifest['hash'][:12]}")
+        reporter.log(
+            f"dataset v{version}: {counts['episodes']} episodes, {counts['steps']} steps, hash {manifest['hash'][:12]}"
+        )
         return {"dataset_id": dataset_id, "version": version, "hash": manifest["hash"], **counts}
     except Exception as e:
         with session_scope() as db:
@@ -141,13 +165,19 @@ def snapshot_counts(folder: Path) -> dict:
     by = {"split": Counter(), "scene": Counter(), "object": Counter()}
     steps = {"split": Counter(), "scene": Counter(), "object": Counter()}
     for e in eps:
-        for key, values in (("split", [e["split"]]), ("scene", [e["scene"] or "(none)"]),
-                            ("object", e["objects"] or ["(none)"])):
+        for key, values in (
+            ("split", [e["split"]]),
+            ("scene", [e["scene"] or "(none)"]),
+            ("object", e["objects"] or ["(none)"]),
+        ):
             for v in values:
                 by[key][v] += 1
                 steps[key][v] += e["steps"]
-    return {"episodes": len(eps), "steps": sum(e["steps"] for e in eps),
-            **{f"by_{k}": {v: {"episodes": by[k][v], "steps": steps[k][v]} for v in sorted(by[k])} for k in by}}
+    return {
+        "episodes": len(eps),
+        "steps": sum(e["steps"] for e in eps),
+        **{f"by_{k}": {v: {"episodes": by[k][v], "steps": steps[k][v]} for v in sorted(by[k])} for k in by},
+    }
 
 
 def fetch_snapshot(store, version: int, content_hash: str, cache: Path) -> Path:

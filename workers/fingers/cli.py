@@ -13,10 +13,19 @@ def cli() -> None:
 
 
 @cli.command("train")
-@click.option("--labels", "labels_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), required=True,
-              help="COCO keypoints (left_tip, right_tip) with attributes.gripper.")
-@click.option("--images", type=click.Path(exists=True, file_okay=False, path_type=Path), default=None,
-              help="Folder of the labelled images (default: the labels file's folder).")
+@click.option(
+    "--labels",
+    "labels_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    required=True,
+    help="COCO keypoints (left_tip, right_tip) with attributes.gripper.",
+)
+@click.option(
+    "--images",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    default=None,
+    help="Folder of the labelled images (default: the labels file's folder).",
+)
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
 @click.option("--steps", type=click.IntRange(10, 100000), default=800, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -33,6 +42,7 @@ def fingers_train(labels_path: Path, images: Path | None, out: Path, steps: int,
         raise click.ClickException(f"{labels_path} holds no grabber annotations")
     images = images or labels_path.parent
     with tqdm(total=steps, unit="step", desc="training") as bar:
+
         def progress(f: float, msg: str) -> None:
             bar.n = int(f * steps)
             bar.set_postfix_str(msg.split(" ", 2)[-1])
@@ -46,8 +56,10 @@ def fingers_train(labels_path: Path, images: Path | None, out: Path, steps: int,
     out.parent.mkdir(parents=True, exist_ok=True)
     save(ckpt, out)
     m = ckpt["train_metrics"]
-    click.echo(f"{len(labels)} labelled frames, {ckpt['seconds']:.0f} s: PCK@5px {m['pck5']:.3f}, "
-               f"gripper accuracy {m['gripper_accuracy']:.3f} (threshold {ckpt['gripper']['threshold_px']:.1f} px)")
+    click.echo(
+        f"{len(labels)} labelled frames, {ckpt['seconds']:.0f} s: PCK@5px {m['pck5']:.3f}, "
+        f"gripper accuracy {m['gripper_accuracy']:.3f} (threshold {ckpt['gripper']['threshold_px']:.1f} px)"
+    )
 
 
 @cli.command("predict")
@@ -67,8 +79,10 @@ def fingers_predict(model: Path, source: Path, out: Path) -> None:
         rows = predict_source(ckpt, source, progress=lambda _f, m: bar.update(int(m.split()[0]) - bar.n))
     write_csv(out / "gripper.csv", rows)
     closed = sum(r["state"] for r in rows)
-    click.echo(f"{len(rows)} frames: {closed} closed, {len(rows) - closed} open, "
-               f"{sum(r['low_confidence'] for r in rows)} low-confidence; wrote {out / 'gripper.csv'}")
+    click.echo(
+        f"{len(rows)} frames: {closed} closed, {len(rows) - closed} open, "
+        f"{sum(r['low_confidence'] for r in rows)} low-confidence; wrote {out / 'gripper.csv'}"
+    )
 
 
 @cli.command("labels-from-sim")

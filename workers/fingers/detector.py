@@ -44,10 +44,12 @@ class FingerNet(nn.Module):
         super().__init__()
         c = [12 * width, 16 * width, 24 * width, 32 * width, 48 * width]
         self.stem = nn.Sequential(_block(3, c[0], 2), _block(c[0], c[1], 2), _block(c[1], c[2], 1))  # /4
-        self.down = nn.Sequential(_block(c[2], c[3], 2), _block(c[3], c[3], 1), _block(c[3], c[4], 2),
-                                  _block(c[4], c[4], 1))  # /16
-        self.up = nn.Sequential(nn.Upsample(scale_factor=4, mode="bilinear", align_corners=False),
-                                _block(c[4], c[2], 1))
+        self.down = nn.Sequential(
+            _block(c[2], c[3], 2), _block(c[3], c[3], 1), _block(c[3], c[4], 2), _block(c[4], c[4], 1)
+        )  # /16
+        self.up = nn.Sequential(
+            nn.Upsample(scale_factor=4, mode="bilinear", align_corners=False), _block(c[4], c[2], 1)
+        )
         self.head = nn.Sequential(_block(2 * c[2], c[2], 1), nn.Conv2d(c[2], 2, 1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -73,15 +75,16 @@ def input_warp(w: int, h: int, angle: float = 0.0, scale: float = 1.0, tx: float
     s = INPUT / max(h, w)
     c, sn = math.cos(angle) * scale * s, math.sin(angle) * scale * s
     cx, cy = (w - 1) / 2, (h - 1) / 2
-    return np.array([[c, -sn, (INPUT - 1) / 2 - c * cx + sn * cy + tx],
-                     [sn, c, (INPUT - 1) / 2 - sn * cx - c * cy + ty]], dtype=np.float32)
+    return np.array(
+        [[c, -sn, (INPUT - 1) / 2 - c * cx + sn * cy + tx], [sn, c, (INPUT - 1) / 2 - sn * cx - c * cy + ty]],
+        dtype=np.float32,
+    )
 
 
 def to_input(img: np.ndarray) -> np.ndarray:
     """An RGB image as the network sees it at inference: ``(INPUT, INPUT, 3)`` floats in [0, 1]."""
     h, w = img.shape[:2]
-    out = cv2.warpAffine(img, input_warp(w, h), (INPUT, INPUT), flags=cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_REFLECT)
+    out = cv2.warpAffine(img, input_warp(w, h), (INPUT, INPUT), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
     return out.astype(np.float32) / 255.0
 
 
@@ -106,7 +109,7 @@ def predict_array(ckpt: dict, imgs: np.ndarray, batch: int = 64) -> dict:
     tips, confs = [], []
     with torch.no_grad():
         for i in range(0, len(imgs), batch):
-            x = torch.from_numpy(np.stack([to_input(im) for im in imgs[i:i + batch]]).transpose(0, 3, 1, 2))
+            x = torch.from_numpy(np.stack([to_input(im) for im in imgs[i : i + batch]]).transpose(0, 3, 1, 2))
             xy, conf = soft_argmax(net(x.float()))
             tips.append(xy.numpy())
             confs.append(conf.numpy())

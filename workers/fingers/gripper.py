@@ -22,8 +22,9 @@ def calibrate(distances: np.ndarray, closed: np.ndarray) -> dict:
     return {"threshold_px": best, "hysteresis_px": 0.15 * gap, "train_accuracy": float(max(acc))}
 
 
-def states(distances: np.ndarray, confidence: np.ndarray, calib: dict, min_confidence: float = 0.3,
-           window: int = 3) -> tuple[np.ndarray, np.ndarray]:
+def states(
+    distances: np.ndarray, confidence: np.ndarray, calib: dict, min_confidence: float = 0.3, window: int = 3
+) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame state (1 closed) and a low-confidence mask; states hold through doubtful frames."""
     d = np.asarray(distances, dtype=float)
     conf = np.asarray(confidence, dtype=float)
@@ -32,7 +33,7 @@ def states(distances: np.ndarray, confidence: np.ndarray, calib: dict, min_confi
     sm = d.copy()
     half = window // 2
     for i in range(len(d)):
-        w = d[max(0, i - half): i + half + 1][~low[max(0, i - half): i + half + 1]]
+        w = d[max(0, i - half) : i + half + 1][~low[max(0, i - half) : i + half + 1]]
         sm[i] = np.median(w) if len(w) else np.nan
     t, h = calib["threshold_px"], calib["hysteresis_px"]
     out = np.zeros(len(d), dtype=int)

@@ -34,9 +34,13 @@ def _dataset(store, folder: Path) -> tuple[list[coco.FingerLabel], list[int]]:
     folder.mkdir(parents=True, exist_ok=True)
     out, demo_of = [], []
     with session_scope() as db:
-        rows = list(db.execute(select(FingerLabel).options(selectinload(FingerLabel.demo),
-                                                           selectinload(FingerLabel.labelled_by))
-                               .order_by(FingerLabel.demo_id, FingerLabel.frame)).scalars())
+        rows = list(
+            db.execute(
+                select(FingerLabel)
+                .options(selectinload(FingerLabel.demo), selectinload(FingerLabel.labelled_by))
+                .order_by(FingerLabel.demo_id, FingerLabel.frame)
+            ).scalars()
+        )
         for lab in rows:
             frames = demo_frames(store, lab.demo_id, frames_version(db, lab.demo_id))
             if not frames or lab.frame >= len(frames):
@@ -46,8 +50,16 @@ def _dataset(store, folder: Path) -> tuple[list[coco.FingerLabel], list[int]]:
             file_name = f"d{lab.demo_id}_{name}"
             (folder / file_name).write_bytes(store.read_bytes(derived_key(lab.demo_id, "frames", "small", name)))
             tips = [(*to_small(t["u"], t["v"], size), t["visibility"]) for t in lab.tips]
-            out.append(coco.FingerLabel(file_name, SMALL, SMALL, tips, lab.gripper,
-                                        labeller=lab.labelled_by.username if lab.labelled_by else ""))
+            out.append(
+                coco.FingerLabel(
+                    file_name,
+                    SMALL,
+                    SMALL,
+                    tips,
+                    lab.gripper,
+                    labeller=lab.labelled_by.username if lab.labelled_by else "",
+                )
+            )
             demo_of.append(lab.demo_id)
     return out, demo_of
 
@@ -100,8 +112,14 @@ def _predict_all(ckpt: dict, store, reporter=None) -> dict:
         rows = []
         for i, (tips, conf, s) in enumerate(zip(pred["tips"], pred["confidence"], state, strict=True)):
             full = [from_small(float(u), float(v), size) for u, v in tips]
-            rows.append({"frame": i, "tips": [[round(u, 2), round(v, 2)] for u, v in full],
-                         "confidence": round(float(conf.min()), 4), "state": int(s)})
+            rows.append(
+                {
+                    "frame": i,
+                    "tips": [[round(u, 2), round(v, 2)] for u, v in full],
+                    "confidence": round(float(conf.min()), 4),
+                    "state": int(s),
+                }
+            )
         out[str(demo_id)] = rows
         if reporter:
             reporter.progress(0.9 + 0.08 * (k + 1) / max(1, len(demos)), f"predicted {k + 1}/{len(demos)} demos")
@@ -122,24 +140,36 @@ def run(params: dict, reporter) -> dict:
         reporter.progress(0.0, "collecting labelled frames")
         labels, demo_of = _dataset(store, work / "frames")
         if {lab.gripper for lab in labels} < {0, 1} or len(labels) < coco.MIN_TRAIN_LABELS:
-            raise ValueError(f"Training needs at least {coco.MIN_TRAIN_LABELS} labelled frames including both "
-                             f"gripper states; found {len(labels)}")
+            raise ValueError(
+                f"Training needs at least {coco.MIN_TRAIN_LABELS} labelled frames including both "
+                f"gripper states; found {len(labels)}"
+            )
         tr, te = split(labels, demo_of, float(params["holdout"]), int(params["seed"]))
         train_labels, test_labels = [labels[i] for i in tr], [labels[i] for i in te]
-        reporter.log(f"{len(train_labels)} frames to train on, {len(test_labels)} held out "
-                     f"({len(set(demo_of))} demos)")
+        reporter.log(f"{len(train_labels)} frames to train on, {len(test_labels)} held out ({len(set(demo_of))} demos)")
 
         def progress(f: float, msg: str) -> None:
             reporter.progress(0.05 + 0.8 * f, msg)
 
-        ckpt = train(train_labels, work / "frames", steps=int(params["steps"]), batch=int(params["batch"]),
-                     seed=int(params["seed"]), threads=max(1, min(torch.get_num_threads(), 4)), progress=progress)
+        ckpt = train(
+            train_labels,
+            work / "frames",
+            steps=int(params["steps"]),
+            batch=int(params["batch"]),
+            seed=int(params["seed"]),
+            threads=max(1, min(torch.get_num_threads(), 4)),
+            progress=progress,
+        )
         reporter.progress(0.86, "evaluating")
         metrics = {"train": evaluate(ckpt, train_labels, work / "frames")}
         if test_labels:
             metrics["held_out"] = evaluate(ckpt, test_labels, work / "frames")
-        metrics.update(threshold_px=ckpt["gripper"]["threshold_px"], seconds=round(ckpt["seconds"], 1),
-                       steps=int(params["steps"]), held_out_demos=sorted({demo_of[i] for i in te}))
+        metrics.update(
+            threshold_px=ckpt["gripper"]["threshold_px"],
+            seconds=round(ckpt["seconds"], 1),
+            steps=int(params["steps"]),
+            held_out_demos=sorted({demo_of[i] for i in te}),
+        )
         metrics = finite(metrics)
         ckpt["metrics"] = metrics
         predictions = _predict_all(ckpt, store, reporter)
@@ -148,7 +178,6 @@ def run(params: dict, reporter) -> dict:
         return {"version": version, "metrics": metrics, "n_labels": len(labels)}
     finally:
         shutil.rmtree(work, ignore_errors=True)
-
 
 
 def _record(ckpt: dict, predictions: dict, metrics: dict, n_labels: int, job_id: int, store) -> int:
@@ -166,8 +195,16 @@ def _record(ckpt: dict, predictions: dict, metrics: dict, n_labels: int, job_id:
         store.put(f"{prefix}/predictions.json", json.dumps({"version": version, "demos": predictions}).encode())
         try:
             with session_scope() as db:
-                db.add(FingerModel(version=version, status=ModelStatus.trained, key=f"{prefix}/model.pt",
-                                   metrics=metrics, n_labels=n_labels, job_id=job_id))
+                db.add(
+                    FingerModel(
+                        version=version,
+                        status=ModelStatus.trained,
+                        key=f"{prefix}/model.pt",
+                        metrics=metrics,
+                        n_labels=n_labels,
+                        job_id=job_id,
+                    )
+                )
             return version
         except sqlalchemy.exc.IntegrityError:
             continue

@@ -15,17 +15,26 @@ from workers.fingers.gripper import states
 from workers.video import frame_source
 
 
-def predict_source(ckpt: dict, source: Path, progress: Callable[[float, str], None] | None = None,
-                   batch: int = 64) -> list[dict]:
+def predict_source(
+    ckpt: dict, source: Path, progress: Callable[[float, str], None] | None = None, batch: int = 64
+) -> list[dict]:
     """Per frame: stamp, state (1 closed), confidence, both fingertips in the frame's pixels."""
     rows, buf, meta = [], [], []
 
     def flush() -> None:
         pred = predict_array(ckpt, np.stack(buf))
-        for (idx, stamp, sx, sy), tips, conf, dist in zip(meta, pred["tips"], pred["confidence"], pred["distance"],
-                                                          strict=True):
-            rows.append({"index": idx, "stamp": stamp, "distance_px": float(dist), "confidence": float(conf.min()),
-                         "tips": [((u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5) for u, v in tips]})
+        for (idx, stamp, sx, sy), tips, conf, dist in zip(
+            meta, pred["tips"], pred["confidence"], pred["distance"], strict=True
+        ):
+            rows.append(
+                {
+                    "index": idx,
+                    "stamp": stamp,
+                    "distance_px": float(dist),
+                    "confidence": float(conf.min()),
+                    "tips": [((u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5) for u, v in tips],
+                }
+            )
         buf.clear()
         meta.clear()
         if progress:
@@ -39,8 +48,9 @@ def predict_source(ckpt: dict, source: Path, progress: Callable[[float, str], No
             flush()
     if buf:
         flush()
-    state, low = states(np.array([r["distance_px"] for r in rows]), np.array([r["confidence"] for r in rows]),
-                        ckpt["gripper"])
+    state, low = states(
+        np.array([r["distance_px"] for r in rows]), np.array([r["confidence"] for r in rows]), ckpt["gripper"]
+    )
     for r, s, lo in zip(rows, state, low, strict=True):
         r["state"], r["low_confidence"] = int(s), bool(lo)
     return rows
@@ -52,5 +62,14 @@ def write_csv(path: Path, rows: list[dict]) -> None:
         w.writerow(["stamp", "state", "confidence", "left_u", "left_v", "right_u", "right_v"])
         for r in rows:
             (lu, lv), (ru, rv) = r["tips"]
-            w.writerow([f"{r['stamp']:.6f}", r["state"], f"{r['confidence']:.4f}",
-                        f"{lu:.2f}", f"{lv:.2f}", f"{ru:.2f}", f"{rv:.2f}"])
+            w.writerow(
+                [
+                    f"{r['stamp']:.6f}",
+                    r["state"],
+                    f"{r['confidence']:.4f}",
+                    f"{lu:.2f}",
+                    f"{lv:.2f}",
+                    f"{ru:.2f}",
+                    f"{rv:.2f}",
+                ]
+            )

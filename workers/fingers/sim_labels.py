@@ -33,4 +33,3 @@ def from_sim_episodes(episodes: list[Path], out_dir: Path, every: int = 3) -> Pa
     path = out_dir / "labels.json"
     write(path, labels)
     return path
-

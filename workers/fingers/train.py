@@ -63,7 +63,7 @@ def _augment(img: np.ndarray, pts: np.ndarray, vis: np.ndarray, rng: np.random.G
 
 def _heatmaps(p: np.ndarray, v: np.ndarray, sigma: float = 1.2) -> np.ndarray:
     hm = np.zeros((2, INPUT // STRIDE, INPUT // STRIDE), dtype=np.float32)
-    ys, xs = np.mgrid[0:INPUT // STRIDE, 0:INPUT // STRIDE]
+    ys, xs = np.mgrid[0 : INPUT // STRIDE, 0 : INPUT // STRIDE]
     for k in range(2):
         if v[k]:
             gx, gy = (p[k, 0] + 0.5) / STRIDE - 0.5, (p[k, 1] + 0.5) / STRIDE - 0.5
@@ -71,8 +71,16 @@ def _heatmaps(p: np.ndarray, v: np.ndarray, sigma: float = 1.2) -> np.ndarray:
     return hm
 
 
-def train(labels: list[coco.FingerLabel], images_dir: Path, *, steps: int = 800, batch: int = 16, seed: int = 0,
-          threads: int = 2, progress: Callable[[float, str], None] | None = None) -> dict:
+def train(
+    labels: list[coco.FingerLabel],
+    images_dir: Path,
+    *,
+    steps: int = 800,
+    batch: int = 16,
+    seed: int = 0,
+    threads: int = 2,
+    progress: Callable[[float, str], None] | None = None,
+) -> dict:
     """Train a detector; returns a checkpoint dict (weights, gripper calibration, curves)."""
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
@@ -110,8 +118,14 @@ def train(labels: list[coco.FingerLabel], images_dir: Path, *, steps: int = 800,
         losses.append(float(loss.detach()))
         if progress and (step % 20 == 0 or step == steps - 1):
             progress((step + 1) / steps, f"step {step + 1}/{steps} loss {np.mean(losses[-20:]):.4f}")
-    ckpt = {"state_dict": net.state_dict(), "input": INPUT, "steps": steps, "labels": len(labels),
-            "seconds": time.perf_counter() - t0, "loss_curve": losses[::10]}
+    ckpt = {
+        "state_dict": net.state_dict(),
+        "input": INPUT,
+        "steps": steps,
+        "labels": len(labels),
+        "seconds": time.perf_counter() - t0,
+        "loss_curve": losses[::10],
+    }
     pred = predict_array(ckpt, imgs)
     closed = np.array([lab.gripper for lab in labels])
     known = np.array([g is not None for g in closed])
@@ -130,8 +144,10 @@ def evaluate(ckpt: dict, labels: list[coco.FingerLabel], images_dir: Path) -> di
     state = (pred["distance"] < ckpt["gripper"]["threshold_px"]).astype(int)
     known = closed >= 0
     smooth, _low = states(pred["distance"], pred["confidence"].min(axis=1), ckpt["gripper"], window=1)
-    return {"pck5": float(np.mean(err < 5.0)) if len(err) else float("nan"),
-            "mean_error_px": float(err.mean()) if len(err) else float("nan"),
-            "gripper_accuracy": float(np.mean(state[known] == closed[known])) if known.any() else float("nan"),
-            "gripper_accuracy_hysteresis": float(np.mean(smooth[known] == closed[known])) if known.any() else float("nan"),
-            "frames": len(labels)}
+    return {
+        "pck5": float(np.mean(err < 5.0)) if len(err) else float("nan"),
+        "mean_error_px": float(err.mean()) if len(err) else float("nan"),
+        "gripper_accuracy": float(np.mean(state[known] == closed[known])) if known.any() else float("nan"),
+        "gripper_accuracy_hysteresis": float(np.mean(smooth[known] == closed[known])) if known.any() else float("nan"),
+        "frames": len(labels),
+    }

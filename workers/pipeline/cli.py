@@ -14,16 +14,30 @@ DEFAULTS = PipelineOptions()
 @click.command()
 @click.argument("source", type=click.Path(exists=True, path_type=Path))
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
-@click.option("--fps", "frames_fps", type=click.FloatRange(0.1, 120), default=DEFAULTS.frames_fps, show_default=True,
-              help="Frames sampled per second of video.")
-@click.option("--mask", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
-              help="Static tool mask (PNG, black where the grabber is).")
+@click.option(
+    "--fps",
+    "frames_fps",
+    type=click.FloatRange(0.1, 120),
+    default=DEFAULTS.frames_fps,
+    show_default=True,
+    help="Frames sampled per second of video.",
+)
+@click.option(
+    "--mask",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="Static tool mask (PNG, black where the grabber is).",
+)
 @click.option("--intrinsics", default=None, help="Known PINHOLE intrinsics 'fx,fy,cx,cy' (else self-calibrate).")
 @click.option("--mapper", type=click.Choice(MAPPERS), default=DEFAULTS.mapper, show_default=True)
-@click.option("--upsample", is_flag=True,
-              help="SIFT on frames upsampled ×2: about 3× slower, finer trajectories from small frames.")
-def reconstruct(source: Path, out: Path, frames_fps: float, mask: Path | None, intrinsics: str | None,
-                mapper: str, upsample: bool) -> None:
+@click.option(
+    "--upsample",
+    is_flag=True,
+    help="SIFT on frames upsampled ×2: about 3× slower, finer trajectories from small frames.",
+)
+def reconstruct(
+    source: Path, out: Path, frames_fps: float, mask: Path | None, intrinsics: str | None, mapper: str, upsample: bool
+) -> None:
     """Recover the camera trajectory and actions of a video or an image folder (sorted names).
 
     Writes OUT/trajectory.txt (TUM), OUT/actions.csv and OUT/report.json.
@@ -45,6 +59,8 @@ def reconstruct(source: Path, out: Path, frames_fps: float, mask: Path | None, i
             report = run_offline(source, out, options, mask=mask, intrinsics=K, bar=bar)
         except ValueError as e:
             raise click.ClickException(str(e)) from e
-    click.echo(f"{report['registered']}/{report['frames']} frames registered; "
-               f"{len(report['flags'])} flags: {', '.join(f['flag'] for f in report['flags']) or 'none'}")
+    click.echo(
+        f"{report['registered']}/{report['frames']} frames registered; "
+        f"{len(report['flags'])} flags: {', '.join(f['flag'] for f in report['flags']) or 'none'}"
+    )
     click.echo(f"wrote {out / 'trajectory.txt'}, {out / 'actions.csv'}, {out / 'report.json'}")

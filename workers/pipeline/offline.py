@@ -11,19 +11,33 @@ from workers.pipeline.options import PipelineOptions
 from workers.pipeline.stages import STAGES, StageContext, StageInputs
 
 
-def run_offline(source: Path, out: Path, options: PipelineOptions | None = None, *, mask: Path | None = None,
-                intrinsics: list[float] | None = None, finger_model: Path | None = None, bar=None) -> dict:
+def run_offline(
+    source: Path,
+    out: Path,
+    options: PipelineOptions | None = None,
+    *,
+    mask: Path | None = None,
+    intrinsics: list[float] | None = None,
+    finger_model: Path | None = None,
+    bar=None,
+) -> dict:
     """Every stage on ``source`` (a video, or a folder of images) into the workspace ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     if source.is_dir() and not any(p.suffix.lower() in IMAGE_SUFFIXES for p in source.iterdir()):
         raise ValueError(f"{source} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
-    inputs = StageInputs(video=None if source.is_dir() else source, images=source if source.is_dir() else None,
-                         mask=mask, intrinsics=intrinsics, finger_model=finger_model)
+    inputs = StageInputs(
+        video=None if source.is_dir() else source,
+        images=source if source.is_dir() else None,
+        mask=mask,
+        intrinsics=intrinsics,
+        finger_model=finger_model,
+    )
     ctx = StageContext(out, inputs, options or PipelineOptions())
     seconds: dict[str, float] = {}
     summaries: dict[str, dict] = {}
     names = list(STAGES)
     for k, name in enumerate(names):
+
         def progress(f: float, msg: str, k=k, name=name) -> None:
             if bar is not None:
                 bar.n = round(100 * (k + min(1.0, f)) / len(names), 1)

@@ -44,7 +44,7 @@ def _fetch_inputs(store, demo: Demo, ws: Path) -> Path:
             video.write_bytes(store.read_bytes(demo.original_key))
     prefix = f"{demo_prefix(demo.id)}/derived/"
     for key in store.list(prefix.rstrip("/")):
-        target = ws / key[len(prefix):]
+        target = ws / key[len(prefix) :]
         if not target.exists():
             target.parent.mkdir(parents=True, exist_ok=True)
             with store.open(key) as src:
@@ -111,8 +111,14 @@ def run_stage(demo_id: int, name: str) -> str:
         from workers.fingers.job import model_for_pipeline
 
         finger_model, finger_model_name = model_for_pipeline()
-    inputs = StageInputs(video=video, mask=mask, intrinsics=intrinsics, intrinsics_size=intrinsics_size,
-                         finger_model=finger_model, finger_model_name=finger_model_name)
+    inputs = StageInputs(
+        video=video,
+        mask=mask,
+        intrinsics=intrinsics,
+        intrinsics_size=intrinsics_size,
+        finger_model=finger_model,
+        finger_model_name=finger_model_name,
+    )
     ctx = StageContext(ws, inputs, PipelineOptions.from_settings(settings), progress)
     started = time.perf_counter()
     try:
@@ -126,7 +132,6 @@ def run_stage(demo_id: int, name: str) -> str:
     return "skipped" if "skipped" in summary else "done"
 
 
-
 def _record_success(demo_id: int, name: str, summary: dict, keys: list[str], seconds: float) -> None:
     with session_scope() as db:
         demo = db.get(Demo, demo_id)
@@ -135,8 +140,11 @@ def _record_success(demo_id: int, name: str, summary: dict, keys: list[str], sec
         stage.status = StageStatus.skipped if skipped else StageStatus.done
         stage.progress = 1.0
         stage.finished_at = utcnow()
-        stage.outputs = {"keys": len(keys), "seconds": round(seconds, 3),
-                         **{k: v for k, v in summary.items() if k not in ("flags", "metrics", "video")}}
+        stage.outputs = {
+            "keys": len(keys),
+            "seconds": round(seconds, 3),
+            **{k: v for k, v in summary.items() if k not in ("flags", "metrics", "video")},
+        }
         if name == "probe":
             demo.video = summary["video"]
         elif name == "actions":

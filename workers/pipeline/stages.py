@@ -76,8 +76,16 @@ def probe(ctx: StageContext) -> dict:
         import cv2
 
         h, w = cv2.imread(str(ctx.inputs.images / names[0])).shape[:2]
-        info = {"container": "images", "codec": "images", "width": w, "height": h, "fps": 0.0,
-                "duration_s": 0.0, "frames": len(names), "rotation": 0}
+        info = {
+            "container": "images",
+            "codec": "images",
+            "width": w,
+            "height": h,
+            "fps": 0.0,
+            "duration_s": 0.0,
+            "frames": len(names),
+            "rotation": 0,
+        }
     ctx.write_json("probe.json", info)
     return {"video": info}
 
@@ -86,8 +94,8 @@ def frames(ctx: StageContext) -> dict:
     """Sample frames: full resolution for reconstruction, 240×240 for training."""
     import cv2
 
-    from workers.quality import image_stats
     from core.video import frames as decode
+    from workers.quality import image_stats
 
     full, small = ctx.path("frames", "full"), ctx.path("frames", "small")
     for d in (full, small):
@@ -111,8 +119,11 @@ def frames(ctx: StageContext) -> dict:
         name = f"{i:06d}.jpg"
         bgr = np.ascontiguousarray(img[..., ::-1])
         cv2.imwrite(str(full / name), bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
-        cv2.imwrite(str(small / name), cv2.resize(bgr, (SMALL, SMALL), interpolation=cv2.INTER_AREA),
-                    [cv2.IMWRITE_JPEG_QUALITY, 92])
+        cv2.imwrite(
+            str(small / name),
+            cv2.resize(bgr, (SMALL, SMALL), interpolation=cv2.INTER_AREA),
+            [cv2.IMWRITE_JPEG_QUALITY, 92],
+        )
         rows.append({"name": name, "index": i, "stamp": round(stamp, 6), **image_stats(img[::2, ::2])})
         if total:
             ctx.progress(min(1.0, i / total), f"frame {i}/{total}")
@@ -123,30 +134,43 @@ def frames(ctx: StageContext) -> dict:
 
 
 def reconstruct(ctx: StageContext) -> dict:
-    from workers.sfm import SfmOptions, reconstruct as run_sfm
+    from workers.sfm import SfmOptions
+    from workers.sfm import reconstruct as run_sfm
 
     rows = ctx.read_json("frames.json")["frames"]
     names = [r["name"] for r in rows]
-    opts = SfmOptions(mapper=ctx.options.mapper, mask_path=_mask_for(ctx), max_num_features=ctx.options.max_num_features,
-                      first_octave=-1 if ctx.options.upsample else 0)
+    opts = SfmOptions(
+        mapper=ctx.options.mapper,
+        mask_path=_mask_for(ctx),
+        max_num_features=ctx.options.max_num_features,
+        first_octave=-1 if ctx.options.upsample else 0,
+    )
     if ctx.inputs.intrinsics is not None:
         opts.camera_model = "PINHOLE"
         opts.camera_params = _scaled_intrinsics(ctx)
         opts.refine_intrinsics = False
-    result = run_sfm(ctx.path("frames", "full"), names, ctx.path("sfm"), opts,
-                     progress=lambda f, m: ctx.progress(f, m))
+    result = run_sfm(ctx.path("frames", "full"), names, ctx.path("sfm"), opts, progress=lambda f, m: ctx.progress(f, m))
     if len(result.poses) < 2:
-        raise ValueError(f"fewer than two frames were reconstructed ({len(result.poses)} of {len(names)}): "
-                         "too little texture, motion or overlap")
+        raise ValueError(
+            f"fewer than two frames were reconstructed ({len(result.poses)} of {len(names)}): "
+            "too little texture, motion or overlap"
+        )
     poses = {n: {"R": R.tolist(), "c": c.tolist()} for n, (R, c) in result.poses.items()}
-    ctx.write_json("reconstruction.json", {
-        "names": names, "poses": poses, "camera": result.camera,
-        "reprojection_px": result.mean_reprojection_error, "track_length": result.mean_track_length,
-        "seconds": result.seconds, "mapper": ctx.options.mapper, "upsample": ctx.options.upsample,
-    })
+    ctx.write_json(
+        "reconstruction.json",
+        {
+            "names": names,
+            "poses": poses,
+            "camera": result.camera,
+            "reprojection_px": result.mean_reprojection_error,
+            "track_length": result.mean_track_length,
+            "seconds": result.seconds,
+            "mapper": ctx.options.mapper,
+            "upsample": ctx.options.upsample,
+        },
+    )
     keep = np.random.default_rng(0).permutation(len(result.points))[:20000]  # light enough for a browser
-    np.savez_compressed(ctx.path("points.npz"), xyz=result.points[keep].astype(np.float32),
-                        rgb=result.colors[keep])
+    np.savez_compressed(ctx.path("points.npz"), xyz=result.points[keep].astype(np.float32), rgb=result.colors[keep])
     shutil.rmtree(ctx.path("sfm"), ignore_errors=True)  # the database is large and rebuilt on a re-run
     return {"registered": len(poses), "frames": len(names), "reprojection_px": result.mean_reprojection_error}
 
@@ -186,16 +210,27 @@ def fingers(ctx: StageContext) -> dict:
     from workers.fingers.detector import load
     from workers.fingers.predict import predict_source
 
-    rows = predict_source(load(ctx.inputs.finger_model), ctx.path("frames", "small"),
-                          progress=lambda f, m: ctx.progress(f, m))
+    rows = predict_source(
+        load(ctx.inputs.finger_model), ctx.path("frames", "small"), progress=lambda f, m: ctx.progress(f, m)
+    )
     names = [r["name"] for r in ctx.read_json("frames.json")["frames"]]
-    frames_out = [{"name": n, "state": r["state"], "confidence": round(r["confidence"], 4),
-                   "low_confidence": r["low_confidence"], "tips": [[round(u, 2), round(v, 2)] for u, v in r["tips"]]}
-                  for n, r in zip(names, rows, strict=True)]
+    frames_out = [
+        {
+            "name": n,
+            "state": r["state"],
+            "confidence": round(r["confidence"], 4),
+            "low_confidence": r["low_confidence"],
+            "tips": [[round(u, 2), round(v, 2)] for u, v in r["tips"]],
+        }
+        for n, r in zip(names, rows, strict=True)
+    ]
     source = ctx.inputs.finger_model_name or str(ctx.inputs.finger_model)
     ctx.write_json("gripper.json", {"source": source, "frames": frames_out})
-    return {"closed": sum(f["state"] for f in frames_out), "low_confidence": sum(f["low_confidence"] for f in frames_out),
-            "model": source}
+    return {
+        "closed": sum(f["state"] for f in frames_out),
+        "low_confidence": sum(f["low_confidence"] for f in frames_out),
+        "model": source,
+    }
 
 
 def _poses(ctx: StageContext):
@@ -220,9 +255,12 @@ def actions(ctx: StageContext) -> dict:
     write_trajectory(ctx.path("trajectory.txt"), stamps, R, c, registered)
     write_actions(ctx.path("actions.csv"), segs, stamps, gripper)
     main = max(segs, key=lambda s: len(s.indices)) if segs else None
-    return {"segments": len(segs), "steps": sum(len(s.indices) - 1 for s in segs),
-            "scale": main.actions.scale if main else None,
-            "segment_scales": [s.actions.scale for s in segs]}
+    return {
+        "segments": len(segs),
+        "steps": sum(len(s.indices) - 1 for s in segs),
+        "scale": main.actions.scale if main else None,
+        "segment_scales": [s.actions.scale for s in segs],
+    }
 
 
 def quality(ctx: StageContext) -> dict:
@@ -232,10 +270,18 @@ def quality(ctx: StageContext) -> dict:
     rec, rows, registered, R, c = _poses(ctx)
     segs = segments(registered, R, c)
     grip = ctx.read_json("gripper.json")["frames"] if ctx.path("gripper.json").exists() else []
-    report = assess(stamps=[r["stamp"] for r in rows], registered=registered, R=R, c=c, frame_stats=rows,
-                    reprojection_px=rec["reprojection_px"], track_length=rec["track_length"],
-                    source_fps=ctx.read_json("frames.json")["source_fps"], segments=segs,
-                    low_confidence=[bool(g["low_confidence"]) for g in grip])
+    report = assess(
+        stamps=[r["stamp"] for r in rows],
+        registered=registered,
+        R=R,
+        c=c,
+        frame_stats=rows,
+        reprojection_px=rec["reprojection_px"],
+        track_length=rec["track_length"],
+        source_fps=ctx.read_json("frames.json")["source_fps"],
+        segments=segs,
+        low_confidence=[bool(g["low_confidence"]) for g in grip],
+    )
     ctx.write_json("quality.json", report)
     return report
 

@@ -40,9 +40,11 @@ async def login(body: LoginIn, request: Request, response: Response, db: Session
     keys = [(account, settings.login_max_failures_per_account), (address, settings.login_max_failures_per_address)]
     wait = login_throttle.retry_after(keys, settings.login_window_s)
     if wait > 0:
-        raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS,
-                            f"Too many failed logins; try again in {int(wait) + 1} s",
-                            headers={"Retry-After": str(int(wait) + 1)})
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            f"Too many failed logins; try again in {int(wait) + 1} s",
+            headers={"Retry-After": str(int(wait) + 1)},
+        )
     user = await run_in_threadpool(_find_user, db, body.username)
     ok = await verify_password_async(body.password, user.password_hash if user is not None else None)
     if user is None or not user.is_active or not ok:

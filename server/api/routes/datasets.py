@@ -66,8 +66,10 @@ def _get(db, dataset_id: int) -> Dataset:
 
 def _ready(ds: Dataset) -> Dataset:
     if ds.status != DatasetStatus.ready:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"Dataset {ds.id} is {ds.status.value}, not ready"
-                            + (f": {ds.error}" if ds.error else ""))
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"Dataset {ds.id} is {ds.status.value}, not ready" + (f": {ds.error}" if ds.error else ""),
+        )
     return ds
 
 
@@ -82,20 +84,32 @@ def create_dataset(body: DatasetCreate, admin: AdminUser, db: SessionDep) -> Dat
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
     demos = accepted_demos(db, sel)
     if not demos:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
-                            "No accepted demo matches the selection: accept demos in review, or widen it")
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            "No accepted demo matches the selection: accept demos in review, or widen it",
+        )
     held = set(protocol.test_scenes) | set(protocol.test_objects)
     if held and not any(d.scene in held or held.intersection(d.objects or []) for d in demos):
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
-                            "The held-out scenes and objects match none of the selected demos: the test split "
-                            "would be empty; name scenes or objects that the selection contains")
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            "The held-out scenes and objects match none of the selected demos: the test split "
+            "would be empty; name scenes or objects that the selection contains",
+        )
     if held and all(d.scene in held or held.intersection(d.objects or []) for d in demos):
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
-                            "Every selected demo is held out: the training split would be empty")
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT, "Every selected demo is held out: the training split would be empty"
+        )
     for _ in range(5):
         version = (db.scalar(select(func.max(Dataset.version))) or 0) + 1
-        ds = Dataset(version=version, name=body.name, task=sel.task, selection=sel.to_json(),
-                     splits=protocol.to_json(), created_by_id=admin.id, counts={"demos": len(demos)})
+        ds = Dataset(
+            version=version,
+            name=body.name,
+            task=sel.task,
+            selection=sel.to_json(),
+            splits=protocol.to_json(),
+            created_by_id=admin.id,
+            counts={"demos": len(demos)},
+        )
         db.add(ds)
         try:
             db.commit()
@@ -131,8 +145,9 @@ def _manifest(store, ds: Dataset) -> dict:
 
 
 @router.get("/{dataset_id}/samples")
-def dataset_samples(dataset_id: int, admin: AdminUser, db: SessionDep, settings: SettingsDep,
-                    n: int = Query(6, ge=1, le=24)) -> dict:
+def dataset_samples(
+    dataset_id: int, admin: AdminUser, db: SessionDep, settings: SettingsDep, n: int = Query(6, ge=1, le=24)
+) -> dict:
     """A few frames spread over the episodes, each with its action (normalised translation, 6D
     rotation, gripper at t+1) for the page to draw."""
     ds = _ready(_get(db, dataset_id))
@@ -143,15 +158,29 @@ def dataset_samples(dataset_id: int, admin: AdminUser, db: SessionDep, settings:
     for ep in picks:
         actions = np.load(io.BytesIO(store.read_bytes(f"{ds.key}/episodes/{ep['id']}/actions.npy")))
         t = len(actions) // 2
-        out.append({"episode": ep["id"], "split": ep["split"], "scene": ep["scene"], "objects": ep["objects"],
-                    "frame": t, "image": f"/api/datasets/{ds.id}/frames/{ep['id']}/{t:06d}.jpg",
-                    "action": [round(float(v), 5) for v in actions[t]]})
+        out.append(
+            {
+                "episode": ep["id"],
+                "split": ep["split"],
+                "scene": ep["scene"],
+                "objects": ep["objects"],
+                "frame": t,
+                "image": f"/api/datasets/{ds.id}/frames/{ep['id']}/{t:06d}.jpg",
+                "action": [round(float(v), 5) for v in actions[t]],
+            }
+        )
     return {"dataset_id": ds.id, "version": ds.version, "samples": out}
 
 
 @router.get("/{dataset_id}/frames/{episode}/{name}", response_class=Response)
-def dataset_frame(dataset_id: int, admin: AdminUser, db: SessionDep, settings: SettingsDep,
-                  episode: str = PathParam(pattern=EPISODE_NAME), name: str = PathParam(pattern=FRAME_NAME)) -> Response:
+def dataset_frame(
+    dataset_id: int,
+    admin: AdminUser,
+    db: SessionDep,
+    settings: SettingsDep,
+    episode: str = PathParam(pattern=EPISODE_NAME),
+    name: str = PathParam(pattern=FRAME_NAME),
+) -> Response:
     ds = _ready(_get(db, dataset_id))
     try:
         data = get_blob_store(settings.storage_dir).read_bytes(f"{ds.key}/episodes/{episode}/frames/{name}")
@@ -168,5 +197,8 @@ def download_dataset(dataset_id: int, admin: AdminUser, db: SessionDep, settings
     name = f"dataset-v{ds.version}.tar"
     if isinstance(store, LocalBlobStore):  # streamed from disk, not read into memory
         return FileResponse(store.path(f"{ds.key}.tar"), media_type="application/x-tar", filename=name)
-    return Response(store.read_bytes(f"{ds.key}.tar"), media_type="application/x-tar",
-                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
+    return Response(
+        store.read_bytes(f"{ds.key}.tar"),
+        media_type="application/x-tar",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )

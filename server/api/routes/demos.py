@@ -119,8 +119,12 @@ def get_timeline(demo_id: int, user: CurrentUser, db: SessionDep, settings: Sett
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"Demo {demo_id} has not been reconstructed yet") from e
 
 
-@router.post("", response_model=DemoDetail, status_code=status.HTTP_201_CREATED,
-             responses={200: {"model": DemoDetail, "description": "The same video was already uploaded"}})
+@router.post(
+    "",
+    response_model=DemoDetail,
+    status_code=status.HTTP_201_CREATED,
+    responses={200: {"model": DemoDetail, "description": "The same video was already uploaded"}},
+)
 def upload_demo(
     response: Response,
     user: CurrentUser,
@@ -144,17 +148,24 @@ def upload_demo(
     with open(part, "wb") as out:
         while chunk := file.file.read(1 << 20):
             out.write(chunk)
-    fields = DemoFields(task=task, scene=scene, objects=[o.strip() for o in objects.split(",") if o.strip()],
-                        notes=notes, filename=file.filename or "video", content_type=file.content_type or "",
-                        device=device)
+    fields = DemoFields(
+        task=task,
+        scene=scene,
+        objects=[o.strip() for o in objects.split(",") if o.strip()],
+        notes=notes,
+        filename=file.filename or "video",
+        content_type=file.content_type or "",
+        device=device,
+    )
     try:
         demo, created = complete(db, settings, user, part, fields)
     except UploadError as e:
         part.unlink(missing_ok=True)
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
     if demo.status == DemoStatus.rejected:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
-                            f"{demo.failure_reason} (kept as rejected demo {demo.id})")
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT, f"{demo.failure_reason} (kept as rejected demo {demo.id})"
+        )
     if not created:
         response.status_code = status.HTTP_200_OK
     elif demo.status == DemoStatus.processing:
@@ -172,8 +183,9 @@ def retry_demo(demo_id: int, admin: AdminUser, db: SessionDep) -> Demo:
     if demo.status == DemoStatus.rejected or demo.original_key is None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"Demo {demo_id} was rejected at upload; there is nothing to run")
     if demo.status not in (DemoStatus.failed, DemoStatus.processing):
-        raise HTTPException(status.HTTP_409_CONFLICT, f"Demo {demo_id} is {demo.status.value}; only failed or stuck "
-                            "demos are retried")
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, f"Demo {demo_id} is {demo.status.value}; only failed or stuck demos are retried"
+        )
     try:
         retry_pipeline(db, demo)
     except BrokerUnavailable as e:
@@ -183,9 +195,14 @@ def retry_demo(demo_id: int, admin: AdminUser, db: SessionDep) -> Demo:
 
 
 ARTIFACTS = {
-    "trajectory.txt": "text/plain", "actions.csv": "text/csv", "quality.json": "application/json",
-    "reconstruction.json": "application/json", "frames.json": "application/json", "probe.json": "application/json",
-    "points.npz": "application/octet-stream", "gripper.json": "application/json",
+    "trajectory.txt": "text/plain",
+    "actions.csv": "text/csv",
+    "quality.json": "application/json",
+    "reconstruction.json": "application/json",
+    "frames.json": "application/json",
+    "probe.json": "application/json",
+    "points.npz": "application/octet-stream",
+    "gripper.json": "application/json",
 }
 
 

@@ -22,7 +22,9 @@ def list_devices(user: CurrentUser, db: SessionDep) -> list[Device]:
 
 @router.post("", response_model=DeviceOut, status_code=status.HTTP_201_CREATED)
 def add_device(
-    admin: AdminUser, db: SessionDep, settings: SettingsDep,
+    admin: AdminUser,
+    db: SessionDep,
+    settings: SettingsDep,
     name: Annotated[str, Form(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.-]+$")],
     width: Annotated[int, Form(ge=16, le=8192)],
     height: Annotated[int, Form(ge=16, le=8192)],
@@ -38,7 +40,9 @@ def add_device(
         except ValueError:
             K = None
         if K is None or len(K) != 4 or min(K[0], K[1]) <= 0:
-            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, "intrinsics must be 'fx,fy,cx,cy' with fx, fy > 0")
+            raise HTTPException(
+                status.HTTP_422_UNPROCESSABLE_CONTENT, "intrinsics must be 'fx,fy,cx,cy' with fx, fy > 0"
+            )
     device = Device(name=name, width=width, height=height, intrinsics=K)
     db.add(device)
     db.flush()

@@ -45,8 +45,12 @@ def _out(db, m: FingerModel, in_use: int | None) -> dict:
 
 
 def _in_use(db) -> int | None:
-    return db.scalar(select(FingerModel.version).where(FingerModel.status == ModelStatus.accepted)
-                     .order_by(FingerModel.version.desc()).limit(1))
+    return db.scalar(
+        select(FingerModel.version)
+        .where(FingerModel.status == ModelStatus.accepted)
+        .order_by(FingerModel.version.desc())
+        .limit(1)
+    )
 
 
 def _get(db, version: int) -> FingerModel:

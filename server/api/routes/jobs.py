@@ -15,8 +15,13 @@ from server.queue import BrokerUnavailable, launch_job
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 
 # Kinds whose worker side exists; the others arrive with their issues.
-LAUNCHABLE = {JobKind.selftest, JobKind.train_fingers, JobKind.train_policy, JobKind.deploy_policy,
-              JobKind.policy_study}
+LAUNCHABLE = {
+    JobKind.selftest,
+    JobKind.train_fingers,
+    JobKind.train_policy,
+    JobKind.deploy_policy,
+    JobKind.policy_study,
+}
 
 
 @router.get("", response_model=Page[JobOut])
@@ -45,8 +50,7 @@ def create_job(body: JobCreate, admin: AdminUser, db: SessionDep) -> Job:
         raise HTTPException(
             status.HTTP_422_UNPROCESSABLE_CONTENT,
             f"Jobs of kind {body.kind.value!r} cannot be launched here (uploads start the pipeline, "
-            "POST /api/datasets builds datasets); launchable: "
-            + ", ".join(sorted(k.value for k in LAUNCHABLE)),
+            "POST /api/datasets builds datasets); launchable: " + ", ".join(sorted(k.value for k in LAUNCHABLE)),
         )
     params = body.params
     if body.kind == JobKind.train_fingers:
@@ -103,9 +107,10 @@ def _train_policy_params(db, params: dict, check=None) -> dict:
     if ds is None:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"No dataset {params['dataset_id']}")
     if ds.status != DatasetStatus.ready:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
-                            f"Dataset {ds.id} is {ds.status.value}, not ready to train on"
-                            + (f": {ds.error}" if ds.error else ""))
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            f"Dataset {ds.id} is {ds.status.value}, not ready to train on" + (f": {ds.error}" if ds.error else ""),
+        )
     return params
 
 

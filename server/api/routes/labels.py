@@ -9,8 +9,8 @@ import json
 from datetime import datetime
 from typing import Annotated, Literal
 
-from fastapi.concurrency import run_in_threadpool
 from fastapi import APIRouter, HTTPException, Query, Request, Response, status
+from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, selectinload
@@ -20,8 +20,8 @@ from server.api.deps import AnnotatorUser, SessionDep, SettingsDep
 from server.api.schemas import Page
 from server.demo_frames import demo_frames as demo_frames_of
 from server.demo_frames import frame_size, frames_stage_done
-from server.registry import newest_accepted_finger_model
 from server.models import Demo, FingerLabel, utcnow
+from server.registry import newest_accepted_finger_model
 from server.storage import get_blob_store
 
 router = APIRouter(prefix="/api/labels", tags=["labels"])
@@ -128,14 +128,16 @@ def _frames_or_404(db: Session, settings, demo_id: int) -> tuple[Demo, list[dict
     st = frames_stage_done(db, demo_id)
     rows = demo_frames_of(get_blob_store(settings.storage_dir), demo_id, str(st.finished_at)) if st else None
     if rows is None:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"Demo {demo_id} has no frames yet (its frames stage "
-                                                      "has not finished)")
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, f"Demo {demo_id} has no frames yet (its frames stage has not finished)"
+        )
     return demo, rows
 
 
 def _label(db: Session, demo_id: int, frame: int) -> FingerLabel | None:
-    return db.execute(select(FingerLabel).where(FingerLabel.demo_id == demo_id, FingerLabel.frame == frame)
-                      ).scalar_one_or_none()
+    return db.execute(
+        select(FingerLabel).where(FingerLabel.demo_id == demo_id, FingerLabel.frame == frame)
+    ).scalar_one_or_none()
 
 
 @router.get("", response_model=Page[LabelOut])
@@ -150,8 +152,12 @@ def list_labels(
     if demo_id is not None:
         q = q.where(FingerLabel.demo_id == demo_id)
     total = db.scalar(select(func.count()).select_from(q.subquery()))
-    rows = db.execute(q.options(selectinload(FingerLabel.labelled_by))
-                      .order_by(FingerLabel.demo_id, FingerLabel.frame).limit(limit).offset(offset)).scalars()
+    rows = db.execute(
+        q.options(selectinload(FingerLabel.labelled_by))
+        .order_by(FingerLabel.demo_id, FingerLabel.frame)
+        .limit(limit)
+        .offset(offset)
+    ).scalars()
     return {"items": list(rows), "total": total, "limit": limit, "offset": offset}
 
 
@@ -190,8 +196,11 @@ def export_labels(user: AnnotatorUser, db: SessionDep, settings: SettingsDep, de
     rows = list(db.execute(q.order_by(FingerLabel.demo_id, FingerLabel.frame)).scalars())
     data = L.export_coco(db, get_blob_store(settings.storage_dir), rows)
     name = f"demoat-finger-labels{'-demo' + str(demo_id) if demo_id else ''}.json"
-    return Response(json.dumps(data, indent=1), media_type="application/json",
-                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
+    return Response(
+        json.dumps(data, indent=1),
+        media_type="application/json",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
 
 
 @router.post("/import", response_model=ImportResult)
@@ -244,16 +253,35 @@ def demo_frames(demo_id: int, user: AnnotatorUser, db: SessionDep, settings: Set
     """A demo's frames for the labelling page: each with its label and the detector's prediction."""
     demo, rows = _frames_or_404(db, settings, demo_id)
     store = get_blob_store(settings.storage_dir)
-    labels = {lab.frame: lab for lab in db.execute(select(FingerLabel).options(selectinload(FingerLabel.labelled_by))
-                                                   .where(FingerLabel.demo_id == demo_id)).scalars()}
+    labels = {
+        lab.frame: lab
+        for lab in db.execute(
+            select(FingerLabel).options(selectinload(FingerLabel.labelled_by)).where(FingerLabel.demo_id == demo_id)
+        ).scalars()
+    }
     model = newest_accepted_finger_model(db)
     preds = (L.model_predictions(store, model).get(demo_id) if model else None) or L.pipeline_predictions(store, demo)
     w, h = frame_size(demo)
-    return {"demo_id": demo.id, "task": demo.task.value, "scene": demo.scene, "width": w, "height": h,
-            "model_version": model.version if model else None,
-            "frames": [{"frame": i, "name": r["name"], "stamp": r["stamp"], "label": labels.get(i),
-                        "prediction": L.prediction_for_label(preds[i], model.version if model else None)
-                        if i in preds else None} for i, r in enumerate(rows)]}
+    return {
+        "demo_id": demo.id,
+        "task": demo.task.value,
+        "scene": demo.scene,
+        "width": w,
+        "height": h,
+        "model_version": model.version if model else None,
+        "frames": [
+            {
+                "frame": i,
+                "name": r["name"],
+                "stamp": r["stamp"],
+                "label": labels.get(i),
+                "prediction": L.prediction_for_label(preds[i], model.version if model else None)
+                if i in preds
+                else None,
+            }
+            for i, r in enumerate(rows)
+        ],
+    }
 
 
 @router.get("/demos/{demo_id}/frames/{frame}", response_model=LabelOut)
@@ -265,13 +293,22 @@ def get_label(demo_id: int, frame: int, user: AnnotatorUser, db: SessionDep) -> 
 
 
 @router.put("/demos/{demo_id}/frames/{frame}", response_model=LabelOut)
-def put_label(demo_id: int, frame: int, body: LabelIn, user: AnnotatorUser, db: SessionDep,
-              settings: SettingsDep, response: Response) -> FingerLabel:
+def put_label(
+    demo_id: int,
+    frame: int,
+    body: LabelIn,
+    user: AnnotatorUser,
+    db: SessionDep,
+    settings: SettingsDep,
+    response: Response,
+) -> FingerLabel:
     """Create or replace the label of one frame; the label records who made it and when."""
     demo, rows = _frames_or_404(db, settings, demo_id)
     if not 0 <= frame < len(rows):
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
-                            f"Demo {demo_id} has frames 0–{len(rows) - 1}; there is no frame {frame}")
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            f"Demo {demo_id} has frames 0–{len(rows) - 1}; there is no frame {frame}",
+        )
     tips = [t.model_dump() for t in body.tips]
     try:
         L.check_tips(tips, frame_size(demo))

@@ -126,8 +126,14 @@ def policy_predictions(version: int, admin: AdminUser, db: SessionDep, settings:
 
 
 @router.get("/{version}/archive.tar", response_class=Response)
-def policy_archive(version: int, request: Request, db: SessionDep, settings: SettingsDep,
-                   expires: int | None = None, sig: str | None = None) -> Response:
+def policy_archive(
+    version: int,
+    request: Request,
+    db: SessionDep,
+    settings: SettingsDep,
+    expires: int | None = None,
+    sig: str | None = None,
+) -> Response:
     """The checkpoint folder as a tar: for an admin, or with a valid signature (robot controllers)."""
     if sig is None or expires is None:
         user = get_current_user(request, db)  # 401 without credentials
@@ -142,8 +148,11 @@ def policy_archive(version: int, request: Request, db: SessionDep, settings: Set
     name = f"policy-v{version}.tar"
     if isinstance(store, LocalBlobStore):
         return FileResponse(store.path(f"{p.key}.tar"), media_type="application/x-tar", filename=name)
-    return Response(store.read_bytes(f"{p.key}.tar"), media_type="application/x-tar",
-                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
+    return Response(
+        store.read_bytes(f"{p.key}.tar"),
+        media_type="application/x-tar",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
 
 
 jobs_router = APIRouter(prefix="/api/jobs", tags=["jobs"])

@@ -90,8 +90,14 @@ def review_stats(admin: AdminUser, db: SessionDep, since: datetime | None = None
 
 
 @router.get("/audit", response_model=Page[ReviewOut])
-def audit(admin: AdminUser, db: SessionDep, demo_id: int | None = None, reviewer_id: int | None = None,
-          limit: Annotated[int, Query(ge=1, le=500)] = 100, offset: Annotated[int, Query(ge=0)] = 0) -> dict:
+def audit(
+    admin: AdminUser,
+    db: SessionDep,
+    demo_id: int | None = None,
+    reviewer_id: int | None = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> dict:
     """Every verdict ever given, newest first, undone ones included (with when they were undone)."""
     q = select(Review)
     if demo_id is not None:
@@ -99,7 +105,10 @@ def audit(admin: AdminUser, db: SessionDep, demo_id: int | None = None, reviewer
     if reviewer_id is not None:
         q = q.where(Review.reviewer_id == reviewer_id)
     total = db.scalar(select(func.count()).select_from(q.subquery()))
-    rows = db.scalars(q.options(selectinload(Review.reviewer)).order_by(Review.created_at.desc(), Review.id.desc())
-                      .limit(limit).offset(offset))
+    rows = db.scalars(
+        q.options(selectinload(Review.reviewer))
+        .order_by(Review.created_at.desc(), Review.id.desc())
+        .limit(limit)
+        .offset(offset)
+    )
     return {"items": list(rows), "total": total, "limit": limit, "offset": offset}
-

@@ -26,8 +26,13 @@ from server.storage import BlobNotFound, get_blob_store
 router = APIRouter(prefix="/api/robots", tags=["robots"])
 episodes_router = APIRouter(tags=["robots"])
 DRIVERS = ("sim", "sim-xarm7", "xarm7")
-EPISODE_FILES = {"summary.json": "application/json", "steps.jsonl": "application/x-ndjson",
-                 "events.json": "application/json", "trajectory.txt": "text/plain", "video.mp4": "video/mp4"}
+EPISODE_FILES = {
+    "summary.json": "application/json",
+    "steps.jsonl": "application/x-ndjson",
+    "events.json": "application/json",
+    "trajectory.txt": "text/plain",
+    "video.mp4": "video/mp4",
+}
 
 
 class RobotCreate(Strict):
@@ -84,10 +89,13 @@ def register_robot(body: RobotCreate, admin: AdminUser, db: SessionDep) -> dict:
     except (RobotUnavailable, RobotRefused) as e:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"Cannot register {body.name}: {e}") from e
     if st.get("driver") != body.driver:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
-                            f"The controller at {body.url} runs the {st.get('driver')!r} driver, not {body.driver!r}")
-    robot = Robot(name=body.name, url=body.url.rstrip("/"), driver=body.driver, token=body.token, status=st,
-                  last_seen=utcnow())
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            f"The controller at {body.url} runs the {st.get('driver')!r} driver, not {body.driver!r}",
+        )
+    robot = Robot(
+        name=body.name, url=body.url.rstrip("/"), driver=body.driver, token=body.token, status=st, last_seen=utcnow()
+    )
     db.add(robot)
     db.commit()
     return {**RobotOut.model_validate(robot).model_dump(), "online": True}
@@ -185,8 +193,9 @@ def job_episodes(job_id: int, admin: AdminUser, db: SessionDep) -> dict:
     """A deployment job's episodes and its success rate with a Wilson 95 % interval."""
     if db.get(Job, job_id) is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"No job {job_id}")
-    eps = db.scalars(select(EvaluationEpisode).where(EvaluationEpisode.job_id == job_id)
-                     .order_by(EvaluationEpisode.index))
+    eps = db.scalars(
+        select(EvaluationEpisode).where(EvaluationEpisode.job_id == job_id).order_by(EvaluationEpisode.index)
+    )
     return {"items": [EpisodeOut.model_validate(e).model_dump() for e in eps], **evaluation_summary(db, job_id)}
 
 
@@ -228,5 +237,8 @@ def job_episodes_lerobot(job_id: int, admin: AdminUser, db: SessionDep, settings
         data = get_blob_store(settings.storage_dir).read_bytes(f"evaluations/job{job_id}/lerobot.tar")
     except BlobNotFound as e:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"Job {job_id} has no exported episodes (yet)") from e
-    return Response(data, media_type="application/x-tar",
-                    headers={"Content-Disposition": f'attachment; filename="evaluation-job{job_id}.tar"'})
+    return Response(
+        data,
+        media_type="application/x-tar",
+        headers={"Content-Disposition": f'attachment; filename="evaluation-job{job_id}.tar"'},
+    )

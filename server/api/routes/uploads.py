@@ -44,8 +44,11 @@ def _tus_headers(extra: dict[str, str] | None = None) -> dict[str, str]:
 
 def _require_tus(version: str | None) -> None:
     if version != TUS_VERSION:
-        raise HTTPException(status.HTTP_412_PRECONDITION_FAILED, f"Send Tus-Resumable: {TUS_VERSION}",
-                            headers={"Tus-Version": TUS_VERSION})
+        raise HTTPException(
+            status.HTTP_412_PRECONDITION_FAILED,
+            f"Send Tus-Resumable: {TUS_VERSION}",
+            headers={"Tus-Version": TUS_VERSION},
+        )
 
 
 def _own_upload(db, user, upload_id: str) -> Upload:
@@ -55,8 +58,9 @@ def _own_upload(db, user, upload_id: str) -> Upload:
     if up.status == UploadStatus.terminated:
         raise HTTPException(status.HTTP_410_GONE, f"Upload {up.id} was terminated", headers=_tus_headers())
     if up.status == UploadStatus.receiving and up.updated_at < utcnow() - _expiry(get_settings()):
-        raise HTTPException(status.HTTP_410_GONE, f"Upload {up.id} expired unfinished; start it again",
-                            headers=_tus_headers())
+        raise HTTPException(
+            status.HTTP_410_GONE, f"Upload {up.id} expired unfinished; start it again", headers=_tus_headers()
+        )
     return up
 
 
@@ -74,10 +78,17 @@ def _parse_offset(value: str | None, name: str) -> int | None:
 
 @router.options("", status_code=204)
 def tus_options(settings: SettingsDep) -> Response:
-    return Response(status_code=204, headers=_tus_headers({
-        "Tus-Version": TUS_VERSION, "Tus-Extension": EXTENSIONS, "Tus-Max-Size": str(settings.max_upload_bytes),
-        "Tus-Checksum-Algorithm": ",".join(CHECKSUMS),
-    }))
+    return Response(
+        status_code=204,
+        headers=_tus_headers(
+            {
+                "Tus-Version": TUS_VERSION,
+                "Tus-Extension": EXTENSIONS,
+                "Tus-Max-Size": str(settings.max_upload_bytes),
+                "Tus-Checksum-Algorithm": ",".join(CHECKSUMS),
+            }
+        ),
+    )
 
 
 def _claim(db, user, upload_id: str, offset: int | None) -> tuple[Upload, str]:
@@ -91,31 +102,42 @@ def _claim(db, user, upload_id: str, offset: int | None) -> tuple[Upload, str]:
     lease, now = uuid.uuid4().hex, utcnow()
     taken = db.execute(
         update(Upload)
-        .where(Upload.id == up.id, Upload.status == UploadStatus.receiving, Upload.offset == offset,
-               or_(Upload.lease_until.is_(None), Upload.lease_until < now))
+        .where(
+            Upload.id == up.id,
+            Upload.status == UploadStatus.receiving,
+            Upload.offset == offset,
+            or_(Upload.lease_until.is_(None), Upload.lease_until < now),
+        )
         .values(lease_id=lease, lease_until=now + LEASE, updated_at=now)
     ).rowcount
     db.commit()
     if not taken:
         db.refresh(up)
-        raise HTTPException(409, f"Another request is sending upload {up.id} now; resume from its offset when it "
-                            "ends (HEAD)", headers={**_upload_headers(up), "Retry-After": "5"})
+        raise HTTPException(
+            409,
+            f"Another request is sending upload {up.id} now; resume from its offset when it ends (HEAD)",
+            headers={**_upload_headers(up), "Retry-After": "5"},
+        )
     db.refresh(up)
     db.commit()  # end the read: no connection stays checked out while the body streams
     return up, lease
 
 
 def _renew(db, upload_id: str, lease: str) -> bool:
-    held = db.execute(update(Upload).where(Upload.id == upload_id, Upload.lease_id == lease)
-                      .values(lease_until=utcnow() + LEASE, updated_at=utcnow())).rowcount
+    held = db.execute(
+        update(Upload)
+        .where(Upload.id == upload_id, Upload.lease_id == lease)
+        .values(lease_until=utcnow() + LEASE, updated_at=utcnow())
+    ).rowcount
     db.commit()
     return bool(held)
 
 
 def _release(db, upload_id: str, lease: str) -> None:
     db.rollback()
-    db.execute(update(Upload).where(Upload.id == upload_id, Upload.lease_id == lease)
-               .values(lease_id=None, lease_until=None))
+    db.execute(
+        update(Upload).where(Upload.id == upload_id, Upload.lease_id == lease).values(lease_id=None, lease_until=None)
+    )
     db.commit()
 
 
@@ -153,14 +175,18 @@ async def _append(request: Request, db, up: Upload, lease: str, path, checksum: 
                 if written + len(chunk) > remaining:
                     pending.clear()
                     await run_in_threadpool(f.truncate, up.offset)
-                    raise HTTPException(413, f"The body runs past Upload-Length ({up.length} bytes)",
-                                        headers=_tus_headers())
+                    raise HTTPException(
+                        413, f"The body runs past Upload-Length ({up.length} bytes)", headers=_tus_headers()
+                    )
                 if time.monotonic() - renewed > RENEW_S:
                     # quiet for a while: make sure no retry has taken over before writing more
                     if not await run_in_threadpool(_renew, db, up.id, lease):
                         pending.clear()
-                        raise HTTPException(409, "This request lost its lease on the upload (it stalled too long)",
-                                            headers=_tus_headers())
+                        raise HTTPException(
+                            409,
+                            "This request lost its lease on the upload (it stalled too long)",
+                            headers=_tus_headers(),
+                        )
                     renewed = time.monotonic()
                 pending.append(chunk)
                 buffered += len(chunk)
@@ -177,8 +203,7 @@ async def _append(request: Request, db, up: Upload, lease: str, path, checksum: 
         await run_in_threadpool(f.close)
     if digest is not None and base64.b64encode(digest.digest()).decode() != b64:
         await run_in_threadpool(_truncate, path, up.offset)
-        raise HTTPException(460, "Checksum mismatch: the chunk was discarded; send it again",
-                            headers=_tus_headers())
+        raise HTTPException(460, "Checksum mismatch: the chunk was discarded; send it again", headers=_tus_headers())
 
 
 def _sync(f) -> None:
@@ -246,16 +271,23 @@ def _create(db, settings, user, length: int, meta: dict) -> Upload:
         raise HTTPException(400, str(e), headers=_tus_headers()) from e
     cutoff = utcnow() - _expiry(settings)
     n_open, reserved = db.execute(
-        select(func.count(Upload.id), func.coalesce(func.sum(Upload.length - Upload.offset), 0))
-        .where(Upload.owner_id == user.id, Upload.status == UploadStatus.receiving, Upload.updated_at >= cutoff)
+        select(func.count(Upload.id), func.coalesce(func.sum(Upload.length - Upload.offset), 0)).where(
+            Upload.owner_id == user.id, Upload.status == UploadStatus.receiving, Upload.updated_at >= cutoff
+        )
     ).one()
     if n_open >= settings.max_open_uploads:
-        raise HTTPException(429, f"You have {n_open} unfinished uploads; finish or cancel one first "
-                            f"(at most {settings.max_open_uploads})", headers={**_tus_headers(), "Retry-After": "60"})
+        raise HTTPException(
+            429,
+            f"You have {n_open} unfinished uploads; finish or cancel one first (at most {settings.max_open_uploads})",
+            headers={**_tus_headers(), "Retry-After": "60"},
+        )
     if reserved + length > settings.max_open_upload_bytes:
-        raise HTTPException(429, f"Your unfinished uploads would reserve {reserved + length} bytes; the limit is "
-                            f"{settings.max_open_upload_bytes}: finish or cancel one first",
-                            headers={**_tus_headers(), "Retry-After": "60"})
+        raise HTTPException(
+            429,
+            f"Your unfinished uploads would reserve {reserved + length} bytes; the limit is "
+            f"{settings.max_open_upload_bytes}: finish or cancel one first",
+            headers={**_tus_headers(), "Retry-After": "60"},
+        )
     up = Upload(id=uuid.uuid4().hex, owner_id=user.id, length=length, meta=meta)
     db.add(up)
     settings.upload_dir.mkdir(parents=True, exist_ok=True)
@@ -266,7 +298,10 @@ def _create(db, settings, user, length: int, meta: dict) -> Upload:
 
 @router.post("", status_code=201)
 async def tus_create(
-    request: Request, user: CurrentUser, db: SessionDep, settings: SettingsDep,
+    request: Request,
+    user: CurrentUser,
+    db: SessionDep,
+    settings: SettingsDep,
     tus_resumable: Annotated[str | None, Header()] = None,
     upload_length: Annotated[str | None, Header()] = None,
     upload_metadata: Annotated[str, Header()] = "",
@@ -281,8 +316,9 @@ async def tus_create(
     if length == 0:
         raise HTTPException(422, "The file is empty", headers=_tus_headers())
     if length > settings.max_upload_bytes:
-        raise HTTPException(413, f"The file is {length} bytes; the limit is {settings.max_upload_bytes}",
-                            headers=_tus_headers())
+        raise HTTPException(
+            413, f"The file is {length} bytes; the limit is {settings.max_upload_bytes}", headers=_tus_headers()
+        )
     try:
         meta = parse_tus_metadata(upload_metadata)
         demo_fields(meta)  # refuse bad metadata now, not after gigabytes
@@ -297,8 +333,9 @@ async def tus_create(
 
 
 @router.head("/{upload_id}")
-def tus_head(upload_id: str, user: CurrentUser, db: SessionDep,
-             tus_resumable: Annotated[str | None, Header()] = None) -> Response:
+def tus_head(
+    upload_id: str, user: CurrentUser, db: SessionDep, tus_resumable: Annotated[str | None, Header()] = None
+) -> Response:
     _require_tus(tus_resumable)
     up = _own_upload(db, user, upload_id)
     return Response(status_code=200, headers=_upload_headers(up))
@@ -306,7 +343,11 @@ def tus_head(upload_id: str, user: CurrentUser, db: SessionDep,
 
 @router.patch("/{upload_id}", status_code=204)
 async def tus_patch(
-    upload_id: str, request: Request, user: CurrentUser, db: SessionDep, settings: SettingsDep,
+    upload_id: str,
+    request: Request,
+    user: CurrentUser,
+    db: SessionDep,
+    settings: SettingsDep,
     tus_resumable: Annotated[str | None, Header()] = None,
     upload_offset: Annotated[str | None, Header()] = None,
     upload_checksum: Annotated[str | None, Header()] = None,
@@ -321,15 +362,21 @@ async def tus_patch(
 
 
 @router.delete("/{upload_id}", status_code=204)
-def tus_terminate(upload_id: str, user: CurrentUser, db: SessionDep, settings: SettingsDep,
-                  tus_resumable: Annotated[str | None, Header()] = None) -> Response:
+def tus_terminate(
+    upload_id: str,
+    user: CurrentUser,
+    db: SessionDep,
+    settings: SettingsDep,
+    tus_resumable: Annotated[str | None, Header()] = None,
+) -> Response:
     _require_tus(tus_resumable)
     up = _own_upload(db, user, upload_id)
     if up.status == UploadStatus.complete:
         raise HTTPException(409, f"Upload {upload_id} is complete; its demo stays", headers=_upload_headers(up))
     if up.lease_until is not None and up.lease_until > utcnow():
-        raise HTTPException(409, f"Upload {up.id} is being sent now; cancel that request first",
-                            headers=_upload_headers(up))
+        raise HTTPException(
+            409, f"Upload {up.id} is being sent now; cancel that request first", headers=_upload_headers(up)
+        )
     up.status = UploadStatus.terminated
     (settings.upload_dir / f"{up.id}.part").unlink(missing_ok=True)
     db.commit()

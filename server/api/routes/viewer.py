@@ -63,8 +63,11 @@ def open_viewer(demo_id: int, user: AnnotatorUser, db: SessionDep, settings: Set
     demo = visible_demo(db, user, demo_id)
     try:
         is_admin = ROLE_RANK[user.role] >= ROLE_RANK[Role.admin]
-        return _out(registry.open(get_blob_store(settings.storage_dir), demo.id, user.id, demo.quality.get("flags"),
-                                  is_admin=is_admin))
+        return _out(
+            registry.open(
+                get_blob_store(settings.storage_dir), demo.id, user.id, demo.quality.get("flags"), is_admin=is_admin
+            )
+        )
     except TimelineMissing as e:
         raise HTTPException(status.HTTP_409_CONFLICT, f"Demo {demo_id} has not been reconstructed yet") from e
     except ViewerBusy as e:
@@ -116,15 +119,25 @@ async def viewer_socket(websocket: WebSocket, sid: str) -> None:
     session = registry.get(sid)
     origin = websocket.headers.get("origin")
     foreign = origin is not None and urlsplit(origin).netloc != websocket.headers.get("host")
-    if (foreign or user is None or ROLE_RANK[user.role] < ROLE_RANK[Role.annotator] or session is None
-            or (session.user_id != user.id and ROLE_RANK[user.role] < ROLE_RANK[Role.admin])):
+    if (
+        foreign
+        or user is None
+        or ROLE_RANK[user.role] < ROLE_RANK[Role.annotator]
+        or session is None
+        or (session.user_id != user.id and ROLE_RANK[user.role] < ROLE_RANK[Role.admin])
+    ):
         await websocket.close(code=1008)  # before accept: the handshake is refused (HTTP 403)
         return
     proto = next((p for p in websocket.scope.get("subprotocols", []) if p.startswith("viser-v")), None)
     cookie = websocket.cookies.get(SESSION_COOKIE)
-    async with websockets.connect(f"ws://127.0.0.1:{session.port}", subprotocols=[proto] if proto else None,
-                                  additional_headers={SECRET_HEADER: session.secret},
-                                  max_size=None, compression=None, open_timeout=10) as upstream:
+    async with websockets.connect(
+        f"ws://127.0.0.1:{session.port}",
+        subprotocols=[proto] if proto else None,
+        additional_headers={SECRET_HEADER: session.secret},
+        max_size=None,
+        compression=None,
+        open_timeout=10,
+    ) as upstream:
         await websocket.accept(subprotocol=proto)
 
         async def to_browser() -> None:
@@ -153,8 +166,11 @@ async def viewer_socket(websocket: WebSocket, sid: str) -> None:
                 if u is None or ROLE_RANK[u.role] < ROLE_RANK[Role.annotator] or registry.get(sid) is None:
                     return
 
-        tasks = [asyncio.create_task(to_browser()), asyncio.create_task(to_viewer()),
-                 asyncio.create_task(still_logged_in())]
+        tasks = [
+            asyncio.create_task(to_browser()),
+            asyncio.create_task(to_viewer()),
+            asyncio.create_task(still_logged_in()),
+        ]
         try:
             await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
         finally:
