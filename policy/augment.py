@@ -31,8 +31,9 @@ import torch
 import torch.nn.functional as F
 
 from core.action import ACTION_DIM
+from core.training import AUGMENTATIONS
 
-NAMES = ("crop", "jitter", "rotate", "cutout", "flip")
+NAMES = AUGMENTATIONS  # core.training: the names the API checks a job against
 JITTER = 0.2
 MAX_ROTATION_DEG = 5.0
 CUTOUT_PX = (10, 60)

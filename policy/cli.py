@@ -17,24 +17,27 @@ from __future__ import annotations
 import json
 
 import click
-from tqdm import tqdm
 
-from policy.augment import NAMES, AugmentationError
-from policy.checkpoint import CheckpointError
-from policy.metrics import evaluate, format_table
-from policy.models import MODELS, ModelError
-from policy.runtime import load_policy
-from policy.snapshot import SnapshotError, load_snapshot
-from policy.train import PAPER_AUGMENTATIONS, TrainConfig, TrainingCancelled, train
+from core.training import AUGMENTATIONS as NAMES
+from core.training import MODELS
 
-USER_ERRORS = (SnapshotError, CheckpointError, AugmentationError, ModelError, ValueError)
+# torch and the training code load inside the commands: `demoat --help` stays light
+
+
+def _user_errors() -> tuple[type[Exception], ...]:
+    from policy.augment import AugmentationError
+    from policy.checkpoint import CheckpointError
+    from policy.models import ModelError
+    from policy.snapshot import SnapshotError
+
+    return (SnapshotError, CheckpointError, AugmentationError, ModelError, ValueError)
 
 
 def _augmentations(value: str) -> list[str]:
     if value.strip().lower() in ("", "none"):
         return []
     if value.strip().lower() == "paper":
-        return list(PAPER_AUGMENTATIONS)
+        return list(NAMES)
     return [v.strip() for v in value.split(",") if v.strip()]
 
 
@@ -90,6 +93,10 @@ def train_command(
     fresh,
 ) -> None:
     """Train a policy on SNAPSHOT into the checkpoint folder --out (resuming a run found there)."""
+    from tqdm import tqdm
+
+    from policy.train import TrainConfig, TrainingCancelled, train
+
     try:
         params = {k: json.loads(v) for k, v in (p.split("=", 1) for p in model_params)}
     except (ValueError, json.JSONDecodeError) as exc:
@@ -119,7 +126,7 @@ def train_command(
             out = train(cfg, snapshot, out_dir, progress=progress, resume=not fresh)
         except TrainingCancelled as exc:
             raise click.ClickException(str(exc)) from exc
-        except USER_ERRORS as exc:
+        except _user_errors() as exc:
             raise click.ClickException(str(exc)) from exc
     click.echo(f"checkpoint: {out}")
 
@@ -133,11 +140,15 @@ def train_command(
 @click.option("--json", "as_json", type=click.Path(dir_okay=False), help="also write the report here")
 def eval_command(checkpoint, snapshot, split, labels, bootstrap, as_json) -> None:
     """Offline metrics of CHECKPOINT on a split of SNAPSHOT (BC-MSE against random, angles, gripper)."""
+    from policy.metrics import evaluate, format_table
+    from policy.runtime import load_policy
+    from policy.snapshot import load_snapshot
+
     try:
         snap = load_snapshot(snapshot)
         policy = load_policy(checkpoint, task=snap.task)
         report = evaluate(policy, snap, split, ground_truth=labels == "ground_truth", bootstrap=bootstrap)
-    except USER_ERRORS as exc:
+    except _user_errors() as exc:
         raise click.ClickException(str(exc)) from exc
     click.echo(format_table(report))
     if as_json:

@@ -29,6 +29,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from core.training import AUGMENTATIONS
 from policy.augment import Augment, check_names, flip_actions
 from policy.checkpoint import save_checkpoint, write_atomic
 from policy.dataset import SnapshotSteps
@@ -38,7 +39,7 @@ from policy.preprocess import Preprocess, from_config
 from policy.resume import STATE_DIR, latest_step, load_state, save_state
 from policy.snapshot import Snapshot, SnapshotError, load_snapshot
 
-PAPER_AUGMENTATIONS = ("crop", "jitter", "rotate", "cutout", "flip")
+PAPER_AUGMENTATIONS = AUGMENTATIONS  # every augmentation of the paper (core.training)
 
 
 @dataclass

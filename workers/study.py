@@ -41,7 +41,8 @@ def run(params: dict, reporter) -> dict:
             raise TrainingParamsError(f"dataset {params['dataset_id']} is not ready to train on")
         version, content_hash = ds.version, ds.content_hash
     snap = load_snapshot(fetch_snapshot(store, version, content_hash, settings.work_dir / "snapshots"))
-    split = "test" if snap.select("test") else "val"
+    counts = snap.counts()  # select() refuses an empty split
+    split = "test" if counts["test"] else "val" if counts["val"] else "train"
     cells = study_cells(params)
     results = []
     for k, cell in enumerate(cells):

@@ -39,7 +39,15 @@ def test_a_workspace_becomes_an_episode_whose_actions_are_the_pipelines(processe
 
 def test_the_pipelines_labels_agree_with_the_simulators(sim_videos, processed_episode):
     truth = from_sim_episode(sim_videos["push"])
-    assert truth.metric_scale_m == 1.0 and truth.frames.shape[1:] == (240, 240, 3)
+    assert truth.frames.shape[1:] == (240, 240, 3)
+    # the simulator works in metres: a normalised step times metric_scale_m is the true step in metres
+    from core.trajectory import read_tum
+
+    gt = read_tum(sim_videos["push"] / "groundtruth.txt")
+    every = 3  # 30 fps sampled at 10
+    true_steps = np.linalg.norm(np.diff(gt.c[::every][: len(truth.actions) + 1], axis=0), axis=1)
+    metric = np.linalg.norm(truth.actions[:, :3], axis=1) * truth.metric_scale_m
+    assert np.allclose(metric, true_steps, atol=1e-6)
     both = from_sim_episode(sim_videos["push"], workspace=processed_episode)
     assert both.actions.shape == both.actions_gt.shape
     d, g = both.actions[:, :3], both.actions_gt[:, :3]

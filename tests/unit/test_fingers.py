@@ -118,14 +118,24 @@ def test_pipeline_fingers_stage_labels_actions(detector, tmp_path):
     meta = json.loads((ep / "meta.json").read_text())
     truth = [meta["frames"][f["index"]]["gripper"] for f in sampled]
     assert np.mean(np.array(truth) == np.array([g["state"] for g in grip])) >= 0.9
-    # the actions stage gives the action at t the state at t+1
-    from workers.trajectory import segments, write_actions
+    # the actions stage, on that gripper.json, gives the action at t the state at t+1 (the poses are
+    # the simulator's, written as the reconstruct stage writes them: this test is about the gripper)
+    from core.trajectory import read_tum
+    from workers.pipeline.stages import actions
 
-    n = len(sampled)
-    R = [np.eye(3)] * n
-    c = [np.array([0.01 * i, 0, 0]) for i in range(n)]
-    segs = segments([True] * n, R, c)
-    write_actions(tmp_path / "actions.csv", segs, [f["stamp"] for f in sampled], [g["state"] for g in grip])
+    gt = read_tum(ep / "groundtruth.txt")
+    ctx.write_json(
+        "reconstruction.json",
+        {
+            "names": [f["name"] for f in sampled],
+            "camera": {},
+            "reprojection_px": 0.5,
+            "track_length": 10.0,
+            "poses": {f["name"]: {"R": gt.R[f["index"]].tolist(), "c": gt.c[f["index"]].tolist()} for f in sampled},
+        },
+    )
+    summary = actions(ctx)
+    assert summary["segments"] == 1 and summary["steps"] == len(sampled) - 1
     rows = list(csv.DictReader(open(tmp_path / "actions.csv")))
     assert [int(r["gripper"]) for r in rows] == [g["state"] for g in grip][1:]
 

@@ -155,7 +155,12 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
     }
     if workspace is None:
         return EpisodeData(
-            id=folder.name, frames=np.stack(imgs[:-1]), actions=truth, scale=acts.scale, metric_scale_m=1.0, **common
+            id=folder.name,
+            frames=np.stack(imgs[:-1]),
+            actions=truth,
+            scale=acts.scale,
+            metric_scale_m=acts.scale,
+            **common,
         )
     (pipe,) = from_workspace(workspace, episode_id=folder.name, missing_gripper="open")[:1]
     names = [Path(p).name for p in pipe.frames]
