@@ -83,16 +83,29 @@ def stage_snapshot(task: str, train: list[Path], heldout: list[Path], out: Path)
 
 
 def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int) -> Path:
+    from tqdm import tqdm
+
     from policy.train import train
 
     folder = out / "arms" / name
     t0 = time.perf_counter()
-    train(
-        {**arm, "steps": steps, "batch_size": 16, "lr": 1e-4, "seed": 0, "checkpoint_every": 250, "eval_every": 250},
-        snapshot,
-        folder,
-        resume=True,
-    )
+    config = {
+        **arm,
+        "steps": steps,
+        "batch_size": 16,
+        "lr": 1e-4,
+        "seed": 0,
+        "checkpoint_every": 250,
+        "eval_every": 250,
+    }
+    with tqdm(total=steps, desc=f"train {name}", unit="step") as bar:
+
+        def progress(p) -> None:
+            bar.n = p.step
+            bar.set_postfix(loss=f"{p.loss:.4f}")
+            bar.refresh()
+
+        train(config, snapshot, folder, progress=progress, resume=True)
     timing = folder / "seconds.json"
     if not timing.exists():
         timing.write_text(json.dumps({"train_s": round(time.perf_counter() - t0, 1)}))
