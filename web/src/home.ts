@@ -25,14 +25,47 @@ async function show(): Promise<void> {
   if (!me) return;
   $("who").textContent = me.username;
   $("role").textContent = me.role;
+  const rank = RANK[me.role];
+  $("pages").replaceChildren(...PAGES.filter((p) => rank >= RANK[p.role]).map((p) => {
+    const row = document.createElement("p");
+    const a = document.createElement("a");
+    a.href = p.href;
+    a.textContent = p.title;
+    row.append(a, ` — ${p.what}`);
+    return row;
+  }));
   try {
-    const h = await api<{ status: string }>("/health");
-    $("health").textContent = JSON.stringify(h, null, 2);
-    $("health").className = "ok";
+    // 503 still carries the report: which part is down
+    const h = (await (await fetch("/api/health", { credentials: "same-origin" })).json()) as Health;
+    $("health").textContent = healthInWords(h);
+    $("health").className = h.status === "ok" ? "ok" : "bad";
   } catch (e) {
-    $("health").textContent = String(e);
+    $("health").textContent = `The service does not answer: ${(e as Error).message}`;
     $("health").className = "bad";
   }
+}
+
+interface Check { ok: boolean; detail: string }
+interface Health { status: string; database: Check; broker: Check; storage: Check; workers: Check;
+  live_workers: { hostname: string; queues: string[] }[] }
+
+const RANK: Record<User["role"], number> = { demonstrator: 0, annotator: 1, admin: 2 };
+// the pages of each role, in the order people use them
+const PAGES: { href: string; title: string; what: string; role: User["role"] }[] = [
+  { href: "/upload.html", title: "Upload", what: "record or pick a video of a demonstration", role: "demonstrator" },
+  { href: "/review.html", title: "Review", what: "accept or discard reconstructed demonstrations", role: "annotator" },
+  { href: "/label.html", title: "Label fingertips", what: "frames for the finger detector", role: "annotator" },
+  { href: "/datasets.html", title: "Datasets", what: "freeze accepted demos into a dataset", role: "admin" },
+  { href: "/policies.html", title: "Policies", what: "train, compare and accept policies", role: "admin" },
+  { href: "/robots.html", title: "Robots", what: "arm, deploy, watch and stop robots", role: "admin" },
+];
+
+export function healthInWords(h: Health): string {
+  const down = (["database", "broker", "storage", "workers"] as const).filter((k) => !h[k].ok)
+    .map((k) => `${k}: ${h[k].detail || "down"}`);
+  const workers = h.live_workers.length;
+  if (!down.length) return `All is running: database, broker and storage answer; ${workers} worker${workers === 1 ? "" : "s"} live.`;
+  return `Not everything is running — ${down.join("; ")}.`;
 }
 
 $("login-form").addEventListener("submit", async (ev) => {
