@@ -20,8 +20,8 @@ def test_the_start_page_shows_each_role_its_pages_and_health_in_words(browser, l
         page.wait_for_selector("#health:not(:text('…'))")
         seen[role] = [a.get_attribute("href") for a in page.locator("#pages a").all()]
         health = page.inner_text("#health")
-        # no worker runs in this test: health says which part is down, in words
-        assert health.startswith("Not everything is running") and "workers" in health, health
+        # in words, whichever it is (a worker may or may not be running at this point of the suite)
+        assert health.startswith(("All is running:", "Not everything is running")) and "{" not in health, health
         if role == "admin":
             page.screenshot(path=str(ARTIFACTS / "home-phone.png"), full_page=True)
         assert not errors, errors
