@@ -1,6 +1,8 @@
 """Talking to a robot controller service (robot/service.py, docs/robot.md) over HTTP: the API uses
 it for a robot's status, arming and the e-stop; the deployment job for its episodes. Short
-timeouts: a controller that does not answer is reported as offline, never waited on.
+timeouts: a controller that does not answer is reported as offline, never waited on. Only hosts
+that ``DEMOAT_ROBOT_HOSTS`` allows are called (server/robot_hosts.py), every time: a robot
+registered before the setting was narrowed is reported unavailable, with the reason.
 
 Example::
 
@@ -13,6 +15,8 @@ from __future__ import annotations
 from typing import Any
 
 import httpx
+
+from server.robot_hosts import RobotHostRefused, RobotHosts
 
 
 class RobotUnavailable(RuntimeError):
@@ -31,7 +35,17 @@ class RobotClient:
     def __init__(self, url: str, token: str, timeout_s: float = 5.0) -> None:
         self.url, self.token, self.timeout_s = url.rstrip("/"), token, timeout_s
 
+    def check_host(self) -> None:
+        """RobotHostRefused when ``DEMOAT_ROBOT_HOSTS`` does not allow this controller's host."""
+        from server.settings import get_settings
+
+        RobotHosts.parse(get_settings().robot_hosts).check(self.url)
+
     def _call(self, method: str, path: str, json: dict | None = None, timeout_s: float | None = None) -> httpx.Response:
+        try:
+            self.check_host()
+        except RobotHostRefused as e:
+            raise RobotUnavailable(str(e)) from e
         try:
             r = httpx.request(
                 method,

@@ -10,9 +10,12 @@ import os
 import secrets
 from functools import lru_cache
 from pathlib import Path
+from typing import Annotated
 
-from pydantic import Field, model_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import Field, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from server.robot_hosts import DEFAULT_ROBOT_HOSTS, RobotHosts
 
 
 class Settings(BaseSettings):
@@ -72,6 +75,16 @@ class Settings(BaseSettings):
     # 3D views per annotator (admins may always open one: the oldest view is closed for them)
     max_viewers_per_user: int = 3
     max_viewers: int = 16  # private viser servers per API process
+    # The robot controllers the server will call (server/robot_hosts.py): addresses, networks, host
+    # names, *.domains; comma-separated in the environment. Default: loopback and private networks
+    robot_hosts: Annotated[tuple[str, ...], NoDecode] = DEFAULT_ROBOT_HOSTS
+
+    @field_validator("robot_hosts", mode="before")
+    @classmethod
+    def _split_robot_hosts(cls, v):
+        entries = tuple(e.strip() for e in v.split(",")) if isinstance(v, str) else tuple(v)
+        RobotHosts.parse(entries)  # a malformed entry stops the start with its name
+        return tuple(e for e in entries if e)
 
     @model_validator(mode="after")
     def _fill_embedded_defaults(self) -> Settings:

@@ -21,6 +21,7 @@ from server.api.schemas import Strict
 from server.evaluations import evaluation_summary
 from server.models import EvaluationEpisode, Job, Robot, utcnow
 from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
+from server.robot_hosts import RobotHostRefused
 from server.storage import BlobNotFound, get_blob_store
 
 router = APIRouter(prefix="/api/robots", tags=["robots"])
@@ -81,11 +82,17 @@ def _refresh(db, robot: Robot) -> dict:
 
 @router.post("", response_model=RobotOut, status_code=status.HTTP_201_CREATED)
 def register_robot(body: RobotCreate, admin: AdminUser, db: SessionDep) -> dict:
-    """Register a controller by its URL and token; it must answer now, with the driver named."""
+    """Register a controller by its URL and token; it must answer now, with the driver named. Its
+    host must be one DEMOAT_ROBOT_HOSTS allows (by default loopback and private networks)."""
     if db.scalar(select(Robot.id).where(Robot.name == body.name)):
         raise HTTPException(status.HTTP_409_CONFLICT, f"A robot named {body.name!r} is registered already")
+    client = RobotClient(body.url, body.token, timeout_s=3.0)
     try:
-        st = RobotClient(body.url, body.token, timeout_s=3.0).status()
+        client.check_host()  # before any request: a host outside DEMOAT_ROBOT_HOSTS is never called
+    except RobotHostRefused as e:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"Cannot register {body.name}: {e}") from e
+    try:
+        st = client.status()
     except (RobotUnavailable, RobotRefused) as e:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"Cannot register {body.name}: {e}") from e
     if st.get("driver") != body.driver:
