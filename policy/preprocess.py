@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -53,8 +54,24 @@ class Preprocess:
             raise ValueError(f"crop {self.crop} must lie in (0, size {self.size}]")
 
     def __call__(self, frames: np.ndarray | Sequence[np.ndarray]) -> torch.Tensor:
-        """RGB uint8 frame ``(H, W, 3)`` or a batch of them → normalised centre crops ``(B, 3, crop, crop)``."""
-        return self.normalise(self.centre_crop(self.small_tensor(frames)))
+        """RGB uint8 frame ``(H, W, 3)`` or a batch of them → normalised centre crops ``(B, 3, crop, crop)``.
+
+        Equal, bit for bit, to ``normalise(centre_crop(small_tensor(frames)))``, but done on the uint8
+        crop: one table look-up per pixel (the 256 values each channel can take, normalised by
+        :meth:`normalise` itself) instead of three float passes over the whole small frame. The
+        result is channels-last in memory, the layout the runtime feeds the network."""
+        if isinstance(frames, np.ndarray) and frames.ndim == 3:
+            frames = [frames]
+        o = (self.size - self.crop) // 2
+        crops = [np.ascontiguousarray(self.small(f)[o : o + self.crop, o : o + self.crop]) for f in frames]
+        batch = np.stack([cv2.LUT(c, self._table) for c in crops])  # (B, crop, crop, 3) float32
+        return torch.from_numpy(batch).permute(0, 3, 1, 2)
+
+    @cached_property
+    def _table(self) -> np.ndarray:
+        """Each channel's 256 uint8 values, normalised: cv2.LUT's ``(256, 1, 3)`` float32 table."""
+        values = torch.arange(256, dtype=torch.uint8).float().div_(255.0).view(1, 1, 256, 1).expand(1, 3, 256, 1)
+        return np.ascontiguousarray(self.normalise(values)[0, :, :, 0].numpy().T).reshape(256, 1, 3)
 
     def small(self, frame: np.ndarray) -> np.ndarray:
         """The pipeline's small frame: the whole frame squashed to ``size × size`` (INTER_AREA)."""
