@@ -1,5 +1,6 @@
 // The start page: log in, then links to the pages of one's role, and service health.
 import { api, currentUser, User } from "./lib/api";
+import { pagesFor, renderHeader } from "./lib/nav";
 
 const $ = (id: string) => document.getElementById(id)!;
 
@@ -22,11 +23,9 @@ async function show(): Promise<void> {
   const me: User | null = await currentUser();
   $("login").hidden = !!me;
   $("home").hidden = !me;
+  renderHeader(me);
   if (!me) return;
-  $("who").textContent = me.username;
-  $("role").textContent = me.role;
-  const rank = RANK[me.role];
-  $("pages").replaceChildren(...PAGES.filter((p) => rank >= RANK[p.role]).map((p) => {
+  $("pages").replaceChildren(...pagesFor(me.role).map((p) => {
     const row = document.createElement("p");
     const a = document.createElement("a");
     a.href = p.href;
@@ -48,17 +47,6 @@ async function show(): Promise<void> {
 interface Check { ok: boolean; detail: string }
 interface Health { status: string; database: Check; broker: Check; storage: Check; workers: Check;
   live_workers: { hostname: string; queues: string[] }[] }
-
-const RANK: Record<User["role"], number> = { demonstrator: 0, annotator: 1, admin: 2 };
-// the pages of each role, in the order people use them
-const PAGES: { href: string; title: string; what: string; role: User["role"] }[] = [
-  { href: "/upload.html", title: "Upload", what: "record or pick a video of a demonstration", role: "demonstrator" },
-  { href: "/review.html", title: "Review", what: "accept or discard reconstructed demonstrations", role: "annotator" },
-  { href: "/label.html", title: "Label fingertips", what: "frames for the finger detector", role: "annotator" },
-  { href: "/datasets.html", title: "Datasets", what: "freeze accepted demos into a dataset", role: "admin" },
-  { href: "/policies.html", title: "Policies", what: "train, compare and accept policies", role: "admin" },
-  { href: "/robots.html", title: "Robots", what: "arm, deploy, watch and stop robots", role: "admin" },
-];
 
 export function healthInWords(h: Health): string {
   const down = (["database", "broker", "storage", "workers"] as const).filter((k) => !h[k].ok)
@@ -82,5 +70,4 @@ $("login-form").addEventListener("submit", async (ev) => {
   show();
 });
 ($("login-send") as HTMLButtonElement).disabled = false; // a tap before this would have submitted the bare form
-$("logout").addEventListener("click", async () => { await api("/auth/logout", { method: "POST" }); show(); });
 show();

@@ -519,7 +519,6 @@ $("train").addEventListener("click", () => train());
 async function main(): Promise<void> {
   const me = await currentUser();
   if (!me) { location.href = "/?next=" + encodeURIComponent(location.pathname + location.search); return; }
-  $("who").textContent = me.username;
   if (me.role === "demonstrator") {
     $("where").textContent = "Labelling is for annotators; ask an admin for the annotator role.";
     return;

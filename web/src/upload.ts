@@ -142,7 +142,6 @@ async function loadDevices(): Promise<void> {
 async function main(): Promise<void> {
   const me = await currentUser();
   if (!me) { location.href = "/?next=" + encodeURIComponent(location.pathname + location.search); return; }
-  $("who").textContent = me.username;
   $("upload-form").addEventListener("submit", start);
   $<HTMLButtonElement>("send").disabled = false; // until now a tap would have submitted the bare form
   $("file").addEventListener("change", () => {

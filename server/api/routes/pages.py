@@ -18,6 +18,17 @@ from server.models import ROLE_RANK, Role
 STATIC = Path(__file__).resolve().parents[3] / "web" / "static"
 router = APIRouter(include_in_schema=False)
 
+# The header (web/src/header.ts) fills in the pages this user may open, who is logged in, and logout.
+NOT_FOR_YOUR_ROLE = (
+    "<!doctype html><html lang=en><meta charset=utf-8>"
+    "<meta name=viewport content='width=device-width, initial-scale=1'>"
+    "<title>DemoAT · Not for your role</title><link rel=stylesheet href=/style.css>"
+    "<header><a href=/ class=brand>DemoAT</a><span id=who></span></header>"
+    "<main><h1>Not for your role</h1><p>This page is for {need}s; you are logged in as a {role}. "
+    "The pages you can open are in the menu above; an admin can change your role.</p></main>"
+    "<script type=module src=/dist/header.js></script></html>"
+)
+
 # page → least role
 GUARDED = {
     "review.html": Role.annotator,
@@ -26,6 +37,9 @@ GUARDED = {
     "datasets.html": Role.admin,
     "policies.html": Role.admin,
     "robots.html": Role.admin,
+    "jobs.html": Role.admin,
+    "users.html": Role.admin,
+    "files.html": Role.admin,
 }
 
 
@@ -37,12 +51,7 @@ def guarded_page(request: Request, page: str) -> Response:
         return RedirectResponse(f"/?next={target}", status_code=303)
     need = GUARDED[page]
     if ROLE_RANK[role] < ROLE_RANK[need]:
-        return HTMLResponse(
-            f"<!doctype html><meta charset=utf-8><link rel=stylesheet href=/style.css>"
-            f"<main><h1>Not for your role</h1><p>This page is for {need.value}s. "
-            f"<a href='/upload.html'>Upload a demonstration</a> instead.</p></main>",
-            status_code=403,
-        )
+        return HTMLResponse(NOT_FOR_YOUR_ROLE.format(need=need.value, role=role.value), status_code=403)
     return FileResponse(STATIC / page, headers={"Cache-Control": "no-store"})
 
 
