@@ -28,6 +28,9 @@ ROUTES = {
     ("GET", "/api/users/{user_id}"): (ADMIN, None),
     ("PATCH", "/api/users/{user_id}"): (ADMIN, {"is_active": True}),
     ("POST", "/api/users/{user_id}/tokens"): (ADMIN, {"name": "t"}),
+    ("GET", "/api/users/{user_id}/tokens"): (ADMIN, None),
+    ("DELETE", "/api/users/{user_id}/tokens"): (ADMIN, None),
+    ("DELETE", "/api/users/{user_id}/tokens/{token_id}"): (ADMIN, None),
     ("GET", "/api/demos"): (ANY, None),
     ("GET", "/api/demos/{demo_id}"): (ANY, None),
     ("GET", "/api/demos/{demo_id}/reviews"): (ANNOTATOR, None),
@@ -37,6 +40,8 @@ ROUTES = {
     ("POST", "/api/demos/{demo_id}/retry"): (ADMIN, None),
     ("GET", "/api/demos/{demo_id}/artifacts/{name}"): (ANY, None),
     ("GET", "/api/demos/{demo_id}/timeline"): (ANY, None),
+    ("GET", "/api/demos/{demo_id}/files"): (ADMIN, None),
+    ("GET", "/api/demos/{demo_id}/files/{path}"): (ADMIN, None),
     # review queue, statistics, the 3D view
     ("POST", "/api/review/next"): (ANNOTATOR, None),
     ("GET", "/api/review/queue"): (ANNOTATOR, None),
@@ -131,6 +136,7 @@ def concrete(path: str) -> str:
         .replace("{job_id}", "999999")
         .replace("{upload_id}", "0" * 32)
         .replace("{name}", "trajectory.txt")
+        .replace("{path}", "original/video.mp4")
         .replace("{frame}", "0")
         .replace("{version}", "999999")
         .replace("{sid}", "no-such-view")

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import mimetypes
 import uuid
 from typing import Annotated, Literal
+from urllib.parse import quote
 
 from fastapi import APIRouter, File, Form, HTTPException, Query, Response, UploadFile, status
+from fastapi.responses import FileResponse, StreamingResponse
+from pydantic import BaseModel
 from sqlalchemy import String, cast, func, select
 from sqlalchemy.orm import Session, selectinload
 
@@ -14,7 +18,7 @@ from server.api.schemas import DemoDetail, DemoOut, Page, ReviewIn, ReviewOut
 from server.models import ROLE_RANK, Demo, DemoStatus, Review, Role, Task, User
 from server.queue import BrokerUnavailable, retry_pipeline, start_pipeline
 from server.review import ReviewConflict, record_verdict, undo_last
-from server.storage import BlobNotFound, StorageError, derived_key, get_blob_store
+from server.storage import BlobNotFound, LocalBlobStore, StorageError, demo_prefix, derived_key, get_blob_store
 from server.timeline import TimelineMissing, load_timeline
 from server.uploads import DemoFields, UploadError, complete
 
@@ -219,3 +223,52 @@ def get_artifact(demo_id: int, name: str, user: CurrentUser, db: SessionDep, set
     except (BlobNotFound, StorageError) as e:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"Demo {demo_id} has no {name} yet") from e
     return Response(data, media_type=ARTIFACTS.get(name, "image/jpeg"))
+
+
+class StoredFile(BaseModel):
+    path: str  # under the demo's folder: original/video.mp4, derived/actions.csv, derived/frames/…
+    size: int
+    url: str
+
+
+class DemoFiles(BaseModel):
+    demo_id: int
+    filename: str  # as uploaded; the original is downloaded under this name
+    total_bytes: int
+    files: list[StoredFile]
+
+
+@router.get("/{demo_id}/files", response_model=DemoFiles)
+def list_files(demo_id: int, admin: AdminUser, db: SessionDep, settings: SettingsDep) -> DemoFiles:
+    """Every blob stored for the demo: its original as uploaded and what the pipeline derived."""
+    demo = visible_demo(db, admin, demo_id)
+    store = get_blob_store(settings.storage_dir)
+    prefix = demo_prefix(demo.id) + "/"
+    files = []
+    for key in store.list(prefix):
+        path = key.removeprefix(prefix)
+        files.append(StoredFile(path=path, size=store.size(key), url=f"/api/demos/{demo.id}/files/{path}"))
+    return DemoFiles(demo_id=demo.id, filename=demo.filename, total_bytes=sum(f.size for f in files), files=files)
+
+
+@router.get("/{demo_id}/files/{path:path}", response_class=Response)
+def download_file(demo_id: int, path: str, admin: AdminUser, db: SessionDep, settings: SettingsDep) -> Response:
+    """One stored file as an attachment; the original keeps the name it was uploaded with."""
+    demo = visible_demo(db, admin, demo_id)
+    store = get_blob_store(settings.storage_dir)
+    key = f"{demo_prefix(demo.id)}/{path}"
+    try:
+        found = store.exists(key)
+    except StorageError:
+        found = False  # a path no blob can have ("..", "//", NUL)
+    if not found:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"Demo {demo_id} has no file {path!r}")
+    is_original = key == demo.original_key
+    name = (demo.filename or path.rsplit("/", 1)[-1]) if is_original else path.rsplit("/", 1)[-1]
+    media = (demo.content_type if is_original and demo.content_type.startswith("video/") else None) or (
+        mimetypes.guess_type(name)[0] or "application/octet-stream"
+    )
+    if isinstance(store, LocalBlobStore):  # from disk, with byte ranges: originals can be gigabytes
+        return FileResponse(store.path(key), media_type=media, filename=name)
+    disposition = f"attachment; filename*=utf-8''{quote(name)}"
+    return StreamingResponse(store.open(key), media_type=media, headers={"Content-Disposition": disposition})
