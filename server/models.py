@@ -116,6 +116,7 @@ class JobKind(str, enum.Enum):
     deploy_policy = "deploy_policy"
     build_dataset = "build_dataset"  # freeze accepted demos into a snapshot
     policy_study = "policy_study"  # a grid of training runs (augmentations, data fractions, seeds)
+    calibrate_device = "calibrate_device"  # a device's intrinsics and distortion from a video of the board
 
 
 class JobStatus(str, enum.Enum):
@@ -176,10 +177,72 @@ class Device(Base):
     name: Mapped[str] = mapped_column(String(100), unique=True)
     width: Mapped[int] = mapped_column(Integer)
     height: Mapped[int] = mapped_column(Integer)
-    # PINHOLE fx fy cx cy at width x height; None: self-calibrate per video
+    # PINHOLE fx fy cx cy at width x height (given, or the accepted calibration's); None: self-calibrate per video
     intrinsics: Mapped[list[Any] | None] = mapped_column(JSON)
+    # OpenCV's k1 k2 p1 p2 of the accepted calibration (COLMAP's OPENCV camera); None: no distortion known
+    distortion: Mapped[list[Any] | None] = mapped_column(JSON)
     mask_key: Mapped[str | None] = mapped_column(String(500))  # PNG, black = tool
+    # the demonstrator who records with it: may calibrate it besides the admins
+    demonstrator_id: Mapped[int | None] = mapped_column(
+        ForeignKey("users.id", ondelete="SET NULL", name="fk_devices_demonstrator_id")
+    )
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+    demonstrator: Mapped[User | None] = relationship()
+    calibrations: Mapped[list[DeviceCalibration]] = relationship(
+        back_populates="device", cascade="all, delete-orphan", order_by="DeviceCalibration.id"
+    )
+
+    @property
+    def calibration(self) -> DeviceCalibration | None:
+        """The calibration in use: the newest accepted one (a refused attempt keeps the previous)."""
+        accepted = [c for c in self.calibrations if c.status == CalibrationStatus.accepted]
+        return accepted[-1] if accepted else None
+
+
+class CalibrationStatus(str, enum.Enum):
+    queued = "queued"
+    running = "running"
+    accepted = "accepted"  # in use by the device's reconstructions
+    refused = "refused"  # the video could not give a good calibration; message says why
+    failed = "failed"  # the job could not run (broker away, worker error)
+
+    @property
+    def finished(self) -> bool:
+        return self in (CalibrationStatus.accepted, CalibrationStatus.refused, CalibrationStatus.failed)
+
+
+class DeviceCalibration(Base):
+    """One attempt to calibrate a device from a video of the printed board, kept whatever its outcome."""
+
+    __tablename__ = "device_calibrations"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    device_id: Mapped[int] = mapped_column(ForeignKey("devices.id", ondelete="CASCADE"), index=True)
+    status: Mapped[CalibrationStatus] = mapped_column(
+        _enum(CalibrationStatus, "calibration_status"), default=CalibrationStatus.queued
+    )
+    video_key: Mapped[str] = mapped_column(String(500))
+    board: Mapped[dict[str, Any]] = mapped_column(default=dict)  # the board's parameters it expected
+    # at the video's frame size: the camera model's params (OPENCV: fx fy cx cy k1 k2 p1 p2)
+    width: Mapped[int | None] = mapped_column(Integer)
+    height: Mapped[int | None] = mapped_column(Integer)
+    camera_model: Mapped[str | None] = mapped_column(String(32))
+    params: Mapped[list[Any] | None] = mapped_column(JSON)
+    rms_px: Mapped[float | None] = mapped_column(Float)  # RMS reprojection error of the board's corners
+    frames_examined: Mapped[int | None] = mapped_column(Integer)
+    frames_with_board: Mapped[int | None] = mapped_column(Integer)
+    frames_used: Mapped[int | None] = mapped_column(Integer)
+    coverage: Mapped[float | None] = mapped_column(Float)  # share of the image the corners reached
+    focal_std: Mapped[float | None] = mapped_column(Float)  # relative standard deviation of fx
+    message: Mapped[str] = mapped_column(Text, default="")  # why it was refused, or what it ended with
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="SET NULL"))
+    created_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+    device: Mapped[Device] = relationship(back_populates="calibrations")
+    created_by: Mapped[User | None] = relationship()
 
 
 class UploadStatus(str, enum.Enum):

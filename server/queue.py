@@ -33,6 +33,7 @@ JOB_TASKS = {
     JobKind.deploy_policy: "demoat.deploy_policy",
     JobKind.build_dataset: "demoat.build_dataset",
     JobKind.policy_study: "demoat.policy_study",
+    JobKind.calibrate_device: "demoat.calibrate_device",
 }
 
 # A few threads: a hung broker ties each up only until the transport's socket timeout.

@@ -21,6 +21,10 @@ which annotator or demo a browser wants. The design (docs/review.md):
 - the relay re-checks the page's session every few seconds and closes the view after a logout.
 
 Scenes are kept light: at most 20 000 points (float16), 96-pixel JPEG thumbnails on the frustums.
+
+An evaluation episode (a robot's closed-loop run, server/evaluations.py) opens the same view with
+``open_episode``: the measured tool path, a frustum per control step with the camera's frame, the
+safety layer's clipped or refused steps in red; admins only, like the episodes themselves.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import io
 import secrets
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -106,7 +111,7 @@ def _thumbnail(store: BlobStore, demo_id: int, name: str) -> np.ndarray | None:
 @dataclass
 class ViewerSession:
     id: str
-    demo_id: int
+    demo_id: int | None
     user_id: int
     server: object  # viser.ViserServer
     frustums: dict[int, object]
@@ -118,6 +123,8 @@ class ViewerSession:
     seq: int = 0  # bumps on every selection, so the page sees a click on the same frustum
     last_seen: float = field(default_factory=time.monotonic)
     lock: threading.Lock = field(default_factory=threading.Lock)
+    episode_id: int | None = None  # an evaluation episode's view (then demo_id is None)
+    role: str = "annotator"  # the least role that may use the view (an episode's: admin)
 
     @property
     def port(self) -> int:
@@ -157,9 +164,18 @@ class ViewerSession:
             pass
 
 
-def build_scene(server, timeline: Timeline, store: BlobStore, demo_id: int, on_pick) -> tuple[dict, dict, int]:
+def build_scene(
+    server,
+    timeline: Timeline,
+    store: BlobStore,
+    demo_id: int | None,
+    on_pick,
+    thumbnail: Callable[[str], np.ndarray | None] | None = None,
+    points: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[dict, dict, int]:
     """Frustums with thumbnails, the trajectory coloured by time, the sparse points, flagged steps
-    in red. Returns frustum handles and their colours by frame index, and the point count."""
+    in red. Returns frustum handles and their colours by frame index, and the point count.
+    ``thumbnail`` (a frame's name → RGB image) and ``points`` (xyz, rgb) replace the demo's own."""
     frames = [f for f in timeline.frames if f["registered"]]
     scene = server.scene
     scene.set_up_direction("-y")  # OpenCV camera frames: y points down
@@ -172,7 +188,12 @@ def build_scene(server, timeline: Timeline, store: BlobStore, demo_id: int, on_p
         server.initial_camera.look_at = c.mean(0)
         extent = _extent(frames)
         server.initial_camera.position = c.mean(0) - first_R[:, 2] * 1.2 * extent - first_R[:, 1] * 0.6 * extent
-    xyz, rgb = load_points(store, demo_id)
+    xyz, rgb = load_points(store, demo_id) if points is None else points
+    if thumbnail is None:
+
+        def thumbnail(name: str) -> np.ndarray | None:
+            return _thumbnail(store, demo_id, name)
+
     if len(xyz):
         scene.add_point_cloud("/points", xyz, rgb, point_size=0.004 * _extent(frames), precision="float16")
     centres = np.array([f["c"] for f in frames]) if frames else np.zeros((0, 3))
@@ -203,7 +224,7 @@ def build_scene(server, timeline: Timeline, store: BlobStore, demo_id: int, on_p
             scale=size,
             thickness=0.06 * size,
             color=colour,
-            image=_thumbnail(store, demo_id, f["name"]),
+            image=thumbnail(f["name"]),
             format="jpeg",
             jpeg_quality=70,
             wxyz=quat_wxyz_from_matrix(np.array(f["R"])),
@@ -231,6 +252,29 @@ class ViewerRegistry:
     def open(
         self, store: BlobStore, demo_id: int, user_id: int, flags: list[dict] | None = None, is_admin: bool = False
     ) -> ViewerSession:
+        """A demo's view (its timeline read first: a demo not reconstructed closes nobody's view)."""
+        timeline = load_timeline(store, demo_id, flags)
+        return self._start(
+            user_id, is_admin, lambda server, pick: build_scene(server, timeline, store, demo_id, pick), demo_id
+        )
+
+    def open_episode(
+        self, store: BlobStore, episode_id: int, timeline: Timeline, thumbnails: dict[str, np.ndarray], user_id: int
+    ) -> ViewerSession:
+        """An evaluation episode's view for an admin: ``timeline`` and ``thumbnails`` (by frame name)
+        from ``server.evaluations.episode_timeline``; no sparse points."""
+        empty = (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8))
+
+        def build(server, pick):
+            return build_scene(server, timeline, store, None, pick, thumbnail=thumbnails.get, points=empty)
+
+        return self._start(user_id, True, build, None, episode_id=episode_id, role="admin")
+
+    def _start(
+        self, user_id: int, is_admin: bool, build, demo_id: int | None, episode_id: int | None = None, role="annotator"
+    ) -> ViewerSession:
+        """Admit one more view (closing the least recently used where the limits say), start its
+        private viser server and ``build(server, on_pick)`` its scene."""
         import viser
 
         from server.settings import get_settings
@@ -253,20 +297,19 @@ class ViewerRegistry:
                 evict.append(self._sessions.pop(oldest.id))  # admins are never locked out
         for s in evict:
             s.stop()
-        timeline = load_timeline(store, demo_id, flags)
         secret = secrets.token_urlsafe(32)
         with contextlib.redirect_stdout(io.StringIO()), _guarded_serve(secret):  # viser prints a banner anyway
             server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         sid = secrets.token_urlsafe(16)
         holder: dict[str, ViewerSession] = {}
         try:
-            frustums, colours, points = build_scene(
-                server, timeline, store, demo_id, lambda k: holder["s"].select(k, "viewer")
-            )
+            frustums, colours, points = build(server, lambda k: holder["s"].select(k, "viewer"))
         except Exception:
             server.stop()
             raise
-        session = ViewerSession(sid, demo_id, user_id, server, frustums, colours, points, secret=secret)
+        session = ViewerSession(
+            sid, demo_id, user_id, server, frustums, colours, points, secret=secret, episode_id=episode_id, role=role
+        )
         holder["s"] = session
         with self._lock:
             self._sessions[sid] = session

@@ -25,6 +25,7 @@ TASK_QUEUES = {
     "demoat.deploy_policy": CPU_QUEUE,
     "demoat.build_dataset": CPU_QUEUE,
     "demoat.policy_study": GPU_QUEUE,
+    "demoat.calibrate_device": CPU_QUEUE,
 }
 
 

@@ -20,7 +20,9 @@ pycolmap.logging.minloglevel = int(os.environ.get("DEMOAT_COLMAP_LOG_LEVEL", "1"
 
 @dataclass
 class SfmOptions:
-    # Known intrinsics (a calibrated device) as PINHOLE fx fy cx cy; else self-calibration.
+    # Known intrinsics (a calibrated device): the model's params — PINHOLE fx fy cx cy, OPENCV the same
+    # and k1 k2 p1 p2, FULL_OPENCV k1 k2 p1 p2 k3 k4 k5 k6 — held fixed unless refine_intrinsics;
+    # else (None) SIMPLE_RADIAL self-calibrated from a focal length guessed from the image size.
     camera_model: str = "SIMPLE_RADIAL"
     camera_params: list[float] | None = None
     refine_intrinsics: bool = True
@@ -128,6 +130,8 @@ def reconstruct(
         gopts = pycolmap.GlobalPipelineOptions()
         gopts.random_seed = opts.random_seed
         gopts.num_threads = opts.num_threads
+        ba = gopts.mapper.bundle_adjustment  # refines the focal length and distortion by default
+        ba.refine_focal_length = ba.refine_extra_params = opts.refine_intrinsics
         models = pycolmap.global_mapping(db, image_dir, out, gopts)
     elif opts.mapper == "incremental":
         iopts = pycolmap.IncrementalPipelineOptions()

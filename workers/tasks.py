@@ -110,3 +110,11 @@ def policy_study(self: Task, job_id: int) -> dict[str, Any] | None:
     from workers.study import run
 
     return run_job(self, job_id, run)
+
+
+@app.task(name="demoat.calibrate_device", bind=True, base=JobTask)
+def calibrate_device(self: Task, job_id: int) -> dict[str, Any] | None:
+    """A device's intrinsics and distortion from a video of the printed board (accepted or refused)."""
+    from workers.devices.job import run
+
+    return run_job(self, job_id, run)

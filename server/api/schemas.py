@@ -7,7 +7,17 @@ from typing import Any, Generic, TypeVar
 
 from pydantic import AliasPath, BaseModel, ConfigDict, Field
 
-from server.models import DemoStatus, JobKind, JobStatus, Role, StageStatus, Task, UploadStatus, Verdict
+from server.models import (
+    CalibrationStatus,
+    DemoStatus,
+    JobKind,
+    JobStatus,
+    Role,
+    StageStatus,
+    Task,
+    UploadStatus,
+    Verdict,
+)
 
 T = TypeVar("T")
 
@@ -209,12 +219,39 @@ class UploadOut(BaseModel):
     completed_at: datetime | None
 
 
+class CalibrationOut(BaseModel):
+    """One attempt to calibrate a device; ``params`` are ``camera_model``'s at width × height."""
+
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    device_id: int
+    status: CalibrationStatus
+    message: str
+    board: dict[str, Any]
+    width: int | None
+    height: int | None
+    camera_model: str | None
+    params: list[float] | None
+    rms_px: float | None
+    frames_examined: int | None
+    frames_with_board: int | None
+    frames_used: int | None
+    coverage: float | None
+    focal_std: float | None
+    job_id: int | None
+    created_at: datetime
+    finished_at: datetime | None
+
+
 class DeviceOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int
     name: str
     width: int
     height: int
-    intrinsics: list[float] | None
+    intrinsics: list[float] | None  # PINHOLE fx fy cx cy at width × height
+    distortion: list[float] | None  # k1 k2 p1 p2 (OpenCV), from the calibration in use
     mask_key: str | None
+    demonstrator: str | None = Field(default=None, validation_alias=AliasPath("demonstrator", "username"))
+    calibration: CalibrationOut | None  # the accepted calibration in use, if any
     created_at: datetime

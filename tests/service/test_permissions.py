@@ -65,6 +65,11 @@ ROUTES = {
     ("DELETE", "/api/uploads/{upload_id}"): (ANY, None),
     ("GET", "/api/devices"): (ANY, None),
     ("POST", "/api/devices"): (ADMIN, None),
+    ("GET", "/api/devices/board.png"): (ANY, None),
+    # an admin or the device's demonstrator (another demonstrator gets 403: tests/service/test_calibration.py)
+    ("POST", "/api/devices/{device_id}/calibrations"): (ANY, None),
+    ("GET", "/api/devices/{device_id}/calibrations"): (ANY, None),
+    ("GET", "/api/devices/{device_id}/calibrations/{calibration_id}"): (ANY, None),
     ("GET", "/api/jobs"): (ADMIN, None),
     ("POST", "/api/jobs"): (ADMIN, {"kind": "selftest", "params": {"n": 3}}),
     ("GET", "/api/jobs/{job_id}"): (ADMIN, None),
@@ -143,6 +148,8 @@ def concrete(path: str) -> str:
         .replace("{dataset_id}", "999999")
         .replace("{episode}", "d1")
         .replace("{robot_id}", "999999")
+        .replace("{device_id}", "999999")
+        .replace("{calibration_id}", "999999")
         .replace("{episode_id}", "999999")
         .replace("{name}", "000000.jpg")
     )

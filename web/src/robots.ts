@@ -1,8 +1,9 @@
 // The robots page (admins): registered robot controllers with their live status and camera, arming,
 // reset and an always-visible e-stop per robot; deployments launched on them (policy version, split,
 // episodes, control mode) and followed to their episodes, with the success rate's Wilson 95 %
-// interval, each episode's video, and the operator's verdict (success, or failure with its reason).
-import { api, ApiError, currentUser, el } from "./lib/api";
+// interval, each episode's video and its 3D view (the demos' viser view of the tool's measured path, a
+// frustum per step, synced with the video), and the operator's verdict (success, or failure with its reason).
+import { api, ApiError, CSRF, currentUser, el } from "./lib/api";
 import { $, FINISHED, fmtDate, Job, Policy } from "./lib/ml";
 
 interface Robot {
@@ -13,13 +14,15 @@ interface Episode {
   id: number; job_id: number | null; index: number; seed: number | null; outcome: string; success: boolean | null;
   steps: number; summary: Record<string, unknown>; operator_note: string; task: string; split: string;
 }
+interface Viewer { id: string; url: string; frustums: number; clients: number; selected: number | null;
+  selected_by: string; seq: number; episode_id: number | null; }
 interface Episodes {
   items: Episode[]; episodes: number; judged: number; successes: number; success_rate: number; ci95: [number, number];
   outcomes: Record<string, number>;
 }
 
 const SVG = "http://www.w3.org/2000/svg";
-const ROBOT_POLL_MS = 2000, CAMERA_MS = 500, JOBS_POLL_MS = 2000;
+const ROBOT_POLL_MS = 2000, CAMERA_MS = 500, JOBS_POLL_MS = 2000, VIEWER_POLL_MS = 500;
 let robots: Robot[] = [];
 const robotName = new Map<number, string>();
 
@@ -317,7 +320,7 @@ function jobCard(job: Job): JobCard {
   const box = el("details", { class: "episodes-box" }, el("summary", {}, "Episodes"),
     el("div", { class: "rate" }), el("div", { class: "scroll" },
       el("table", { class: "ml-table episodes" },
-        el("thead", {}, el("tr", {}, ...["#", "Seed", "Outcome", "Verdict", "Steps", "Note", "Video", "Mark"]
+        el("thead", {}, el("tr", {}, ...["#", "Seed", "Outcome", "Verdict", "Steps", "Note", "Record", "Mark"]
           .map((h) => el("th", {}, h)))),
         el("tbody"))),
     el("p", { class: "episodes-msg small muted" }));
@@ -388,17 +391,20 @@ function rateText(s: Episodes): string {
     + ` · ${s.episodes} recorded (${outcomes})`;
 }
 
-function episodeRow(e: Episode): HTMLElement {
+function episodeRow(e: Episode, fps: number): HTMLElement {
   const video = el("button", { type: "button", class: "small-btn secondary video-btn" }, "Video");
+  const view3d = el("button", { type: "button", class: "small-btn secondary view3d-btn",
+    title: "The tool's path in 3D, a frustum per step, beside the video" }, "3D");
   const reason = el("input", { class: "reason", placeholder: "reason, if it failed", maxlength: "2000",
     "aria-label": `reason episode ${e.index + 1} failed` });
   const ok = el("button", { type: "button", class: "small-btn accept mark-success" }, "Success");
   const bad = el("button", { type: "button", class: "small-btn discard mark-failure" }, "Failure");
   const tr = el("tr", { "data-episode": String(e.id), "data-index": String(e.index) },
     el("td", { class: "idx" }), el("td", { class: "seed" }), el("td", { class: "outcome" }), el("td", { class: "verdict" }),
-    el("td", { class: "steps" }), el("td", { class: "note" }), el("td", {}, video),
+    el("td", { class: "steps" }), el("td", { class: "note" }), el("td", { class: "record" }, video, view3d),
     el("td", { class: "mark" }, el("div", { class: "mark-box" }, reason, ok, bad), el("span", { class: "mark-msg small" })));
   video.addEventListener("click", () => toggleVideo(tr, e.id));
+  view3d.addEventListener("click", () => toggleView3d(tr, e.id, fps));
   ok.addEventListener("click", () => mark(tr, e.id, true, reason.value.trim()));
   bad.addEventListener("click", () => {
     if (!reason.value.trim()) {
@@ -426,6 +432,7 @@ function fillRow(tr: HTMLElement, e: Episode): void {
 function toggleVideo(tr: HTMLElement, id: number): void {
   const next = tr.nextElementSibling as HTMLElement | null;
   if (next?.classList.contains("video-row")) { next.remove(); return; }
+  if (next?.classList.contains("view3d-row")) closeView3d(next);
   const v = el("video", { controls: "", preload: "metadata", playsinline: "", muted: "",
     src: `/api/evaluation-episodes/${id}/files/video.mp4`, class: "episode-video" });
   v.addEventListener("error", () => v.replaceWith(el("p", { class: "bad small" },
@@ -433,6 +440,96 @@ function toggleVideo(tr: HTMLElement, id: number): void {
     el("a", { href: `/api/evaluation-episodes/${id}/files/video.mp4`, download: `episode-${id}.mp4` }, "download it"))));
   tr.after(el("tr", { class: "video-row", "data-video": String(id) }, el("td", { colspan: "8" }, v)));
 }
+
+// --- an episode's 3D view ------------------------------------------------------------------------
+// The API starts a private viser view of the episode (POST /api/evaluation-episodes/{id}/viewer);
+// frame k is control step k, and the video holds one picture per step at the control rate, so a
+// frustum clicked in the view seeks the video to its step and the video's step is highlighted there.
+
+const views = new Map<HTMLElement, { sid: string; timer: number }>();
+
+function closeView3d(row: HTMLElement): void {
+  const v = views.get(row);
+  if (v) {
+    clearTimeout(v.timer);
+    fetch(`/api/viewer/${v.sid}`, { method: "DELETE", keepalive: true, headers: CSRF });
+    views.delete(row);
+  }
+  row.remove();
+}
+
+async function toggleView3d(tr: HTMLElement, id: number, fps: number): Promise<void> {
+  const next = tr.nextElementSibling as HTMLElement | null;
+  if (next?.classList.contains("video-row")) next.remove();
+  if (next?.classList.contains("view3d-row")) { closeView3d(next); return; }
+  const info = el("p", { class: "view3d-info small muted", role: "status" }, "Starting the 3D view…");
+  const frame = el("iframe", { class: "view3d-frame", title: `3D view of episode ${id}` });
+  const video = el("video", { controls: "", preload: "auto", playsinline: "", muted: "",
+    src: `/api/evaluation-episodes/${id}/files/video.mp4`, class: "episode-video" });
+  const box = el("div", { class: "view3d", "data-state": "loading" }, frame, video, info);
+  const row = el("tr", { class: "view3d-row", "data-view3d": String(id) }, el("td", { colspan: "8" }, box));
+  tr.after(row);
+  let view: Viewer;
+  try {
+    view = await api<Viewer>(`/evaluation-episodes/${id}/viewer`, { method: "POST" });
+  } catch (e) {
+    box.dataset.state = "unavailable";
+    info.className = "view3d-info small bad";
+    info.textContent = `No 3D view: ${words(e)}`;
+    return;
+  }
+  if (!row.isConnected) { fetch(`/api/viewer/${view.id}`, { method: "DELETE", keepalive: true, headers: CSRF }); return; }
+  box.dataset.sid = view.id;
+  box.dataset.frustums = String(view.frustums);
+  frame.src = view.url;
+  let seq = view.seq, shown = -1;
+  const stepOf = () => Math.max(0, Math.floor(video.currentTime * fps + 1e-6));
+  const say = () => {
+    info.textContent = `${view.frustums} steps in 3D · ${view.clients > 0 ? "connected" : "connecting…"}`
+      + ` · step ${stepOf()} · click a frustum to see its step in the video; the video's step is magenta in the view`;
+  };
+  const follow = async () => {  // the video moved: highlight its step in the view
+    const k = stepOf();
+    if (k === shown) return;
+    shown = k;
+    box.dataset.step = String(k);
+    try { view = await api<Viewer>(`/viewer/${view.id}/select`, { method: "POST", body: JSON.stringify({ frame: k }) }); seq = view.seq; }
+    catch { /* the view closed; the poll says so */ }
+    say();
+  };
+  video.addEventListener("seeked", follow);
+  video.addEventListener("timeupdate", follow);
+  const poll = async () => {
+    if (!row.isConnected) return;
+    if (!document.hidden) {
+      try {
+        view = await api<Viewer>(`/viewer/${view.id}`);
+        box.dataset.state = view.clients > 0 ? "connected" : "waiting";
+        box.dataset.selected = view.selected == null ? "" : String(view.selected);
+        if (view.seq !== seq) {
+          seq = view.seq;
+          if (view.selected_by === "viewer" && view.selected != null) {  // a frustum was clicked
+            shown = view.selected;
+            box.dataset.step = String(view.selected);
+            video.pause();
+            video.currentTime = (view.selected + 0.5) / fps;
+          }
+        }
+        say();
+      } catch (e) {
+        box.dataset.state = "closed";
+        info.textContent = `The 3D view closed (${words(e)}): press 3D again.`;
+        return;
+      }
+    }
+    const v = views.get(row);
+    if (v) v.timer = window.setTimeout(poll, VIEWER_POLL_MS);
+  };
+  views.set(row, { sid: view.id, timer: window.setTimeout(poll, VIEWER_POLL_MS) });
+  say();
+}
+
+window.addEventListener("pagehide", () => { for (const row of [...views.keys()]) closeView3d(row); });
 
 async function mark(tr: HTMLElement, id: number, success: boolean, note: string): Promise<void> {
   const msg = tr.querySelector<HTMLElement>(".mark-msg")!;
@@ -464,7 +561,7 @@ async function loadEpisodes(jc: JobCard): Promise<void> {
     const body = card.querySelector("tbody")!;
     for (const e of s.items) {
       let tr = jc.rows.get(e.id);
-      if (!tr) { tr = episodeRow(e); jc.rows.set(e.id, tr); body.append(tr); }
+      if (!tr) { tr = episodeRow(e, Number(jc.job.params.rate_hz) || 10); jc.rows.set(e.id, tr); body.append(tr); }
       fillRow(tr, e);
     }
     card.querySelector<HTMLElement>(".episodes-box summary")!.textContent =

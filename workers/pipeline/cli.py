@@ -29,6 +29,11 @@ DEFAULTS = PipelineOptions()
     help="Static tool mask (PNG, black where the grabber is).",
 )
 @click.option("--intrinsics", default=None, help="Known PINHOLE intrinsics 'fx,fy,cx,cy' (else self-calibrate).")
+@click.option(
+    "--distortion",
+    default=None,
+    help="With --intrinsics: OpenCV's distortion 'k1,k2,p1,p2[,k3]' (COLMAP's OPENCV / FULL_OPENCV camera).",
+)
 @click.option("--mapper", type=click.Choice(MAPPERS), default=DEFAULTS.mapper, show_default=True)
 @click.option(
     "--upsample",
@@ -36,7 +41,14 @@ DEFAULTS = PipelineOptions()
     help="SIFT on frames upsampled ×2: about 3× slower, finer trajectories from small frames.",
 )
 def reconstruct(
-    source: Path, out: Path, frames_fps: float, mask: Path | None, intrinsics: str | None, mapper: str, upsample: bool
+    source: Path,
+    out: Path,
+    frames_fps: float,
+    mask: Path | None,
+    intrinsics: str | None,
+    distortion: str | None,
+    mapper: str,
+    upsample: bool,
 ) -> None:
     """Recover the camera trajectory and actions of a video or an image folder (sorted names).
 
@@ -53,10 +65,17 @@ def reconstruct(
             assert len(K) == 4
         except (ValueError, AssertionError) as e:
             raise click.BadParameter("use fx,fy,cx,cy", param_hint="--intrinsics") from e
+    dist = None
+    if distortion:
+        try:
+            dist = [float(v) for v in distortion.split(",")]
+            assert len(dist) in (4, 5) and K is not None
+        except (ValueError, AssertionError) as e:
+            raise click.BadParameter("use k1,k2,p1,p2[,k3], with --intrinsics", param_hint="--distortion") from e
     with tqdm(total=100, unit="%", desc="reconstruct", bar_format="{l_bar}{bar}| {n:.0f}% {postfix}") as bar:
         try:
             options = PipelineOptions(frames_fps=frames_fps, mapper=mapper, upsample=upsample)
-            report = run_offline(source, out, options, mask=mask, intrinsics=K, bar=bar)
+            report = run_offline(source, out, options, mask=mask, intrinsics=K, distortion=dist, bar=bar)
         except ValueError as e:
             raise click.ClickException(str(e)) from e
     click.echo(

@@ -18,6 +18,7 @@ def run_offline(
     *,
     mask: Path | None = None,
     intrinsics: list[float] | None = None,
+    distortion: list[float] | None = None,
     finger_model: Path | None = None,
     bar=None,
 ) -> dict:
@@ -30,6 +31,7 @@ def run_offline(
         images=source if source.is_dir() else None,
         mask=mask,
         intrinsics=intrinsics,
+        distortion=distortion,
         finger_model=finger_model,
     )
     ctx = StageContext(out, inputs, options or PipelineOptions())

@@ -83,6 +83,7 @@ def run_stage(demo_id: int, name: str) -> str:
         device = demo.device
         mask_key = device.mask_key if device else None
         intrinsics = device.intrinsics if device else None
+        distortion = device.distortion if device else None
         intrinsics_size = (device.width, device.height) if device else None
 
     store = get_blob_store(settings.storage_dir)
@@ -115,6 +116,7 @@ def run_stage(demo_id: int, name: str) -> str:
         video=video,
         mask=mask,
         intrinsics=intrinsics,
+        distortion=distortion,
         intrinsics_size=intrinsics_size,
         finger_model=finger_model,
         finger_model_name=finger_model_name,

@@ -38,6 +38,7 @@ class StageInputs:
     images: Path | None = None  # a folder of images in sorted file-name order
     mask: Path | None = None  # static tool mask for this device (black = tool)
     intrinsics: list[float] | None = None  # PINHOLE fx fy cx cy when the device is calibrated
+    distortion: list[float] | None = None  # OpenCV's k1 k2 p1 p2 [k3] with them, when calibrated from a video
     intrinsics_size: tuple[int, int] | None = None  # the frame size the intrinsics were measured at
     finger_model: Path | None = None  # the fingertip detector, if one has been trained
     finger_model_name: str | None = None  # how gripper.json names the detector (e.g. "finger model v3")
@@ -146,8 +147,10 @@ def reconstruct(ctx: StageContext) -> dict:
         first_octave=-1 if ctx.options.upsample else 0,
     )
     if ctx.inputs.intrinsics is not None:
-        opts.camera_model = "PINHOLE"
-        opts.camera_params = _scaled_intrinsics(ctx)
+        # A calibration from the printed board is held fixed: its corners, seen at many tilts and
+        # depths, pin the focal length down far better than a short demo's mostly forward motion,
+        # which is where self-calibration goes wrong (docs/pipeline.md, "Device calibration").
+        opts.camera_model, opts.camera_params = camera_model(_scaled_intrinsics(ctx), ctx.inputs.distortion)
         opts.refine_intrinsics = False
     result = run_sfm(ctx.path("frames", "full"), names, ctx.path("sfm"), opts, progress=lambda f, m: ctx.progress(f, m))
     if len(result.poses) < 2:
@@ -189,6 +192,19 @@ def _mask_for(ctx: StageContext) -> Path | None:
     out = ctx.path("mask.png")
     cv2.imwrite(str(out), np.where(m > 127, 255, 0).astype(np.uint8))
     return out
+
+
+def camera_model(intrinsics: list[float], distortion: list[float] | None) -> tuple[str, list[float]]:
+    """COLMAP's camera model and params for pinhole ``fx fy cx cy`` and OpenCV's distortion: none is
+    PINHOLE, ``k1 k2 p1 p2`` OPENCV, ``k1 k2 p1 p2 k3`` FULL_OPENCV (k4…k6 zero). Distortion
+    coefficients act on normalised coordinates, so they hold at any frame size."""
+    if not distortion or not any(distortion):
+        return "PINHOLE", list(intrinsics)
+    if len(distortion) == 4:
+        return "OPENCV", [*intrinsics, *distortion]
+    if len(distortion) == 5:
+        return "FULL_OPENCV", [*intrinsics, *distortion, 0.0, 0.0, 0.0]
+    raise ValueError(f"distortion must be k1 k2 p1 p2 [k3], not {len(distortion)} numbers")
 
 
 def _scaled_intrinsics(ctx: StageContext) -> list[float]:

@@ -32,7 +32,8 @@ RECHECK_S = 3.0  # how often an open 3D view re-checks its page's session
 
 class ViewerOut(BaseModel):
     id: str
-    demo_id: int
+    demo_id: int | None = Field(description="the demo shown; None for an evaluation episode's view")
+    episode_id: int | None = Field(default=None, description="the evaluation episode shown, if one is")
     url: str = Field(description="embed this page (viser's client); it connects back through our relay")
     frustums: int
     points: int
@@ -46,13 +47,15 @@ class SelectIn(Strict):
     frame: int = Field(ge=0)
 
 
-def _out(s: ViewerSession) -> dict:
-    return {**s.state(), "url": f"/viewer/{s.id}/"}
+def viewer_out(s: ViewerSession) -> dict:
+    """A view's state as the API shows it (demo and evaluation-episode views alike)."""
+    return {**s.state(), "episode_id": s.episode_id, "url": f"/viewer/{s.id}/"}
 
 
 def _session_for(sid: str, user: User) -> ViewerSession:
     s = registry.get(sid)
-    if s is None or (s.user_id != user.id and ROLE_RANK[user.role] < ROLE_RANK[Role.admin]):
+    rank = ROLE_RANK[user.role]
+    if s is None or rank < ROLE_RANK[Role(s.role)] or (s.user_id != user.id and rank < ROLE_RANK[Role.admin]):
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"No 3D view {sid!r} (it may have been closed when idle)")
     return s
 
@@ -63,7 +66,7 @@ def open_viewer(demo_id: int, user: AnnotatorUser, db: SessionDep, settings: Set
     demo = visible_demo(db, user, demo_id)
     try:
         is_admin = ROLE_RANK[user.role] >= ROLE_RANK[Role.admin]
-        return _out(
+        return viewer_out(
             registry.open(
                 get_blob_store(settings.storage_dir), demo.id, user.id, demo.quality.get("flags"), is_admin=is_admin
             )
@@ -76,7 +79,7 @@ def open_viewer(demo_id: int, user: AnnotatorUser, db: SessionDep, settings: Set
 
 @router.get("/api/viewer/{sid}", response_model=ViewerOut)
 def viewer_state(sid: str, user: AnnotatorUser) -> dict:
-    return _out(_session_for(sid, user))
+    return viewer_out(_session_for(sid, user))
 
 
 @router.post("/api/viewer/{sid}/select", response_model=ViewerOut)
@@ -84,7 +87,7 @@ def viewer_select(sid: str, body: SelectIn, user: AnnotatorUser) -> dict:
     """The page's scrubber moved: highlight that frame's frustum."""
     s = _session_for(sid, user)
     s.select(body.frame, "page")
-    return _out(s)
+    return viewer_out(s)
 
 
 @router.delete("/api/viewer/{sid}", status_code=status.HTTP_204_NO_CONTENT)
@@ -122,8 +125,8 @@ async def viewer_socket(websocket: WebSocket, sid: str) -> None:
     if (
         foreign
         or user is None
-        or ROLE_RANK[user.role] < ROLE_RANK[Role.annotator]
         or session is None
+        or ROLE_RANK[user.role] < ROLE_RANK[Role(session.role)]
         or (session.user_id != user.id and ROLE_RANK[user.role] < ROLE_RANK[Role.admin])
     ):
         await websocket.close(code=1008)  # before accept: the handshake is refused (HTTP 403)
@@ -163,7 +166,7 @@ async def viewer_socket(websocket: WebSocket, sid: str) -> None:
             while True:
                 await asyncio.sleep(RECHECK_S)
                 u = await run_in_threadpool(cookie_user, cookie)
-                if u is None or ROLE_RANK[u.role] < ROLE_RANK[Role.annotator] or registry.get(sid) is None:
+                if u is None or ROLE_RANK[u.role] < ROLE_RANK[Role(session.role)] or registry.get(sid) is None:
                     return
 
         tasks = [
