@@ -28,4 +28,11 @@ def test_the_start_page_shows_each_role_its_pages_and_health_in_words(browser, l
         context.close()
     assert seen["demonstrator"] == ["/upload.html"]
     assert seen["annotator"] == ["/upload.html", "/review.html", "/label.html"]
-    assert seen["admin"][-3:] == ["/datasets.html", "/policies.html", "/robots.html"]
+    assert seen["admin"][3:] == [
+        "/datasets.html",
+        "/policies.html",
+        "/robots.html",
+        "/jobs.html",
+        "/users.html",
+        "/files.html",
+    ]

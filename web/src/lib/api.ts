@@ -48,3 +48,13 @@ export const STATUS_TEXT: Record<string, string> = {
   uploading: "uploading", uploaded: "uploaded", rejected: "rejected", processing: "processing",
   failed: "processing failed", needs_review: "waiting for review", accepted: "accepted", discarded: "discarded",
 };
+
+/** An error for a person: FastAPI's 422 list of problems ("body.password: …") as one line per field. */
+export function problemText(e: unknown): string {
+  const msg = e instanceof Error ? e.message : String(e);
+  if (!(e instanceof ApiError) || e.status !== 422 || !msg.startsWith("[")) return msg;
+  try {
+    const items = JSON.parse(msg) as { loc?: (string | number)[]; msg?: string }[];
+    return items.map((i) => `${i.loc?.[i.loc.length - 1] ?? "input"}: ${i.msg ?? "invalid"}`).join("; ");
+  } catch { return msg; }
+}
