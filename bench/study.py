@@ -44,6 +44,17 @@ def arms(task: str) -> dict[str, dict]:
         out[f"paper-naive-{int(frac * 100)}"] = {"model": "paper", "augmentations": [], "fraction": frac}
         out[f"paper-aug-{int(frac * 100)}"] = {"model": "paper", "augmentations": best, "fraction": frac}
     out["resnet18-aug-100"] = {"model": "resnet18", "augmentations": best, "fraction": 1.0}
+    # ours: a small spatial-softmax encoder at 64×64, idle steps left out, larger batches and steps
+    out["spatial-aug-100"] = {
+        "model": "spatial",
+        "model_params": {"width": 32},
+        "preprocess": {"size": 72, "crop": 64},
+        "augmentations": best,
+        "fraction": 1.0,
+        "min_step_norm": 0.05,
+        "batch_size": 32,
+        "lr": 3e-4,
+    }
     return out
 
 
@@ -90,13 +101,13 @@ def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int) -> 
     folder = out / "arms" / name
     t0 = time.perf_counter()
     config = {
-        **arm,
         "steps": steps,
         "batch_size": 16,
         "lr": 1e-4,
         "seed": 0,
         "checkpoint_every": 250,
         "eval_every": 250,
+        **arm,  # an arm may set its own batch, learning rate and preprocessing
     }
     with tqdm(total=steps, desc=f"train {name}", unit="step") as bar:
 

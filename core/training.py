@@ -5,7 +5,7 @@ the augmentations, the splitting protocol's fields. The API checks a job's param
 
 from __future__ import annotations
 
-MODELS = ("paper", "resnet18", "knn")
+MODELS = ("paper", "resnet18", "spatial", "knn")
 AUGMENTATIONS = ("crop", "jitter", "rotate", "cutout", "flip")
 # The paper's best per task (Young et al., CoRL 2020): crop + jitter for push, rotation + jitter for stack
 PAPER_BEST_AUGMENTATIONS = {"push": ("crop", "jitter"), "stack": ("rotate", "jitter")}

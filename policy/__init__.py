@@ -5,7 +5,7 @@ Plain functions a notebook can call:
 - ``policy.snapshot``: ``write_snapshot``, ``load_snapshot`` (NumPy and OpenCV only, no torch);
 - ``policy.preprocess.Preprocess``: the one frame → input function, saved with each checkpoint;
 - ``policy.augment.Augment``: per-sample, batched augmentations (flip mirrors the action);
-- ``policy.models.build_model``: ``paper``, ``resnet18``, ``knn``;
+- ``policy.models.build_model``: ``paper``, ``resnet18``, ``spatial``, ``knn``;
 - ``policy.train.train``: resumable training into a checkpoint folder;
 - ``policy.runtime.load_policy``: ``LoadedPolicy.predict(frame) -> (10,)`` for the robot;
 - ``policy.metrics.evaluate``: BC-MSE against random actions, angles, gripper F1, bootstrap CIs;

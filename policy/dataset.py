@@ -18,12 +18,32 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from core.action import GRIPPER, ROTATION_6D, TRANSLATION
+from core.geometry import matrix_from_rot6d
 from policy.preprocess import Preprocess
 from policy.snapshot import Episode
 
 
+def moving_steps(actions: np.ndarray, min_step_norm: float, min_rotation_deg: float = 1.0) -> np.ndarray:
+    """Which of one episode's steps ``(N, 10)`` move: the tool translates by at least
+    ``min_step_norm`` (normalised), turns by at least ``min_rotation_deg``, or the gripper changes.
+
+    The others are a demonstrator's pauses and tremor: the same image then carries "stay" in one
+    step and "go" in the next, and a regression learns to hesitate where the demonstration paused.
+    """
+    norm = np.linalg.norm(actions[:, TRANSLATION], axis=1)
+    trace = np.trace(matrix_from_rot6d(actions[:, ROTATION_6D]), axis1=-2, axis2=-1)
+    turning = np.degrees(np.arccos(np.clip((trace - 1) / 2, -1, 1))) >= min_rotation_deg
+    gripper = actions[:, GRIPPER]
+    changing = np.concatenate([[False], gripper[1:] != gripper[:-1]])
+    return (norm >= min_step_norm) | turning | changing
+
+
 class SnapshotSteps:
-    """Every (episode, frame) of ``episodes``; ``ground_truth`` reads the simulator's labels."""
+    """Every (episode, frame) of ``episodes``; ``ground_truth`` reads the simulator's labels.
+
+    ``min_step_norm > 0`` leaves out the idle steps (:func:`moving_steps`).
+    """
 
     def __init__(
         self,
@@ -31,11 +51,18 @@ class SnapshotSteps:
         preprocess: Preprocess = Preprocess(),
         ground_truth: bool = False,
         cache_bytes: int = 4 << 30,
+        min_step_norm: float = 0.0,
     ) -> None:
         self.episodes = list(episodes)
         self.preprocess = preprocess
-        self.index = np.array([(i, t) for i, ep in enumerate(self.episodes) for t in range(ep.steps)], dtype=np.int64)
-        self.actions = torch.from_numpy(np.concatenate([ep.actions(ground_truth) for ep in self.episodes]))
+        index, actions = [], []
+        for i, ep in enumerate(self.episodes):
+            a = ep.actions(ground_truth)
+            keep = moving_steps(a, min_step_norm) if min_step_norm > 0 else np.ones(len(a), bool)
+            index += [(i, t) for t in np.flatnonzero(keep)]
+            actions.append(a[keep])
+        self.index = np.array(index, dtype=np.int64).reshape(-1, 2)
+        self.actions = torch.from_numpy(np.concatenate(actions))
         self.episode_of = torch.from_numpy(self.index[:, 0].copy())
         self._cache: dict[int, np.ndarray] = {}
         self._cache_left = cache_bytes

@@ -57,6 +57,7 @@ class TrainConfig:
     train_split: str = "train"
     val_split: str = "val"
     label_source: str = "pipeline"  # or "ground_truth": the snapshot's simulator labels
+    min_step_norm: float = 0.0  # > 0: training leaves out idle steps (policy.dataset.moving_steps)
     loss: dict = field(default_factory=lambda: LossWeights().to_config())
     preprocess: dict = field(default_factory=lambda: Preprocess().to_config())
     checkpoint_every: int = 500
@@ -77,6 +78,8 @@ class TrainConfig:
             raise ModelError(f"unknown model {self.model!r}: choose from {list(MODELS)}")
         if self.steps < 1 or self.batch_size < 1:
             raise ValueError(f"steps ({self.steps}) and batch_size ({self.batch_size}) must be positive")
+        if not 0 <= self.min_step_norm < 1:
+            raise ValueError(f"min_step_norm {self.min_step_norm} must lie in [0, 1) (normalised steps are at most 1)")
         if self.label_source not in ("pipeline", "ground_truth"):
             raise ValueError(f"label_source {self.label_source!r}: use 'pipeline' or 'ground_truth'")
         pre = from_config(self.preprocess)
@@ -129,7 +132,9 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     pre = from_config(cfg.preprocess)
     ground_truth = cfg.label_source == "ground_truth"
-    train_steps = SnapshotSteps(snap.select(cfg.train_split, cfg.fraction), pre, ground_truth)
+    train_steps = SnapshotSteps(
+        snap.select(cfg.train_split, cfg.fraction), pre, ground_truth, min_step_norm=cfg.min_step_norm
+    )
     val_steps = _optional_split(snap, cfg.val_split, pre, ground_truth)
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)  # the weights' initialisation

@@ -19,8 +19,14 @@ from torch import nn
 from policy.models.knn import KNNPolicy
 from policy.models.paper import PaperNet
 from policy.models.resnet import ResNetPolicy
+from policy.models.spatial import SpatialPolicy
 
-MODELS: dict[str, type[nn.Module]] = {"paper": PaperNet, "resnet18": ResNetPolicy, "knn": KNNPolicy}
+MODELS: dict[str, type[nn.Module]] = {
+    "paper": PaperNet,
+    "resnet18": ResNetPolicy,
+    "spatial": SpatialPolicy,
+    "knn": KNNPolicy,
+}
 
 
 class ModelError(ValueError):

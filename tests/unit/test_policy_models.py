@@ -40,7 +40,12 @@ def train_frames(snap):
 
 @pytest.mark.parametrize(
     "model, params, steps, lr",
-    [("paper", {}, 100, 3e-4), ("resnet18", {"width": 16}, 80, 1e-3), ("knn", {"k": 1}, 1, 1e-3)],
+    [
+        ("paper", {}, 100, 3e-4),
+        ("resnet18", {"width": 16}, 80, 1e-3),
+        ("spatial", {"width": 16}, 80, 1e-3),
+        ("knn", {"k": 1}, 1, 1e-3),
+    ],
 )
 def test_each_model_overfits_two_demos(snap, tmp_path, model, params, steps, lr):
     cfg = TrainConfig(

@@ -1,0 +1,63 @@
+"""Training may leave out a demonstrator's idle steps: pauses and tremor, but never a gripper change
+or a turn on the spot."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core.action import Action
+from core.geometry import rot_z
+from policy.dataset import SnapshotSteps, moving_steps
+from policy.snapshot import EpisodeData, load_snapshot, write_snapshot
+from policy.synthetic import frame_for
+from policy.train import TrainConfig
+
+
+def vec(dx, angle=0.0, gripper=0) -> np.ndarray:
+    return Action(dx=np.asarray(dx, float), dR=rot_z(angle), gripper=gripper).to_vector()
+
+
+def test_moving_steps_keeps_motion_turns_and_gripper_changes():
+    actions = np.stack(
+        [
+            vec([0.001, 0, 0]),  # tremor: idle
+            vec([0, 0, 0.4]),  # moves
+            vec([0.0, 0.002, 0], gripper=1),  # the gripper closes at t+1: kept though the tool is still
+            vec([0, 0, 0], gripper=1),  # a pause with the jaws shut: idle
+            vec([0, 0, 0.01], angle=np.radians(3), gripper=1),  # turns on the spot: kept
+            vec([0, 0.03, 0.03], gripper=1),  # 0.042 long: idle at 0.05, moving at 0.03
+        ]
+    )
+    np.testing.assert_array_equal(moving_steps(actions, 0.05), [False, True, True, False, True, False])
+    np.testing.assert_array_equal(moving_steps(actions, 0.03), [False, True, True, False, True, True])
+
+
+def test_training_steps_leave_out_idle_steps_only_when_asked(tmp_path):
+    rng = np.random.default_rng(0)
+    moving = [vec([0.3, 0, 0.5]), vec([0, 0, 0]), vec([0, 0.2, 0.4], gripper=1), vec([0.0005, 0, 0], gripper=1)]
+    ep = EpisodeData(
+        id="ep000",
+        frames=np.stack([frame_for(60 + 30 * i, 100, rng) for i in range(4)]),
+        actions=np.stack(moving).astype(np.float32),
+        split="train",
+        scene="room0",
+        objects=["object0"],
+        demo_id=0,
+        scale=1.0,
+        metric_scale_m=0.02,
+        labels={"source": "synthetic"},
+    )
+    write_snapshot(tmp_path / "snap", [ep], {"task": "push"})
+    episodes = load_snapshot(tmp_path / "snap").select("train")
+    assert len(SnapshotSteps(episodes)) == 4
+    steps = SnapshotSteps(episodes, min_step_norm=0.05)
+    assert steps.index[:, 1].tolist() == [0, 2]
+    frames, actions = steps.batch([0, 1])
+    np.testing.assert_allclose(actions.numpy(), np.stack([moving[0], moving[2]]), atol=1e-6)
+    np.testing.assert_array_equal(frames[1].permute(1, 2, 0).numpy(), steps.preprocess.small(episodes[0].frame(2)))
+
+
+def test_min_step_norm_out_of_range_is_refused():
+    with pytest.raises(ValueError, match="min_step_norm"):
+        TrainConfig(min_step_norm=1.5).checked()
