@@ -3,7 +3,7 @@
 import hashlib
 
 from server.models import Demo
-from tests.helpers import ARTIFACTS, PHONE, login
+from tests.helpers import ARTIFACTS, PHONE, login, make_video
 
 
 def test_phone_upload_survives_a_dropped_connection(browser, live_server, people, sim_videos, db):
@@ -85,8 +85,45 @@ def test_rejected_upload_shows_the_reason(browser, live_server, people, tmp_path
     page = context.new_page()
     login(page, live_server, people["demonstrator"])
     page.set_input_files("#file", str(bad))
+    page.select_option("#task", "push")
     page.click("#send")
     page.wait_for_selector("#status.error", timeout=30_000)
     assert "not a video we can read" in page.inner_text("#status")
     page.screenshot(path=str(ARTIFACTS / "upload-rejected.png"), full_page=True)
+    context.close()
+
+
+def test_the_form_asks_for_the_task_clears_after_an_upload_and_names_a_re_upload(
+    browser, live_server, people, tmp_path, db
+):
+    video = make_video(tmp_path / "take.mp4")
+    context = browser.new_context(**PHONE)
+    page = context.new_page()
+    login(page, live_server, people["demonstrator"])
+    assert page.input_value("#task") == ""  # "choose…": nothing is pushed by default
+    page.set_input_files("#file", str(video))
+    page.click("#send")
+    page.wait_for_selector("#status.error:text('Choose the task you demonstrated')")
+
+    page.select_option("#task", "stack")
+    page.fill("input[name=scene]", "garage")
+    page.click("#send")
+    page.wait_for_selector("#status:text-matches('^Demo [0-9]+', '')", timeout=60_000)
+    demo = db.query(Demo).one()
+    assert (demo.task.value, demo.scene) == ("stack", "garage")
+    # the form is ready for the next demonstration
+    assert page.input_value("#task") == "" and page.input_value("input[name=scene]") == ""
+    assert page.evaluate("document.getElementById('file').files.length") == 0
+    # one bar per stage, named
+    page.wait_for_selector("#stages li[data-stage='probe'] progress")
+    names = [li.get_attribute("data-stage") for li in page.locator("#stages li").all()]
+    assert names[:2] == ["probe", "frames"] and "quality" in names
+
+    page.set_input_files("#file", str(video))
+    page.select_option("#task", "stack")
+    page.click("#send")
+    page.wait_for_selector(f"#status:text('This video was uploaded before: it is demo {demo.id}')", timeout=60_000)
+    assert "ok" not in (page.get_attribute("#status", "class") or "")  # not said as a success of its own
+    assert db.query(Demo).count() == 1
+    page.screenshot(path=str(ARTIFACTS / "upload-again-phone.png"), full_page=True)
     context.close()

@@ -2,6 +2,7 @@
 // dropped connections and page reloads), then follow the demo through the pipeline.
 import * as tus from "tus-js-client";
 import { api, ApiError, currentUser, Demo, el, Page, STATUS_TEXT } from "./lib/api";
+import { renderStages } from "./lib/stages";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
 const params = new URLSearchParams(location.search);
@@ -24,19 +25,21 @@ function say(text: string, kind: "info" | "error" | "ok" = "info"): void {
   s.className = kind;
 }
 
-async function follow(demoId: number): Promise<void> {
-  // Poll the demo until the pipeline is done with it; show each stage.
+// Poll the demo until the pipeline is done with it: a bar per stage. ``again``: the bytes were
+// uploaded before, so this is that earlier demo, said as such (not as if it were new).
+async function follow(demoId: number, again = false): Promise<void> {
+  const which = again ? `This video was uploaded before: it is demo ${demoId}` : `Demo ${demoId}`;
+  const is = again ? "," : " is";
   for (;;) {
     let d: Demo;
     try { d = await api<Demo>(`/demos/${demoId}`); } catch { await sleep(3000); continue; }
-    const stages = (d.stages ?? []).map((s) => `${s.name} ${s.status === "running" ? Math.round(100 * s.progress) + "%" : s.status}`);
-    $("stages").textContent = stages.join(" → ");
-    if (d.status === "rejected" || d.status === "failed") { say(`Demo ${d.id}: ${d.failure_reason}`, "error"); break; }
+    renderStages($("stages"), d.stages ?? []);
+    if (d.status === "rejected" || d.status === "failed") { say(`${which}: ${d.failure_reason}`, "error"); break; }
     if (d.status !== "processing" && d.status !== "uploaded") {
-      say(`Demo ${d.id} is ${STATUS_TEXT[d.status] ?? d.status}.`, "ok");
+      say(`${which}${is} ${STATUS_TEXT[d.status] ?? d.status}${explain(d)}.`, again || d.status === "discarded" ? "info" : "ok");
       break;
     }
-    say(`Demo ${d.id} is processing…`);
+    say(`${which}${again ? ", still" : " is"} processing…`);
     loadMine();
     await sleep(2000);
   }
@@ -50,6 +53,7 @@ async function start(ev: Event): Promise<void> {
   const file = $<HTMLInputElement>("file").files?.[0];
   if (!file) { say("Record or choose a video first.", "error"); return; }
   const f = new FormData($<HTMLFormElement>("upload-form"));
+  if (!f.get("task")) { say("Choose the task you demonstrated.", "error"); $("task").focus(); return; }
   const metadata: Record<string, string> = {
     filename: file.name, filetype: file.type || "video/mp4",
     task: String(f.get("task")), scene: String(f.get("scene") || ""),
@@ -75,10 +79,15 @@ async function start(ev: Event): Promise<void> {
     },
     onSuccess: async () => {
       $<HTMLButtonElement>("send").disabled = false;
-      const id = current?.url ? await demoFor(current.url) : null;
-      if (id === null) { say("Uploaded.", "ok"); return; }
-      say(`Uploaded as demo ${id}.`, "ok");
-      follow(id);
+      const up = current?.url ? await uploadOf(current.url) : null;
+      $<HTMLFormElement>("upload-form").reset(); // the next demonstration starts from a clean form
+      if (!up?.demo_id) { say("Uploaded.", "ok"); return; }
+      const demo = await api<Demo>(`/demos/${up.demo_id}`).catch(() => null);
+      // a new demo is made when its last byte arrives, after its upload began; an older one is this
+      // owner's earlier upload of the same bytes
+      const again = !!demo && Date.parse(demo.created_at) < Date.parse(up.created_at);
+      if (!again) say(`Uploaded as demo ${up.demo_id}.`, "ok");
+      follow(up.demo_id, again);
     },
   });
   current = upload;
@@ -92,21 +101,20 @@ async function start(ev: Event): Promise<void> {
   upload.start();
 }
 
-async function demoFor(url: string): Promise<number | null> {
-  const id = url.split("/").pop();
+async function uploadOf(url: string): Promise<{ demo_id: number | null; created_at: string } | null> {
   try {
-    const u = await api<{ demo_id: number | null }>(`/uploads/${id}`);
-    return u.demo_id;
+    return await api<{ demo_id: number | null; created_at: string }>(`/uploads/${url.split("/").pop()}`);
   } catch { return null; }
 }
 
 let reasons: Record<string, string> = {};
 
-// What the demonstrator should learn from each demo: its state, and why it was discarded.
+// What the demonstrator should learn from each demo beside its state (the badge says
+// "discarded"): why it was discarded, in the reviewer's words.
 function explain(d: Demo): string {
   if (d.status === "discarded" && d.verdict) {
     const why = reasons[d.verdict.reason] ?? d.verdict.reason;
-    return ` — discarded: ${why}${d.verdict.comment ? ` (“${d.verdict.comment}”)` : ""}`;
+    return ` — ${why}${d.verdict.comment ? ` (“${d.verdict.comment}”)` : ""}`;
   }
   if (d.failure_reason) return ` — ${d.failure_reason}`;
   if (d.status === "needs_review" && d.quality.flags?.length)

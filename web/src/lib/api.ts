@@ -2,7 +2,7 @@
 export const CSRF = { "X-DemoAT-CSRF": "1" };
 
 export interface User { id: number; username: string; role: "demonstrator" | "annotator" | "admin"; }
-export interface Stage { name: string; status: string; progress: number; error: string | null; }
+export interface Stage { name: string; status: string; progress: number; error: string | null; started_at?: string | null; }
 export interface Flag { flag: string; reason: string; frames: number[]; }
 // one entry of the quality flags' registry (GET /api/review/flags, core/flags.py)
 export interface QualityFlag { name: string; title: string; measures: string; why: string; thresholds: Record<string, number>; }
