@@ -140,7 +140,7 @@ def test_admin_trains_and_accepts_a_detector_then_labels_with_its_guess(
     page.click("#models-panel summary")
     page.wait_for_selector("#models li:text('None trained yet')")
     page.click("#train")
-    page.wait_for_selector("#models-status:text('made a new detector')", timeout=240_000)
+    page.wait_for_selector("#train-status.ok:text('made a new detector')", timeout=240_000)
     page.click("#models li[data-version='1'] button:text('accept')")
     page.wait_for_selector("#models li.in-use[data-version='1']")
     page.wait_for_selector("#model-badge:text('assisted by detector v1')")
@@ -219,3 +219,31 @@ def test_the_label_page_lists_its_keys_on_question_mark(browser, live_server, pe
             page.wait_for_selector("#stage[data-frame='2']")
         assert errors == []
         context.close()
+
+
+def test_the_admins_training_error_shows_beside_the_train_button(
+    browser, live_server, people, sim_videos, db, tmp_path
+):
+    from tests.helpers import truth
+
+    admin = people["admin"]
+    d = make_demo(db, people["demonstrator"].id, sim_videos["push"], "kitchen", tmp_path)
+    api = httpx.Client(base_url=live_server, headers=admin.headers)
+    fj = api.get(f"/api/demos/{d}/artifacts/frames.json").json()
+    for i in range(0, len(fj["frames"]), 6):
+        assert api.put(f"/api/labels/demos/{d}/frames/{i}", json=truth(sim_videos["push"], fj, i)).status_code == 201
+    context = browser.new_context(viewport={"width": 1440, "height": 900})
+    page = context.new_page()
+    # 5 steps is below the API's least (10): the job is refused with a 422
+    login(page, live_server, admin, f"/label.html?demo={d}&frame=1&train_steps=5")
+    page.wait_for_selector("#stage[data-frame='1']")
+    page.click("#models-panel summary")
+    page.wait_for_selector("#train:not([disabled])")
+    page.click("#train")
+    page.wait_for_selector("#train-status.error:text('steps must be a whole number from 10')")
+    box = page.locator("#train-status").bounding_box()
+    train = page.locator("#train").bounding_box()
+    assert box is not None and 0 <= box["y"] and box["y"] + box["height"] <= 900, box  # on screen
+    assert 0 < box["y"] - train["y"] < 150, (box, train)  # beside the button, not below the fold
+    page.screenshot(path=str(ARTIFACTS / "label-train-error.png"))
+    context.close()

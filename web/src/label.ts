@@ -1,7 +1,7 @@
 // Labelling fingertips: click the two tips on full-resolution frames, set their visibility and the
 // gripper state, save; zoom at the cursor and pan; the queue serves the frames worth labelling next
 // (the detector's least confident ones, pre-filled, once a detector is accepted).
-import { api, ApiError, currentUser } from "./lib/api";
+import { api, ApiError, currentUser, problemText } from "./lib/api";
 import {
   DemoFrames, Edit, FrameInfo, LabelSummary, NextFrame, NextFrames, Tip, Visibility, VISIBILITIES,
   cloneEdit, editFromFrame, sameEdit,
@@ -174,7 +174,7 @@ async function openFrame(demoId: number, index: number): Promise<void> {
   const f = demo.frames[frame];
   // a frame's own label, else the detector's guess, else nothing: the gripper state is never
   // carried over from another frame (it changes exactly where it matters)
-  edit = editFromFrame(f, null);
+  edit = editFromFrame(f);
   // a label or the detector's guess is the starting point: only the annotator's changes are unsaved
   saved = f.label || f.prediction ? cloneEdit(edit) : { tips: [null, null], gripper: null };
   history = [];
@@ -486,9 +486,16 @@ async function refreshModels(): Promise<void> {
   if (!models.length) list.replaceChildren(Object.assign(document.createElement("li"), { textContent: "None trained yet." }));
 }
 
+// Training's progress and outcome, under the train button: in view where it was pressed.
+function trainSays(text: string, kind: "" | "ok" | "error" = ""): void {
+  const msg = $("train-status");
+  msg.textContent = text;
+  msg.className = kind;
+  msg.scrollIntoView({ block: "nearest" });
+}
+
 async function train(): Promise<void> {
   const bar = $("train-progress") as HTMLProgressElement;
-  const msg = $("models-status");
   try {
     // ?train_steps=N shortens training (tests; a quick look); the job's default is 800 steps
     const steps = Number(new URLSearchParams(location.search).get("train_steps")) || undefined;
@@ -499,15 +506,15 @@ async function train(): Promise<void> {
     bar.hidden = false;
     while (!["succeeded", "failed", "cancelled"].includes(job.status)) {
       bar.value = job.progress;
-      msg.textContent = `job ${job.id}: ${job.status} ${job.message}`;
+      trainSays(`job ${job.id}: ${job.status} ${job.message}`);
       await new Promise((r) => setTimeout(r, 2000));
       job = await api<Job>(`/jobs/${job.id}`);
     }
-    msg.textContent = job.status === "succeeded" ? `job ${job.id} made a new detector; accept it to use it`
-      : `job ${job.id} ${job.status}: ${job.error ?? ""}`;
+    if (job.status === "succeeded") trainSays(`job ${job.id} made a new detector; accept it to use it`, "ok");
+    else trainSays(`Training job ${job.id} ${job.status}${job.error ? `: ${job.error}` : ""}`, "error");
     await refreshModels();
   } catch (e) {
-    msg.textContent = (e as Error).message;
+    trainSays(`Training did not start: ${problemText(e)}`, "error");
   } finally {
     training = false;
     bar.hidden = true;

@@ -36,9 +36,10 @@ export function sameEdit(a: Edit, b: Edit): boolean {
   return tip(a.tips[0], b.tips[0]) && tip(a.tips[1], b.tips[1]) && a.gripper === b.gripper;
 }
 
-// What a frame shows first: its label; else the detector's prediction; else nothing, with the
-// gripper state carried over from the last saved frame (it rarely changes between picks).
-export function editFromFrame(f: FrameInfo, lastGripper: 0 | 1 | null): Edit {
+// What a frame shows first: its label; else the detector's prediction; else nothing, the gripper
+// state unset too: carried over from another frame it was often wrong (a wide-open frame pre-set
+// to "closed"), so the annotator picks it for each frame.
+export function editFromFrame(f: FrameInfo): Edit {
   if (f.label) {
     const t = f.label.tips;
     return { tips: [{ ...t[0] }, { ...t[1] }], gripper: f.label.gripper };
@@ -47,5 +48,5 @@ export function editFromFrame(f: FrameInfo, lastGripper: 0 | 1 | null): Edit {
     const t = f.prediction.tips;
     return { tips: [{ ...t[0] }, { ...t[1] }], gripper: f.prediction.gripper, fromPrediction: true };
   }
-  return { tips: [null, null], gripper: lastGripper };
+  return { tips: [null, null], gripper: null };
 }
