@@ -46,8 +46,12 @@ from server.timeline import Timeline, load_points, load_timeline
 
 IDLE_S = 600.0
 THUMB_PX = 96
+# The view's colours. No frame is ever drawn in the selection's magenta: the time scale runs blue →
+# green → yellow and flagged frames are red, so the frame on the page's scrubber stands out.
+TIME_STOPS = ((40, 60, 200), (30, 170, 120), (240, 220, 40))  # first frame → last frame
 FLAGGED = (230, 40, 40)
-SELECTED = (255, 200, 0)
+SELECTED = (230, 0, 230)
+SELECTED_GROWTH = 1.6  # the selected frustum is drawn this much larger, with thicker lines
 
 
 SECRET_HEADER = "X-DemoAT-Viewer"
@@ -91,10 +95,22 @@ def _guarded_serve(secret: str):
 
 def time_colour(t: float) -> tuple[int, int, int]:
     """Blue (start) through green to yellow (end): the trajectory's time colour scale."""
-    stops = np.array([[40, 60, 200], [30, 170, 120], [240, 220, 40]], float)
+    stops = np.array(TIME_STOPS, float)
     x = min(max(t, 0.0), 1.0) * (len(stops) - 1)
     k = min(int(x), len(stops) - 2)
     return tuple(int(v) for v in stops[k] + (stops[k + 1] - stops[k]) * (x - k))
+
+
+def legend() -> dict:
+    """The view's colours, for the page's legend: the time scale's stops (evenly spaced, first frame
+    to last), flagged frames and the selected frame."""
+    return {"time": [list(c) for c in TIME_STOPS], "flagged": list(FLAGGED), "selected": list(SELECTED)}
+
+
+LEGEND_MD = (
+    "**Colours** · frustums and path by time: blue (first frame) → green → yellow (last) · "
+    "red: flagged · magenta: the page's frame"
+)
 
 
 def _thumbnail(store: BlobStore, demo_id: int, name: str) -> np.ndarray | None:
@@ -119,6 +135,7 @@ class ViewerSession:
     points: int
     secret: str = ""  # the relay sends it to the viser port (SECRET_HEADER); nobody else knows it
     selected: int | None = None
+    selected_size: tuple[float, float] = (0.0, 0.0)  # the selected frustum's own scale and thickness
     selected_by: str = ""  # "viewer" when a frustum was clicked, "page" when the scrubber moved
     seq: int = 0  # bumps on every selection, so the page sees a click on the same frustum
     last_seen: float = field(default_factory=time.monotonic)
@@ -137,11 +154,16 @@ class ViewerSession:
         """Highlight one frame's frustum (clicked in the view, or chosen on the page's scrubber)."""
         with self.lock:
             if self.selected is not None and self.selected in self.frustums:
-                self.frustums[self.selected].color = self.colours[self.selected]
+                old = self.frustums[self.selected]
+                old.color = self.colours[self.selected]
+                old.scale, old.thickness = self.selected_size
             self.selected, self.selected_by = frame, source
             self.seq += 1
             if frame in self.frustums:
-                self.frustums[frame].color = SELECTED
+                new = self.frustums[frame]
+                self.selected_size = (new.scale, new.thickness)
+                new.color = SELECTED
+                new.scale, new.thickness = new.scale * SELECTED_GROWTH, new.thickness * 2
         self.last_seen = time.monotonic()
 
     def state(self) -> dict:
@@ -154,6 +176,7 @@ class ViewerSession:
             "selected": self.selected,
             "selected_by": self.selected_by,
             "seq": self.seq,
+            "legend": legend(),
         }
 
     def stop(self) -> None:
@@ -179,8 +202,13 @@ def build_scene(
     frames = [f for f in timeline.frames if f["registered"]]
     scene = server.scene
     scene.set_up_direction("-y")  # OpenCV camera frames: y points down
-    server.gui.configure_theme(show_logo=False, show_share_button=False)
-    server.gui.main_panel.minimize()  # the page has its own controls; the scene tree stays a click away
+    server.gui.configure_theme(show_logo=False, show_share_button=False, control_width="small")
+    # viser's panel shows its server controls (the raw ws:// address, Save Canvas, Dev Settings) when
+    # it holds no GUI of ours, and narrow views (under 576 px: a phone, the page's side column) open
+    # it as a bottom sheet that ignores minimize(). One line of ours takes their place; they and the
+    # scene tree stay behind the panel's settings icon.
+    server.gui.add_markdown(LEGEND_MD)
+    server.gui.main_panel.minimize()  # the page has its own controls and legend
     if frames:
         # look at the trajectory from behind and above its first camera
         c = np.array([f["c"] for f in frames])

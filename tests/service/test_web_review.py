@@ -2,13 +2,24 @@
 flagged demo from the queue, the 3D view connects and holds the demo's frames, the scrubber and the
 view stay in step, a key press accepts, and the API shows the verdict and its audit entry; a
 demonstrator cannot reach the review pages; an admin sees the statistics. D never picks a discard
-reason by itself; leaving the page hands the demo back to the queue; the keys are listed on `?`."""
+reason by itself; leaving the page hands the demo back to the queue; the keys are listed on `?`.
+The plots put each quantity on its own axis with ticks, units, a zero line and the frame cursor;
+viser's own controls stay out of the 3D view, which enlarges, has a colour legend and marks the
+page's frame in a colour no other frame has; a verdict's confirmation shows on a laptop's screen;
+the list fits a phone."""
 
 import httpx
 
 from tests.helpers import ARTIFACTS, DESK, PHONE, login, wait_for
 
 FLAG = [{"flag": "step_outliers", "reason": "1 step jumps over 4× both neighbours", "frames": [5]}]
+# what a camera turning on the spot gives (../shared/data/video/tum-fr1-rpy): a split trajectory with jumps
+ROTATION_DOMINANT = [
+    {"flag": "split_trajectory", "reason": "the trajectory falls into 3 separate pieces", "frames": [12, 30]},
+    *FLAG,
+]
+LAPTOP = {"viewport": {"width": 1440, "height": 900}}
+VISER_CONTROLS = ("Save Canvas", "Dev Settings", "Reset View", "ws://")
 
 
 def test_an_annotator_reviews_a_flagged_demo_in_3d_and_accepts_it_with_the_keyboard(
@@ -39,7 +50,7 @@ def test_an_annotator_reviews_a_flagged_demo_in_3d_and_accepts_it_with_the_keybo
     # viser's own client runs in the frame and has its scene
     frame = page.frame_locator("#viewer-frame")
     frame.locator("canvas").first.wait_for(timeout=30_000)
-    assert "step_outliers" in page.inner_text("#flags")
+    assert "Trajectory jumps" in page.inner_text("#flags")  # the flag's title, not its code
 
     # scrubber → 3D: the selected frustum follows the keyboard
     page.locator("body").click(position={"x": 5, "y": 5})
@@ -135,7 +146,7 @@ def test_a_demonstrator_cannot_reach_the_review_pages_and_learns_why_a_demo_was_
     login(page, live_server, people["demonstrator"], "/upload.html")
     mine = page.locator(f"#mine li[data-demo='{d.id}']")
     mine.wait_for()
-    assert "discarded: dark, blurred, covered lens or dropped frames" in mine.inner_text()
+    assert "discarded" in mine.inner_text() and "dark, blurred, covered lens or dropped frames" in mine.inner_text()
     assert "lens covered at the end" in mine.inner_text()
     for path in ("/review.html", f"/demo.html?id={d.id}"):
         resp = page.goto(f"{live_server}{path}")
@@ -275,4 +286,190 @@ def test_the_demo_page_lists_its_keys_on_question_mark(webgl_browser, live_serve
     login(page, live_server, a, "/review.html")
     page.wait_for_selector("#demos tbody tr[data-demo]")
     page.screenshot(path=str(ARTIFACTS / "review-list-phone.png"), full_page=True)
+    context.close()
+
+
+def plot_state(page, plot_id):
+    return page.evaluate(
+        "id => { const d = document.getElementById(id).dataset;"
+        " return {axes: d.axes, x: d.xTicks, y: d.yTicks, zero: d.zero, cursor: d.cursor, points: d.points}; }",
+        plot_id,
+    )
+
+
+def test_the_plots_put_each_quantity_on_its_own_axis_with_the_frame_cursor(
+    webgl_browser, live_server, people, processed_demo
+):
+    d = processed_demo(flags=ROTATION_DOMINANT)
+    a = people["annotator"]
+    frames = httpx.get(f"{live_server}/api/demos/{d.id}/timeline", headers=a.headers).json()["frames"]
+    context, page, errors = open_demo(webgl_browser, live_server, a, d.id, LAPTOP)
+    page.wait_for_selector("#plot-motion[data-points]")
+    units = {
+        "plot-motion": "× largest step",
+        "plot-turn": "degrees",
+        "plot-brightness": "grey level",
+        "plot-sharpness": "mean |gradient|",
+        "plot-registered": "pose",
+    }
+    for plot_id, unit in units.items():
+        st = plot_state(page, plot_id)
+        assert st["axes"] == f"time (s) | {unit}", st
+        assert len(st["x"].split()) >= 3 and len(st["y"].split(" | ")) >= 2, st
+        assert int(st["points"]) > 0 and float(st["cursor"]) == frames[0]["stamp"], st
+    # a signed quantity has its zero line inside the range; magnitudes start at zero on the axis
+    assert plot_state(page, "plot-motion")["zero"] == "line"
+    assert plot_state(page, "plot-turn")["zero"] in ("axis", "line")
+    brightness = plot_state(page, "plot-brightness")
+    assert brightness["zero"] == "axis" and int(brightness["y"].split(" | ")[-1]) >= 200  # the full 0–255 scale
+    assert plot_state(page, "plot-registered")["y"] == "none | found"  # 100 % is not drawn like 0
+    # no detector: said in words, no empty gripper legend
+    assert page.locator("#plot-gripper").is_hidden()
+    assert "No gripper labels" in page.inner_text("#no-gripper")
+    # the cursor follows the frame, and a click on a plot moves the frame
+    page.keyboard.press("ArrowRight")
+    page.keyboard.press("ArrowRight")
+    wait_for(lambda: float(plot_state(page, "plot-turn")["cursor"]) == frames[2]["stamp"], what="the cursor")
+    box = page.locator("#plot-sharpness").bounding_box()
+    page.locator("#plot-sharpness").click(position={"x": box["width"] - 20, "y": box["height"] / 2})
+    assert int(page.locator("body").get_attribute("data-frame")) > len(frames) * 3 // 4
+    # a rotation-dominant demo's flags say why it is unreliable, in the registry's words
+    flags = page.inner_text("#flags")
+    assert "Trajectory split" in flags and "Trajectory jumps" in flags and "turns on the spot" in flags
+    assert "Unreliable because" in flags
+    page.screenshot(path=str(ARTIFACTS / "review-demo-plots.png"), full_page=True)
+    assert not errors, errors
+    context.close()
+
+
+def viser_frame(page):
+    return wait_for(lambda: next((f for f in page.frames if "/viewer/" in f.url), None), what="viser's frame")
+
+
+def shown(frame, text):
+    """Texts of viser's client a person can see: laid out, not clipped away, topmost at their centre."""
+    return frame.evaluate(
+        """text => [...document.querySelectorAll('body *')].filter((e) => {
+            const words = [...e.childNodes].filter((n) => n.nodeType === 3).map((n) => n.textContent);
+            const own = (e instanceof HTMLInputElement ? e.value : '') + words.join('');
+            if (!own || !own.includes(text)) return false;
+            const r = e.getBoundingClientRect();
+            if (r.width < 1 || r.height < 1) return false;
+            const top = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);
+            return !!top && (top === e || e.contains(top) || top.contains(e));
+        }).length""",
+        text,
+    )
+
+
+def test_the_3d_view_keeps_viser_controls_out_of_the_way_enlarges_and_explains_its_colours(
+    webgl_browser, live_server, people, processed_demo
+):
+    from server.viewer import FLAGGED, SELECTED, SELECTED_GROWTH, registry, time_colour
+
+    # the selection's colour is no frame's: not on the time scale, not the flagged red
+    scale = [time_colour(k / 200) for k in range(201)] + [FLAGGED]
+    assert min(sum((a - b) ** 2 for a, b in zip(c, SELECTED, strict=True)) ** 0.5 for c in scale) > 150
+
+    d = processed_demo(flags=FLAG)
+    a = people["annotator"]
+    context, page, errors = open_demo(webgl_browser, live_server, a, d.id, LAPTOP)
+    page.wait_for_selector("#viewer[data-state=connected]", timeout=60_000)
+    frame = viser_frame(page)
+    frame.locator("canvas").first.wait_for(timeout=30_000)
+    wait_for(lambda: shown(frame, "Colours") + shown(frame, "Connected") > 0, what="viser's panel")
+    for text in VISER_CONTROLS:
+        assert shown(frame, text) == 0, text
+    small = page.locator("#viewer-frame").bounding_box()
+
+    # the legend is the view's own colours
+    legend = page.locator("#viewer-legend")
+    assert legend.is_visible() and "first frame" in legend.inner_text() and "flagged" in legend.inner_text()
+    swatch = page.locator("#swatch-selected").evaluate("e => getComputedStyle(e).backgroundColor")
+    assert swatch == f"rgb({SELECTED[0]}, {SELECTED[1]}, {SELECTED[2]})"
+
+    # the page's frame is magenta and larger in the view; the one before gets its own look back
+    sid = page.locator("#viewer-frame").get_attribute("src").split("/")[2]
+    session = registry.get(sid)
+    page.keyboard.press("ArrowRight")
+    page.wait_for_selector("#viewer[data-selected='1']", timeout=10_000)
+    page.keyboard.press("ArrowRight")
+    page.wait_for_selector("#viewer[data-selected='2']", timeout=10_000)
+    f1, f2 = session.frustums[1], session.frustums[2]
+    assert tuple(f2.color) == SELECTED and tuple(f1.color) == session.colours[1]
+    assert abs(f2.scale - SELECTED_GROWTH * f1.scale) < 1e-9
+
+    page.click("#viewer-wide")
+    page.wait_for_selector("#viewer[data-size=wide]")
+    wait_for(lambda: page.locator("#viewer-frame").bounding_box()["width"] > 2 * small["width"], what="a wide view")
+    wide = page.locator("#viewer-frame").bounding_box()
+    assert wide["width"] > 1.9 * small["width"] and wide["height"] > small["height"] + 150, (small, wide)
+    assert page.evaluate("document.documentElement.scrollWidth") <= 1440
+    page.wait_for_timeout(1000)  # viser lays itself out for the wider frame
+    for text in VISER_CONTROLS:
+        assert shown(frame, text) == 0, text
+    page.screenshot(path=str(ARTIFACTS / "review-demo-wide.png"))
+    page.click("#viewer-wide")
+    page.wait_for_selector("#viewer[data-size=normal]")
+
+    page.click("#viewer-full")
+    wait_for(lambda: page.evaluate("document.fullscreenElement?.id") == "viewer", what="full screen")
+    wait_for(lambda: page.locator("#viewer-frame").bounding_box()["height"] > 700, what="the view to fill the screen")
+    page.screenshot(path=str(ARTIFACTS / "review-demo-fullscreen.png"))
+    page.click("#viewer-full")
+    wait_for(lambda: page.evaluate("document.fullscreenElement") is None, what="leaving full screen")
+    assert not errors, errors
+    context.close()
+
+
+def in_view(page, selector, height):
+    box = page.locator(selector).bounding_box()
+    return box is not None and box["height"] > 0 and box["y"] >= 0 and box["y"] + box["height"] <= height
+
+
+def test_a_verdicts_confirmation_and_audit_trail_show_on_a_laptop_screen(
+    webgl_browser, live_server, people, processed_demo
+):
+    d = processed_demo(flags=FLAG)
+    a = people["annotator"]
+    context, page, errors = open_demo(webgl_browser, live_server, a, d.id, LAPTOP)
+    page.keyboard.press("a")
+    page.wait_for_selector("body[data-status=accepted]")
+    page.wait_for_selector("#audit li")
+    wait_for(lambda: in_view(page, "#verdict-status", 900) and in_view(page, "#audit li", 900), what="the feedback")
+    assert "Accepted" in page.inner_text("#verdict-status")
+    page.screenshot(path=str(ARTIFACTS / "review-demo-verdict.png"))
+    page.evaluate("window.scrollTo(0, 0)")
+    page.keyboard.press("u")
+    page.wait_for_selector("body[data-status=needs_review]")
+    wait_for(lambda: in_view(page, "#verdict-status", 900), what="the undo's confirmation")
+    assert "undone" in page.inner_text("#verdict-status")
+    assert not errors, errors
+    context.close()
+
+
+def test_the_review_list_fits_a_phone(webgl_browser, live_server, people, processed_demo):
+    first = processed_demo(flags=FLAG, scene="a-kitchen-with-a-rather-long-scene-name")
+    processed_demo(flags=[], scene="lab")
+    context = webgl_browser.new_context(**PHONE)
+    page = context.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    login(page, live_server, people["annotator"], "/review.html")
+    page.wait_for_selector("#demos tbody tr[data-demo]")
+    assert page.evaluate("document.documentElement.scrollWidth") <= 390
+    assert page.locator("#demos").bounding_box()["width"] <= 390
+    # each demo a card whose lines are labelled with the column names
+    labels = page.locator("#demos tbody tr[data-demo] td").evaluate_all(
+        "cells => cells.map((c) => getComputedStyle(c, '::before').content)"
+    )
+    assert '"Status"' in labels and '"Flags"' in labels
+    # sorting without the header
+    page.select_option("#sort-select", "id asc")
+    wait_for(
+        lambda: page.locator("#demos tbody tr[data-demo]").first.get_attribute("data-demo") == str(first.id),
+        what="the list sorted by id",
+    )
+    page.screenshot(path=str(ARTIFACTS / "review-list-phone-cards.png"), full_page=True)
+    assert not errors, errors
     context.close()

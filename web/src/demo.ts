@@ -1,7 +1,9 @@
-// One demo under review: frames with the step's action drawn on them, plots over time, the 3D view
-// (viser, in a frame of its own, kept in step with the scrubber both ways) and the verdict.
-import { api, ApiError, CSRF, currentUser, Demo, el, STATUS_TEXT, User } from "./lib/api";
+// One demo under review: frames with the step's action drawn on them, plots over time (one axis per
+// quantity), the 3D view (viser, in a frame of its own, kept in step with the scrubber both ways,
+// enlarged or full screen on demand) and the verdict.
+import { api, ApiError, CSRF, currentUser, Demo, el, QualityFlag, STATUS_TEXT, User } from "./lib/api";
 import { DEMO_KEYS, helpButton, installKeyHelp, is, KEYS, typing } from "./lib/keys";
+import { linePlot, PlotFrame, PlotOptions, Point, Series } from "./lib/plot";
 
 interface Action { dx: [number, number, number]; rot_deg: number; segment: number; gripper: number | null; }
 interface Frame {
@@ -9,7 +11,11 @@ interface Frame {
   flags: string[]; gripper?: number | null; action?: Action;
 }
 interface Timeline { frames: Frame[]; flags: { flag: string; reason: string; frames: number[] }[]; width: number; height: number; }
-interface Viewer { id: string; url: string; frustums: number; points: number; clients: number; selected: number | null; selected_by: string; seq: number; }
+type RGB = [number, number, number];
+interface Viewer {
+  id: string; url: string; frustums: number; points: number; clients: number; selected: number | null; selected_by: string; seq: number;
+  legend: { time: RGB[]; flagged: RGB; selected: RGB };
+}
 interface Review { id: number; reviewer: string; reviewer_id: number; verdict: string; reason: string; comment: string; created_at: string; undone_at: string | null; flags: string[]; }
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
@@ -25,6 +31,9 @@ let lastSeq = 0;
 let maxPlane = 1e-9, maxDepth = 1e-9;
 const images = new Map<number, HTMLImageElement>();
 let reasons: Record<string, string> = {};
+// the quality flags' registry (core/flags.py): each flag's title and why a flagged demo is unreliable
+let flagInfo: Record<string, QualityFlag> = {};
+const plotFrames = new Map<string, PlotFrame>();
 // review time counts from when this page opened (not from when the queue handed the demo out)
 let openedAt = performance.now();
 
@@ -86,46 +95,78 @@ function draw(): void {
   for (const k of [current + 1, current + 2, current - 1]) if (k >= 0 && k < tl.frames.length) image(k);
 }
 
-function plot(id: string, series: { name: string; colour: string; values: (number | null)[] }[]): void {
-  const c = $<HTMLCanvasElement>(id), ctx = c.getContext("2d")!, n = tl.frames.length;
-  const w = c.width, h = c.height, pad = 18;
-  ctx.clearRect(0, 0, w, h);
-  const xOf = (k: number) => pad + (k / Math.max(1, n - 1)) * (w - 2 * pad);
-  ctx.fillStyle = "rgba(229,57,53,.18)";
-  for (const f of tl.frames) if (f.flags.length) ctx.fillRect(xOf(f.i) - 2, 0, 4, h);
-  for (const s of series) {
-    const vals = s.values.filter((v): v is number => v != null);
-    if (!vals.length) continue;
-    const lo = Math.min(...vals), hi = Math.max(...vals), span = hi - lo || 1;
-    ctx.strokeStyle = s.colour; ctx.lineWidth = 1.5; ctx.beginPath();
-    let pen = false;
-    s.values.forEach((v, k) => {
-      if (v == null) { pen = false; return; }
-      const y = h - pad - ((v - lo) / span) * (h - 2 * pad);
-      if (pen) ctx.lineTo(xOf(k), y); else ctx.moveTo(xOf(k), y);
-      pen = true;
-    });
-    ctx.stroke();
-  }
-  ctx.font = "11px system-ui, sans-serif";
-  series.forEach((s, j) => { ctx.fillStyle = s.colour; ctx.fillText(s.name, pad + j * 90, 12); });
-  ctx.strokeStyle = "#111"; ctx.lineWidth = 1; ctx.beginPath(); ctx.moveTo(xOf(current), 0); ctx.lineTo(xOf(current), h); ctx.stroke();
+const rgb = (c: RGB) => `rgb(${c.join(",")})`;
+const COLOURS = { dx: "#1565c0", dy: "#2e7d32", dz: "#ef6c00", turn: "#6a1b9a", gripper: "#c62828",
+  brightness: "#b28704", sharpness: "#00838f", registered: "#455a64", limit: "#8a949c" };
+
+/** Points (time, value) of the frames that have the value. */
+function over(value: (f: Frame) => number | null | undefined): Point[] {
+  return tl.frames.flatMap((f) => { const v = value(f); return v == null ? [] : [[f.stamp, v] as Point]; });
+}
+
+/** Flagged frames as time ranges, half a frame interval either side. */
+function flaggedBands(): [number, number][] {
+  const fr = tl.frames, n = fr.length;
+  const interval = (k: number) => {
+    const a = Math.max(k - 1, 0), b = Math.min(k + 1, n - 1);
+    return b > a ? (fr[b].stamp - fr[a].stamp) / (b - a) : 0.04;
+  };
+  return fr.filter((f) => f.flags.length).map((f) => [f.stamp - interval(f.i) / 2, f.stamp + interval(f.i) / 2]);
+}
+
+function smallPlot(id: string, series: Series[], opts: Omit<PlotOptions, "xLabel" | "xMin" | "xMax" | "cursor" | "bands">): void {
+  const fr = tl.frames;
+  plotFrames.set(id, linePlot($<HTMLCanvasElement>(id), series, {
+    xLabel: "time (s)", xMin: fr[0].stamp, xMax: Math.max(fr[fr.length - 1].stamp, fr[0].stamp + 1e-3),
+    cursor: fr[current].stamp, bands: flaggedBands(), ...opts }));
+}
+
+function threshold(flag: string, key: string): number | null {
+  const v = flagInfo[flag]?.thresholds?.[key];
+  return typeof v === "number" ? v : null;
 }
 
 function drawPlots(): void {
-  const a = (k: 0 | 1 | 2) => tl.frames.map((f) => f.action ? f.action.dx[k] : null);
-  plot("plot-actions", [
-    { name: "Δx (right)", colour: "#1565c0", values: a(0) }, { name: "Δy (down)", colour: "#2e7d32", values: a(1) },
-    { name: "Δz (forward)", colour: "#ef6c00", values: a(2) },
-    { name: "turn °", colour: "#6a1b9a", values: tl.frames.map((f) => f.action ? f.action.rot_deg : null) },
-    { name: "gripper", colour: "#c62828", values: tl.frames.map((f) => f.action?.gripper ?? f.gripper ?? null) }]);
-  plot("plot-quality", [
-    { name: "brightness", colour: "#f9a825", values: tl.frames.map((f) => f.brightness) },
-    { name: "sharpness", colour: "#00838f", values: tl.frames.map((f) => f.sharpness) },
-    { name: "registered", colour: "#455a64", values: tl.frames.map((f) => f.registered ? 1 : 0) }]);
+  if (!tl.frames.length) return;
+  const fr = tl.frames, ends = (v: number): Point[] => [[fr[0].stamp, v], [fr[fr.length - 1].stamp, v]];
+  const dx = (k: 0 | 1 | 2) => over((f) => f.action?.dx[k]);
+  smallPlot("plot-motion", [
+    { name: "Δx right", colour: COLOURS.dx, points: dx(0) }, { name: "Δy down", colour: COLOURS.dy, points: dx(1) },
+    { name: "Δz forward", colour: COLOURS.dz, points: dx(2) }],
+  { yLabel: "× largest step", yZero: true, empty: "no actions: the demo has no reconstructed steps" });
+  smallPlot("plot-turn", [{ name: "turn per step", colour: COLOURS.turn, points: over((f) => f.action?.rot_deg) }],
+    { yLabel: "degrees", yZero: true, legend: false, empty: "no actions" });
+  const grip = over((f) => f.action?.gripper ?? f.gripper);
+  const noGripper = !grip.length;
+  $("plot-gripper").hidden = noGripper;
+  $("no-gripper").hidden = !noGripper;
+  if (noGripper) $("no-gripper").textContent = "No gripper labels (no finger detector has labelled this demo yet): "
+    + "open / closed is unknown for every frame.";
+  else smallPlot("plot-gripper", [{ name: "gripper", colour: COLOURS.gripper, points: grip, step: true }],
+    { yLabel: "gripper", yMin: 0, yMax: 1, yTicks: [[0, "open"], [1, "closed"]], legend: false });
+  const dark = threshold("dark_frames", "dark_brightness");
+  smallPlot("plot-brightness", [{ name: "brightness", colour: COLOURS.brightness, points: over((f) => f.brightness) },
+    ...(dark != null ? [{ name: `dark below ${dark}`, colour: COLOURS.limit, points: ends(dark), dash: [4, 3], width: 1 }] : [])],
+  { yLabel: "grey level", yMin: 0, yMax: 255, yZero: true, empty: "no image statistics" });
+  const sharp = over((f) => f.sharpness), factor = threshold("motion_blur", "blur_factor");
+  const median = sharp.length ? [...sharp.map((p) => p[1])].sort((a, b) => a - b)[Math.floor(sharp.length / 2)] : null;
+  smallPlot("plot-sharpness", [{ name: "sharpness", colour: COLOURS.sharpness, points: sharp },
+    ...(factor != null && median != null
+      ? [{ name: `blurred below ${factor} × median`, colour: COLOURS.limit, points: ends(factor * median), dash: [4, 3], width: 1 }] : [])],
+  { yLabel: "mean |gradient|", yZero: true, empty: "no image statistics" });
+  smallPlot("plot-registered", [{ name: "reconstructed", colour: COLOURS.registered, points: over((f) => f.registered ? 1 : 0), step: true }],
+    { yLabel: "pose", yMin: 0, yMax: 1, yTicks: [[0, "none"], [1, "found"]], legend: false });
   const t = $<HTMLCanvasElement>("ticks"), tc = t.getContext("2d")!;
   tc.clearRect(0, 0, t.width, t.height); tc.fillStyle = "#e53935";
   for (const f of tl.frames) if (f.flags.length) tc.fillRect((f.i / Math.max(1, tl.frames.length - 1)) * (t.width - 4), 0, 4, t.height);
+  showLegendCursor();
+}
+
+/** The frame nearest to a time on the plots' x axis. */
+function frameAt(stamp: number): number {
+  let best = 0;
+  for (const f of tl.frames) if (Math.abs(f.stamp - stamp) < Math.abs(tl.frames[best].stamp - stamp)) best = f.i;
+  return best;
 }
 
 function seek(k: number, fromViewer = false): void {
@@ -145,8 +186,59 @@ function scheduleSelect(): void {
   }, 120);
 }
 
+/** The colours of the 3D view in words: the time scale as a bar from the first frame to the last
+ * (the page's frame marked on it), flagged and selected frames. The colours come from the viewer
+ * session, so the legend is the view's own. */
+function showLegend(v: Viewer): void {
+  const box = $("viewer-legend"), fr = tl.frames;
+  if (box.dataset.ready) return;
+  const bar = el("span", { class: "time-bar", id: "time-bar", style: `background: linear-gradient(to right, ${v.legend.time.map(rgb).join(", ")})` },
+    el("span", { class: "time-cursor", id: "time-cursor" }));
+  const swatch = (c: RGB, text: string, id: string) =>
+    el("span", { class: "swatch-item" }, el("span", { class: "swatch", id, style: `background: ${rgb(c)}` }), text);
+  box.replaceChildren(
+    el("span", { class: "legend-title" }, "Frustums and path, by time:"),
+    el("span", { class: "time-scale" }, el("span", {}, `first frame (${fr[0].stamp.toFixed(1)} s)`), bar,
+      el("span", {}, `last (${fr[fr.length - 1].stamp.toFixed(1)} s)`)),
+    swatch(v.legend.flagged, "flagged frame", "swatch-flagged"),
+    swatch(v.legend.selected, "the frame shown here (enlarged)", "swatch-selected"));
+  box.dataset.ready = "1";
+  box.hidden = false;
+  showLegendCursor();
+}
+
+function showLegendCursor(): void {
+  const c = document.getElementById("time-cursor");
+  if (c) c.style.left = `${(100 * current) / Math.max(1, tl.frames.length - 1)}%`;
+}
+
+/** Normal, across the page, or the whole screen: the view's frame follows its box. */
+function setViewerSize(size: "normal" | "wide"): void {
+  const wide = size === "wide";
+  $("demo-page").classList.toggle("viewer-wide", wide);
+  $("viewer").dataset.size = size;
+  const b = $("viewer-wide");
+  b.setAttribute("aria-pressed", String(wide));
+  b.textContent = wide ? "Smaller 3D view" : "Enlarge 3D view";
+  if (wide) $("viewer").scrollIntoView({ block: "nearest" });
+}
+
+function installViewerTools(): void {
+  $("viewer-wide").addEventListener("click", () => setViewerSize($("viewer").dataset.size === "wide" ? "normal" : "wide"));
+  $("viewer-full").addEventListener("click", () => {
+    if (document.fullscreenElement) document.exitFullscreen().catch(() => undefined);
+    else $("viewer").requestFullscreen().catch((e) => { $("viewer-info").textContent = `Full screen refused: ${(e as Error).message}`; });
+  });
+  document.addEventListener("fullscreenchange", () => {
+    const full = document.fullscreenElement === $("viewer");
+    $("viewer").classList.toggle("full", full);
+    $("viewer-full").textContent = full ? "Leave full screen" : "Full screen";
+  });
+}
+
 function showViewer(): void {
   if (!viewer) return;
+  showLegend(viewer);
   const box = $("viewer");
   box.dataset.state = viewer.clients > 0 ? "connected" : "waiting";
   box.dataset.frustums = String(viewer.frustums);
@@ -190,9 +282,16 @@ async function refresh(): Promise<void> {
     m.registered != null ? `${m.registered}/${m.frames} frames reconstructed` : "",
     m.reprojection_px != null ? `reprojection ${Number(m.reprojection_px).toFixed(2)} px` : ""].filter(Boolean).join(" · ");
   document.body.dataset.status = demo.status;
+  // each flag in words: what was found, and why that makes the demo unreliable (the registry's text)
   $("flags").replaceChildren(...(demo.quality.flags ?? []).map((f) => {
-    const li = el("li", { class: "flag" }, el("strong", {}, f.flag), ` ${f.reason}`);
-    if (f.frames.length) li.addEventListener("click", () => seek(f.frames[0]));
+    const info = flagInfo[f.flag];
+    const li = el("li", { class: "flag", "data-flag": f.flag, title: info ? `${f.flag}: ${info.measures}` : f.flag },
+      el("strong", {}, info?.title ?? f.flag), ` — ${f.reason}.`,
+      info ? el("span", { class: "why" }, ` Unreliable because ${info.why}.`) : "");
+    if (f.frames.length) {
+      li.append(el("span", { class: "muted" }, ` (frame ${f.frames[0] + 1}${f.frames.length > 1 ? ` and ${f.frames.length - 1} more` : ""})`));
+      li.addEventListener("click", () => seek(f.frames[0]));
+    }
     return li;
   }));
   const audit = await api<Review[]>(`/demos/${demoId}/reviews`);
@@ -221,11 +320,19 @@ async function verdict(kind: "accept" | "discard"): Promise<void> {
       : `Discarded (${reasons[reason] ?? reason}). N: next demo · U: undo`, "ok");
     await refresh();
   } catch (e) { say((e as Error).message, "bad"); }
+  showFeedback();
+}
+
+/** After a verdict or an undo the confirmation and the audit trail come into view (they sit below
+ * the 3D view, under the fold of a laptop's screen). */
+function showFeedback(): void {
+  $("feedback").scrollIntoView({ block: "nearest" });
 }
 
 async function undo(): Promise<void> {
   try { await api(`/demos/${demoId}/reviews/undo`, { method: "POST" }); say("Your verdict was undone.", "ok"); await refresh(); }
   catch (e) { say((e as Error).message, "bad"); }
+  showFeedback();
 }
 
 async function nextDemo(): Promise<void> {
@@ -296,7 +403,10 @@ async function main(): Promise<void> {
   $("who").textContent = `${me.username} (${me.role})`;
   installKeyHelp("demo page", DEMO_KEYS);
   $("keys-slot").replaceChildren(helpButton());
-  reasons = await api<Record<string, string>>("/review/reasons");
+  const [reasonList, flagList] = await Promise.all([api<Record<string, string>>("/review/reasons"),
+    api<QualityFlag[]>("/review/flags").catch(() => [] as QualityFlag[])]);
+  reasons = reasonList;
+  flagInfo = Object.fromEntries(flagList.map((f) => [f.name, f]));
   const sel = $<HTMLSelectElement>("reason");
   for (const [k, v] of Object.entries(reasons)) sel.append(el("option", { value: k }, v));
   try {
@@ -315,12 +425,17 @@ async function main(): Promise<void> {
   const s = $<HTMLInputElement>("scrubber");
   s.max = String(tl.frames.length - 1);
   s.addEventListener("input", () => seek(Number(s.value)));
-  for (const id of ["plot-actions", "plot-quality", "ticks"]) {
-    $(id).addEventListener("click", (e) => {
-      const r = (e.target as HTMLElement).getBoundingClientRect(), pad = 18 * r.width / 640;
-      seek(Math.round(((e.clientX - r.left - pad) / (r.width - 2 * pad)) * (tl.frames.length - 1)));
-    });
+  for (const id of ["plot-motion", "plot-turn", "plot-gripper", "plot-brightness", "plot-sharpness", "plot-registered"]) {
+    $(id).addEventListener("click", (e) => { const p = plotFrames.get(id); if (p) seek(frameAt(p.xAt(e.clientX))); });
   }
+  $("ticks").addEventListener("click", (e) => {
+    const r = $("ticks").getBoundingClientRect();
+    seek(Math.round(((e.clientX - r.left) / r.width) * (tl.frames.length - 1)));
+  });
+  // the plots are sized from their boxes: redraw when the page's width changes
+  let resizeTimer: number | undefined;
+  window.addEventListener("resize", () => { clearTimeout(resizeTimer); resizeTimer = window.setTimeout(drawPlots, 100); });
+  installViewerTools();
   $("play").addEventListener("click", togglePlay);
   $("accept").addEventListener("click", () => verdict("accept"));
   $("discard").addEventListener("click", () => verdict("discard"));

@@ -8,6 +8,8 @@ const LIMIT = 25;
 let FLAGS: QualityFlag[] = [];
 const flagInfo = (name: string) => FLAGS.find((f) => f.name === name);
 let sort = "created", order: "asc" | "desc" = "desc", offset = 0;
+// the table's column names, read from its header (the cards on a phone label their lines with them)
+let COLUMNS: string[] = [];
 
 function query(): string {
   const f = new FormData($<HTMLFormElement>("filters"));
@@ -22,16 +24,17 @@ async function load(): Promise<void> {
     const m = d.quality.metrics ?? {};
     const flags = (d.quality.flags ?? []).map((f) => el("span", { class: "flag", "data-flag": f.flag, title: `${f.reason}. ${flagInfo(f.flag)?.why ?? ""}` },
       flagInfo(f.flag)?.title ?? f.flag));
+    // each cell carries its column's name: on a phone the rows become cards of labelled lines
+    const cells: (string | HTMLElement)[][] = [
+      [el("a", { href: `/demo.html?id=${d.id}` }, `#${d.id}`)],
+      [el("span", { class: "badge" }, STATUS_TEXT[d.status] ?? d.status), d.claimed_by_id ? el("span", { class: "muted" }, " · in review") : ""],
+      [d.task], [d.scene || "—"], [d.owner], flags.length ? flags : ["—"],
+      [m.registered_ratio != null ? `${Math.round(100 * Number(m.registered_ratio))} %` : "—"],
+      [m.reprojection_px != null ? `${Number(m.reprojection_px).toFixed(2)} px` : "—"],
+      [m.duration_s != null ? `${Number(m.duration_s).toFixed(1)} s` : "—"],
+      [new Date(d.created_at).toLocaleString()]];
     const tr = el("tr", { "data-demo": String(d.id), class: d.status, tabindex: "0" },
-      el("td", {}, el("a", { href: `/demo.html?id=${d.id}` }, `#${d.id}`)),
-      el("td", {}, el("span", { class: "badge" }, STATUS_TEXT[d.status] ?? d.status),
-        d.claimed_by_id ? el("span", { class: "muted" }, " · in review") : ""),
-      el("td", {}, d.task), el("td", {}, d.scene || "—"), el("td", {}, d.owner),
-      el("td", {}, ...(flags.length ? flags : ["—"])),
-      el("td", {}, m.registered_ratio != null ? `${Math.round(100 * Number(m.registered_ratio))} %` : "—"),
-      el("td", {}, m.reprojection_px != null ? `${Number(m.reprojection_px).toFixed(2)} px` : "—"),
-      el("td", {}, m.duration_s != null ? `${Number(m.duration_s).toFixed(1)} s` : "—"),
-      el("td", {}, new Date(d.created_at).toLocaleString()));
+      ...cells.map((c, k) => el("td", { "data-label": COLUMNS[k] }, ...c)));
     tr.addEventListener("click", (ev) => { if (!(ev.target instanceof HTMLAnchorElement)) location.href = `/demo.html?id=${d.id}`; });
     return tr;
   });
@@ -41,6 +44,24 @@ async function load(): Promise<void> {
   $<HTMLButtonElement>("next").disabled = offset + LIMIT >= page.total;
   for (const th of $("demos").querySelectorAll<HTMLElement>("th[data-sort]"))
     th.dataset.active = th.dataset.sort === sort ? order : "";
+  $<HTMLSelectElement>("sort-select").value = `${sort} ${order}`;
+}
+
+const SORT_WORDS: Record<string, [string, string]> = {
+  id: ["highest first", "lowest first"], created: ["newest first", "oldest first"], flags: ["most first", "fewest first"] };
+
+/** Sorting without the table's header (hidden on a phone): one list of column and direction. */
+function installSortSelect(): void {
+  const sel = $<HTMLSelectElement>("sort-select");
+  for (const th of document.querySelectorAll<HTMLElement>("#demos th[data-sort]")) {
+    const name = th.textContent!.trim(), key = th.dataset.sort!;
+    const [down, up] = SORT_WORDS[key] ?? ["Z–A", "A–Z"];
+    sel.append(el("option", { value: `${key} desc` }, `${name}: ${down}`), el("option", { value: `${key} asc` }, `${name}: ${up}`));
+  }
+  sel.addEventListener("change", () => {
+    const [k, o] = sel.value.split(" ");
+    sort = k; order = o === "asc" ? "asc" : "desc"; offset = 0; load();
+  });
 }
 
 async function loadQueue(): Promise<void> {
@@ -87,6 +108,8 @@ async function main(): Promise<void> {
   const flagSel = $<HTMLSelectElement>("flag-filter");
   FLAGS = await api<QualityFlag[]>("/review/flags");
   for (const f of FLAGS) flagSel.append(el("option", { value: f.name, title: f.why }, f.title));
+  COLUMNS = [...document.querySelectorAll<HTMLElement>("#demos thead th")].map((th) => th.textContent!.trim());
+  installSortSelect();
   $("filters").addEventListener("change", () => { offset = 0; load(); });
   $("filters").addEventListener("submit", (e) => { e.preventDefault(); offset = 0; load(); });
   for (const th of document.querySelectorAll<HTMLElement>("th[data-sort]")) {

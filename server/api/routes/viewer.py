@@ -41,6 +41,9 @@ class ViewerOut(BaseModel):
     selected: int | None = Field(description="the frame last selected, in the view or on the page")
     selected_by: str
     seq: int = Field(description="increases with every selection")
+    legend: dict[str, list] = Field(
+        description="the view's colours as RGB: time (first to last frame), flagged, selected"
+    )
 
 
 class SelectIn(Strict):

@@ -1,9 +1,13 @@
 // Line plots on a canvas: axes with "nice" ticks, axis labels, a legend, an optional log-scaled y
-// axis and a cursor. Sized from the canvas's CSS box and drawn at the screen's pixel density, so the
-// same call looks sharp on a phone and on a desk monitor.
+// axis, a zero line, shaded x ranges and a cursor. Sized from the canvas's CSS box and drawn at the
+// screen's pixel density, so the same call looks sharp on a phone and on a desk monitor. What was
+// drawn is also written on the canvas's data attributes (ticks, zero line, cursor), for tests.
 
 export type Point = [number, number];
-export interface Series { name: string; colour: string; points: Point[]; dash?: number[]; width?: number; }
+export interface Series {
+  name: string; colour: string; points: Point[]; dash?: number[]; width?: number;
+  step?: boolean;  // a state that holds until the next point (on/off): drawn as steps, not slopes
+}
 export interface PlotOptions {
   xLabel: string;
   yLabel: string;
@@ -14,6 +18,9 @@ export interface PlotOptions {
   yZero?: boolean;         // include y = 0 in the range (signed quantities)
   legend?: boolean;        // false where the page explains the colours (small multiples)
   xInteger?: boolean;      // x counts things (steps, frames): whole-number ticks only
+  yMin?: number; yMax?: number;   // a fixed y range: the quantity's own scale (0–255 grey levels)
+  yTicks?: [number, string][];    // named y ticks for states (0 "open", 1 "closed")
+  bands?: [number, number][];     // x ranges shaded red behind the lines (flagged frames)
 }
 // What a caller needs to map pointer positions back to data (click to seek).
 export interface PlotFrame { xAt(clientX: number): number; log: boolean; }
@@ -64,10 +71,11 @@ export function linePlot(canvas: HTMLCanvasElement, series: Series[], opts: Plot
   let xlo = opts.xMin ?? Math.min(...all.map((p) => p[0])), xhi = opts.xMax ?? Math.max(...all.map((p) => p[0]));
   if (!Number.isFinite(xlo) || !Number.isFinite(xhi)) { xlo = 0; xhi = 1; }
   if (xhi <= xlo) xhi = xlo + 1;
-  let ylo = Math.min(...ys), yhi = Math.max(...ys);
+  let ylo = ys.length ? Math.min(...ys) : 0, yhi = ys.length ? Math.max(...ys) : 1;
+  if (opts.yMin != null) ylo = opts.yMin;
+  if (opts.yMax != null) yhi = opts.yMax;
   const log = opts.log === true ? ys.every((v) => v > 0)
     : opts.log === "auto" ? ys.length > 1 && ylo > 0 && yhi / ylo > 20 : false;
-  if (!ys.length) { ylo = 0; yhi = 1; }
   if (opts.yZero && !log) { ylo = Math.min(ylo, 0); yhi = Math.max(yhi, 0); }
   if (yhi <= ylo) { const d = Math.abs(ylo) * 0.1 || 1; ylo -= d; yhi += d; }
   const tf = (v: number) => (log ? Math.log10(v) : v);
@@ -76,14 +84,22 @@ export function linePlot(canvas: HTMLCanvasElement, series: Series[], opts: Plot
   const xOf = (x: number) => x0 + ((x - xlo) / (xhi - xlo)) * (x1 - x0);
   const yOf = (y: number) => y1 - ((tf(y) - tlo) / (thi - tlo)) * (y1 - y0);
 
+  ctx.fillStyle = "rgba(229,57,53,.16)";
+  for (const [a, b] of opts.bands ?? []) {
+    const xa = Math.max(x0, xOf(a)), xb = Math.min(x1, xOf(b));
+    if (xb >= x0 && xa <= x1) ctx.fillRect(xa, y0, Math.max(2, xb - xa), y1 - y0);
+  }
   // grid and ticks
   ctx.strokeStyle = "#e8ebee"; ctx.fillStyle = "#5f6b73"; ctx.lineWidth = 1;
-  const yt = log ? logTicks(10 ** tlo, 10 ** thi) : niceTicks(tlo, thi, Math.max(2, Math.round((y1 - y0) / 40)));
+  const yt: [number, string][] = opts.yTicks ?? (log ? logTicks(10 ** tlo, 10 ** thi)
+    : niceTicks(tlo, thi, Math.max(2, Math.round((y1 - y0) / 40)))).map((v) => [v, fmtTick(v)]);
+  const yDrawn: string[] = [];
   ctx.textAlign = "right"; ctx.textBaseline = "middle";
-  for (const v of yt) {
+  for (const [v, label] of yt) {
     const y = yOf(v); if (y < y0 - 1 || y > y1 + 1) continue;
     ctx.beginPath(); ctx.moveTo(x0, y); ctx.lineTo(x1, y); ctx.stroke();
-    ctx.fillText(fmtTick(v), x0 - 6, y);
+    ctx.fillText(label, x0 - 6, y);
+    yDrawn.push(label);
   }
   const xt = niceTicks(xlo, xhi, Math.max(2, Math.round((x1 - x0) / 70)), opts.xInteger ? 1 : 0);
   ctx.textAlign = "center"; ctx.textBaseline = "top";
@@ -92,9 +108,12 @@ export function linePlot(canvas: HTMLCanvasElement, series: Series[], opts: Plot
     ctx.beginPath(); ctx.moveTo(x, y0); ctx.lineTo(x, y1); ctx.stroke();
     ctx.fillText(fmtTick(v), x, y1 + 5);
   }
+  // zero: a line of its own inside the range, or the x axis itself when the range starts there
+  let zero = "none";
   if (opts.yZero && !log && ylo < 0 && yhi > 0) {
-    ctx.strokeStyle = "#aab3bb"; ctx.beginPath(); ctx.moveTo(x0, yOf(0)); ctx.lineTo(x1, yOf(0)); ctx.stroke();
-  }
+    ctx.strokeStyle = "#7d8a94"; ctx.beginPath(); ctx.moveTo(x0, yOf(0)); ctx.lineTo(x1, yOf(0)); ctx.stroke();
+    zero = "line";
+  } else if (!log && Math.abs(yOf(0) - y1) < 0.5) zero = "axis";
   ctx.strokeStyle = "#5f6b73"; ctx.beginPath(); ctx.moveTo(x0, y0); ctx.lineTo(x0, y1); ctx.lineTo(x1, y1); ctx.stroke();
   // axis labels
   ctx.fillStyle = "#1d2327"; ctx.textAlign = "center"; ctx.textBaseline = "bottom";
@@ -109,7 +128,11 @@ export function linePlot(canvas: HTMLCanvasElement, series: Series[], opts: Plot
     if (!pts.length) continue;
     ctx.strokeStyle = s.colour; ctx.lineWidth = s.width ?? 1.8; ctx.setLineDash(s.dash ?? []); ctx.lineJoin = "round";
     ctx.beginPath();
-    pts.forEach(([x, y], i) => (i ? ctx.lineTo(xOf(x), yOf(y)) : ctx.moveTo(xOf(x), yOf(y))));
+    pts.forEach(([x, y], i) => {
+      if (!i) { ctx.moveTo(xOf(x), yOf(y)); return; }
+      if (s.step) ctx.lineTo(xOf(x), yOf(pts[i - 1][1]));
+      ctx.lineTo(xOf(x), yOf(y));
+    });
     ctx.stroke();
     if (pts.length === 1) { ctx.fillStyle = s.colour; ctx.beginPath(); ctx.arc(xOf(pts[0][0]), yOf(pts[0][1]), 3, 0, 7); ctx.fill(); }
   }
@@ -127,6 +150,11 @@ export function linePlot(canvas: HTMLCanvasElement, series: Series[], opts: Plot
   if (opts.legend !== false) legend(ctx, series.filter((s) => s.points.length), x1, y0);
   canvas.dataset.points = String(all.length);
   canvas.dataset.log = String(log);
+  canvas.dataset.xTicks = xt.map(fmtTick).join(" ");
+  canvas.dataset.yTicks = yDrawn.join(" | ");
+  canvas.dataset.zero = zero;
+  canvas.dataset.cursor = opts.cursor != null && Number.isFinite(opts.cursor) ? String(opts.cursor) : "";
+  canvas.dataset.axes = `${opts.xLabel} | ${opts.yLabel}`;
   return {
     log,
     xAt(clientX: number): number {
