@@ -1,14 +1,21 @@
 """Deployments and their closed-loop episodes: a deploy_policy job's parameters and the checks
 before it runs (the API refuses at once; the job checks again when it starts), and a job's success
 rate with its Wilson 95 % interval, counted from the episodes an operator or the simulator judged.
-Shared by the API (an operator's mark changes the rate) and the deployment job."""
+Shared by the API (an operator's mark changes the rate) and the deployment job. An episode's
+record read back as the 3D view's timeline (``episode_timeline``, for server/viewer.py)."""
 
 from __future__ import annotations
 
+import io
+import json
+
+import numpy as np
 from sqlalchemy.orm import Session
 
 from core.evaluation import wilson_interval
 from server.models import EvaluationEpisode, ModelStatus, Policy, Robot
+from server.storage import BlobNotFound
+from server.timeline import Timeline
 
 DEFAULTS = {
     "episodes": 10,
@@ -97,3 +104,67 @@ def preflight(policy: Policy | None, robot: Robot | None, status: dict) -> None:
         raise DeploymentError(f"robot {robot.name} is disarmed: an operator must arm it first")
     if status.get("busy"):
         raise DeploymentError(f"robot {robot.name} is running another episode")
+
+
+class EpisodeRecordMissing(LookupError):
+    """The episode has no recorded steps in the store (a failed start, or not copied yet)."""
+
+
+MAX_FRUSTUMS = 300  # a longer episode shows every k-th step's frustum (its path stays whole)
+
+
+def episode_timeline(store, key: str, thumb_px: int) -> tuple[Timeline, dict[str, np.ndarray]]:
+    """An evaluation episode's record (``robot/recording.py``'s folder under ``key``) as the 3D
+    view's timeline: one frame per control step with the measured camera-to-world pose, flagged
+    where the safety layer clipped the action or the step was refused or dropped; and each step's
+    camera frame from the video as a ``thumb_px`` square thumbnail (RGB), by frame name."""
+    try:
+        lines = store.read_bytes(f"{key}/steps.jsonl").decode().splitlines()
+    except BlobNotFound:
+        raise EpisodeRecordMissing("this episode has no recorded steps to show") from None
+    # the k-th line is step k, whose picture is the video's k-th frame
+    steps = [(k, s) for k, s in enumerate(json.loads(line) for line in lines if line.strip())]
+    steps = [(k, s) for k, s in steps if isinstance(s.get("pose"), dict)]
+    if not steps:
+        raise EpisodeRecordMissing("this episode has no recorded steps to show")
+    stride, last = max(1, -(-len(steps) // MAX_FRUSTUMS)), steps[-1][0]
+    frames, flagged = [], {}
+    for k, s in steps:
+        why = [w for w in ("clipped", "refused", "dropped") if s.get(w)]
+        for w in why:
+            flagged.setdefault(w, []).append(k)
+        frames.append(
+            {
+                "i": k,
+                "name": f"{k:05d}",
+                "stamp": s.get("t", 0.0),
+                "registered": k % stride == 0 or k == last or bool(why),
+                "R": s["pose"]["R"],
+                "c": s["pose"]["c"],
+                "flags": why,
+            }
+        )
+    thumbs, size = _video_thumbnails(store, f"{key}/video.mp4", {f["i"] for f in frames if f["registered"]}, thumb_px)
+    flags = [{"flag": w, "frames": ks} for w, ks in flagged.items()]
+    return Timeline(frames=frames, flags=flags, camera={}, scale=None, size=size), thumbs
+
+
+def _video_thumbnails(store, key: str, wanted: set[int], px: int) -> tuple[dict[str, np.ndarray], tuple[int, int]]:
+    """Frame k of the episode's video is the picture the policy saw at step k."""
+    import av
+    import cv2
+
+    try:
+        data = store.read_bytes(key)
+    except BlobNotFound:
+        return {}, (4, 3)  # recorded without video: frustums without pictures, of a usual camera's shape
+    out, size = {}, (4, 3)
+    with av.open(io.BytesIO(data)) as container:
+        for k, frame in enumerate(container.decode(video=0)):
+            size = (frame.width, frame.height)
+            if k in wanted:
+                img = frame.to_ndarray(format="rgb24")
+                out[f"{k:05d}"] = cv2.resize(img, (px, px), interpolation=cv2.INTER_AREA)
+            if k >= max(wanted, default=-1):
+                break
+    return out, size

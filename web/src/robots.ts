@@ -486,7 +486,7 @@ async function toggleView3d(tr: HTMLElement, id: number, fps: number): Promise<v
   const stepOf = () => Math.max(0, Math.floor(video.currentTime * fps + 1e-6));
   const say = () => {
     info.textContent = `${view.frustums} steps in 3D · ${view.clients > 0 ? "connected" : "connecting…"}`
-      + ` · step ${stepOf()} · click a frustum to see its step in the video; the video's step is magenta in the view`;
+      + ` · step ${stepOf()} · click a frustum to see its step in the video; the video's step is highlighted in the view`;
   };
   const follow = async () => {  // the video moved: highlight its step in the view
     const k = stepOf();

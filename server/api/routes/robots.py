@@ -12,17 +12,19 @@ from datetime import datetime
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, status
-from fastapi.responses import Response
+from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from server.api.deps import AdminUser, SessionDep, SettingsDep
+from server.api.routes.viewer import ViewerOut, viewer_out
 from server.api.schemas import Strict
-from server.evaluations import evaluation_summary
+from server.evaluations import EpisodeRecordMissing, episode_timeline, evaluation_summary
 from server.models import EvaluationEpisode, Job, Robot, utcnow
 from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
 from server.robot_hosts import RobotHostRefused
-from server.storage import BlobNotFound, get_blob_store
+from server.storage import BlobNotFound, LocalBlobStore, get_blob_store
+from server.viewer import THUMB_PX, ViewerBusy, registry
 
 router = APIRouter(prefix="/api/robots", tags=["robots"])
 episodes_router = APIRouter(tags=["robots"])
@@ -228,11 +230,33 @@ def episode_file(episode_id: int, name: str, admin: AdminUser, db: SessionDep, s
     e = _episode(db, episode_id)
     if name not in EPISODE_FILES:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"No file {name!r}; an episode has {', '.join(EPISODE_FILES)}")
+    store, key = get_blob_store(settings.storage_dir), f"{e.key}/{name}"
+    if isinstance(store, LocalBlobStore) and store.exists(key):  # from disk, with byte ranges: the video seeks
+        return FileResponse(store.path(key), media_type=EPISODE_FILES[name])
     try:
-        data = get_blob_store(settings.storage_dir).read_bytes(f"{e.key}/{name}")
+        data = store.read_bytes(key)
     except BlobNotFound as exc:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"Episode {episode_id} has no {name}") from exc
     return Response(data, media_type=EPISODE_FILES[name])
+
+
+@episodes_router.post(
+    "/api/evaluation-episodes/{episode_id}/viewer", response_model=ViewerOut, status_code=status.HTTP_201_CREATED
+)
+def open_episode_viewer(episode_id: int, admin: AdminUser, db: SessionDep, settings: SettingsDep) -> dict:
+    """The episode in the demos' 3D view: the measured tool path, a frustum per control step with the
+    camera's frame, clipped or refused steps in red. Embed ``url``; ``/api/viewer/{sid}`` as for demos."""
+    e = _episode(db, episode_id)
+    store = get_blob_store(settings.storage_dir)
+    try:
+        if not e.key:
+            raise EpisodeRecordMissing("this episode has no record in the store")
+        timeline, thumbnails = episode_timeline(store, e.key, THUMB_PX)
+        return viewer_out(registry.open_episode(store, e.id, timeline, thumbnails, admin.id))
+    except EpisodeRecordMissing as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"Episode {episode_id}: {exc}") from exc
+    except ViewerBusy as exc:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, str(exc)) from exc
 
 
 @episodes_router.get("/api/jobs/{job_id}/episodes/lerobot.tar", response_class=Response)
