@@ -65,7 +65,7 @@ def create_app() -> FastAPI:
         version="0.1.0",
         description="Reacher-grabber demonstrations in, robot skills out.",
         openapi_url="/api/openapi.json",
-        docs_url="/api/docs",
+        docs_url=None,  # /api/docs is served from web/static with Swagger UI's own files (server/api/routes/pages.py)
         redoc_url=None,
         lifespan=lifespan,
     )

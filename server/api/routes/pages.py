@@ -64,3 +64,9 @@ def _serve(page: str):
 
 for _page in GUARDED:
     router.add_api_route(f"/{_page}", _serve(_page), methods=["GET"])
+
+
+@router.get("/api/docs")
+def api_docs() -> FileResponse:
+    """Swagger UI over /api/openapi.json, every asset from this server: labs are often offline."""
+    return FileResponse(STATIC / "api-docs.html")
