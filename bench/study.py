@@ -209,7 +209,15 @@ def main() -> None:
     ap.add_argument("--arms", default="", help="comma-separated arm names (default: all)")
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--report", action="store_true", help="only print the tables of what is finished")
+    ap.add_argument("--record-only", action="store_true", help="record (and cache) the demonstrations, then stop")
+    ap.add_argument(
+        "--threads", type=int, default=0, help="torch threads for training (0: torch's default; 1 on a shared machine)"
+    )
     args = ap.parse_args()
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     if args.report:
         report(args.out, args.task)
         return
@@ -219,6 +227,8 @@ def main() -> None:
     train_eps = stage_record(args.task, args.demos, "train", args.out, size)
     heldout_eps = stage_record(args.task, args.offline_heldout, "heldout", args.out, size)
     stamps["record_s"] = time.perf_counter() - t
+    if args.record_only:
+        return
     t = time.perf_counter()
     snapshot = stage_snapshot(args.task, train_eps, heldout_eps, args.out)
     stamps["snapshot_s"] = time.perf_counter() - t

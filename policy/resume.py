@@ -96,19 +96,29 @@ def latest_step(out_dir: Path) -> int | None:
 
 
 def load_state(
-    out_dir: Path, model: nn.Module, optimizer: torch.optim.Optimizer, generator: torch.Generator, config: dict
+    out_dir: Path,
+    model: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    generator: torch.Generator,
+    config: dict,
+    defaults: dict | None = None,
 ) -> ResumedState | None:
     """Restore the latest saved state into ``model``, ``optimizer`` and ``generator``; None when there is none.
 
-    Refuses a state saved by a run of another configuration (all but the step count must match).
+    Refuses a state saved by a run of another configuration (all but the step count must match). A
+    setting the saved run did not have (added to the code since) matches when ``config`` leaves it
+    at its value in ``defaults``.
     """
     root = Path(out_dir) / STATE_DIR
     if not (root / LATEST).exists():
         return None
     folder = root / json.loads((root / LATEST).read_text())["folder"]
     meta = json.loads((folder / "state.json").read_text())
+    defaults = defaults or {}
     saved = {k: v for k, v in meta["config"].items() if k != "steps"}
-    wanted = {k: v for k, v in config.items() if k != "steps"}
+    wanted = {
+        k: v for k, v in config.items() if k != "steps" and not (k not in saved and k in defaults and defaults[k] == v)
+    }
     if saved != wanted:
         diff = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
         raise CheckpointError(

@@ -39,6 +39,7 @@ from policy.preprocess import Preprocess, from_config
 from policy.resume import STATE_DIR, latest_step, load_state, save_state
 from policy.snapshot import Snapshot, SnapshotError, load_snapshot
 
+KEPT_DIR = "checkpoints"  # the intermediate checkpoints keep_every asks for
 PAPER_AUGMENTATIONS = AUGMENTATIONS  # every augmentation of the paper (core.training)
 
 
@@ -61,6 +62,7 @@ class TrainConfig:
     loss: dict = field(default_factory=lambda: LossWeights().to_config())
     preprocess: dict = field(default_factory=lambda: Preprocess().to_config())
     checkpoint_every: int = 500
+    keep_every: int = 0  # > 0: a loadable checkpoint every N steps in out/checkpoints/step-N (to choose by rollout)
     eval_every: int = 250
     val_batches: int = 4
     device: str = "auto"
@@ -78,6 +80,8 @@ class TrainConfig:
             raise ModelError(f"unknown model {self.model!r}: choose from {list(MODELS)}")
         if self.steps < 1 or self.batch_size < 1:
             raise ValueError(f"steps ({self.steps}) and batch_size ({self.batch_size}) must be positive")
+        if self.keep_every < 0:
+            raise ValueError(f"keep_every ({self.keep_every}) must be 0 (off) or a number of steps")
         if not 0 <= self.min_step_norm < 1:
             raise ValueError(f"min_step_norm {self.min_step_norm} must lie in [0, 1) (normalised steps are at most 1)")
         if self.label_source not in ("pipeline", "ground_truth"):
@@ -150,7 +154,7 @@ def train(
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     generator = torch.Generator().manual_seed(cfg.seed)
     run_config = asdict(cfg)
-    state = load_state(out, model, optimizer, generator, run_config) if resume else None
+    state = load_state(out, model, optimizer, generator, run_config, asdict(TrainConfig())) if resume else None
     start, curves = (state.step, state.curves) if state else (0, {"train": [], "val": []})
     augment = Augment(cfg.augmentations, crop=pre.crop)
     weights = LossWeights.from_config(cfg.loss)
@@ -164,6 +168,8 @@ def train(
             curves["val"].append([step, val])
         if step % cfg.checkpoint_every == 0 and step < cfg.steps:
             save_state(out, step, model, optimizer, generator, curves, run_config)
+        if cfg.keep_every and step % cfg.keep_every == 0 and step < cfg.steps:
+            _write_result(out / KEPT_DIR / f"step-{step:06d}", model, cfg, snap, train_steps, curves, step)
         eta = (time.monotonic() - clock) / (step - start) * (cfg.steps - step)
         _report(
             progress,
@@ -275,10 +281,20 @@ def _checkpoint_config(cfg: TrainConfig, snap: Snapshot, steps: SnapshotSteps, m
 
 
 def _write_result(
-    out: Path, model: nn.Module, cfg: TrainConfig, snap: Snapshot, steps: SnapshotSteps, curves: dict
+    out: Path,
+    model: nn.Module,
+    cfg: TrainConfig,
+    snap: Snapshot,
+    steps: SnapshotSteps,
+    curves: dict,
+    step: int | None = None,
 ) -> None:
+    """The checkpoint folder; ``step``: an intermediate one's step (its weights after that many)."""
+    out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "curves.json", json.dumps(curves).encode())
-    save_checkpoint(out, model, _checkpoint_config(cfg, snap, steps, model), snap.normalisation)
+    config = _checkpoint_config(cfg, snap, steps, model)
+    config["training"]["trained_steps"] = cfg.steps if step is None else step
+    save_checkpoint(out, model, config, snap.normalisation)
 
 
 @torch.no_grad()

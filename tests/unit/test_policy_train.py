@@ -137,3 +137,35 @@ def test_an_empty_training_selection_is_refused(snap_dir, tmp_path):
     snap = load_snapshot(snap_dir)
     with pytest.raises(Exception, match="no episodes"):
         train(TrainConfig(**{**asdict(CONFIG), "train_split": "test"}), snap, tmp_path / "x")
+
+
+def test_keep_every_leaves_loadable_checkpoints_of_the_steps_on_the_way(snap_dir, tmp_path):
+    from policy.runtime import load_policy
+
+    out = train(TrainConfig(**{**asdict(CONFIG), "keep_every": 4}), snap_dir, tmp_path / "run")
+    kept = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert kept == ["step-000004", "step-000008"]  # the last step is the run's own checkpoint
+    step8 = out / "checkpoints" / "step-000008"
+    assert json.loads((step8 / "config.json").read_text())["training"]["trained_steps"] == 8
+    assert json.loads((out / "config.json").read_text())["training"]["trained_steps"] == 12
+    assert load_policy(step8, task="stack").predict_batch([torch.zeros(64, 64, 3, dtype=torch.uint8).numpy()]).shape
+    final, mid = weights(out), weights(step8)
+    assert any(not torch.equal(final[k], mid[k]) for k in final)
+    # the weights after 8 steps are those of a run that stops at 8
+    short = train(TrainConfig(**{**asdict(CONFIG), "steps": 8}), snap_dir, tmp_path / "short")
+    assert all(torch.equal(weights(short)[k], mid[k]) for k in mid)
+
+
+def test_a_state_saved_before_a_setting_existed_resumes_with_that_setting_at_its_default(snap_dir, tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(TrainingCancelled):
+        train(CONFIG, snap_dir, out, progress=lambda p: p.step < 3)
+    state = next((out / "training").glob("step-*")) / "state.json"
+    meta = json.loads(state.read_text())
+    del meta["config"]["keep_every"], meta["config"]["min_step_norm"]  # as an older code version saved it
+    state.write_text(json.dumps(meta))
+    seen = []
+    train(CONFIG, snap_dir, out, progress=lambda p: seen.append(p.step))
+    assert seen[0] == 4 and seen[-1] == CONFIG.steps
+    with pytest.raises(CheckpointError, match="min_step_norm"):  # not at its default: another configuration
+        train(TrainConfig(**{**asdict(CONFIG), "steps": 20, "min_step_norm": 0.05}), snap_dir, out)
