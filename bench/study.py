@@ -31,6 +31,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import numpy as np  # noqa: E402
+
 from core.evaluation import seed_list, wilson_interval  # noqa: E402
 from core.training import PAPER_BEST_AUGMENTATIONS  # noqa: E402
 
@@ -136,6 +138,36 @@ def stage_offline(folder: Path, snapshot: Path) -> dict:
     return report
 
 
+VIDEOS_PER_ARM = 3
+MOVED_M = 0.01  # push: the object moved this far from where it stood, so the tool reached it
+LIFTED_M = 0.02  # stack: the small object rose this far off the table, so the grasp held
+
+
+class Milestones:
+    """The paper's partial successes, read from the simulator's privileged state after every step:
+    push — reached the object (it moved at least MOVED_M); stack — grasped (the small object lifted
+    at least LIFTED_M)."""
+
+    def __init__(self, task: str, robot) -> None:
+        self.task, self.robot = task, robot
+        self.index = 0 if task == "push" else 1
+        self.start = None
+        self.moved = 0.0
+        self.lifted = 0.0
+
+    def __call__(self, _step: dict) -> None:
+        p = self.robot.on_sim_thread(lambda: self.robot.env.world.object_position(self.index).copy())
+        if self.start is None:
+            self.start = p
+        self.moved = max(self.moved, float(np.linalg.norm(p[:2] - self.start[:2])))
+        self.lifted = max(self.lifted, float(p[2] - self.start[2]))
+
+    def result(self) -> dict:
+        if self.task == "push":
+            return {"object_moved_m": round(self.moved, 4), "reached": self.moved >= MOVED_M}
+        return {"object_lifted_m": round(self.lifted, 4), "grasped": self.lifted >= LIFTED_M}
+
+
 def stage_closed_loop(task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int]) -> list[dict]:
     from tqdm import tqdm
 
@@ -146,7 +178,7 @@ def stage_closed_loop(task: str, folder: Path, n: int, max_steps: int, size: tup
     results = []
     robot = None
     policy = None
-    for seed in tqdm(seed_list("heldout", n), desc=f"closed loop {folder.name}", unit="episode"):
+    for k, seed in enumerate(tqdm(seed_list("heldout", n), desc=f"closed loop {folder.name}", unit="episode")):
         cache = folder / "closed_loop" / f"{seed}.json"
         if not cache.exists():
             if robot is None:
@@ -155,15 +187,32 @@ def stage_closed_loop(task: str, folder: Path, n: int, max_steps: int, size: tup
                 robot.connect()
             robot.reset_fault("study")
             robot.arm("study")
+            milestones = Milestones(task, robot)
             r = run_episode(
                 robot,
                 policy,
-                EpisodeSpec(task=task, seed=seed, split="heldout", max_steps=max_steps, rate_hz=10, record_video=False),
+                EpisodeSpec(
+                    task=task,
+                    seed=seed,
+                    split="heldout",
+                    max_steps=max_steps,
+                    rate_hz=10,
+                    record_video=k < VIDEOS_PER_ARM,  # examples of what the arm does, for the report
+                ),
                 folder / "episodes" / str(seed),
+                on_step=milestones,
             )
             cache.parent.mkdir(parents=True, exist_ok=True)
             cache.write_text(
-                json.dumps({"seed": seed, "outcome": r.outcome, "success": bool(r.success), "steps": r.steps})
+                json.dumps(
+                    {
+                        "seed": seed,
+                        "outcome": r.outcome,
+                        "success": bool(r.success),
+                        "steps": r.steps,
+                        **milestones.result(),
+                    }
+                )
             )
         results.append(json.loads(cache.read_text()))
     if robot is not None:
@@ -171,7 +220,16 @@ def stage_closed_loop(task: str, folder: Path, n: int, max_steps: int, size: tup
     return results
 
 
+def rate(k: int, n: int) -> str:
+    if not n:
+        return "—"
+    lo, hi = wilson_interval(k, n)
+    return f"{k}/{n} = {100 * k / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
+
+
 def report(out: Path, task: str) -> None:
+    """The paper's table for ``task``: partial and full success (Wilson 95 %) beside offline BC-MSE."""
+    partial = "reached" if task == "push" else "grasped"
     rows = []
     for name in arms(task):
         folder = out / "arms" / name
@@ -181,19 +239,29 @@ def report(out: Path, task: str) -> None:
             if (folder / "closed_loop").exists()
             else []
         )
+        if offline is None and not episodes:
+            continue
         k = sum(e["success"] for e in episodes)
-        lo, hi = wilson_interval(k, len(episodes))
+        with_partial = [e for e in episodes if partial in e]
+        reached = sum(e[partial] for e in with_partial)
+        outcomes = {}
+        for e in episodes:
+            outcomes[e["outcome"]] = outcomes.get(e["outcome"], 0) + 1
         bc = f"{offline['bc_mse']['value']:.4f}" if offline else "—"
         ratio = f"{offline['random_over_model_bc_mse']:.1f}×" if offline else "—"
-        rate = (
-            f"{k}/{len(episodes)} = {100 * k / len(episodes):.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
-            if episodes
-            else "—"
+        timing = folder / "seconds.json"
+        seconds = json.loads(timing.read_text()).get("train_s") if timing.exists() else None
+        ends = ", ".join(f"{o} {c}" for o, c in sorted(outcomes.items()))
+        rows.append(
+            f"| {name} | {bc} | {ratio} | {rate(reached, len(with_partial))} | {rate(k, len(episodes))} | {ends} | "
+            f"{seconds if seconds is not None else '—'} |"
         )
-        rows.append(f"| {name} | {bc} | {ratio} | {rate} |")
     print(f"\n### {task}: closed-loop success on held-out rooms and objects (Wilson 95 %), offline BC-MSE\n")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}\n")
-    print("| arm | BC-MSE (test) | random / policy | success |\n| --- | --- | --- | --- |")
+    print(
+        f"| arm | BC-MSE (test) | random / policy | {partial} | success | episode ends | train s |\n"
+        "| --- | --- | --- | --- | --- | --- | --- |"
+    )
     print("\n".join(rows))
 
 
