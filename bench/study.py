@@ -168,7 +168,14 @@ class Milestones:
         return {"object_lifted_m": round(self.lifted, 4), "grasped": self.lifted >= LIFTED_M}
 
 
-def stage_closed_loop(task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int]) -> list[dict]:
+def episodes_dir(folder: Path, driver: str) -> Path:
+    """Where an arm's closed-loop results on ``driver`` are cached."""
+    return folder / ("closed_loop" if driver == "sim" else f"closed_loop-{driver}")
+
+
+def stage_closed_loop(
+    task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int], driver: str = "sim"
+) -> list[dict]:
     from tqdm import tqdm
 
     from robot.control import EpisodeSpec, run_episode
@@ -179,11 +186,11 @@ def stage_closed_loop(task: str, folder: Path, n: int, max_steps: int, size: tup
     robot = None
     policy = None
     for k, seed in enumerate(tqdm(seed_list("heldout", n), desc=f"closed loop {folder.name}", unit="episode")):
-        cache = folder / "closed_loop" / f"{seed}.json"
+        cache = episodes_dir(folder, driver) / f"{seed}.json"
         if not cache.exists():
             if robot is None:
                 policy = load_checkpoint(folder, task=task, threads=1)
-                robot = make_robot("sim", {"task": task, "width": size[0], "height": size[1]})
+                robot = make_robot(driver, {"task": task, "width": size[0], "height": size[1]})
                 robot.connect()
             robot.reset_fault("study")
             robot.arm("study")
@@ -199,7 +206,7 @@ def stage_closed_loop(task: str, folder: Path, n: int, max_steps: int, size: tup
                     rate_hz=10,
                     record_video=k < VIDEOS_PER_ARM,  # examples of what the arm does, for the report
                 ),
-                folder / "episodes" / str(seed),
+                folder / ("episodes" if driver == "sim" else f"episodes-{driver}") / str(seed),
                 on_step=milestones,
             )
             cache.parent.mkdir(parents=True, exist_ok=True)
@@ -227,18 +234,14 @@ def rate(k: int, n: int) -> str:
     return f"{k}/{n} = {100 * k / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
 
 
-def report(out: Path, task: str) -> None:
+def report(out: Path, task: str, driver: str = "sim") -> None:
     """The paper's table for ``task``: partial and full success (Wilson 95 %) beside offline BC-MSE."""
     partial = "reached" if task == "push" else "grasped"
     rows = []
     for name in arms(task):
         folder = out / "arms" / name
         offline = json.loads((folder / "offline.json").read_text()) if (folder / "offline.json").exists() else None
-        episodes = (
-            [json.loads(p.read_text()) for p in sorted((folder / "closed_loop").glob("*.json"))]
-            if (folder / "closed_loop").exists()
-            else []
-        )
+        episodes = [json.loads(p.read_text()) for p in sorted(episodes_dir(folder, driver).glob("*.json"))]
         if offline is None and not episodes:
             continue
         k = sum(e["success"] for e in episodes)
@@ -256,7 +259,7 @@ def report(out: Path, task: str) -> None:
             f"| {name} | {bc} | {ratio} | {rate(reached, len(with_partial))} | {rate(k, len(episodes))} | {ends} | "
             f"{seconds if seconds is not None else '—'} |"
         )
-    print(f"\n### {task}: closed-loop success on held-out rooms and objects (Wilson 95 %), offline BC-MSE\n")
+    print(f"\n### {task} on `{driver}`: success on held-out rooms and objects (Wilson 95 %), offline BC-MSE\n")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}\n")
     print(
         f"| arm | BC-MSE (test) | random / policy | {partial} | success | episode ends | train s |\n"
@@ -277,6 +280,7 @@ def main() -> None:
     ap.add_argument("--arms", default="", help="comma-separated arm names (default: all)")
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--report", action="store_true", help="only print the tables of what is finished")
+    ap.add_argument("--driver", default="sim", choices=["sim", "sim-xarm7"], help="the closed loop's robot")
     ap.add_argument("--record-only", action="store_true", help="record (and cache) the demonstrations, then stop")
     ap.add_argument(
         "--threads", type=int, default=0, help="torch threads for training (0: torch's default; 1 on a shared machine)"
@@ -287,7 +291,7 @@ def main() -> None:
 
         torch.set_num_threads(args.threads)
     if args.report:
-        report(args.out, args.task)
+        report(args.out, args.task, args.driver)
         return
     size = tuple(int(v) for v in args.resolution.split("x"))
     stamps: dict[str, float] = {}
@@ -306,10 +310,10 @@ def main() -> None:
         t = time.perf_counter()
         folder = stage_train(name, arm, snapshot, args.out, args.steps)
         stage_offline(folder, snapshot)
-        stage_closed_loop(args.task, folder, args.episodes, args.max_steps, size)
+        stage_closed_loop(args.task, folder, args.episodes, args.max_steps, size, args.driver)
         stamps[f"{name}_s"] = time.perf_counter() - t
     (args.out / f"timing-{int(time.time())}.json").write_text(json.dumps(stamps, indent=1))
-    report(args.out, args.task)
+    report(args.out, args.task, args.driver)
 
 
 if __name__ == "__main__":
