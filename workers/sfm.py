@@ -139,6 +139,11 @@ def reconstruct(
         iopts.random_seed = opts.random_seed
         iopts.ba_refine_focal_length = opts.refine_intrinsics
         iopts.ba_refine_extra_params = opts.refine_intrinsics
+        if opts.camera_params is not None and not opts.refine_intrinsics:
+            # COLMAP rejects a camera whose distortion parameters exceed max_extra_param (1.0) as
+            # bogus — meant for a self-calibration gone wrong, but it also refuses every frame of a
+            # known lens with a large coefficient (the TUM Kinect's k3 is 1.16): a calibration is trusted.
+            iopts.max_extra_param = max(iopts.max_extra_param, 2 * max(map(abs, opts.camera_params[4:]), default=0))
         iopts.ba_global_frames_ratio = iopts.ba_global_points_ratio = opts.ba_global_ratio
         models = pycolmap.incremental_mapping(db, image_dir, out, iopts)
     else:

@@ -74,3 +74,24 @@ def test_a_calibration_becomes_colmaps_camera_and_scales_to_the_device():
         camera_model([500, 500, 320, 240], [0.1, 0.2])
     # measured at 1280×960, used at 640×480: focal halves, the principal point keeps its pixel centre
     assert device_intrinsics([1000, 1000, 639.5, 479.5], (1280, 960), (640, 480)) == [500, 500, 319.5, 239.5]
+
+
+@pytest.mark.slow
+def test_a_known_lens_with_a_large_coefficient_is_trusted_not_refused(sim_videos, tmp_path):
+    """COLMAP's bogus-camera check refuses a distortion coefficient over 1 (the TUM Kinect's k3 is
+    1.16): with known intrinsics held fixed, every frame must still register, with those parameters."""
+    from sim.tool import Intrinsics
+    from workers.pipeline.offline import run_offline
+
+    K = Intrinsics.for_size(320, 240)
+    dist = [0.0, 0.0, 0.0, 0.0, 1.2]
+    report = run_offline(
+        sim_videos["push"] / "video.mp4",
+        tmp_path / "ws",
+        mask=sim_videos["push"] / "tool_mask.png",
+        intrinsics=[K.fx, K.fy, K.cx, K.cy],
+        distortion=dist,
+    )
+    assert report["camera"]["model"] == "FULL_OPENCV"
+    assert report["camera"]["params"] == pytest.approx([K.fx, K.fy, K.cx, K.cy, *dist, 0, 0, 0], abs=1e-5)
+    assert report["registered"] == report["frames"], report
