@@ -381,6 +381,15 @@ def test_the_3d_view_keeps_viser_controls_out_of_the_way_enlarges_and_explains_i
     for text in VISER_CONTROLS:
         assert shown(frame, text) == 0, text
     small = page.locator("#viewer-frame").bounding_box()
+    # a narrower window: under 576 px viser turns its panel into a phone's bottom sheet, opened
+    page.set_viewport_size({"width": 1000, "height": 900})
+    wait_for(lambda: page.locator("#viewer-frame").bounding_box()["width"] < 560, what="a narrow view")
+    wait_for(lambda: shown(frame, "Colours") > 0, what="the panel's colour line")
+    for text in VISER_CONTROLS:
+        assert shown(frame, text) == 0, text
+    page.screenshot(path=str(ARTIFACTS / "review-demo-narrow.png"))
+    page.set_viewport_size(LAPTOP["viewport"])
+    wait_for(lambda: page.locator("#viewer-frame").bounding_box()["width"] == small["width"], what="the view back")
 
     # the legend is the view's own colours
     legend = page.locator("#viewer-legend")
@@ -391,13 +400,14 @@ def test_the_3d_view_keeps_viser_controls_out_of_the_way_enlarges_and_explains_i
     # the page's frame is magenta and larger in the view; the one before gets its own look back
     sid = page.locator("#viewer-frame").get_attribute("src").split("/")[2]
     session = registry.get(sid)
-    page.keyboard.press("ArrowRight")
-    page.wait_for_selector("#viewer[data-selected='1']", timeout=10_000)
-    page.keyboard.press("ArrowRight")
-    page.wait_for_selector("#viewer[data-selected='2']", timeout=10_000)
-    f1, f2 = session.frustums[1], session.frustums[2]
-    assert tuple(f2.color) == SELECTED and tuple(f1.color) == session.colours[1]
-    assert abs(f2.scale - SELECTED_GROWTH * f1.scale) < 1e-9
+    before, after = sorted(session.frustums)[1:3]  # two reconstructed frames
+    for k in (before, after):
+        while int(page.locator("body").get_attribute("data-frame")) < k:
+            page.keyboard.press("ArrowRight")
+        page.wait_for_selector(f"#viewer[data-selected='{k}']", timeout=10_000)
+    shown_now, left = session.frustums[after], session.frustums[before]
+    assert tuple(shown_now.color) == SELECTED and tuple(left.color) == session.colours[before]
+    assert abs(shown_now.scale - SELECTED_GROWTH * left.scale) < 1e-9
 
     page.click("#viewer-wide")
     page.wait_for_selector("#viewer[data-size=wide]")
@@ -423,7 +433,7 @@ def test_the_3d_view_keeps_viser_controls_out_of_the_way_enlarges_and_explains_i
 
 
 def in_view(page, selector, height):
-    box = page.locator(selector).bounding_box()
+    box = page.locator(selector).last.bounding_box()
     return box is not None and box["height"] > 0 and box["y"] >= 0 and box["y"] + box["height"] <= height
 
 

@@ -203,7 +203,6 @@ function showLegend(v: Viewer): void {
     swatch(v.legend.flagged, "flagged frame", "swatch-flagged"),
     swatch(v.legend.selected, "the frame shown here (enlarged)", "swatch-selected"));
   box.dataset.ready = "1";
-  box.hidden = false;
   showLegendCursor();
 }
 
@@ -326,7 +325,10 @@ async function verdict(kind: "accept" | "discard"): Promise<void> {
 /** After a verdict or an undo the confirmation and the audit trail come into view (they sit below
  * the 3D view, under the fold of a laptop's screen). */
 function showFeedback(): void {
-  $("feedback").scrollIntoView({ block: "nearest" });
+  const box = $("feedback"), r = box.getBoundingClientRect();
+  if (r.top >= 0 && r.bottom <= window.innerHeight) return;
+  // centred, so that a line appearing above (the 3D view's legend) cannot push it out again
+  box.scrollIntoView({ block: r.height > 0.8 * window.innerHeight ? "start" : "center" });
 }
 
 async function undo(): Promise<void> {
