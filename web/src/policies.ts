@@ -1,12 +1,14 @@
 // The policies page (admins): training runs with their progress and live loss curves (cancel while
 // they run), the versioned registry with offline metrics (accept or reject a version), and for one
-// version its curves and its predicted against recorded actions over a held-out episode's frames.
+// version its curves and its predicted against recorded actions over a held-out episode's frames;
+// policy studies with the paper's augmentation heatmap and the data-fraction curve (lib/study.ts).
 import { api, ApiError, currentUser, el } from "./lib/api";
 import {
   $, chip, Curves, Dataset, drawTranslation, FINISHED, fitCanvas, fmtDate, fmtNum, gripperWord, Job, metric, METRIC_NAMES,
   Policy, Predictions, signed,
 } from "./lib/ml";
 import { linePlot, PlotFrame, Series } from "./lib/plot";
+import { fractionCurve, heatmap, StudyRun, summarise } from "./lib/study";
 
 const params = new URLSearchParams(location.search);
 const focusJob = Number(params.get("job")) || null;
@@ -116,6 +118,90 @@ async function pollRuns(): Promise<void> {
     : "No training runs yet: start one from a dataset on the datasets page.";
   if (focusJob) runs.get(focusJob)?.card.classList.add("focus");
   if (finishedNow) await loadPolicies();
+}
+
+// --- studies ------------------------------------------------------------------------------------
+// Each study's stored runs are fetched while it runs (every few seconds) and once more when it
+// ends; the charts are redrawn only when a run was added.
+
+interface Study { job: Job; card: HTMLElement; runs: number; fetchedFinal: boolean; }
+const studies = new Map<number, Study>();
+const STUDY_POLL_MS = 5000;
+
+function studyCard(job: Job): HTMLElement {
+  const p = job.params as Record<string, unknown>;
+  const grid = Array.isArray(p.grid) ? `${p.grid.length} augmentation sets` : `grid “${p.grid ?? "pairs"}”`;
+  const fr = Array.isArray(p.fractions) ? p.fractions.map((f) => `${+(100 * Number(f)).toPrecision(3)} %`).join(", ") : "100 %";
+  const seeds = Array.isArray(p.seeds) ? p.seeds.length : 1;
+  const cancel = el("button", { type: "button", class: "cancel secondary" }, "Cancel");
+  cancel.addEventListener("click", () => cancelJob(job.id));
+  return el("article", { class: "job study", "data-job": String(job.id) },
+    el("div", { class: "job-head" }, el("strong", {}, `Study #${job.id} · ${p.model ?? "paper"} on ${dsName(p.dataset_id)}`),
+      el("span", { class: "badge" }), cancel),
+    el("p", { class: "muted small" }, [grid, `fractions ${fr}`, `${seeds} seed${seeds === 1 ? "" : "s"}`,
+      p.steps != null ? `${p.steps} steps a run` : ""].filter(Boolean).join(" · ")),
+    el("progress", { max: "1", value: "0" }),
+    el("p", { class: "job-message small" }),
+    el("div", { class: "study-charts" },
+      el("figure", { class: "study-heat" }, el("figcaption", {}, "BC-MSE by augmentation pair"), el("div", { class: "chart-box" })),
+      el("figure", { class: "study-fractions" }, el("figcaption", {}, "BC-MSE by training data"), el("div", { class: "chart-box" }),
+        el("div", { class: "legend-box" }))),
+    el("p", { class: "study-msg small muted" }));
+}
+
+function drawStudy(st: Study, runs: StudyRun[]): void {
+  const s = summarise(runs), card = st.card;
+  card.dataset.runs = String(s.done);
+  const [heatBox, curveBox] = [...card.querySelectorAll<HTMLElement>(".chart-box")];
+  const legendBox = card.querySelector<HTMLElement>(".legend-box")!;
+  const charts = card.querySelector<HTMLElement>(".study-charts")!;
+  charts.hidden = !s.done;
+  if (s.done) {
+    heatBox.replaceChildren(heatmap(s, String(st.job.id)) as unknown as Node);
+    const { chart, legend } = fractionCurve(s);
+    curveBox.replaceChildren(chart as unknown as Node);
+    legendBox.replaceChildren(legend);
+  }
+  const split = runs.find((r) => r.split)?.split;
+  card.querySelector(".study-msg")!.textContent = s.done
+    ? `${s.done} run${s.done === 1 ? "" : "s"} scored${split ? ` on the ${split} split` : ""}`
+      + (s.skipped.length ? ` · ${s.skipped.length} skipped (a data fraction too small for the dataset): ${s.skipped.join(", ")}` : "")
+    : st.job.status === "queued" || st.job.status === "running" ? "No run finished yet." : "No run was scored.";
+}
+
+function updateStudy(st: Study): void {
+  const { job, card } = st;
+  card.dataset.status = job.status;
+  const badge = card.querySelector(".badge")!;
+  badge.textContent = job.status; badge.className = `badge ${job.status}`;
+  const bar = card.querySelector<HTMLProgressElement>("progress")!;
+  bar.value = job.progress; bar.hidden = FINISHED.has(job.status);
+  (card.querySelector(".cancel") as HTMLElement).hidden = FINISHED.has(job.status);
+  const msg = card.querySelector<HTMLElement>(".job-message")!;
+  msg.className = `job-message small${job.status === "failed" ? " bad" : ""}`;
+  msg.textContent = job.status === "failed" ? `Failed: ${job.error ?? job.message}`
+    : job.status === "succeeded" ? `Finished ${fmtDate(job.finished_at)}` : job.message || job.status;
+}
+
+async function pollStudies(): Promise<void> {
+  const page = await api<{ items: Job[]; total: number }>("/jobs?kind=policy_study&limit=4");
+  for (const job of page.items) {
+    let st = studies.get(job.id);
+    if (!st) { st = { job, card: studyCard(job), runs: -1, fetchedFinal: false }; studies.set(job.id, st); }
+    st.job = job;
+    updateStudy(st);
+    if (!st.fetchedFinal && job.status !== "queued") {
+      try {
+        const got = await api<{ runs: StudyRun[] }>(`/jobs/${job.id}/study`);
+        if (got.runs.length !== st.runs || FINISHED.has(job.status)) { st.runs = got.runs.length; drawStudy(st, got.runs); }
+        st.fetchedFinal = FINISHED.has(job.status);
+      } catch { /* next tick */ }
+    } else if (st.runs < 0) { st.runs = 0; drawStudy(st, []); }
+  }
+  const box = $("studies"), order = page.items.map((j) => studies.get(j.id)!.card);
+  if (order.some((c, i) => box.children[i] !== c) || box.children.length !== order.length) box.replaceChildren(...order);
+  $("studies-note").textContent = page.total ? `${page.total} stud${page.total === 1 ? "y" : "ies"}; the newest shown.`
+    : "No study yet.";
 }
 
 // --- the registry -------------------------------------------------------------------------------
@@ -354,12 +440,13 @@ async function main(): Promise<void> {
     for (const d of await api<Dataset[]>("/datasets")) datasetVersion.set(d.id, d.version);
   } catch { /* the pages still work with ids */ }
   try {
-    await Promise.all([pollRuns(), loadPolicies()]);
+    await Promise.all([pollRuns(), loadPolicies(), pollStudies()]);
   } catch (e) {
     $("policy-msg").className = "bad"; $("policy-msg").textContent = (e as Error).message;
   }
   if (focusJob) runs.get(focusJob)?.card.scrollIntoView({ block: "center" });
   window.setInterval(() => { if (!document.hidden) pollRuns().catch(() => null); }, 2500);
+  window.setInterval(() => { if (!document.hidden) pollStudies().catch(() => null); }, STUDY_POLL_MS);
 }
 
 main();
