@@ -261,3 +261,39 @@ def robot_service(
         except subprocess.TimeoutExpired:
             proc.kill()
         log.close()
+
+
+# The ML flow through the API. ``api`` is anything with ``get`` and ``post`` on paths: FastAPI's
+# TestClient, or ``httpx.Client(base_url=live_server)`` beside a browser.
+
+
+def accept_demo(api, processed_demo, annotator, scene: str, objects=("can",)) -> int:
+    """A processed demo in ``scene``, accepted by the annotator; its id."""
+    d = processed_demo(flags=[], scene=scene, objects=list(objects))
+    r = api.post(f"/api/demos/{d.id}/reviews", headers=annotator.headers, json={"verdict": "accept"})
+    assert r.status_code == 201, r.text
+    return d.id
+
+
+def wait_job(api, admin, job_id: int, timeout: float = 600) -> dict:
+    """The job once it has finished (succeeded, failed or cancelled)."""
+
+    def done():
+        j = api.get(f"/api/jobs/{job_id}", headers=admin.headers).json()
+        return j if j["status"] in ("succeeded", "failed", "cancelled") else None
+
+    return wait_for(done, timeout=timeout, interval=0.5, what=f"job {job_id}")
+
+
+def build_push_dataset(api, admin, test_scene: str = "garage") -> int:
+    """A dataset of the accepted push demos, ``test_scene`` held out, no validation split; its id."""
+    body = {
+        "name": "push",
+        "selection": {"task": "push"},
+        "splits": {"test_scenes": [test_scene], "val_fraction": 0.0, "missing_gripper": "open"},
+    }
+    r = api.post("/api/datasets", headers=admin.headers, json=body)
+    assert r.status_code == 201, r.text
+    job = wait_job(api, admin, r.json()["job_id"])
+    assert job["status"] == "succeeded", job["error"]
+    return r.json()["id"]

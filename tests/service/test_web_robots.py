@@ -12,7 +12,17 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from tests.helpers import ARTIFACTS, DESK, PHONE, login, robot_service, wait_for
+from tests.helpers import (
+    ARTIFACTS,
+    DESK,
+    PHONE,
+    accept_demo,
+    build_push_dataset,
+    login,
+    robot_service,
+    wait_for,
+    wait_job,
+)
 
 TOKEN = "robot-token-for-the-page"
 
@@ -177,41 +187,19 @@ def test_an_admin_registers_a_robot_arms_it_and_stops_it_from_the_page(browser, 
     context.close()
 
 
-def accept(base, processed_demo, annotator, scene: str) -> None:
-    d = processed_demo(flags=[], scene=scene, objects=["can"])
-    r = httpx.post(f"{base}/api/demos/{d.id}/reviews", headers=annotator.headers, json={"verdict": "accept"})
-    assert r.status_code == 201, r.text
-
-
-def wait_job(base, admin, job_id: int, timeout: float = 600) -> dict:
-    def done():
-        j = httpx.get(f"{base}/api/jobs/{job_id}", headers=admin.headers).json()
-        return j if j["status"] in ("succeeded", "failed", "cancelled") else None
-
-    return wait_for(done, timeout=timeout, interval=0.5, what=f"job {job_id}")
-
-
-def train_tiny_policy(base, admin) -> None:
+def train_tiny_policy(api, admin) -> None:
     """A dataset and an 8-step policy through the API, as tests/service/test_datasets_policies.py does."""
-    body = {
-        "name": "push",
-        "selection": {"task": "push"},
-        "splits": {"test_scenes": ["garage"], "val_fraction": 0.0, "missing_gripper": "open"},
-    }
-    r = httpx.post(f"{base}/api/datasets", headers=admin.headers, json=body)
-    assert r.status_code == 201, r.text
-    assert wait_job(base, admin, r.json()["job_id"])["status"] == "succeeded"
     params = {
-        "dataset_id": r.json()["id"],
+        "dataset_id": build_push_dataset(api, admin),
         "model": "paper",
         "steps": 8,
         "batch_size": 4,
         "checkpoint_every": 4,
         "eval_every": 4,
     }
-    r = httpx.post(f"{base}/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": params})
+    r = api.post("/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": params})
     assert r.status_code == 201, r.text
-    job = wait_job(base, admin, r.json()["id"])
+    job = wait_job(api, admin, r.json()["id"])
     assert job["status"] == "succeeded" and job["result"]["version"] == 1, job["error"]
 
 
@@ -221,9 +209,10 @@ def test_a_deployment_launched_from_the_page_runs_and_its_episode_is_marked(
 ):
     ARTIFACTS.mkdir(exist_ok=True)
     admin = people["admin"]
+    api = httpx.Client(base_url=live_server, timeout=30)
     for scene in ("kitchen", "kitchen", "garage"):
-        accept(live_server, processed_demo, people["annotator"], scene)
-    train_tiny_policy(live_server, admin)
+        accept_demo(api, processed_demo, people["annotator"], scene)
+    train_tiny_policy(api, admin)
     service = robot_service(tmp_path / "robot", TOKEN)
     url = next(service)
     try:
