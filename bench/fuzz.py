@@ -16,17 +16,12 @@ Needs ``pip install schemathesis`` (not a runtime dependency).
 from __future__ import annotations
 
 import argparse
-import os
-import socket
-import subprocess
 import sys
-import tempfile
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from bench._server import api_server, bench_env, configuration, run_child
 
 # Operations whose side effects would end the run's own credentials, or send requests off this
 # machine (registering a robot makes the API call the URL it is given)
@@ -127,21 +122,12 @@ def _fuzz_operation(
     run()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _prepare(env: dict[str, str]) -> dict[str, dict[str, str]]:
-    """Migrate and create the fuzz's people; returns their headers (run in a child: settings are per process)."""
+    """Create the fuzz's people; returns their headers."""
     code = (
-        "from server.bootstrap import prepare_database\n"
-        "from server.settings import get_settings\n"
         "from server.db import session_scope\n"
         "from server.auth import create_user, issue_token\n"
         "from server.models import Role, TokenKind\n"
-        "prepare_database(get_settings().database_url, 'fuzz-admin-password')\n"
         "with session_scope() as s:\n"
         "    out = []\n"
         "    for role in (Role.admin, Role.demonstrator):\n"
@@ -149,10 +135,7 @@ def _prepare(env: dict[str, str]) -> dict[str, dict[str, str]]:
         "        out.append(issue_token(s, u, TokenKind.api)[1])\n"
         "    print(' '.join(out))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
-    if out.returncode != 0:
-        raise SystemExit(f"could not prepare the database: {out.stderr[-2000:]}")
-    admin, demo = out.stdout.split()[-2:]
+    admin, demo = run_child(env, code, timeout_s=120).split()[-2:]
     return {
         "admin": {"Authorization": f"Bearer {admin}"},
         "demonstrator": {"Authorization": f"Bearer {demo}"},
@@ -168,57 +151,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--deadline", type=float, default=900.0, help="stop after this many seconds")
     args = p.parse_args(argv)
 
-    data = Path(tempfile.mkdtemp(prefix="demoat-fuzz-"))
-    env = {k: v for k, v in os.environ.items() if not k.startswith("DEMOAT_")}
-    env.update(
-        DEMOAT_DATA_DIR=str(data),
+    data, env = bench_env(
+        "demoat-fuzz-",
+        args.database_url,
+        args.broker_url,
         DEMOAT_SECRET_KEY="fuzz",
-        DEMOAT_LOG_LEVEL="WARNING",
         DEMOAT_LOGIN_MAX_FAILURES_PER_ADDRESS="1000000",
-        PYTHONPATH=str(ROOT),
     )
-    if args.database_url:
-        env["DEMOAT_DATABASE_URL"] = args.database_url
-    if args.broker_url:
-        env.update(DEMOAT_BROKER_URL=args.broker_url, DEMOAT_RESULT_BACKEND=args.broker_url)
     identities = _prepare(env)
-    port = _free_port()
-    api = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "uvicorn",
-            "server.app:create_app",
-            "--factory",
-            "--host",
-            "127.0.0.1",
-            "--port",
-            str(port),
-            "--no-access-log",
-            "--log-level",
-            "warning",
-        ],
-        env=env,
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=open(data / "api.log", "w"),
-    )
-    base = f"http://127.0.0.1:{port}"
-    try:
-        import httpx
-
-        for _ in range(200):
-            try:
-                httpx.get(f"{base}/api/auth/me", timeout=1)
-                break
-            except httpx.TransportError:
-                time.sleep(0.1)
+    with api_server(env, data) as base:
         report = fuzz(base, identities, examples=args.examples, deadline_s=args.deadline, protect_user_ids=(1, 2, 3))
-    finally:
-        api.terminate()
-        api.wait(timeout=30)
-    config = "PostgreSQL" if args.database_url else "SQLite"
-    config += " + Redis" if args.broker_url else " + SQL broker"
+    config = configuration(args.database_url, args.broker_url)
     print("| configuration | operations | requests | 2xx | 4xx | 5xx | outside the error shape | seconds |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     s = report.by_status

@@ -20,9 +20,7 @@ import asyncio
 import base64
 import os
 import secrets
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -31,7 +29,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+from bench._server import api_server, bench_env, configuration, run_child
+
 PASSWORD = "load-password-123"
 
 
@@ -78,14 +77,11 @@ def small_video(path: Path, seconds: float = 3.0) -> bytes:
 
 
 def prepare(env: dict[str, str], users: int) -> list[str]:
-    """Migrate, create ``users`` demonstrators with tokens and a few demos each (in a child process)."""
+    """Create ``users`` demonstrators with tokens and a few demos each; their tokens."""
     code = f"""
-from server.bootstrap import prepare_database
-from server.settings import get_settings
 from server.db import session_scope
 from server.auth import create_user, issue_token
 from server.models import Demo, Role, Task, TokenKind, DemoStatus
-prepare_database(get_settings().database_url, 'load-admin-password')
 with session_scope() as s:
     out = []
     for i in range({users}):
@@ -95,10 +91,7 @@ with session_scope() as s:
             s.add(Demo(owner=u, task=Task.push, status=DemoStatus.needs_review, filename=f'v{{k}}.mp4'))
 print(' '.join(out))
 """
-    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True, timeout=300)
-    if out.returncode != 0:
-        raise SystemExit(f"could not prepare the database: {out.stderr[-2000:]}")
-    return out.stdout.split()
+    return run_child(env, code).split()
 
 
 def b64(s: str) -> str:
@@ -258,58 +251,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--broker-url", default=None, help="default: the embedded SQL broker")
     args = p.parse_args(argv)
 
-    data = Path(tempfile.mkdtemp(prefix="demoat-load-"))
-    env = {k: v for k, v in os.environ.items() if not k.startswith("DEMOAT_")}
-    env.update(
-        DEMOAT_DATA_DIR=str(data),
+    data, env = bench_env(
+        "demoat-load-",
+        args.database_url,
+        args.broker_url,
         DEMOAT_SECRET_KEY="load",
-        DEMOAT_LOG_LEVEL="WARNING",
         DEMOAT_MAX_OPEN_UPLOADS="100000",
         DEMOAT_MAX_OPEN_UPLOAD_BYTES=str(1 << 40),
-        PYTHONPATH=str(ROOT),
     )
-    if args.database_url:
-        env["DEMOAT_DATABASE_URL"] = args.database_url
-    if args.broker_url:
-        env.update(DEMOAT_BROKER_URL=args.broker_url, DEMOAT_RESULT_BACKEND=args.broker_url)
     tokens = prepare(env, args.clients)
     video = small_video(data / "clip.mp4")
-    with __import__("socket").socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    api = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "uvicorn",
-            "server.app:create_app",
-            "--factory",
-            "--host",
-            "127.0.0.1",
-            "--port",
-            str(port),
-            "--no-access-log",
-            "--log-level",
-            "warning",
-        ],
-        env=env,
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=open(data / "api.log", "w"),
-    )
-    base = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(300):
-            try:
-                httpx.get(f"{base}/api/auth/me", timeout=1)
-                break
-            except httpx.TransportError:
-                time.sleep(0.1)
+    with api_server(env, data) as base:
         rows = asyncio.run(bench(base, tokens, args.clients, args.seconds, video, args.large_mb))
-    finally:
-        api.terminate()
-        api.wait(timeout=30)
-    config = ("PostgreSQL" if args.database_url else "SQLite") + (" + Redis" if args.broker_url else " + SQL broker")
+    config = configuration(args.database_url, args.broker_url)
     print(f"{config}, {args.clients} clients, {args.seconds:.0f} s per phase, one API process, loopback")
     print()
     print("| phase | requests | req/s | p50 ms | p95 ms | p99 ms | errors |")
