@@ -5,27 +5,16 @@ from __future__ import annotations
 import json
 
 import pytest
-import torch
 from click.testing import CliRunner
 
 from policy.cli import cli
-from policy.snapshot import write_snapshot
-from policy.synthetic import synthetic_episodes
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")
-def snap_dir(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("cli") / "snap"
-    write_snapshot(folder, synthetic_episodes(6, steps=5, splits=("train", "train", "test")), {"task": "push"})
-    return folder
+def snap_dir(synthetic_snapshot):
+    return synthetic_snapshot(6, steps=5, splits=("train", "train", "test"))
 
 
 def test_cli_trains_then_evaluates(snap_dir, tmp_path):

@@ -5,28 +5,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from core.action import Action
 from core.geometry import rot_x, rot_z
 from policy.metrics import evaluate, random_actions, step_terms
-from policy.snapshot import load_snapshot, write_snapshot
-from policy.synthetic import synthetic_episodes
+from policy.snapshot import load_snapshot
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")
-def snap_dir(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("metrics") / "snap"
-    write_snapshot(folder, synthetic_episodes(6, steps=5, splits=("train", "train", "test")), {"task": "push"})
-    return folder
+def snap_dir(synthetic_snapshot):
+    return synthetic_snapshot(6, steps=5, splits=("train", "train", "test"))
 
 
 class Oracle:

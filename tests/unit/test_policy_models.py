@@ -6,31 +6,20 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from policy.checkpoint import CheckpointError, load_checkpoint
 from policy.runtime import load_policy
-from policy.snapshot import load_snapshot, write_snapshot
-from policy.synthetic import synthetic_episodes
+from policy.snapshot import load_snapshot
 from policy.train import TrainConfig, train
+
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 TINY = {"size": 72, "crop": 64}  # the paper's layers on 64×64 crops: same code, seconds on a CPU
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # two OpenMP threads on two shared cores can stall each other when other tests run beside these
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
-def snap(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("models") / "snap"
-    write_snapshot(folder, synthetic_episodes(3, steps=8, splits=("train", "train", "val")), {"task": "push"})
-    return load_snapshot(folder)
+def snap(synthetic_snapshot):
+    return load_snapshot(synthetic_snapshot(3, steps=8, splits=("train", "train", "val")))
 
 
 def train_frames(snap):

@@ -18,10 +18,10 @@ from safetensors.torch import load_file
 
 from policy.checkpoint import CheckpointError
 from policy.resume import latest_step
-from policy.snapshot import load_snapshot, write_snapshot
-from policy.synthetic import synthetic_episodes
+from policy.snapshot import load_snapshot
 from policy.train import TrainConfig, TrainingCancelled, train
 
+pytestmark = pytest.mark.usefixtures("torch_one_thread")  # as the child: the same kernels, the same numbers
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = TrainConfig(
     model="paper",
@@ -44,19 +44,9 @@ train(cfg, sys.argv[2], sys.argv[3], progress=lambda p: time.sleep(0.4))
 """
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)  # as the child: the same kernels, so the same numbers
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
-def snap_dir(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("train") / "snap"
-    write_snapshot(folder, synthetic_episodes(3, steps=6, splits=("train", "train", "val")), {"task": "stack"})
-    return folder
+def snap_dir(synthetic_snapshot):
+    return synthetic_snapshot(3, steps=6, splits=("train", "train", "val"), task="stack")
 
 
 def weights(folder: Path) -> dict[str, torch.Tensor]:
