@@ -37,12 +37,22 @@ class SfmOptions:
     # keyframe, and keyframes further apart than the sequential window are matched too, so a
     # demonstrator who comes back to an earlier view closes the loop. 0 turns it off.
     loop_keyframe_every: int = 5
+    # ... and at most this many keyframe pairs per frame: all pairs of keyframes grow with the
+    # square of the length (a 60 s demo would match 7000), so long videos space their keyframes out
+    loop_pairs_per_frame: float = 2.0
     mapper: str = "incremental"  # or "global"
     mask_path: Path | None = None  # one mask for the camera: black pixels get no features
     num_threads: int = -1
     random_seed: int = 0
     # Incremental mapping: a global bundle adjustment each time the model grows by this ratio
     ba_global_ratio: float = 1.4  # COLMAP: 1.1; the final global adjustment still runs
+    # Incremental mapping stops after max(mapping_min_seconds, mapping_seconds_per_frame × frames) and
+    # keeps the models it has (the quality flags then say what is missing): footage without parallax
+    # makes the mapper start model after model. Real and simulated video map in 0.1–0.35 s a frame on
+    # 2 loaded cores, so the limit only stops a runaway (docs/benchmarks.md, "Reconstruction time on
+    # real video"). COLMAP checks it between steps: an initial-pair search under way finishes first.
+    mapping_seconds_per_frame: float = 1.5
+    mapping_min_seconds: int = 60
 
 
 @dataclass
@@ -112,7 +122,9 @@ def reconstruct(
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = opts.num_threads
     pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu)
-    pairs = loop_pairs(image_names, opts.loop_keyframe_every, opts.overlap)
+    seconds["matching"] = time.perf_counter() - t
+    t = time.perf_counter()
+    pairs = loop_pairs(image_names, opts.loop_keyframe_every, opts.overlap, opts.loop_pairs_per_frame)
     if pairs:
         report(0.45, f"loop detection: {len(pairs)} keyframe pairs")
         pair_file = work_dir / "loop_pairs.txt"
@@ -120,7 +132,7 @@ def reconstruct(
         imported = pycolmap.ImportedPairingOptions()
         imported.match_list_path = str(pair_file)
         pycolmap.match_image_pairs(db, matching_options=matching, pairing_options=imported, device=pycolmap.Device.cpu)
-    seconds["matching"] = time.perf_counter() - t
+    seconds["loop_matching"] = time.perf_counter() - t
 
     t = time.perf_counter()
     report(0.55, f"{opts.mapper} mapping")
@@ -145,20 +157,45 @@ def reconstruct(
             # known lens with a large coefficient (the TUM Kinect's k3 is 1.16): a calibration is trusted.
             iopts.max_extra_param = max(iopts.max_extra_param, 2 * max(map(abs, opts.camera_params[4:]), default=0))
         iopts.ba_global_frames_ratio = iopts.ba_global_points_ratio = opts.ba_global_ratio
-        models = pycolmap.incremental_mapping(db, image_dir, out, iopts)
+        limit = max(opts.mapping_min_seconds, round(opts.mapping_seconds_per_frame * len(image_names)))
+        iopts.max_runtime_seconds = int(limit)
+        # models started (each a new initial pair: many when the footage has little parallax) and
+        # frames registered across them: what makes the mapping's time vary from video to video
+        inits, registered = [0], [0]
+
+        def started() -> None:
+            inits[0] += 1
+
+        def grew() -> None:
+            registered[0] += 1
+
+        models = pycolmap.incremental_mapping(
+            db, image_dir, out, iopts, initial_image_pair_callback=started, next_image_callback=grew
+        )
+        seconds["mapping_limit"] = limit
+        seconds["mapping_models_started"], seconds["mapping_registrations"] = inits[0], registered[0]
     else:
         raise ValueError(f"mapper must be 'incremental' or 'global', not {opts.mapper!r}")
     seconds["mapping"] = time.perf_counter() - t
+    if "mapping_limit" in seconds and seconds["mapping"] >= seconds["mapping_limit"]:
+        seconds["mapping_stopped_at_limit"] = 1
+        report(0.95, f"mapping stopped at its limit of {seconds['mapping_limit']:.0f} s; keeping what it has")
     report(0.95, "collecting the model")
     return _result(models, image_names, seconds)
 
 
-def loop_pairs(names: list[str], every: int, overlap: int) -> list[tuple[str, str]]:
-    """Keyframe pairs beyond the sequential window (the window's pairs are matched already)."""
+def loop_pairs(names: list[str], every: int, overlap: int, per_frame: float = 2.0) -> list[tuple[str, str]]:
+    """Keyframe pairs beyond the sequential window (the window's pairs are matched already): every
+    ``every``-th frame a keyframe, spaced further where that would give over ``per_frame`` × frames pairs."""
     if every <= 0:
         return []
-    keys = list(range(0, len(names), every))
-    return [(names[i], names[j]) for a, i in enumerate(keys) for j in keys[a + 1 :] if j - i > overlap]
+    budget = per_frame * len(names)
+    while True:
+        keys = list(range(0, len(names), every))
+        pairs = [(names[i], names[j]) for a, i in enumerate(keys) for j in keys[a + 1 :] if j - i > overlap]
+        if len(pairs) <= budget:
+            return pairs
+        every += 1
 
 
 def _result(models: dict, image_names: list[str], seconds: dict[str, float]) -> SfmResult:
