@@ -125,15 +125,18 @@ def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int) -> 
     return folder
 
 
-def stage_offline(folder: Path, snapshot: Path) -> dict:
+def stage_offline(folder: Path, snapshot: Path, split: str = "test") -> dict:
+    """Offline metrics on ``split``: "test" (held-out rooms and objects) for the table, and "train"
+    beside it — a test error near the training error says the policy underfits, not that it fails
+    to generalise."""
     from policy.metrics import evaluate
     from policy.runtime import load_policy
     from policy.snapshot import load_snapshot
 
-    cache = folder / "offline.json"
+    cache = folder / ("offline.json" if split == "test" else f"offline-{split}.json")
     if cache.exists():
         return json.loads(cache.read_text())
-    report = evaluate(load_policy(folder), load_snapshot(snapshot), split="test", bootstrap=500)
+    report = evaluate(load_policy(folder), load_snapshot(snapshot), split=split, bootstrap=500)
     cache.write_text(json.dumps(report))
     return report
 
@@ -250,20 +253,25 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
         outcomes = {}
         for e in episodes:
             outcomes[e["outcome"]] = outcomes.get(e["outcome"], 0) + 1
+        fit = folder / "offline-train.json"
+        train_dir = json.loads(fit.read_text())["direction_error_deg"]["value"] if fit.exists() else None
+        test_dir = offline["direction_error_deg"]["value"] if offline else None
+        direction = f"{train_dir:.0f} / {test_dir:.0f}" if train_dir is not None and test_dir is not None else "—"
         bc = f"{offline['bc_mse']['value']:.4f}" if offline else "—"
         ratio = f"{offline['random_over_model_bc_mse']:.1f}×" if offline else "—"
         timing = folder / "seconds.json"
         seconds = json.loads(timing.read_text()).get("train_s") if timing.exists() else None
         ends = ", ".join(f"{o} {c}" for o, c in sorted(outcomes.items()))
         rows.append(
-            f"| {name} | {bc} | {ratio} | {rate(reached, len(with_partial))} | {rate(k, len(episodes))} | {ends} | "
+            f"| {name} | {bc} | {ratio} | {direction} | {rate(reached, len(with_partial))} | {rate(k, len(episodes))} "
+            f"| {ends} | "
             f"{seconds if seconds is not None else '—'} |"
         )
     print(f"\n### {task} on `{driver}`: success on held-out rooms and objects (Wilson 95 %), offline BC-MSE\n")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}\n")
     print(
-        f"| arm | BC-MSE (test) | random / policy | {partial} | success | episode ends | train s |\n"
-        "| --- | --- | --- | --- | --- | --- | --- |"
+        f"| arm | BC-MSE (test) | random / policy | direction ° train / test | {partial} | success | episode ends "
+        "| train s |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
     )
     print("\n".join(rows))
 
@@ -310,6 +318,7 @@ def main() -> None:
         t = time.perf_counter()
         folder = stage_train(name, arm, snapshot, args.out, args.steps)
         stage_offline(folder, snapshot)
+        stage_offline(folder, snapshot, "train")
         stage_closed_loop(args.task, folder, args.episodes, args.max_steps, size, args.driver)
         stamps[f"{name}_s"] = time.perf_counter() - t
     (args.out / f"timing-{int(time.time())}.json").write_text(json.dumps(stamps, indent=1))
