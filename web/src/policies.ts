@@ -5,7 +5,7 @@
 import { api, ApiError, currentUser, el } from "./lib/api";
 import {
   $, chip, Curves, Dataset, drawTranslation, FINISHED, fitCanvas, fmtDate, fmtNum, gripperWord, Job, metric, METRIC_NAMES,
-  Policy, Predictions, signed,
+  Policy, Predictions, showJobState, signed,
 } from "./lib/ml";
 import { linePlot, PlotFrame, Series } from "./lib/plot";
 import { fractionCurve, heatmap, StudyRun, summarise } from "./lib/study";
@@ -55,12 +55,7 @@ function runCard(job: Job): HTMLElement {
 
 function updateCard(r: Run): void {
   const { job, card } = r;
-  card.dataset.status = job.status;
-  const badge = card.querySelector(".badge")!;
-  badge.textContent = job.status; badge.className = `badge ${job.status}`;
-  card.querySelector<HTMLProgressElement>("progress")!.value = job.progress;
-  card.querySelector<HTMLProgressElement>("progress")!.hidden = FINISHED.has(job.status);
-  (card.querySelector(".cancel") as HTMLElement).hidden = FINISHED.has(job.status);
+  showJobState(card, job);
   const msg = card.querySelector(".job-message")!;
   const version = job.result?.version;
   if (job.status === "succeeded" && typeof version === "number") {
@@ -171,12 +166,7 @@ function drawStudy(st: Study, runs: StudyRun[]): void {
 
 function updateStudy(st: Study): void {
   const { job, card } = st;
-  card.dataset.status = job.status;
-  const badge = card.querySelector(".badge")!;
-  badge.textContent = job.status; badge.className = `badge ${job.status}`;
-  const bar = card.querySelector<HTMLProgressElement>("progress")!;
-  bar.value = job.progress; bar.hidden = FINISHED.has(job.status);
-  (card.querySelector(".cancel") as HTMLElement).hidden = FINISHED.has(job.status);
+  showJobState(card, job);
   const msg = card.querySelector<HTMLElement>(".job-message")!;
   msg.className = `job-message small${job.status === "failed" ? " bad" : ""}`;
   msg.textContent = job.status === "failed" ? `Failed: ${job.error ?? job.message}`

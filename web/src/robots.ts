@@ -4,7 +4,7 @@
 // interval, each episode's video and its 3D view (the demos' viser view of the tool's measured path, a
 // frustum per step, synced with the video), and the operator's verdict (success, or failure with its reason).
 import { api, ApiError, CSRF, currentUser, el } from "./lib/api";
-import { $, FINISHED, fmtDate, Job, Policy } from "./lib/ml";
+import { $, FINISHED, fmtDate, Job, Policy, showJobState } from "./lib/ml";
 
 interface Robot {
   id: number; name: string; url: string; driver: string; status: Record<string, unknown>; online: boolean;
@@ -340,15 +340,10 @@ function jobCard(job: Job): JobCard {
 
 function updateJob(jc: JobCard): void {
   const { job, card } = jc, p = job.params;
-  card.dataset.status = job.status;
+  showJobState(card, job);
   const rid = Number(p.robot_id);
   card.querySelector(".job-title")!.textContent =
     `Job #${job.id} · policy v${p.policy_version} on ${robotName.get(rid) ?? `robot ${rid}`}`;
-  const badge = card.querySelector(".badge")!;
-  badge.textContent = job.status; badge.className = `badge ${job.status}`;
-  const bar = card.querySelector<HTMLProgressElement>("progress")!;
-  bar.value = job.progress; bar.hidden = FINISHED.has(job.status);
-  (card.querySelector(".cancel") as HTMLElement).hidden = FINISHED.has(job.status);
   const msg = card.querySelector<HTMLElement>(".job-message")!;
   if (job.status === "failed") msg.replaceChildren(el("span", { class: "bad" }, `Failed: ${job.error ?? job.message}`));
   else if (job.status === "cancelled") msg.textContent = `Cancelled${job.message ? ` at ${job.message}` : ""}`;

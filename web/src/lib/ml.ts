@@ -9,6 +9,17 @@ export interface Job {
 }
 export const FINISHED = new Set(["succeeded", "failed", "cancelled"]);
 
+/** A job card's head as the job stands: data-status, the status badge, the progress bar and the
+ * cancel button (both hidden once it has finished). The card holds .badge, progress and .cancel. */
+export function showJobState(card: HTMLElement, job: Job): void {
+  card.dataset.status = job.status;
+  const badge = card.querySelector(".badge")!;
+  badge.textContent = job.status; badge.className = `badge ${job.status}`;
+  const bar = card.querySelector<HTMLProgressElement>("progress")!;
+  bar.value = job.progress; bar.hidden = FINISHED.has(job.status);
+  (card.querySelector(".cancel") as HTMLElement).hidden = FINISHED.has(job.status);
+}
+
 export interface Count { episodes: number; steps: number; }
 export interface Counts {
   demos?: number; episodes?: number; steps?: number;
