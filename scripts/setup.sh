@@ -18,5 +18,7 @@ if ! command -v npm >/dev/null 2>&1; then
   echo "setup: npm (Node.js 18 or newer) is needed to build the web pages" >&2
   exit 1
 fi
+# swagger-ui-dist depends on @scarf/scarf, whose install script reports usage: not from here
+export SCARF_ANALYTICS=false
 (cd web && npm ci --no-audit --no-fund --loglevel=error && npm run --silent build >/dev/null)
 echo "DemoAT installed in .venv, web pages built in web/static/dist"
