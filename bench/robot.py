@@ -109,6 +109,7 @@ def cpu_costs(threads: int, calls: int = 30) -> dict:
             wall.append(time.perf_counter() - w)
             cpu.append(time.process_time() - c)
         out[f"inference, {n} thread{'s' if n > 1 else ''}"] = (np.median(wall) * 1000, np.median(cpu) * 1000)
+    out.update(inference_stages(img))
     torch.set_num_threads(threads)
     layer = SafetyLayer(SafetyLimits())
     layer.arm("bench")
@@ -122,6 +123,75 @@ def cpu_costs(threads: int, calls: int = 30) -> dict:
         cpu.append(time.thread_time() - c)
     out["safety filter"] = (np.median(wall) * 1000, np.median(cpu) * 1000)
     return out
+
+
+def _timed(fn, calls: int) -> tuple[float, float]:
+    """Median wall and CPU time of ``fn()`` in ms, after three warm-up calls."""
+    for _ in range(3):
+        fn()
+    wall, cpu = [], []
+    for _ in range(calls):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - w)
+        cpu.append(time.process_time() - c)
+    return float(np.median(wall) * 1000), float(np.median(cpu) * 1000)
+
+
+def _interleaved(fns: dict, calls: int) -> dict[str, tuple[float, float]]:
+    """Median wall and CPU ms of each function, called in turn (order alternating), so that the
+    machine's changing load falls on all of them alike."""
+    times = {k: ([], []) for k in fns}
+    names = list(fns)
+    for k in names:
+        for _ in range(3):
+            fns[k]()
+    for i in range(calls):
+        for k in names if i % 2 else names[::-1]:
+            w, c = time.perf_counter(), time.process_time()
+            fns[k]()
+            times[k][0].append(time.perf_counter() - w)
+            times[k][1].append(time.process_time() - c)
+    return {k: (float(np.median(w) * 1000), float(np.median(c) * 1000)) for k, (w, c) in times.items()}
+
+
+def inference_stages(img: np.ndarray, calls: int = 30) -> dict:
+    """Where one predict's time goes (one torch thread): the squash to 240×240, the preprocessing
+    whole (the runtime's table look-up on the uint8 crop, and the float path it replaced: the same
+    numbers), the network, and the action vector from its outputs."""
+    import torch
+
+    from policy.runtime import action_vectors
+
+    torch.set_num_threads(1)
+    policy = paper_policy(1)
+    pre, net = policy.preprocess, policy.model
+    x = pre(img)
+
+    def float_path():  # the preprocessing before the table look-up, then the same network and vector
+        x = pre.normalise(pre.centre_crop(pre.small_tensor(img))).contiguous(memory_format=torch.channels_last)
+        return action_vectors(net(x)).float().cpu().numpy()
+
+    with torch.inference_mode():
+        y = net(x)
+        assert np.array_equal(float_path()[0], policy.predict(img))  # the same numbers
+        both = _interleaved({"now": lambda: policy.predict(img), "before": float_path}, 4 * calls)
+        return {
+            "  whole predict, in turn with the next row (now)": both["now"],
+            "  whole predict with the float preprocessing (before)": both["before"],
+            "  squash to 240×240 (cv2 INTER_AREA)": _timed(lambda: pre.small(img), calls),
+            "  preprocessing, table look-up on the uint8 crop (now)": _timed(lambda: pre(img), calls),
+            "  preprocessing, float path (before)": _timed(
+                lambda: pre.normalise(pre.centre_crop(pre.small_tensor(img))).contiguous(
+                    memory_format=torch.channels_last
+                ),
+                calls,
+            ),
+            "  network forward": _timed(lambda: net(x), calls),
+            "  action vector (Gram–Schmidt, sigmoid, to NumPy)": _timed(
+                lambda: action_vectors(y).float().cpu().numpy(), calls
+            ),
+        }
 
 
 def oracle_loop_rate(driver: str, cache: Path) -> dict:
@@ -374,7 +444,7 @@ def main() -> None:
             print("\n(milliseconds, median / 95th percentile)")
             print(
                 "\nWall and CPU time per call (median of 30; 1000 for the safety filter; CPU time is the "
-                "estimate for an idle machine):\n"
+                "estimate for an idle machine; the indented rows are one predict's parts, on one thread):\n"
             )
             print("| stage | wall (ms) | CPU (ms) |\n| --- | --- | --- |")
             for name, (wall, cpu) in cpu_costs(args.threads).items():
