@@ -70,9 +70,9 @@ def focal(camera: dict) -> float:
     return float(p[0])
 
 
-def pose_errors(est: Trajectory, gt_path: Path) -> dict:
-    """ATE (Sim(3)-aligned centres) and the median orientation error after the same alignment."""
-    gt = read_tum(gt_path)
+def pose_errors(est: Trajectory, gt: Trajectory) -> dict:
+    """ATE (Sim(3)-aligned centres) and the median orientation error after the same alignment, each
+    estimated frame against the ground truth nearest in time."""
     idx = [int(np.argmin(np.abs(gt.stamps - s))) for s in est.stamps]
     gc, gR = gt.c[idx], gt.R[idx]
     ate, (_s, R_align, _t) = ate_rmse(est.c, gc)
@@ -108,7 +108,7 @@ def run(s: dict, arm: str, out: Path) -> dict:
         "load": os.getloadavg()[0],
     }
     row["focal_err"] = row["focal_px"] / s["K"][0] - 1
-    row.update(pose_errors(read_tum(ws / "trajectory.txt"), s["gt"]))
+    row.update(pose_errors(read_tum(ws / "trajectory.txt"), read_tum(s["gt"])))
     return row
 
 

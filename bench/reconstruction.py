@@ -1,7 +1,13 @@
-"""Reconstruction accuracy and speed on simulated episodes (with ground truth) and on the real
-posed photographs in ../shared/data/sfm, and how well quality flags catch aberrant episodes.
+"""Reconstruction accuracy and speed on simulated episodes (with ground truth), on the real posed
+photographs in ../shared/data/sfm and the real hand-held video in ../shared/data/video, and how well
+quality flags catch aberrant episodes.
 
     .venv/bin/python bench/reconstruction.py --episodes 50 --aberrant 20 --out /tmp/recon-bench
+    nice -n 10 .venv/bin/python bench/reconstruction.py --skip-sim --video-repeats 3 --video-fps 10,30
+
+Real video rows say where the reconstruction's time goes (SIFT extraction, sequential matching,
+keyframe loop matching, incremental mapping with the models it started), with the load average
+they ran under; each finished run is a line of OUT/video-rows-<config>.jsonl (resumable).
 
 Prints Markdown tables; docs/benchmarks.md records the figures with the machine they ran on.
 """
@@ -152,6 +158,77 @@ def real_rows(sfm: dict, out: Path) -> list[dict]:
     return rows
 
 
+def video_rows(sfm: dict, out: Path, repeats: int, fps_list: list[float]) -> list[dict]:
+    """Each real video at each sampling rate, ``repeats`` times: accuracy and the time per phase."""
+    import os
+
+    from bench.calibration import pose_errors  # the same errors as the calibration benchmark's
+
+    base = ROOT.parent / "shared" / "data" / "video"
+    sets = sorted(d for d in base.glob("*") if (d / "video.mp4").exists() and (d / "groundtruth.txt").exists())
+    if not sets:
+        print(f"(skipping real video: none under {base})", file=sys.stderr)
+        return []
+    cache = out / f"video-rows-{run_tag(sfm)}.jsonl"
+    done = {}
+    if cache.exists():
+        for line in cache.read_text().splitlines():
+            r = json.loads(line)
+            done[(r["set"], r["fps"], r["repeat"])] = r
+    rows = []
+    for d in sets:
+        gt = read_tum(d / "groundtruth.txt")
+        for fps in fps_list:
+            for k in range(repeats):
+                key = (d.name, fps, k)
+                if key not in done:
+                    print(f"  {d.name} at {fps:g} fps, run {k + 1}/{repeats}…", file=sys.stderr, flush=True)
+                    recon = out / f"video-{d.name}-{fps:g}fps-{k}-{run_tag(sfm)}"
+                    load = os.getloadavg()[0]
+                    t = time.perf_counter()
+                    report = run_offline(d / "video.mp4", recon, PipelineOptions(frames_fps=fps, **sfm))
+                    secs = time.perf_counter() - t
+                    rec = json.loads((recon / "reconstruction.json").read_text())
+                    errors = pose_errors(read_tum(recon / "trajectory.txt"), gt)
+                    done[key] = {
+                        "set": d.name,
+                        "fps": fps,
+                        "repeat": k,
+                        "frames": report["frames"],
+                        "registered": report["registered"],
+                        "ate_frac": errors["ate_frac"],
+                        "orient_med_deg": errors["rot_med_deg"],
+                        "flags": [f["flag"] for f in report["flags"]],
+                        "seconds": secs,
+                        "video_frames": int(len(gt.stamps)),
+                        "sfm": rec["seconds"],
+                        "load": (load + os.getloadavg()[0]) / 2,
+                    }
+                    with open(cache, "a") as f:
+                        f.write(json.dumps(done[key]) + "\n")
+                rows.append(done[key])
+    return rows
+
+
+def print_video(rows: list[dict]) -> None:
+    print(
+        "\n| video | sampled fps | run | registered | ATE / path | median orientation error | flags | "
+        "features s | matching s | loop matching s | mapping s (models started) | whole pipeline s | "
+        "s per video frame | load |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        s = r["sfm"]
+        stopped = " stopped at its limit" if s.get("mapping_stopped_at_limit") else ""
+        print(
+            f"| {r['set']} | {r['fps']:g} | {r['repeat'] + 1} | {r['registered']}/{r['frames']} | "
+            f"{100 * r['ate_frac']:.2f} % | {r['orient_med_deg']:.1f}° | {', '.join(r['flags']) or 'none'} | "
+            f"{s['features']:.1f} | {s['matching']:.1f} | {s.get('loop_matching', 0):.1f} | "
+            f"{s['mapping']:.1f} ({s.get('mapping_models_started', '?')}){stopped} | {r['seconds']:.0f} | "
+            f"{r['seconds'] / r['video_frames']:.3f} | {r['load']:.1f} |"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--episodes", type=int, default=50)
@@ -161,6 +238,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("/tmp/demoat-recon-bench"))
     ap.add_argument("--skip-sim", action="store_true")
     ap.add_argument("--skip-real", action="store_true", help="only the simulated episodes")
+    ap.add_argument("--video-repeats", type=int, default=1, help="runs of each real video (its time varies)")
+    ap.add_argument("--video-fps", default="10", help="sampling rates for the real video, e.g. 10,30")
     ap.add_argument(
         "--seed-offset",
         type=int,
@@ -195,6 +274,8 @@ def main() -> None:
                 f"{100 * r['ate_frac']:.2f} % | {r['rot_med_deg']:.3f}° | {r['dir_med_deg']:.2f}° | "
                 f"{r['seconds']:.0f} |"
             )
+    if not args.skip_real:
+        print_video(video_rows(sfm, args.out, args.video_repeats, [float(v) for v in args.video_fps.split(",")]))
     if args.skip_sim:
         return
     good, bad = sim_rows(args.episodes, args.aberrant, args.out, sfm, args.seed_offset)
