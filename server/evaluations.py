@@ -110,7 +110,7 @@ class EpisodeRecordMissing(LookupError):
     """The episode has no recorded steps in the store (a failed start, or not copied yet)."""
 
 
-MAX_FRUSTUMS = 300  # a longer episode shows every k-th step's frustum (its path stays whole)
+MAX_FRUSTUMS = 300  # a longer episode shows every k-th step (and every flagged one), its path through them
 
 
 def episode_timeline(store, key: str, thumb_px: int) -> tuple[Timeline, dict[str, np.ndarray]]:
