@@ -95,12 +95,17 @@ def stage_snapshot(task: str, train: list[Path], heldout: list[Path], out: Path)
     return folder
 
 
-def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int) -> Path:
+def arm_dir(out: Path, task: str, name: str) -> Path:
+    """An arm's checkpoint, offline metrics and episodes: one folder per task and arm."""
+    return out / "arms" / task / name
+
+
+def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int, task: str) -> Path:
     from tqdm import tqdm
 
     from policy.train import train
 
-    folder = out / "arms" / name
+    folder = arm_dir(out, task, name)
     t0 = time.perf_counter()
     config = {
         "steps": steps,
@@ -242,7 +247,7 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
     partial = "reached" if task == "push" else "grasped"
     rows = []
     for name in arms(task):
-        folder = out / "arms" / name
+        folder = arm_dir(out, task, name)
         offline = json.loads((folder / "offline.json").read_text()) if (folder / "offline.json").exists() else None
         episodes = [json.loads(p.read_text()) for p in sorted(episodes_dir(folder, driver).glob("*.json"))]
         if offline is None and not episodes:
@@ -316,7 +321,7 @@ def main() -> None:
     for name in chosen:
         arm = arms(args.task)[name]
         t = time.perf_counter()
-        folder = stage_train(name, arm, snapshot, args.out, args.steps)
+        folder = stage_train(name, arm, snapshot, args.out, args.steps, args.task)
         stage_offline(folder, snapshot)
         stage_offline(folder, snapshot, "train")
         stage_closed_loop(args.task, folder, args.episodes, args.max_steps, size, args.driver)
