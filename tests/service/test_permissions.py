@@ -121,6 +121,7 @@ ROUTES = {
     ("GET", "/api/jobs/{job_id}/episodes/lerobot.tar"): (ADMIN, None),
     ("POST", "/api/evaluation-episodes/{episode_id}/mark"): (ADMIN, {"success": True}),
     ("GET", "/api/evaluation-episodes/{episode_id}/files/{name}"): (ADMIN, None),
+    ("POST", "/api/evaluation-episodes/{episode_id}/viewer"): (ADMIN, None),
 }
 
 

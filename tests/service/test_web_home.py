@@ -26,13 +26,12 @@ def test_the_start_page_shows_each_role_its_pages_and_health_in_words(browser, l
             page.screenshot(path=str(ARTIFACTS / "home-phone.png"), full_page=True)
         assert not errors, errors
         context.close()
-    assert seen["demonstrator"] == ["/upload.html"]
-    assert seen["annotator"] == ["/upload.html", "/review.html", "/label.html"]
-    assert seen["admin"][3:] == [
+    assert seen["demonstrator"] == ["/upload.html", "/devices.html"]
+    assert seen["annotator"] == ["/upload.html", "/devices.html", "/review.html", "/label.html"]
+    assert seen["admin"][4:] == [
         "/datasets.html",
         "/policies.html",
         "/robots.html",
-        "/devices.html",
         "/jobs.html",
         "/users.html",
         "/files.html",

@@ -31,6 +31,7 @@ NOT_FOR_YOUR_ROLE = (
 
 # page → least role
 GUARDED = {
+    "devices.html": Role.demonstrator,  # a device's demonstrator calibrates it; the page says who may
     "review.html": Role.annotator,
     "demo.html": Role.annotator,
     "label.html": Role.annotator,

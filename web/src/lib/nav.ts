@@ -11,12 +11,12 @@ export interface SitePage { href: string; title: string; what: string; role: Rol
 // the pages of each role, in the order people use them (the start page lists them with `what`)
 export const PAGES: SitePage[] = [
   { href: "/upload.html", title: "Upload", what: "record or pick a video of a demonstration", role: "demonstrator" },
+  { href: "/devices.html", title: "Devices", what: "recording devices: tool masks and camera calibrations", role: "demonstrator" },
   { href: "/review.html", title: "Review", what: "accept or discard reconstructed demonstrations", role: "annotator" },
   { href: "/label.html", title: "Label", what: "fingertips on frames, for the finger detector", role: "annotator" },
   { href: "/datasets.html", title: "Datasets", what: "freeze accepted demos into a dataset", role: "admin" },
   { href: "/policies.html", title: "Policies", what: "train, compare and accept policies", role: "admin" },
   { href: "/robots.html", title: "Robots", what: "arm, deploy, watch and stop robots", role: "admin" },
-  { href: "/devices.html", title: "Devices", what: "recording devices: tool masks and camera calibrations", role: "admin" },
   { href: "/jobs.html", title: "Jobs", what: "every job on the workers: progress, logs, cancel", role: "admin" },
   { href: "/users.html", title: "Users", what: "accounts, roles, passwords and tokens", role: "admin" },
   { href: "/files.html", title: "Files", what: "a demo's stored files and its original video", role: "admin" },
