@@ -57,6 +57,8 @@ def arms(task: str) -> dict[str, dict]:
         "batch_size": 32,
         "lr": 3e-4,
     }
+    # the same, trained twice as long (resumed from the 8000-step run when its folder is copied over)
+    out["spatial-aug-100-16k"] = {**out["spatial-aug-100"], "steps": 16_000}
     return out
 
 
@@ -114,9 +116,9 @@ def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int, tas
         "seed": 0,
         "checkpoint_every": 250,
         "eval_every": 250,
-        **arm,  # an arm may set its own batch, learning rate and preprocessing
+        **arm,  # an arm may set its own steps, batch, learning rate and preprocessing
     }
-    with tqdm(total=steps, desc=f"train {name}", unit="step") as bar:
+    with tqdm(total=config["steps"], desc=f"train {name}", unit="step") as bar:
 
         def progress(p) -> None:
             bar.n = p.step
