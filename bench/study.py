@@ -283,6 +283,72 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
     print("\n".join(rows))
 
 
+def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: int = 12) -> Path | None:
+    """A picture of the study: success and the partial success per arm (Wilson 95 %), and, seen from
+    above, the tool's path in each arm's first episodes with the object's start and the goal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from core.trajectory import read_tum
+    from sim.env import random_streams
+    from sim.scene import TARGET_RADIUS
+    from sim.tasks import task_scene
+    from sim.tool import TCP
+
+    partial = "reached" if task == "push" else "grasped"
+    done = []
+    for name in arms(task):
+        eps = [json.loads(p.read_text()) for p in sorted(episodes_dir(arm_dir(out, task, name), driver).glob("*.json"))]
+        if eps:
+            done.append((name, eps))
+    if not done:
+        return None
+    fig, axes = plt.subplots(1, 1 + len(done), figsize=(4.2 * (1 + len(done)), 4.2), squeeze=False)
+    ax = axes[0, 0]
+    for i, (_name, eps) in enumerate(done):
+        for j, (key, colour) in enumerate(((partial, "tab:orange"), ("success", "tab:green"))):
+            k = sum(bool(e.get(key)) for e in eps)
+            lo, hi = wilson_interval(k, len(eps))
+            x = i + (j - 0.5) * 0.35
+            ax.bar(x, 100 * k / len(eps), 0.35, color=colour, label=key if i == 0 else None)
+            ax.errorbar(
+                x, 100 * k / len(eps), yerr=[[100 * (k / len(eps) - lo)], [100 * (hi - k / len(eps))]], color="k"
+            )
+    ax.set_xticks(range(len(done)), [n for n, _ in done], rotation=20, fontsize=8)
+    ax.set_ylabel("% of held-out episodes (Wilson 95 %)")
+    ax.set_ylim(0, 100)
+    ax.set_title(f"{task} on {driver}")
+    ax.legend(fontsize=8)
+    for ax, (name, eps) in zip(axes[0, 1:], done, strict=True):
+        for e in eps[:paths_per_arm]:
+            folder = (
+                arm_dir(out, task, name) / ("episodes" if driver == "sim" else f"episodes-{driver}") / str(e["seed"])
+            )
+            if not (folder / "trajectory.txt").exists():
+                continue
+            traj = read_tum(folder / "trajectory.txt")
+            tcp = traj.c + np.einsum("nij,j->ni", traj.R, TCP)
+            colour = "tab:green" if e["success"] else ("tab:orange" if e.get(partial) else "tab:red")
+            ax.plot(tcp[:, 0], tcp[:, 1], color=colour, lw=1)
+            spec = task_scene(random_streams(e["seed"])["scene"], task, "heldout")
+            moved = spec.objects[0 if task == "push" else 1].xy
+            ax.plot(*moved, "s", color=colour, ms=5)
+            goal = spec.target if task == "push" else spec.objects[0].xy
+            ax.add_patch(plt.Circle(goal, TARGET_RADIUS, fill=False, color=colour, lw=0.8, ls="--"))
+        ax.set_aspect("equal")
+        ax.set_title(f"{name}: tool path, first {min(paths_per_arm, len(eps))}", fontsize=9)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    fig.suptitle("green: success · orange: " + partial + " only · red: neither · square: object · dashed: goal")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--task", choices=["push", "stack"], required=True)
@@ -307,6 +373,9 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     if args.report:
         report(args.out, args.task, args.driver)
+        picture = plot_report(args.out, args.task, args.driver, args.out / f"report-{args.task}-{args.driver}.png")
+        if picture:
+            print(f"\npicture: {picture}")
         return
     size = tuple(int(v) for v in args.resolution.split("x"))
     stamps: dict[str, float] = {}
