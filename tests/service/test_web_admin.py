@@ -4,6 +4,8 @@ the shared header on every page, the 403 page's included."""
 
 from __future__ import annotations
 
+import re
+
 import httpx
 
 from tests.helpers import ARTIFACTS, DESK, PHONE, login, make_video, wait_for
@@ -159,14 +161,14 @@ def test_the_users_page_creates_a_user_changes_the_role_resets_the_password_and_
 def test_the_jobs_page_lists_jobs_shows_a_jobs_logs_and_cancels_it(browser, live_server, people):
     admin = people["admin"]
     api = httpx.Client(base_url=live_server, headers=admin.headers)
-    # no worker in this test: the job stays queued until it is cancelled
-    job = api.post("/api/jobs", json={"kind": "selftest", "params": {"n": 3}}).json()
+    # slow enough to be cancelled whether a worker of an earlier test picks it up (running) or none does (queued)
+    job = api.post("/api/jobs", json={"kind": "selftest", "params": {"n": 3, "steps": 300, "sleep_s": 1}}).json()
     context = browser.new_context(**DESK)
     page = context.new_page()
     problems = watch(page)
     login(page, live_server, admin, "/jobs.html")
     row = f"#jobs tr[data-job='{job['id']}']"
-    page.wait_for_selector(f"{row} .badge:text('queued')")
+    page.wait_for_selector(f"{row} .badge:text-matches('^(queued|running)$')")
     assert page.is_visible(f"{row} progress")
     page.select_option("#status", "failed")
     page.wait_for_selector("#jobs td:text('No jobs match')")
@@ -198,7 +200,8 @@ def test_the_files_page_lists_a_demos_files_and_downloads_the_original(browser, 
     page.click("#pick button")
     page.wait_for_selector("#files li[data-path='original/video.mp4']")
     summary = page.inner_text("#files-summary")
-    assert summary.startswith("1 file,") and "the original as uploaded" in summary
+    # the original, and whatever the pipeline derived if a worker of an earlier test is running
+    assert re.match(r"\d+ files?, ", summary) and "the original as uploaded" in summary, summary
     with page.expect_download() as dl:
         page.click("#original")
     download = dl.value
@@ -218,6 +221,7 @@ def test_every_page_has_the_header_and_the_403_page_too(browser, live_server, pe
     page.wait_for_selector("header nav.site-nav a[aria-current=page]:text('Label')")
     assert [a.get_attribute("href") for a in page.locator("header nav.site-nav a").all()] == [
         "/upload.html",
+        "/devices.html",
         "/review.html",
         "/label.html",
     ]

@@ -491,7 +491,11 @@ function trainSays(text: string, kind: "" | "ok" | "error" = ""): void {
   const msg = $("train-status");
   msg.textContent = text;
   msg.className = kind;
-  msg.scrollIntoView({ block: "nearest" });
+  // once laid out (the text may wrap onto more lines): centred when any of it lies off screen
+  requestAnimationFrame(() => {
+    const r = msg.getBoundingClientRect();
+    if (r.top < 0 || r.bottom > window.innerHeight) msg.scrollIntoView({ block: "center" });
+  });
 }
 
 async function train(): Promise<void> {
