@@ -178,13 +178,21 @@ class Milestones:
         return {"object_lifted_m": round(self.lifted, 4), "grasped": self.lifted >= LIFTED_M}
 
 
-def episodes_dir(folder: Path, driver: str) -> Path:
-    """Where an arm's closed-loop results on ``driver`` are cached."""
-    return folder / ("closed_loop" if driver == "sim" else f"closed_loop-{driver}")
+def episodes_dir(folder: Path, driver: str, split: str = "heldout") -> Path:
+    """Where an arm's closed-loop results on ``driver`` are cached (``split`` "train": the
+    validation rollouts that choose a checkpoint, in training rooms on seeds no demo used)."""
+    name = "closed_loop" if driver == "sim" else f"closed_loop-{driver}"
+    return folder / (name if split == "heldout" else f"{name}-{split}")
 
 
 def stage_closed_loop(
-    task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int], driver: str = "sim"
+    task: str,
+    folder: Path,
+    n: int,
+    max_steps: int,
+    size: tuple[int, int],
+    driver: str = "sim",
+    split: str = "heldout",
 ) -> list[dict]:
     from tqdm import tqdm
 
@@ -195,8 +203,8 @@ def stage_closed_loop(
     results = []
     robot = None
     policy = None
-    for k, seed in enumerate(tqdm(seed_list("heldout", n), desc=f"closed loop {folder.name}", unit="episode")):
-        cache = episodes_dir(folder, driver) / f"{seed}.json"
+    for k, seed in enumerate(tqdm(seed_list(split, n), desc=f"closed loop {folder.name}", unit="episode")):
+        cache = episodes_dir(folder, driver, split) / f"{seed}.json"
         if not cache.exists():
             if robot is None:
                 policy = load_checkpoint(folder, task=task, threads=1)
@@ -211,12 +219,14 @@ def stage_closed_loop(
                 EpisodeSpec(
                     task=task,
                     seed=seed,
-                    split="heldout",
+                    split=split,
                     max_steps=max_steps,
                     rate_hz=10,
-                    record_video=k < VIDEOS_PER_ARM,  # examples of what the arm does, for the report
+                    record_video=k < VIDEOS_PER_ARM and split == "heldout",  # examples for the report
                 ),
-                folder / ("episodes" if driver == "sim" else f"episodes-{driver}") / str(seed),
+                episodes_dir(folder, driver, split).parent
+                / ("episodes" if driver == "sim" else f"episodes-{driver}")
+                / (str(seed) if split == "heldout" else f"{split}-{seed}"),
                 on_step=milestones,
             )
             cache.parent.mkdir(parents=True, exist_ok=True)
@@ -235,6 +245,47 @@ def stage_closed_loop(
     if robot is not None:
         robot.disconnect()
     return results
+
+
+def stage_select(task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int]) -> list[dict]:
+    """Issue 15 part 4: the checkpoint the validation loss picks against the one a short rollout
+    picks. Candidates: the kept checkpoints (``keep_every``: ``checkpoints/step-N``) and the final one;
+    each runs ``n`` episodes in training rooms on seeds no demonstration used (``seed_list("train")``),
+    never the test seeds. Returns a row per candidate, with its held-out success when measured."""
+    curves = json.loads((folder / "curves.json").read_text())
+    val = {int(step): loss for step, loss in curves.get("val", [])}
+    rows = []
+    for candidate in [*sorted((folder / "checkpoints").glob("step-*")), folder]:
+        config = json.loads((candidate / "config.json").read_text())
+        step = int(config["training"].get("trained_steps", config["training"]["steps"]))
+        rollouts = stage_closed_loop(task, candidate, n, max_steps, size, split="train")
+        heldout = [json.loads(p.read_text()) for p in sorted(episodes_dir(candidate, "sim").glob("*.json"))]
+        rows.append(
+            {
+                "checkpoint": str(candidate.relative_to(folder)) if candidate != folder else "final",
+                "step": step,
+                "val_loss": val.get(step),
+                "rollout_success": sum(e["success"] for e in rollouts),
+                "rollout_partial": sum(bool(e.get("reached", e.get("grasped"))) for e in rollouts),
+                "rollouts": len(rollouts),
+                "heldout_success": sum(e["success"] for e in heldout) if heldout else None,
+                "heldout_episodes": len(heldout),
+            }
+        )
+    by_val = min((r for r in rows if r["val_loss"] is not None), key=lambda r: r["val_loss"], default=None)
+    by_rollout = max(rows, key=lambda r: (r["rollout_success"], r["rollout_partial"], r["step"]))
+    print(f"\n### {task}, {folder.name}: choosing a checkpoint\n")
+    print("| checkpoint | step | validation loss | rollout success (train rooms) | held-out success | chosen by |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        chosen = [w for w, pick in (("validation loss", by_val), ("rollout", by_rollout)) if pick is r]
+        loss = f"{r['val_loss']:.4f}" if r["val_loss"] is not None else "—"
+        held = rate(r["heldout_success"], r["heldout_episodes"]) if r["heldout_episodes"] else "—"
+        print(
+            f"| {r['checkpoint']} | {r['step']} | {loss} | {r['rollout_success']}/{r['rollouts']} "
+            f"({r['rollout_partial']} partial) | {held} | {', '.join(chosen) or ''} |"
+        )
+    return rows
 
 
 def rate(k: int, n: int) -> str:
@@ -362,6 +413,12 @@ def main() -> None:
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--report", action="store_true", help="only print the tables of what is finished")
     ap.add_argument("--driver", default="sim", choices=["sim", "sim-xarm7"], help="the closed loop's robot")
+    ap.add_argument(
+        "--select",
+        type=int,
+        default=0,
+        help="after training: N validation rollouts per kept checkpoint, against choosing by validation loss",
+    )
     ap.add_argument("--record-only", action="store_true", help="record (and cache) the demonstrations, then stop")
     ap.add_argument(
         "--threads", type=int, default=0, help="torch threads for training (0: torch's default; 1 on a shared machine)"
@@ -396,6 +453,8 @@ def main() -> None:
         stage_offline(folder, snapshot)
         stage_offline(folder, snapshot, "train")
         stage_closed_loop(args.task, folder, args.episodes, args.max_steps, size, args.driver)
+        if args.select:
+            stage_select(args.task, folder, args.select, args.max_steps, size)
         stamps[f"{name}_s"] = time.perf_counter() - t
     (args.out / f"timing-{int(time.time())}.json").write_text(json.dumps(stamps, indent=1))
     report(args.out, args.task, args.driver)
