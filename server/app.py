@@ -132,6 +132,7 @@ def create_app() -> FastAPI:
             ("PATCH", "/api/uploads/"),
             ("POST", "/api/uploads"),
             ("POST", "/api/devices"),
+            ("POST", "/api/devices/"),  # a calibration video (POST /api/devices/{id}/calibrations)
         ),
     )
     app.add_middleware(SecurityHeadersMiddleware)
