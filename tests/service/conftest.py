@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -112,28 +111,12 @@ def celery_worker():
     """A real Celery worker process on the cpu and gpu queues, against the test Redis and database."""
     from server.db import session_scope
     from server.models import Worker
+    from server.up import worker_argv
 
     hostname = f"test-{RUN_ID}@localhost"
     log = open(DATA_DIR / "worker.log", "w")
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "celery",
-            "-A",
-            "workers.celery_app",
-            "worker",
-            "--queues",
-            "cpu,gpu",
-            "--concurrency",
-            "1",
-            "--hostname",
-            hostname,
-            "--loglevel",
-            "INFO",
-            "--without-gossip",
-            "--without-mingle",
-        ],
+        worker_argv(1, "cpu,gpu", hostname),  # the worker `demoat up` runs
         cwd=ROOT,
         env=dict(os.environ),
         stdout=log,

@@ -12,22 +12,7 @@ import tarfile
 
 import pytest
 
-from tests.helpers import wait_for
-
-
-def accepted(client, processed_demo, annotator, scene: str) -> int:
-    d = processed_demo(flags=[], scene=scene, objects=["can"])
-    r = client.post(f"/api/demos/{d.id}/reviews", headers=annotator.headers, json={"verdict": "accept"})
-    assert r.status_code == 201, r.text
-    return d.id
-
-
-def wait_job(client, admin, job_id, timeout=300):
-    def done():
-        j = client.get(f"/api/jobs/{job_id}", headers=admin.headers).json()
-        return j if j["status"] in ("succeeded", "failed", "cancelled") else None
-
-    return wait_for(done, timeout=timeout, interval=0.5, what=f"job {job_id}")
+from tests.helpers import accept_demo, wait_job
 
 
 @pytest.mark.slow
@@ -41,7 +26,7 @@ def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
     from server.settings import get_settings
 
     admin, ann = people["admin"], people["annotator"]
-    ids = [accepted(client, processed_demo, ann, s) for s in ("kitchen", "kitchen", "garage")]
+    ids = [accept_demo(client, processed_demo, ann, s) for s in ("kitchen", "kitchen", "garage")]
     processed_demo(flags=[], scene="kitchen")  # waiting for review: never in a dataset
     # bad selections are refused before anything is built
     for body, words in [

@@ -23,6 +23,7 @@ from urllib.parse import urlparse
 import httpx
 import pytest
 
+from server.up import worker_argv
 from tests.helpers import REDIS_DB, REDIS_SERVER, ROOT, RUN_ID, wait_for
 
 TUS = {"Tus-Resumable": "1.0.0"}
@@ -483,24 +484,7 @@ def test_worker_killed_mid_stage_redis_is_recovered_without_an_admin(tmp_path, p
 
     def start_worker() -> subprocess.Popen:
         p = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "celery",
-                "-A",
-                "workers.celery_app",
-                "worker",
-                "--queues",
-                "cpu",
-                "--concurrency",
-                "1",
-                "--hostname",
-                f"hardening-{RUN_ID}-{len(workers)}@localhost",
-                "--without-gossip",
-                "--without-mingle",
-                "--loglevel",
-                "INFO",
-            ],
+            worker_argv(1, "cpu", f"hardening-{RUN_ID}-{len(workers)}@localhost"),
             cwd=ROOT,
             env={**os.environ, **env},
             stdout=wlog,

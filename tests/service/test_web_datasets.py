@@ -11,16 +11,9 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from tests.helpers import ARTIFACTS, DESK, PHONE, login, wait_for
+from tests.helpers import ARTIFACTS, DESK, PHONE, accept_demo, login, wait_for
 
 TINY = {"steps": "8", "batch_size": "4", "checkpoint_every": "4", "eval_every": "4"}
-
-
-def accept(base, processed_demo, annotator, scene: str) -> int:
-    d = processed_demo(flags=[], scene=scene, objects=["can"])
-    r = httpx.post(f"{base}/api/demos/{d.id}/reviews", headers=annotator.headers, json={"verdict": "accept"})
-    assert r.status_code == 201, r.text
-    return d.id
 
 
 def samples_drawn(page, n: int = 3) -> None:
@@ -57,7 +50,7 @@ def test_an_admin_builds_a_dataset_trains_on_it_and_accepts_the_policy_from_the_
     ARTIFACTS.mkdir(exist_ok=True)
     admin = people["admin"]
     for scene in ("kitchen", "kitchen", "garage"):
-        accept(live_server, processed_demo, people["annotator"], scene)
+        accept_demo(httpx.Client(base_url=live_server), processed_demo, people["annotator"], scene)
     context = browser.new_context(**DESK)
     page = context.new_page()
     errors = watch(page)

@@ -4,6 +4,8 @@ console error, miss an asset (404) or reach past this server (labs are often off
 
 from __future__ import annotations
 
+import time
+
 from tests.helpers import ARTIFACTS, PHONE, login
 
 SIZES = {"phone": PHONE, "desktop": {"viewport": {"width": 1440, "height": 900}}}
@@ -43,7 +45,7 @@ def test_every_page_at_phone_and_desktop_size(webgl_browser, live_server, people
     out.mkdir(parents=True, exist_ok=True)
     demo = processed_demo()
     problems: list[str] = []
-    shot = 0
+    started = time.time()
     for role, visits in pages(demo.id).items():
         for size, options in SIZES.items():
             context = webgl_browser.new_context(**options)
@@ -85,11 +87,14 @@ def test_every_page_at_phone_and_desktop_size(webgl_browser, live_server, people
                 except Exception:
                     pass  # pages that poll are never idle for long: what loaded by now is what is shown
                 page.screenshot(path=str(out / f"{name}-{size}.png"), full_page=True)
-                shot += 1
                 if size == "phone":
                     wide = page.evaluate("[document.documentElement.scrollWidth, window.innerWidth]")
                     if wide[0] > wide[1]:
                         note(f"scrolls sideways: {wide[0]} px wide at {wide[1]}")
             context.close()
-    assert shot == 2 * sum(len(v) for v in pages(demo.id).values())
+    # every page's picture was written by this run, at both sizes
+    names = {n for v in pages(demo.id).values() for n, _ in v}
+    for n in names:
+        for size in SIZES:
+            assert (out / f"{n}-{size}.png").stat().st_mtime >= started - 1, f"no screenshot of {n} at {size}"
     assert not problems, "\n".join(problems)

@@ -28,17 +28,17 @@ def test_the_roots_help_stays_light():
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == [] or all(m.startswith("sqlalchemy") for m in out.stdout.split()), out.stdout
+    assert all(m.startswith("sqlalchemy") for m in out.stdout.split()), out.stdout
     help_text = subprocess.run(
         [sys.executable, "-m", "server.cli", "--help"], cwd=ROOT, capture_output=True, text=True, timeout=120
     ).stdout
     assert all(name in help_text for name in COMMANDS)
 
 
-def test_the_api_and_the_policy_package_agree_on_models_and_augmentations():
-    """core.training lists what the API checks a job against; policy/ must build exactly those."""
-    from core.training import AUGMENTATIONS, MODELS
-    from policy.augment import NAMES
+def test_the_api_and_the_policy_package_agree_on_models():
+    """core.training lists what the API checks a job against; policy/ must build exactly those models
+    (policy.augment takes its augmentation names from core.training itself)."""
+    from core.training import MODELS
     from policy.models import MODELS as BUILT
 
-    assert tuple(NAMES) == AUGMENTATIONS and tuple(BUILT) == MODELS
+    assert tuple(BUILT) == MODELS
