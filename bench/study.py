@@ -102,7 +102,7 @@ def arm_dir(out: Path, task: str, name: str) -> Path:
     return out / "arms" / task / name
 
 
-def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int, task: str) -> Path:
+def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int, task: str, keep_every: int = 0) -> Path:
     from tqdm import tqdm
 
     from policy.train import train
@@ -116,6 +116,7 @@ def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int, tas
         "seed": 0,
         "checkpoint_every": 250,
         "eval_every": 250,
+        "keep_every": keep_every,  # checkpoints on the way, for --select
         **arm,  # an arm may set its own steps, batch, learning rate and preprocessing
     }
     with tqdm(total=config["steps"], desc=f"train {name}", unit="step") as bar:
@@ -247,7 +248,9 @@ def stage_closed_loop(
     return results
 
 
-def stage_select(task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int]) -> list[dict]:
+def stage_select(
+    task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int], driver: str = "sim"
+) -> list[dict]:
     """Issue 15 part 4: the checkpoint the validation loss picks against the one a short rollout
     picks. Candidates: the kept checkpoints (``keep_every``: ``checkpoints/step-N``) and the final one;
     each runs ``n`` episodes in training rooms on seeds no demonstration used (``seed_list("train")``),
@@ -258,8 +261,8 @@ def stage_select(task: str, folder: Path, n: int, max_steps: int, size: tuple[in
     for candidate in [*sorted((folder / "checkpoints").glob("step-*")), folder]:
         config = json.loads((candidate / "config.json").read_text())
         step = int(config["training"].get("trained_steps", config["training"]["steps"]))
-        rollouts = stage_closed_loop(task, candidate, n, max_steps, size, split="train")
-        heldout = [json.loads(p.read_text()) for p in sorted(episodes_dir(candidate, "sim").glob("*.json"))]
+        rollouts = stage_closed_loop(task, candidate, n, max_steps, size, driver, split="train")
+        heldout = [json.loads(p.read_text()) for p in sorted(episodes_dir(candidate, driver).glob("*.json"))]
         rows.append(
             {
                 "checkpoint": str(candidate.relative_to(folder)) if candidate != folder else "final",
@@ -449,12 +452,12 @@ def main() -> None:
     for name in chosen:
         arm = arms(args.task)[name]
         t = time.perf_counter()
-        folder = stage_train(name, arm, snapshot, args.out, args.steps, args.task)
+        folder = stage_train(name, arm, snapshot, args.out, args.steps, args.task, 1000 if args.select else 0)
         stage_offline(folder, snapshot)
         stage_offline(folder, snapshot, "train")
         stage_closed_loop(args.task, folder, args.episodes, args.max_steps, size, args.driver)
         if args.select:
-            stage_select(args.task, folder, args.select, args.max_steps, size)
+            stage_select(args.task, folder, args.select, args.max_steps, size, args.driver)
         stamps[f"{name}_s"] = time.perf_counter() - t
     (args.out / f"timing-{int(time.time())}.json").write_text(json.dumps(stamps, indent=1))
     report(args.out, args.task, args.driver)

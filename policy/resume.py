@@ -105,7 +105,8 @@ def load_state(
 ) -> ResumedState | None:
     """Restore the latest saved state into ``model``, ``optimizer`` and ``generator``; None when there is none.
 
-    Refuses a state saved by a run of another configuration (all but the step count must match). A
+    Refuses a state saved by a run of another configuration (all but the step count and
+    ``keep_every`` must match). A
     setting the saved run did not have (added to the code since) matches when ``config`` leaves it
     at its value in ``defaults``.
     """
@@ -115,9 +116,10 @@ def load_state(
     folder = root / json.loads((root / LATEST).read_text())["folder"]
     meta = json.loads((folder / "state.json").read_text())
     defaults = defaults or {}
-    saved = {k: v for k, v in meta["config"].items() if k != "steps"}
+    free = ("steps", "keep_every")  # how long to go on and what to keep on the way do not change the weights
+    saved = {k: v for k, v in meta["config"].items() if k not in free}
     wanted = {
-        k: v for k, v in config.items() if k != "steps" and not (k not in saved and k in defaults and defaults[k] == v)
+        k: v for k, v in config.items() if k not in free and not (k not in saved and k in defaults and defaults[k] == v)
     }
     if saved != wanted:
         diff = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))

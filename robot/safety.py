@@ -132,10 +132,8 @@ class SafetyLayer:
         with self._lock:
             if self.estopped:
                 raise Refused("e-stopped: reset the e-stop before arming")
-            self.armed, self.stopped, self.holding = True, None, False
-            self._last_velocity = np.zeros(3)
-            self._off_track = 0
-            self.last_command_time = None
+            self.armed, self.stopped = True, None
+            self.new_episode()  # from rest, nothing commanded yet (the lock is re-entrant)
             self.record(None, "arm", who)
 
     def disarm(self, why: str = "operator") -> None:

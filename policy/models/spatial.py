@@ -35,8 +35,7 @@ class SpatialPolicy(nn.Module):
     """``width`` channels after the first convolution, twice and four times that deeper."""
 
     def __init__(self, input_size: int = 88, width: int = 32, keypoints: int = 32) -> None:
-        super().__init__()
-        self.input_size = input_size
+        super().__init__()  # input_size: any works (the keypoints are read on a quarter-size map)
         self.encoder = nn.Sequential(
             conv(3, width, 5, 2),
             conv(width, 2 * width, 3, 1),

@@ -67,7 +67,7 @@ async function loadDetail(): Promise<void> {
 async function refresh(): Promise<void> {
   try {
     await Promise.all([loadList(), loadDetail()]);
-    if (!$("jobs-msg").classList.contains("keep")) $("jobs-msg").textContent = "";
+    $("jobs-msg").textContent = "";
   } catch (e) {
     $("jobs-msg").textContent = (e as Error).message;
     $("jobs-msg").className = "error";
