@@ -133,3 +133,15 @@ def test_who_may_calibrate_and_what_is_not_a_video(live_server, people, db, vide
     assert db.query(DeviceCalibration).count() == 0  # nothing half-stored
     r = httpx.get(f"{live_server}/api/devices/board.png", headers=other.headers)
     assert r.status_code == 200 and r.content.startswith(b"\x89PNG") and "7x5" in r.headers["x-board"]
+
+
+def test_a_calibration_video_over_the_request_limit_is_taken_as_an_upload(live_server, people, tmp_path):
+    """A real board video is tens of megabytes: it must reach the route (here: refused as no video),
+    not stop at the 1 MiB limit of ordinary requests."""
+    from server.settings import get_settings
+
+    dev = add_device(live_server, people["admin"], name="grabber-big")
+    big = tmp_path / "big.mp4"
+    big.write_bytes(b"\0" * (get_settings().max_request_bytes + 1))
+    r = calibrate(live_server, people["admin"], dev["id"], big, wait=0)
+    assert r.status_code == 422 and "not a video" in r.json()["detail"], r.text
