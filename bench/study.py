@@ -59,6 +59,8 @@ def arms(task: str) -> dict[str, dict]:
     }
     # the same, trained twice as long (resumed from the 8000-step run when its folder is copied over)
     out["spatial-aug-100-16k"] = {**out["spatial-aug-100"], "steps": 16_000}
+    # the same net predicting a chunk of the next 10 poses (1 s at 10 Hz), acting on their temporal ensemble
+    out["spatial-chunk-100"] = {**out["spatial-aug-100"], "chunk": 10}
     return out
 
 

@@ -46,6 +46,8 @@ TRAIN_FIELDS = (
     "loss",
     "checkpoint_every",
     "eval_every",
+    "chunk",
+    "min_step_norm",
 )
 
 
@@ -70,12 +72,15 @@ def check_train_params(params: dict) -> dict:
         "seed": (0, 2**31 - 1),
         "checkpoint_every": (1, 1_000_000),
         "eval_every": (1, 1_000_000),
+        "chunk": (1, 100),
     }
     for k, (lo, hi) in limits.items():
         if k in out and (not isinstance(out[k], int) or isinstance(out[k], bool) or not lo <= out[k] <= hi):
             raise TrainingParamsError(f"{k} must be a whole number from {lo} to {hi}")
     if "fraction" in out and not (isinstance(out["fraction"], int | float) and 0 < out["fraction"] <= 1):
         raise TrainingParamsError("fraction must be above 0 and at most 1 (of the training split)")
+    if "min_step_norm" in out and not (isinstance(out["min_step_norm"], int | float) and 0 <= out["min_step_norm"] < 1):
+        raise TrainingParamsError("min_step_norm must lie in [0, 1): normalised steps are at most 1")
     if "lr" in out and not (isinstance(out["lr"], int | float) and 0 < out["lr"] < 1):
         raise TrainingParamsError("lr must be a learning rate above 0 and below 1")
     if out.get("label_source", "pipeline") not in ("pipeline", "ground_truth"):

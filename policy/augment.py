@@ -8,7 +8,8 @@ Names (each a flag in the training config, in the paper's set):
   roll is treated as noise, as in the paper);
 - ``cutout``: with probability ½, one box of 10–60 px per side filled with a random colour;
 - ``flip``: with probability ½, the image mirrored about its vertical axis and the action mirrored
-  with it: ``dx' = F dx``, ``dR' = F dR F``, ``F = diag(−1, 1, 1)`` (:func:`flip_actions`).
+  with it: ``dx' = F dx``, ``dR' = F dR F``, ``F = diag(−1, 1, 1)`` (:func:`flip_actions`; an
+  action chunk's future poses are mirrored the same way).
 
 Random numbers come from one CPU ``torch.Generator`` (so a seeded run is reproducible and its state
 can be checkpointed) and are moved to the batch's device; the pixel work runs there.
@@ -32,14 +33,12 @@ import torch.nn.functional as F
 
 from core.action import ACTION_DIM
 from core.training import AUGMENTATIONS
+from policy.chunk import POSE_DIM, flip_signs
 
 NAMES = AUGMENTATIONS  # core.training: the names the API checks a job against
 JITTER = 0.2
 MAX_ROTATION_DEG = 5.0
 CUTOUT_PX = (10, 60)
-
-# F = diag(-1, 1, 1): F dx negates dx; F dR F negates r21, r31 (first column) and r12 (second)
-_FLIP_SIGNS = torch.tensor([-1.0, 1, 1, 1, -1, -1, -1, 1, 1, 1])
 
 
 class AugmentationError(ValueError):
@@ -56,8 +55,9 @@ def check_names(names: Sequence[str]) -> tuple[str, ...]:
 
 
 def flip_actions(actions: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-    """Mirror action vectors ``(..., 10)`` (all of them, or those where ``mask`` is true)."""
-    signs = _FLIP_SIGNS.to(device=actions.device, dtype=actions.dtype)
+    """Mirror action vectors ``(..., 10)``, or chunk targets ``(..., 10 + 9·(K − 1))`` (all of them,
+    or those where ``mask`` is true)."""
+    signs = flip_signs(actions.shape[-1]).to(device=actions.device, dtype=actions.dtype)
     if mask is None:
         return actions * signs
     return torch.where(mask.view(-1, 1), actions * signs, actions)
@@ -72,9 +72,12 @@ class Augment:
 
     def __call__(self, images: torch.Tensor, actions: torch.Tensor, generator: torch.Generator):
         """``images (B, 3, size, size)``, uint8 or float in [0, 1] → ``(float images (B, 3, crop, crop),
-        actions (B, 10))``; the inputs are left untouched."""
-        if actions.shape[-1] != ACTION_DIM:
-            raise ValueError(f"actions must be (B, {ACTION_DIM}), got {tuple(actions.shape)}")
+        actions (B, 10) or chunk targets)``; the inputs are left untouched."""
+        if actions.shape[-1] < ACTION_DIM or (actions.shape[-1] - ACTION_DIM) % POSE_DIM:
+            raise ValueError(
+                f"actions must be (B, {ACTION_DIM}) or chunk targets (B, {ACTION_DIM} + 9·(K − 1)), "
+                f"got {tuple(actions.shape)}"
+            )
         b, dev = images.shape[0], images.device
 
         def draw(*shape):  # uniform [0, 1) from the run's generator, on the batch's device

@@ -71,6 +71,8 @@ def cli() -> None:
 @click.option("--size", type=int, default=240, show_default=True, help="squashed frame side (preprocessing)")
 @click.option("--crop", type=int, default=224, show_default=True, help="crop side (preprocessing)")
 @click.option("--checkpoint-every", type=int, default=500, show_default=True)
+@click.option("--chunk", type=int, default=1, show_default=True, help="predict the poses up to CHUNK steps ahead")
+@click.option("--min-step-norm", type=float, default=0.0, show_default=True, help="leave out steps shorter than this")
 @click.option("--device", default="auto", show_default=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="checkpoint folder")
 @click.option("--fresh", is_flag=True, help="start over instead of resuming the run in --out")
@@ -88,6 +90,8 @@ def train_command(
     size,
     crop,
     checkpoint_every,
+    chunk,
+    min_step_norm,
     device,
     out_dir,
     fresh,
@@ -113,6 +117,8 @@ def train_command(
         label_source=labels,
         preprocess={"size": size, "crop": crop},
         checkpoint_every=checkpoint_every,
+        chunk=chunk,
+        min_step_norm=min_step_norm,
         device=device,
     )
     with tqdm(total=steps, desc=f"train {model}", unit="step") as bar:

@@ -20,6 +20,7 @@ import torch
 
 from core.action import GRIPPER, ROTATION_6D, TRANSLATION
 from core.geometry import matrix_from_rot6d
+from policy.chunk import chunk_targets
 from policy.preprocess import Preprocess
 from policy.snapshot import Episode
 
@@ -42,7 +43,9 @@ def moving_steps(actions: np.ndarray, min_step_norm: float, min_rotation_deg: fl
 class SnapshotSteps:
     """Every (episode, frame) of ``episodes``; ``ground_truth`` reads the simulator's labels.
 
-    ``min_step_norm > 0`` leaves out the idle steps (:func:`moving_steps`).
+    ``min_step_norm > 0`` leaves out the idle steps (:func:`moving_steps`); ``chunk > 1`` makes each
+    step's target its action and the poses 2 … ``chunk`` steps ahead (:func:`policy.chunk.chunk_targets`,
+    composed from the whole episode, idle steps included).
     """
 
     def __init__(
@@ -52,6 +55,7 @@ class SnapshotSteps:
         ground_truth: bool = False,
         cache_bytes: int = 4 << 30,
         min_step_norm: float = 0.0,
+        chunk: int = 1,
     ) -> None:
         self.episodes = list(episodes)
         self.preprocess = preprocess
@@ -60,7 +64,7 @@ class SnapshotSteps:
             a = ep.actions(ground_truth)
             keep = moving_steps(a, min_step_norm) if min_step_norm > 0 else np.ones(len(a), bool)
             index += [(i, t) for t in np.flatnonzero(keep)]
-            actions.append(a[keep])
+            actions.append((chunk_targets(a, chunk) if chunk > 1 else a)[keep])
         self.index = np.array(index, dtype=np.int64).reshape(-1, 2)
         self.actions = torch.from_numpy(np.concatenate(actions))
         self.episode_of = torch.from_numpy(self.index[:, 0].copy())
@@ -85,7 +89,7 @@ class SnapshotSteps:
         return frame
 
     def batch(self, indices: torch.Tensor | Sequence[int]) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(frames uint8 (B, 3, size, size), actions float32 (B, 10))``."""
+        """``(frames uint8 (B, 3, size, size), actions float32 (B, 10))`` (chunk targets: wider)."""
         idx = [int(i) for i in indices]
         frames = torch.from_numpy(np.stack([self.frame(i) for i in idx])).permute(0, 3, 1, 2).contiguous()
         return frames, self.actions[idx]

@@ -1,6 +1,7 @@
 """The behaviour-cloning loss: the paper's translation terms, a rotation term, the gripper's BCE.
 
-``total = l1·L1(t) + l2·L2(t) + direction·∠(t̂, t) + rotation·MSE(r̂6, r6) + gripper·BCE(ĝ, g)``
+``total = l1·L1(t) + l2·L2(t) + direction·∠(t̂, t) + rotation·MSE(r̂6, r6) + gripper·BCE(ĝ, g)
++ chunk·(L1 + L2 + MSE)(future)``
 
 - L1 and L2 are means over the batch and the 3 normalised translation entries;
 - the direction term is the mean angle (radians, ``arccos`` of the cosine) between predicted and
@@ -10,7 +11,9 @@
   direction and are left out of that term;
 - the rotation term is the mean squared error of the 6-D entries; its weight defaults to 1 (the
   authors' code defaulted it to 0, so their rotation head never learnt);
-- the gripper term is the binary cross-entropy of the logit for g(t+1).
+- the gripper term is the binary cross-entropy of the logit for g(t+1);
+- with action chunks (:mod:`policy.chunk`: targets wider than the action, a ``future`` prediction),
+  the chunk term is L1 + L2 of the future translations plus the MSE of their 6-D rotations.
 
 Example::
 
@@ -29,7 +32,7 @@ from dataclasses import asdict, dataclass, fields
 import torch
 import torch.nn.functional as F
 
-from core.action import GRIPPER, ROTATION_6D, TRANSLATION
+from core.action import ACTION_DIM, GRIPPER, ROTATION_6D, TRANSLATION
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,7 @@ class LossWeights:
     direction: float = 0.1  # radians are on a larger scale than normalised translations
     rotation: float = 1.0
     gripper: float = 1.0
+    chunk: float = 1.0  # the future poses of an action chunk (no effect without one)
     min_norm: float = 1e-3  # recorded translations shorter than this have no direction
 
     def to_config(self) -> dict:
@@ -61,7 +65,13 @@ def direction_angle(pred: torch.Tensor, target: torch.Tensor, eps: float = 1e-8)
 
 
 def bc_loss(pred: dict[str, torch.Tensor], target: torch.Tensor, weights: LossWeights = LossWeights()):
-    """``(total, parts)`` for predictions (see ``policy.models``) against actions ``(B, 10)``."""
+    """``(total, parts)`` for predictions (see ``policy.models``) against actions ``(B, 10)`` (or
+    chunk targets ``(B, 10 + 9·(K − 1))`` for a model that predicts ``future``)."""
+    if ("future" in pred) != (target.shape[1] > ACTION_DIM):
+        raise ValueError(
+            f"targets of {target.shape[1]} columns for a model {'with' if 'future' in pred else 'without'} "
+            "an action chunk: train with the model's chunk length"
+        )
     t, r, g = target[:, TRANSLATION], target[:, ROTATION_6D], target[:, GRIPPER]
     moving = t.norm(dim=-1) >= weights.min_norm
     angles = direction_angle(pred["translation"][moving], t[moving])
@@ -72,5 +82,9 @@ def bc_loss(pred: dict[str, torch.Tensor], target: torch.Tensor, weights: LossWe
         "rotation": F.mse_loss(pred["rotation"], r),
         "gripper": F.binary_cross_entropy_with_logits(pred["gripper_logit"], g),
     }
+    if "future" in pred:
+        future = target[:, ACTION_DIM:].reshape(pred["future"].shape)
+        ft, pt = future[..., :3], pred["future"][..., :3]
+        parts["chunk"] = F.l1_loss(pt, ft) + F.mse_loss(pt, ft) + F.mse_loss(pred["future"][..., 3:], future[..., 3:])
     total = sum(getattr(weights, name) * value for name, value in parts.items())
     return total, parts

@@ -3,7 +3,10 @@
 ``predict`` returns the core.action layout ``[dx, dy, dz, r11, r21, r31, r12, r22, r32, gripper]``:
 the translation normalised as in training (the controller scales it by a step length in metres),
 the rotation's 6D made orthonormal (Gram–Schmidt, as ``core.geometry.matrix_from_rot6d``), and
-the **probability** that the gripper is closed at t+1.
+the **probability** that the gripper is closed at t+1. A policy trained with action chunks
+(``chunk > 1``: :mod:`policy.chunk`) acts, in :meth:`LoadedPolicy.predict`, on the temporal ensemble
+of its last ``chunk`` predictions; :meth:`LoadedPolicy.reset` forgets them (a new episode), and
+``predict_batch`` gives each frame's own action (the offline metrics' view).
 
 Example::
 
@@ -24,6 +27,7 @@ import torch
 
 from core.action import ACTION_DIM
 from policy.checkpoint import load_checkpoint
+from policy.chunk import TemporalEnsemble
 from policy.preprocess import Preprocess, from_config
 
 
@@ -46,25 +50,46 @@ def action_vectors(out: dict[str, torch.Tensor]) -> torch.Tensor:
 class LoadedPolicy:
     """A checkpoint ready to act; ``config`` summarises what the controller needs to know."""
 
-    def __init__(self, model: torch.nn.Module, preprocess: Preprocess, config: dict, device: str = "cpu") -> None:
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        preprocess: Preprocess,
+        config: dict,
+        device: str = "cpu",
+        ensemble_decay: float = 0.5,
+    ) -> None:
         # channels-last lets oneDNN skip a layout conversion per convolution: ~15 % faster at batch 1 on the CPU
         self.model = model.to(device).eval().to(memory_format=torch.channels_last)
         self.preprocess = preprocess
         self.config = config
         self.device = device
+        chunk = int(config.get("model_params", {}).get("chunk", 1))
+        self.ensemble = TemporalEnsemble(chunk, ensemble_decay) if chunk > 1 else None
 
     @torch.inference_mode()
+    def _outputs(self, images: np.ndarray | Sequence[np.ndarray]) -> dict[str, torch.Tensor]:
+        x = self.preprocess(images).to(self.device).contiguous(memory_format=torch.channels_last)
+        return self.model(x)
+
     def predict_batch(self, images: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
         """RGB uint8 frames (any size, each squashed as the pipeline does) → ``(B, 10)`` float32."""
-        x = self.preprocess(images).to(self.device).contiguous(memory_format=torch.channels_last)
-        return action_vectors(self.model(x)).float().cpu().numpy()
+        return action_vectors(self._outputs(images)).float().cpu().numpy()
 
     def predict(self, image_rgb_uint8: np.ndarray) -> np.ndarray:
-        """One RGB uint8 frame ``(H, W, 3)`` → the action ``(10,)`` float32."""
+        """One RGB uint8 frame ``(H, W, 3)`` → the action ``(10,)`` float32 (the ensemble's, with chunks)."""
         image = np.asarray(image_rgb_uint8)
         if image.ndim != 3:
             raise ValueError(f"predict takes one frame (H, W, 3), got shape {image.shape}: use predict_batch")
-        return self.predict_batch([image])[0]
+        out = self._outputs([image])
+        action = action_vectors(out).float().cpu().numpy()[0]
+        if self.ensemble is None:
+            return action
+        return self.ensemble(action, out["future"][0].float().cpu().numpy())
+
+    def reset(self) -> None:
+        """A new episode: earlier predictions no longer apply."""
+        if self.ensemble is not None:
+            self.ensemble.reset()
 
 
 def load_policy(path: str | os.PathLike, task: str | None = None, device: str = "cpu") -> LoadedPolicy:
@@ -80,6 +105,7 @@ def load_policy(path: str | os.PathLike, task: str | None = None, device: str = 
         "action_dim": ACTION_DIM,
         "model": cfg["model"],
         "model_params": cfg.get("model_params", {}),
+        "chunk": int(cfg.get("model_params", {}).get("chunk", 1)),
         "preprocess": cfg.get("preprocess", Preprocess().to_config()),
         "augmentations": cfg.get("augmentations", []),
         "median_step_norm": norm.get("median_step_norm"),

@@ -59,6 +59,7 @@ class TrainConfig:
     val_split: str = "val"
     label_source: str = "pipeline"  # or "ground_truth": the snapshot's simulator labels
     min_step_norm: float = 0.0  # > 0: training leaves out idle steps (policy.dataset.moving_steps)
+    chunk: int = 1  # > 1: the model also predicts the poses 2 … chunk steps ahead (policy.chunk)
     loss: dict = field(default_factory=lambda: LossWeights().to_config())
     preprocess: dict = field(default_factory=lambda: Preprocess().to_config())
     checkpoint_every: int = 500
@@ -86,8 +87,14 @@ class TrainConfig:
             raise ValueError(f"min_step_norm {self.min_step_norm} must lie in [0, 1) (normalised steps are at most 1)")
         if self.label_source not in ("pipeline", "ground_truth"):
             raise ValueError(f"label_source {self.label_source!r}: use 'pipeline' or 'ground_truth'")
+        if self.chunk < 1:
+            raise ValueError(f"chunk ({self.chunk}) must be at least 1 (1: the action alone)")
+        if self.chunk > 1 and not getattr(MODELS[self.model], "trainable", True):
+            raise ModelError(f"model {self.model!r} predicts no action chunk: use chunk 1")
         pre = from_config(self.preprocess)
         params = {"input_size": pre.crop, **self.model_params}
+        if self.chunk > 1:
+            params["chunk"] = self.chunk
         return TrainConfig(
             **{
                 **asdict(self),
@@ -137,9 +144,9 @@ def train(
     pre = from_config(cfg.preprocess)
     ground_truth = cfg.label_source == "ground_truth"
     train_steps = SnapshotSteps(
-        snap.select(cfg.train_split, cfg.fraction), pre, ground_truth, min_step_norm=cfg.min_step_norm
+        snap.select(cfg.train_split, cfg.fraction), pre, ground_truth, min_step_norm=cfg.min_step_norm, chunk=cfg.chunk
     )
-    val_steps = _optional_split(snap, cfg.val_split, pre, ground_truth)
+    val_steps = _optional_split(snap, cfg.val_split, pre, ground_truth, cfg.chunk)
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)  # the weights' initialisation
     model = build_model(cfg.model, cfg.model_params).to(device)
@@ -226,9 +233,11 @@ def validation_loss(
     return total / n
 
 
-def _optional_split(snap: Snapshot, split: str, pre: Preprocess, ground_truth: bool) -> SnapshotSteps | None:
+def _optional_split(
+    snap: Snapshot, split: str, pre: Preprocess, ground_truth: bool, chunk: int = 1
+) -> SnapshotSteps | None:
     try:
-        return SnapshotSteps(snap.select(split), pre, ground_truth)
+        return SnapshotSteps(snap.select(split), pre, ground_truth, chunk=chunk)
     except SnapshotError:
         return None  # no validation curve for a snapshot without that split
 

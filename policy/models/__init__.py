@@ -1,7 +1,8 @@
 """The policy models behind one interface: ``build_model(name, params)``.
 
 Every model maps a normalised ``(B, 3, crop, crop)`` batch to ``{"translation": (B, 3),
-"rotation": (B, 6), "gripper_logit": (B,)}``; ``trainable`` says whether gradient steps apply
+"rotation": (B, 6), "gripper_logit": (B,)}`` (and ``"future": (B, K − 1, 9)`` when built with
+``chunk = K > 1``: :mod:`policy.chunk`); ``trainable`` says whether gradient steps apply
 (the kNN baseline is fitted instead). ``params`` are the constructor's keyword arguments, saved in
 the checkpoint's config so the same model can be rebuilt without pickle.
 

@@ -2,7 +2,9 @@
 
 Encoder features → FC 512 → FC 256 (the latent) → the 3-D translation; the latent concatenated with
 that translation → FC 256 → the 6-D rotation (so the rotation can depend on where the tool goes);
-the gripper has its own classifier on the encoder's features, giving a logit for g(t+1).
+the gripper has its own classifier on the encoder's features, giving a logit for g(t+1). With
+``chunk = K > 1`` (:mod:`policy.chunk`) the latent and translation also give ``future``: the poses
+2 … K steps ahead, ``(B, K − 1, 9)``.
 
 Example::
 
@@ -19,8 +21,11 @@ from torch import nn
 
 
 class ActionHeads(nn.Module):
-    def __init__(self, in_features: int, hidden: int = 512, latent: int = 256) -> None:
+    def __init__(self, in_features: int, hidden: int = 512, latent: int = 256, chunk: int = 1) -> None:
         super().__init__()
+        if chunk < 1:
+            raise ValueError(f"chunk must be at least 1 (1: the action alone), got {chunk}")
+        self.chunk = chunk
         self.trunk = nn.Sequential(
             nn.Linear(in_features, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, latent), nn.ReLU(inplace=True)
         )
@@ -31,12 +36,23 @@ class ActionHeads(nn.Module):
         nn.init.zeros_(self.rotation[-1].weight)
         with torch.no_grad():
             self.rotation[-1].bias.copy_(torch.tensor([1.0, 0, 0, 0, 1, 0]))
+        if chunk > 1:  # the future poses, each starting at "here, unturned"
+            self.future = nn.Sequential(
+                nn.Linear(latent + 3, latent), nn.ReLU(inplace=True), nn.Linear(latent, 9 * (chunk - 1))
+            )
+            nn.init.zeros_(self.future[-1].weight)
+            with torch.no_grad():
+                self.future[-1].bias.copy_(torch.tensor([0.0, 0, 0, 1, 0, 0, 0, 1, 0]).repeat(chunk - 1))
 
     def forward(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
         z = self.trunk(features)
         t = self.translation(z)
-        return {
+        zt = torch.cat([z, t], 1)
+        out = {
             "translation": t,
-            "rotation": self.rotation(torch.cat([z, t], 1)),
+            "rotation": self.rotation(zt),
             "gripper_logit": self.gripper(features).squeeze(1),
         }
+        if self.chunk > 1:
+            out["future"] = self.future(zt).view(-1, self.chunk - 1, 9)
+        return out

@@ -43,13 +43,13 @@ def alexnet_features() -> nn.Sequential:
 class PaperNet(nn.Module):
     """``input_size`` is the crop side (224); the first FC layer's width follows from it."""
 
-    def __init__(self, input_size: int = 224) -> None:
+    def __init__(self, input_size: int = 224, chunk: int = 1) -> None:
         super().__init__()
         self.features = alexnet_features()
         self.conv = nn.Sequential(nn.Conv2d(256, 256, kernel_size=3, padding=1), nn.ReLU(inplace=True))
         with torch.no_grad():
             n = self.conv(self.features(torch.zeros(1, 3, input_size, input_size))).numel()
-        self.heads = ActionHeads(n)
+        self.heads = ActionHeads(n, chunk=chunk)
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         return self.heads(torch.flatten(self.conv(self.features(x)), 1))

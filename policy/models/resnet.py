@@ -64,7 +64,7 @@ class SpatialSoftmax(nn.Module):
 class ResNetPolicy(nn.Module):
     """``width`` is the first stage's channels (64 in ResNet-18); stages double it."""
 
-    def __init__(self, input_size: int = 224, width: int = 64, keypoints: int = 32) -> None:
+    def __init__(self, input_size: int = 224, width: int = 64, keypoints: int = 32, chunk: int = 1) -> None:
         super().__init__()
         self.stem = nn.Sequential(
             nn.Conv2d(3, width, 7, 2, 3, bias=False), group_norm(width), nn.ReLU(inplace=True), nn.MaxPool2d(3, 2, 1)
@@ -76,7 +76,7 @@ class ResNetPolicy(nn.Module):
             cin = cout
         self.blocks = nn.Sequential(*blocks)
         self.pool = SpatialSoftmax(cin, keypoints)
-        self.heads = ActionHeads(2 * keypoints)
+        self.heads = ActionHeads(2 * keypoints, chunk=chunk)
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         return self.heads(self.pool(self.blocks(self.stem(x))))

@@ -34,7 +34,7 @@ def conv(cin: int, cout: int, kernel: int, stride: int) -> nn.Sequential:
 class SpatialPolicy(nn.Module):
     """``width`` channels after the first convolution, twice and four times that deeper."""
 
-    def __init__(self, input_size: int = 88, width: int = 32, keypoints: int = 32) -> None:
+    def __init__(self, input_size: int = 88, width: int = 32, keypoints: int = 32, chunk: int = 1) -> None:
         super().__init__()  # input_size: any works (the keypoints are read on a quarter-size map)
         self.encoder = nn.Sequential(
             conv(3, width, 5, 2),
@@ -44,7 +44,7 @@ class SpatialPolicy(nn.Module):
             conv(4 * width, 4 * width, 3, 1),
         )
         self.pool = SpatialSoftmax(4 * width, keypoints)
-        self.heads = ActionHeads(2 * keypoints + 4 * width)
+        self.heads = ActionHeads(2 * keypoints + 4 * width, chunk=chunk)
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         f = self.encoder(x)
