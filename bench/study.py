@@ -13,8 +13,14 @@ the same episodes.
 
 Arms (``--arms``, comma-separated; default every one): the paper net naive and with the paper's
 best augmentations for the task at 10, 50 and 100 % of the data, and the ResNet-18 with them at 100 %.
-Labels: the simulator's ground truth (``--labels ground_truth``, the default: what the policy could
-learn with perfect labels) — the pipeline-label arms are a later stage of issue #15.
+Labels: the simulator's ground truth (the default: what the policy could learn with perfect labels),
+or, for the arms named ``…-pipeline``, the pipeline's: every demonstration (and ``--aberrant`` aberrant
+ones, the paper's ~6 %) through the offline pipeline (``workers.pipeline.offline.run_offline``: SfM
+with the device's calibration and the tool mask, actions, quality flags), then reviewed as an
+annotator does with the flags (a flagged demo is discarded; ``…-unreviewed`` arms keep them all),
+with the ground truth beside the pipeline's labels in the snapshot (``actions_gt``) so the labels
+themselves can be scored (``--report`` prints how far they are from the truth, and how many
+aberrant demos slipped through the review and how many good ones it lost).
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from core.evaluation import seed_list, wilson_interval  # noqa: E402
 from core.training import PAPER_BEST_AUGMENTATIONS  # noqa: E402
 
 RECORD_SEED = {"train": 600_000, "heldout": 650_000}  # demonstrations; evaluation seeds are 700 000+
+ABERRANT_SEED = 690_000  # aberrant demonstrations in the training rooms (the paper saw about 6 %)
 
 
 def arms(task: str) -> dict[str, dict]:
@@ -61,6 +68,9 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-aug-100-16k"] = {**out["spatial-aug-100"], "steps": 16_000}
     # the same net predicting a chunk of the next 10 poses (1 s at 10 Hz), acting on their temporal ensemble
     out["spatial-chunk-100"] = {**out["spatial-aug-100"], "chunk": 10}
+    # the spatial arm on the pipeline's labels: reviewed (flagged demos discarded) and unreviewed
+    out["spatial-aug-100-pipeline"] = {**out["spatial-aug-100"], "labels": "pipeline"}
+    out["spatial-aug-100-pipeline-unreviewed"] = {**out["spatial-aug-100"], "labels": "pipeline-unreviewed"}
     return out
 
 
@@ -81,22 +91,185 @@ def stage_record(task: str, n: int, split: str, out: Path, size: tuple[int, int]
     return folders
 
 
-def stage_snapshot(task: str, train: list[Path], heldout: list[Path], out: Path) -> Path:
+def stage_aberrant(task: str, n: int, out: Path, size: tuple[int, int]) -> list[Path]:
+    """``n`` aberrant demonstrations in the training rooms, one kind after another (sim.record)."""
+    from tqdm import tqdm
+
+    from sim.record import ABERRATIONS, EpisodeConfig, record_episode
+
+    folders = []
+    for i in tqdm(range(n), desc="record aberrant", unit="demo"):
+        seed = ABERRANT_SEED + i
+        folder = out / "episodes" / "aberrant" / f"{task}_{seed:06d}"
+        if not (folder / "meta.json").exists():
+            kind = ABERRATIONS[i % len(ABERRATIONS)]
+            config = EpisodeConfig(task=task, seed=seed, split="train", width=size[0], height=size[1], aberrant=kind)
+            record_episode(config, folder)
+        folders.append(folder)
+    return folders
+
+
+FINGER_LABELS = 155  # the issue's budget of labelled frames for the detector
+FINGER_EPISODES = 8  # the first training demos the labelled frames come from
+
+
+def stage_detector(task: str, train: list[Path], out: Path, steps: int = 500) -> Path:
+    """The fingertip detector the pipeline labels the gripper with, trained from ``FINGER_LABELS``
+    frames of the first demonstrations (the simulator's fingertips standing in for an annotator's
+    clicks, spread over the pool as the labelling queue spreads them)."""
+    import torch
+
+    from core import coco
+    from workers.fingers.detector import save
+    from workers.fingers.sim_labels import from_sim_episodes
+    from workers.fingers import train as fingers
+
+    path = out / "fingers" / f"{task}.pt"
+    if path.exists():
+        return path
+    pool = out / "fingers" / f"{task}-labels"
+    labels = coco.read(from_sim_episodes(train[:FINGER_EPISODES], pool, every=9))
+    idx = np.linspace(0, len(labels) - 1, min(FINGER_LABELS, len(labels))).round().astype(int)
+    chosen = [labels[i] for i in idx]
+    t = time.perf_counter()
+    ckpt = fingers.train(chosen, pool, steps=steps, batch=16, seed=0, threads=torch.get_num_threads())
+    ckpt["train_metrics"] = fingers.evaluate(ckpt, chosen, pool)
+    save(ckpt, path)
+    (out / "fingers" / f"{task}.json").write_text(
+        json.dumps({"labels": len(chosen), "steps": steps, "seconds": time.perf_counter() - t, **ckpt["train_metrics"]})
+    )
+    return path
+
+
+def stage_pipeline(folders: list[Path], out: Path, finger_model: Path | None, shard: tuple[int, int] = (0, 1)) -> dict:
+    """Each demonstration through the offline pipeline (cached per demo): the device's calibration
+    (the simulated camera's intrinsics, as a ChArUco calibration gives them), the tool mask and the
+    fingertip detector. ``shard`` (i, n): only every n-th demo from the i-th (parallel processes)."""
+    from tqdm import tqdm
+
+    from workers.pipeline.offline import run_offline
+
+    reports = {}
+    for k, folder in enumerate(tqdm(folders, desc="pipeline", unit="demo")):
+        ws = pipeline_workspace(out, folder)
+        cache = ws / "report.json"
+        if k % shard[1] != shard[0]:
+            if cache.exists():
+                reports[folder.name] = json.loads(cache.read_text())
+            continue
+        if not cache.exists():
+            meta = json.loads((folder / "meta.json").read_text())
+            k = meta["intrinsics"]
+            try:
+                intrinsics = [k["fx"], k["fy"], k["cx"], k["cy"]]
+                run_offline(
+                    folder / "video.mp4",
+                    ws,
+                    mask=folder / "tool_mask.png",
+                    intrinsics=intrinsics,
+                    finger_model=finger_model,
+                )
+            except ValueError as exc:  # nothing reconstructed: the review sees a failed demo
+                ws.mkdir(parents=True, exist_ok=True)
+                cache.write_text(json.dumps({"failed": str(exc), "flags": [{"flag": "failed"}]}))
+        reports[folder.name] = json.loads(cache.read_text())
+    return reports
+
+
+def pipeline_workspace(out: Path, folder: Path) -> Path:
+    return out / "pipeline" / folder.parent.name / folder.name
+
+
+def review(reports: dict[str, dict], folders: list[Path]) -> dict:
+    """The annotator's rule with the quality flags: a flagged demo is discarded. Counts what slipped
+    through (aberrant or failed demonstrations kept) and what was lost (good ones discarded)."""
+    kept, slipped, lost = [], [], []
+    for folder in folders:
+        meta = json.loads((folder / "meta.json").read_text())
+        bad = bool(meta.get("aberrant")) or not meta["success"]
+        flagged = bool(reports[folder.name].get("flags"))
+        if not flagged:
+            kept.append(folder)
+            if bad:
+                slipped.append(folder.name)
+        elif not bad:
+            lost.append(folder.name)
+    return {"kept": kept, "slipped": slipped, "lost": lost}
+
+
+def stage_snapshot(
+    task: str, train: list[Path], heldout: list[Path], out: Path, labels: str = "ground_truth", workspaces=None
+) -> Path:
+    """A snapshot of ``train`` (held-out demos as "test"); ``labels`` "pipeline…": the pipeline's
+    labels from ``workspaces`` (demo name → workspace), the ground truth beside them."""
     from tqdm import tqdm
 
     from policy.snapshot import assign_splits, write_snapshot
-    from workers.datasets.episodes import from_sim_episode
+    from workers.datasets.episodes import EpisodeError, from_sim_episode
 
-    folder = out / "snapshots" / f"{task}-gt-{len(train)}-{len(heldout)}"
+    tag = "gt" if labels == "ground_truth" else labels
+    folder = out / "snapshots" / f"{task}-{tag}-{len(train)}-{len(heldout)}"
     if (folder / "manifest.json").exists():
         return folder
-    eps = [from_sim_episode(f) for f in tqdm(train + heldout, desc="snapshot", unit="demo")]
+    eps = []
+    for f in tqdm(train + heldout, desc=f"snapshot {tag}", unit="demo"):
+        ws = None if workspaces is None or f in heldout else workspaces.get(f.name)
+        try:
+            ep = from_sim_episode(f, workspace=ws)
+        except (EpisodeError, FileNotFoundError, ValueError) as exc:  # the pipeline left nothing usable
+            print(f"snapshot: {f.name} left out ({exc})")
+            continue
+        if ws is None and labels != "ground_truth":  # held-out demos: scored on the truth, labels both ways
+            ep.actions_gt = ep.actions.copy()
+        eps.append(ep)
     assign_splits(eps, val_fraction=0.1, seed=0)
     for ep in eps:
         if ep.labels.get("sim_split") == "heldout":
             ep.split = "test"
-    write_snapshot(folder, eps, {"task": task, "label_source": "ground_truth", "seed": 0})
+    source = "ground_truth" if labels == "ground_truth" else "pipeline"
+    write_snapshot(folder, eps, {"task": task, "label_source": source, "seed": 0})
     return folder
+
+
+def stage_pipeline_snapshots(args, train_eps: list[Path], heldout_eps: list[Path], size) -> dict[str, Path]:
+    """The pipeline's labels for the first ``--pipeline-demos`` demos and the aberrant ones beside
+    them: reviewed and unreviewed snapshots, and what the review let through and lost."""
+    n = args.pipeline_demos or len(train_eps)
+    good = train_eps[:n]
+    n_bad = args.aberrant if args.aberrant >= 0 else round(0.06 * n / 0.94)
+    demos = good + stage_aberrant(args.task, n_bad, args.out, size)
+    detector = stage_detector(args.task, train_eps, args.out)
+    shard = tuple(int(v) for v in args.shard.split("/"))
+    reports = stage_pipeline(demos, args.out, detector, (shard[0], shard[1]))
+    if len(reports) < len(demos):  # other shards still running: their process builds the snapshots
+        return {}
+    verdict = review(reports, demos)
+    workspaces = {f.name: pipeline_workspace(args.out, f) for f in demos}
+    reviewed = stage_snapshot(args.task, verdict["kept"], heldout_eps, args.out, "pipeline", workspaces)
+    unreviewed = stage_snapshot(args.task, demos, heldout_eps, args.out, "pipeline-unreviewed", workspaces)
+    summary = {
+        "demos": len(demos),
+        "aberrant": n_bad,
+        "kept": len(verdict["kept"]),
+        "slipped": verdict["slipped"],
+        "lost": verdict["lost"],
+        "flags": {f.name: [x["flag"] for x in reports[f.name].get("flags", [])] for f in demos},
+        "seconds": {f.name: reports[f.name].get("seconds", {}) for f in demos},
+        "labels": label_accuracy(reviewed),
+        "labels_unreviewed": label_accuracy(unreviewed),
+    }
+    (args.out / f"pipeline-{args.task}.json").write_text(json.dumps(summary, indent=1))
+    return {"pipeline": reviewed, "pipeline-unreviewed": unreviewed}
+
+
+def label_accuracy(snapshot: Path) -> dict:
+    """The pipeline's labels scored against the simulator's on the training demos, by the offline
+    metrics' own code (BC-MSE, direction and rotation error, gripper F1; 95 % intervals over demos)."""
+    from policy.metrics import step_terms, summarise
+    from policy.snapshot import load_snapshot
+
+    episodes = [e for e in load_snapshot(snapshot).episodes if e.split != "test"]
+    return summarise([step_terms(e.actions(), e.actions(True)) for e in episodes], bootstrap=500)
 
 
 def arm_dir(out: Path, task: str, name: str) -> Path:
@@ -337,6 +510,36 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
         "| train s |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
     )
     print("\n".join(rows))
+    pipeline_report(out, task)
+
+
+def pipeline_report(out: Path, task: str) -> None:
+    """What the pipeline and the review did to the demonstrations (``stage_pipeline_snapshots``)."""
+    path = out / f"pipeline-{task}.json"
+    if not path.exists():
+        return
+    p = json.loads(path.read_text())
+    print(f"\n### {task}: the pipeline's labels and the review\n")
+    print(
+        f"{p['demos']} demos through the pipeline ({p['aberrant']} aberrant); the review kept {p['kept']}: "
+        f"{len(p['slipped'])} aberrant slipped through ({', '.join(p['slipped']) or 'none'}), "
+        f"{len(p['lost'])} good ones lost ({', '.join(p['lost']) or 'none'})\n"
+    )
+    print("| snapshot | BC-MSE of the labels against the truth | direction error ° | rotation error ° | gripper F1 |")
+    print("| --- | --- | --- | --- | --- |")
+
+    def cell(m: dict, k: str, f: str) -> str:
+        return f"{m[k]['value']:{f}} [{m[k]['ci95'][0]:{f}}, {m[k]['ci95'][1]:{f}}]"
+
+    for name, key in (("reviewed", "labels"), ("unreviewed", "labels_unreviewed")):
+        m = p[key]
+        print(
+            f"| {name} | {cell(m, 'bc_mse', '.5f')} | {cell(m, 'direction_error_deg', '.1f')} "
+            f"| {cell(m, 'rotation_error_deg', '.2f')} | {cell(m, 'gripper_f1', '.3f')} |"
+        )
+    secs = [sum(v.values()) for v in p["seconds"].values() if v]
+    if secs:
+        print(f"\npipeline seconds per demo: median {np.median(secs):.1f}, total {sum(secs):.0f}")
 
 
 def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: int = 12) -> Path | None:
@@ -426,6 +629,17 @@ def main() -> None:
     )
     ap.add_argument("--record-only", action="store_true", help="record (and cache) the demonstrations, then stop")
     ap.add_argument(
+        "--pipeline-demos",
+        type=int,
+        default=0,
+        help="the first N training demos through the pipeline (default: all of them, when a pipeline arm runs)",
+    )
+    ap.add_argument(
+        "--aberrant", type=int, default=-1, help="aberrant demos beside them (default: 6 %% of the pipeline demos)"
+    )
+    ap.add_argument("--pipeline-only", action="store_true", help="run the pipeline and its snapshots, then stop")
+    ap.add_argument("--shard", default="0/1", help="i/n: this process runs every n-th pipeline demo from the i-th")
+    ap.add_argument(
         "--threads", type=int, default=0, help="torch threads for training (0: torch's default; 1 on a shared machine)"
     )
     args = ap.parse_args()
@@ -448,11 +662,18 @@ def main() -> None:
     if args.record_only:
         return
     t = time.perf_counter()
-    snapshot = stage_snapshot(args.task, train_eps, heldout_eps, args.out)
+    snapshots = {"ground_truth": stage_snapshot(args.task, train_eps, heldout_eps, args.out)}
     stamps["snapshot_s"] = time.perf_counter() - t
     chosen = [a for a in args.arms.split(",") if a] or list(arms(args.task))
+    if args.pipeline_demos or any(arms(args.task)[a].get("labels") for a in chosen):
+        t = time.perf_counter()
+        snapshots.update(stage_pipeline_snapshots(args, train_eps, heldout_eps, size))
+        stamps["pipeline_s"] = time.perf_counter() - t
+    if args.pipeline_only:
+        return
     for name in chosen:
-        arm = arms(args.task)[name]
+        arm = dict(arms(args.task)[name])
+        snapshot = snapshots[arm.pop("labels", "ground_truth")]
         t = time.perf_counter()
         folder = stage_train(name, arm, snapshot, args.out, args.steps, args.task, 1000 if args.select else 0)
         stage_offline(folder, snapshot)
