@@ -120,9 +120,9 @@ def stage_detector(task: str, train: list[Path], out: Path, steps: int = 500) ->
     import torch
 
     from core import coco
+    from workers.fingers import train as fingers
     from workers.fingers.detector import save
     from workers.fingers.sim_labels import from_sim_episodes
-    from workers.fingers import train as fingers
 
     path = out / "fingers" / f"{task}.pt"
     if path.exists():

@@ -175,3 +175,15 @@ def matrix_from_rot6d(r6: np.ndarray) -> np.ndarray:
     b2 = a2 / np.linalg.norm(a2, axis=-1, keepdims=True)
     b3 = np.cross(b1, b2)
     return np.stack([b1, b2, b3], axis=-1)
+
+
+def scale_intrinsics(params, size: tuple[int, int], new_size: tuple[int, int]) -> list[float]:
+    """PINHOLE ``fx fy cx cy`` measured at image ``size`` (w, h), for the same camera at ``new_size``
+    (pixel centres at +0.5: a principal point at the centre stays at the centre).
+
+    >>> scale_intrinsics([1000, 1000, 639.5, 479.5], (1280, 960), (640, 480))
+    [500.0, 500.0, 319.5, 239.5]
+    """
+    fx, fy, cx, cy = (float(v) for v in params[:4])
+    sx, sy = new_size[0] / size[0], new_size[1] / size[1]
+    return [fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5]

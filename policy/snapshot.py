@@ -132,6 +132,11 @@ class Snapshot:
         """Episodes per split (``{"train": 40, "val": 5, "test": 8}``); unlike :meth:`select`, never raises."""
         return {s: sum(e.split == s for e in self.episodes) for s in SPLITS}
 
+    def evaluation_split(self) -> str:
+        """The split a trained policy is scored on: "test" when it has episodes, else "val", else "train"."""
+        counts = self.counts()
+        return "test" if counts["test"] else "val" if counts["val"] else "train"
+
     def select(self, split: str = "train", fraction: float = 1.0) -> list[Episode]:
         """Episodes of ``split`` whose rank is below ``fraction`` (nested fractions); never empty."""
         if split not in SPLITS:

@@ -41,8 +41,7 @@ def run(params: dict, reporter) -> dict:
             raise TrainingParamsError(f"dataset {params['dataset_id']} is not ready to train on")
         version, content_hash = ds.version, ds.content_hash
     snap = load_snapshot(fetch_snapshot(store, version, content_hash, settings.work_dir / "snapshots"))
-    counts = snap.counts()  # select() refuses an empty split
-    split = "test" if counts["test"] else "val" if counts["val"] else "train"
+    split = snap.evaluation_split()
     cells = study_cells(params)
     results = []
     for k, cell in enumerate(cells):

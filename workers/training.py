@@ -88,8 +88,7 @@ def run(params: dict, reporter) -> dict:
         _publish_curves(store, reporter.job_id, json.loads((out / "curves.json").read_text()))
     reporter.progress(0.92, "evaluating offline")
     policy = load_policy(out, task=task)
-    counts = snap.counts()  # select() refuses an empty split
-    split = "test" if counts["test"] else "val" if counts["val"] else "train"
+    split = snap.evaluation_split()
     metrics = {"split": split, **evaluate(policy, snap, split=split, bootstrap=200)}
     if split != "train":
         metrics["train"] = {

@@ -5,9 +5,9 @@ import cv2
 import numpy as np
 import pytest
 
+from core.geometry import scale_intrinsics
 from tests.charuco_video import BoardCamera, background, board_video, write_video
 from workers.devices.calibration import CalibrationRefused, calibrate_video, opencv_board
-from workers.devices.job import device_intrinsics
 from workers.pipeline.stages import camera_model
 
 K_TRUE = np.array([[520.0, 0, 322.0], [0, 515.0, 245.0], [0, 0, 1]])
@@ -73,7 +73,7 @@ def test_a_calibration_becomes_colmaps_camera_and_scales_to_the_device():
     with pytest.raises(ValueError, match="k1 k2 p1 p2"):
         camera_model([500, 500, 320, 240], [0.1, 0.2])
     # measured at 1280×960, used at 640×480: focal halves, the principal point keeps its pixel centre
-    assert device_intrinsics([1000, 1000, 639.5, 479.5], (1280, 960), (640, 480)) == [500, 500, 319.5, 239.5]
+    assert scale_intrinsics([1000, 1000, 639.5, 479.5], (1280, 960), (640, 480)) == [500, 500, 319.5, 239.5]
 
 
 @pytest.mark.slow

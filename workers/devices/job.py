@@ -13,6 +13,7 @@ from typing import Any
 
 from sqlalchemy.exc import SQLAlchemyError
 
+from core.geometry import scale_intrinsics
 from server.db import session_scope
 from server.models import CalibrationStatus, Device, DeviceCalibration, utcnow
 from server.settings import get_settings
@@ -34,14 +35,6 @@ def _outcome(cal: DeviceCalibration) -> dict[str, Any]:
     }
 
 
-def device_intrinsics(params: list[float], size: tuple[int, int], device_size: tuple[int, int]) -> list[float]:
-    """PINHOLE fx fy cx cy measured at ``size``, at the device's nominal size (same aspect ratio;
-    pixel centres at +0.5, as the pipeline scales them)."""
-    fx, fy, cx, cy = params[:4]
-    sx, sy = device_size[0] / size[0], device_size[1] / size[1]
-    return [fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5]
-
-
 def _finish(cal_id: int, status: CalibrationStatus, message: str, fields: dict | None = None) -> dict[str, Any]:
     with session_scope() as db:
         cal = db.get(DeviceCalibration, cal_id)
@@ -50,7 +43,8 @@ def _finish(cal_id: int, status: CalibrationStatus, message: str, fields: dict |
         cal.status, cal.message, cal.finished_at = status, message, utcnow()
         if status == CalibrationStatus.accepted:
             device = db.get(Device, cal.device_id)
-            device.intrinsics = device_intrinsics(cal.params, (cal.width, cal.height), (device.width, device.height))
+            # the calibration's video size → the device's nominal size (same aspect ratio)
+            device.intrinsics = scale_intrinsics(cal.params, (cal.width, cal.height), (device.width, device.height))
             device.distortion = list(cal.params[4:])
         return _outcome(cal)
 

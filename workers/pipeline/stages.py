@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from core.frames import SMALL
+from core.geometry import scale_intrinsics
 from workers.pipeline.options import PipelineOptions
 from workers.video import image_names
 
@@ -208,13 +209,10 @@ def camera_model(intrinsics: list[float], distortion: list[float] | None) -> tup
 
 
 def _scaled_intrinsics(ctx: StageContext) -> list[float]:
-    fx, fy, cx, cy = ctx.inputs.intrinsics
-    info = ctx.read_json("probe.json")
     if ctx.inputs.intrinsics_size is None:
-        return [fx, fy, cx, cy]
-    sx = info["width"] / ctx.inputs.intrinsics_size[0]
-    sy = info["height"] / ctx.inputs.intrinsics_size[1]
-    return [fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5]
+        return list(ctx.inputs.intrinsics)
+    info = ctx.read_json("probe.json")
+    return scale_intrinsics(ctx.inputs.intrinsics, ctx.inputs.intrinsics_size, (info["width"], info["height"]))
 
 
 def fingers(ctx: StageContext) -> dict:
