@@ -69,22 +69,31 @@ def arms(task: str) -> dict[str, dict]:
     # the same net predicting a chunk of the next 10 poses (1 s at 10 Hz), acting on their temporal ensemble
     out["spatial-chunk-100"] = {**out["spatial-aug-100"], "chunk": 10}
     # the spatial arm on the pipeline's labels: reviewed (flagged demos discarded) and unreviewed
-    out["spatial-aug-100-pipeline"] = {**out["spatial-aug-100"], "labels": "pipeline"}
-    out["spatial-aug-100-pipeline-unreviewed"] = {**out["spatial-aug-100"], "labels": "pipeline-unreviewed"}
+    out["spatial-aug-100-pipeline"] = {**out["spatial-aug-100"], "snapshot": "pipeline"}
+    out["spatial-aug-100-pipeline-unreviewed"] = {**out["spatial-aug-100"], "snapshot": "pipeline-unreviewed"}
+    # the spatial arm on demonstrations that slip off course and correct it (states off the planned path)
+    out["spatial-aug-100-slips"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-slips"}
     return out
 
 
-def stage_record(task: str, n: int, split: str, out: Path, size: tuple[int, int]) -> list[Path]:
+SLIPS = 0.3  # the slip arms' demonstrators: a move starts with a slip they correct this often
+
+
+def stage_record(task: str, n: int, split: str, out: Path, size: tuple[int, int], slips: float = 0.0) -> list[Path]:
+    """``n`` scripted demonstrations (cached); ``slips`` > 0: the same seeds and scenes, recorded by
+    demonstrators who sometimes slip off course and correct it (sim.demonstrators)."""
     from tqdm import tqdm
 
     from sim.record import EpisodeConfig, record_episode
 
     folders = []
-    for i in tqdm(range(n), desc=f"record {split}", unit="demo"):
+    where = split if not slips else f"{split}-slips"
+    for i in tqdm(range(n), desc=f"record {where}", unit="demo"):
         seed = RECORD_SEED[split] + i
-        folder = out / "episodes" / split / f"{task}_{seed:06d}"
+        folder = out / "episodes" / where / f"{task}_{seed:06d}"
         if not (folder / "meta.json").exists():
-            record_episode(EpisodeConfig(task=task, seed=seed, split=split, width=size[0], height=size[1]), folder)
+            config = EpisodeConfig(task=task, seed=seed, split=split, width=size[0], height=size[1], slips=slips)
+            record_episode(config, folder)
         meta = json.loads((folder / "meta.json").read_text())
         if meta["success"]:  # a failed scripted demonstration is no demonstration (the oracle bench checks them)
             folders.append(folder)
@@ -207,7 +216,7 @@ def stage_snapshot(
     from policy.snapshot import assign_splits, write_snapshot
     from workers.datasets.episodes import EpisodeError, from_sim_episode
 
-    tag = "gt" if labels == "ground_truth" else labels
+    tag = {"ground_truth": "gt", "ground_truth-slips": "gt-slips"}.get(labels, labels)
     folder = out / "snapshots" / f"{task}-{tag}-{len(train)}-{len(heldout)}"
     if (folder / "manifest.json").exists():
         return folder
@@ -219,14 +228,14 @@ def stage_snapshot(
         except (EpisodeError, FileNotFoundError, ValueError) as exc:  # the pipeline left nothing usable
             print(f"snapshot: {f.name} left out ({exc})")
             continue
-        if ws is None and labels != "ground_truth":  # held-out demos: scored on the truth, labels both ways
+        if ws is None and labels.startswith("pipeline"):  # held-out demos: scored on the truth, labels both ways
             ep.actions_gt = ep.actions.copy()
         eps.append(ep)
     assign_splits(eps, val_fraction=0.1, seed=0)
     for ep in eps:
         if ep.labels.get("sim_split") == "heldout":
             ep.split = "test"
-    source = "ground_truth" if labels == "ground_truth" else "pipeline"
+    source = "pipeline" if labels.startswith("pipeline") else "ground_truth"
     write_snapshot(folder, eps, {"task": task, "label_source": source, "seed": 0})
     return folder
 
@@ -260,6 +269,20 @@ def stage_pipeline_snapshots(args, train_eps: list[Path], heldout_eps: list[Path
     }
     (args.out / f"pipeline-{args.task}.json").write_text(json.dumps(summary, indent=1))
     return {"pipeline": reviewed, "pipeline-unreviewed": unreviewed}
+
+
+def metric_step(snapshots: dict[str, Path], snapshot: Path) -> float | None:
+    """The step length for a policy trained on ``snapshot``: its own (None) when the snapshot knows
+    the metric scale; for the pipeline's (SfM knows no scale) the operator's setting that a metric
+    scale would give — the demonstrations' median metric step (the ground-truth snapshot's) per
+    median normalised step of the pipeline's labels, the rule ``robot.control.step_length`` applies."""
+    from policy.snapshot import load_snapshot
+
+    own = load_snapshot(snapshot).normalisation
+    if own.get("median_metric_step_m"):
+        return None
+    truth = load_snapshot(snapshots["ground_truth"]).normalisation
+    return float(truth["median_metric_step_m"]) / float(own["median_step_norm"])
 
 
 def label_accuracy(snapshot: Path) -> dict:
@@ -369,7 +392,10 @@ def stage_closed_loop(
     size: tuple[int, int],
     driver: str = "sim",
     split: str = "heldout",
+    step_length_m: float | None = None,
 ) -> list[dict]:
+    """``n`` closed-loop episodes of the policy in ``folder`` (cached per seed); ``step_length_m``:
+    the metres one normalised unit moves (None: the policy's own, from its snapshot's metric scale)."""
     from tqdm import tqdm
 
     from robot.control import EpisodeSpec, run_episode
@@ -398,6 +424,7 @@ def stage_closed_loop(
                     split=split,
                     max_steps=max_steps,
                     rate_hz=10,
+                    step_length_m=step_length_m,
                     record_video=k < VIDEOS_PER_ARM and split == "heldout",  # examples for the report
                 ),
                 episodes_dir(folder, driver, split).parent
@@ -665,7 +692,13 @@ def main() -> None:
     snapshots = {"ground_truth": stage_snapshot(args.task, train_eps, heldout_eps, args.out)}
     stamps["snapshot_s"] = time.perf_counter() - t
     chosen = [a for a in args.arms.split(",") if a] or list(arms(args.task))
-    if args.pipeline_demos or any(arms(args.task)[a].get("labels") for a in chosen):
+    wanted = {arms(args.task)[a].get("snapshot", "ground_truth") for a in chosen}
+    if "ground_truth-slips" in wanted:
+        slipping = stage_record(args.task, args.demos, "train", args.out, size, slips=SLIPS)
+        snapshots["ground_truth-slips"] = stage_snapshot(
+            args.task, slipping, heldout_eps, args.out, "ground_truth-slips"
+        )
+    if args.pipeline_demos or any(w.startswith("pipeline") for w in wanted):
         t = time.perf_counter()
         snapshots.update(stage_pipeline_snapshots(args, train_eps, heldout_eps, size))
         stamps["pipeline_s"] = time.perf_counter() - t
@@ -673,12 +706,13 @@ def main() -> None:
         return
     for name in chosen:
         arm = dict(arms(args.task)[name])
-        snapshot = snapshots[arm.pop("labels", "ground_truth")]
+        snapshot = snapshots[arm.pop("snapshot", "ground_truth")]
         t = time.perf_counter()
         folder = stage_train(name, arm, snapshot, args.out, args.steps, args.task, 1000 if args.select else 0)
         stage_offline(folder, snapshot)
         stage_offline(folder, snapshot, "train")
-        stage_closed_loop(args.task, folder, args.episodes, args.max_steps, size, args.driver)
+        length = metric_step(snapshots, snapshot)
+        stage_closed_loop(args.task, folder, args.episodes, args.max_steps, size, args.driver, step_length_m=length)
         if args.select:
             stage_select(args.task, folder, args.select, args.max_steps, size, args.driver)
         stamps[f"{name}_s"] = time.perf_counter() - t

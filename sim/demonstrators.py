@@ -3,6 +3,14 @@
 Each script is a generator of frames that looks at the world between moves (people watch what
 they do): it re-aims a push that drifts, notices a missed grasp and grasps again, and corrects
 where it holds the object before placing it. Paths, speeds, pauses and tremor vary per episode.
+
+With ``Plan.slips`` > 0 a move sometimes starts with a slip off course — the hand wanders part of
+the way with a sideways and upward error and a turn — and the demonstrator then corrects it,
+carrying on to where the move was going (a push that a slip knocked off line is lifted and
+re-aimed, as any drift is). Behaviour cloning learns only from the states demonstrations visit;
+slips show it states off the planned path and the way back from them (the idea of DART, Laskey et
+al. 2017, with the corrections made by the demonstrator itself). The slip's frames are marked
+(``Frame.slip``; ``slip`` in the recording's per-frame metadata).
 """
 
 from __future__ import annotations
@@ -27,6 +35,8 @@ class Plan:
     regrasp: bool = False  # first grasp misses on purpose, as people's sometimes do
     give_up_after_s: float | None = None  # an aberrant demonstrator who stops half-way
     swing_at_s: float | None = None  # an aberrant careless fast swing
+    slips: float = 0.0  # chance that a move starts with a slip off course, then corrected
+    slip_rng: np.random.Generator | None = None  # its own stream: slips leave every other draw unchanged
 
 
 def start_pose(rng: np.random.Generator) -> ToolPose:
@@ -63,7 +73,27 @@ class Script:
                 raise GaveUp()
 
     def move(self, goal: ToolPose, **kw) -> Iterator[Frame]:
+        rng = self.plan.slip_rng
+        if self.plan.slips > 0 and rng is not None and rng.random() < self.plan.slips:
+            yield from self._slip(goal, rng)
         yield from self._watch(self.hand.move(goal, **kw))
+
+    def _slip(self, goal: ToolPose, rng: np.random.Generator) -> Iterator[Frame]:
+        """Part of the way towards ``goal`` with an error of 2–5 cm sideways, up to 3 cm up and up
+        to 0.3 rad of yaw; the move that follows corrects it."""
+        start = self.hand.pose
+        d = goal.tcp - start.tcp
+        flat = np.array([d[0], d[1], 0.0])
+        side = np.cross(flat, [0.0, 0.0, 1.0])
+        side = _unit(side) if np.linalg.norm(side) > 1e-6 else np.array([1.0, 0.0, 0.0])
+        tcp = start.tcp + rng.uniform(0.2, 0.6) * d + side * rng.choice([-1, 1]) * rng.uniform(0.02, 0.05)
+        tcp[2] = max(tcp[2] + rng.uniform(0.0, 0.03), TABLE_TOP + MIN_TCP_HEIGHT + 0.01)
+        wrong = start.moved(tcp=tcp, yaw=start.yaw + rng.uniform(-0.3, 0.3))
+        self.hand.slipping = True
+        try:
+            yield from self._watch(self.hand.move(wrong, speed=rng.uniform(0.12, 0.25)))
+        finally:
+            self.hand.slipping = False
 
     def pause(self, seconds: float) -> Iterator[Frame]:
         yield from self._watch(self.hand.pause(seconds))

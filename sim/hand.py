@@ -32,6 +32,7 @@ class Frame:
     c: np.ndarray
     gripper_closed: bool
     blur: bool = False  # moving so fast that the camera smears (rendered with motion blur)
+    slip: bool = False  # part of a slip off course that the demonstrator then corrects (sim.demonstrators)
 
 
 def _wrap(a: float) -> float:
@@ -74,6 +75,7 @@ class Hand:
         self.frame_index = 0
         self.speed = rng.uniform(0.7, 1.3)  # this person's pace
         self.tremor = Tremor(rng, tremor)
+        self.slipping = False  # the frames being made belong to a slip (Script.move sets it)
 
     def _frame(self, pose: ToolPose, blur: bool = False) -> Frame:
         t = self.frame_index / self.fps
@@ -81,7 +83,7 @@ class Hand:
         n = self.tremor(t)
         R = tool_orientation(pose.yaw + n[5], pose.pitch + n[4], pose.roll + n[3])
         c = camera_centre_for_tcp(R, pose.tcp + n[:3])
-        return Frame(R, c, self.gripper_closed, blur)
+        return Frame(R, c, self.gripper_closed, blur, self.slipping)
 
     def current(self) -> Frame:
         """The frame for the present pose (for the first image of an episode)."""

@@ -37,6 +37,7 @@ class EpisodeConfig:
     height: int = 480
     aberrant: str | None = None
     samples: int = 2  # MSAA samples when rendering
+    slips: float = 0.0  # chance that a demonstrator's move starts with a slip it corrects (sim.demonstrators)
 
 
 @dataclass
@@ -51,7 +52,8 @@ class EpisodeResult:
 def random_streams(seed: int) -> dict[str, np.random.Generator]:
     """Independent random streams, so e.g. a different aberration leaves the scene unchanged."""
     ss = np.random.SeedSequence(seed)
-    names = ("scene", "plan", "hand", "script", "aberration")
+    # a new stream goes last: spawned children are numbered, so the others keep their draws
+    names = ("scene", "plan", "hand", "script", "aberration", "slips")
     return dict(zip(names, (np.random.default_rng(s) for s in ss.spawn(len(names))), strict=True))
 
 
@@ -94,7 +96,7 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
     out.mkdir(parents=True, exist_ok=True)
     rs = random_streams(cfg.seed)
     spec = task_scene(rs["scene"], cfg.task, cfg.split, textureless=cfg.aberrant == "textureless")
-    plan = Plan(regrasp=bool(rs["plan"].random() < 0.2))
+    plan = Plan(regrasp=bool(rs["plan"].random() < 0.2), slips=cfg.slips, slip_rng=rs["slips"])
     ab = rs["aberration"]
     covered = dropped = range(0)
     if cfg.aberrant == "gave_up":
@@ -146,6 +148,7 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
                         "gripper": int(world.gripper_closed),
                         "opening_m": round(world.finger_opening(), 6),
                         "finger_travel_m": [round(q, 7) for q in world.finger_travel()],
+                        "slip": bool(frame is not None and frame.slip),
                         "fingertips": [
                             {"u": round(t["u"], 3), "v": round(t["v"], 3), "visibility": t["visibility"]}
                             for t in world.fingertips()
@@ -183,6 +186,7 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
         "target_radius": 0.05 if spec.target else None,
         "success": success,
         "aberrant": cfg.aberrant,
+        "slips": cfg.slips,
         "tool": {
             "tcp_camera_frame": TCP.tolist(),
             "fingertip_depth": TIP_Z,

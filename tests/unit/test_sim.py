@@ -201,6 +201,27 @@ def test_demonstrators_succeed(task, split, seed, tmp_path):
     assert meta["room"] in ROOMS[split]
 
 
+@pytest.mark.parametrize("task,seed", [("push", 3), ("stack", 4)])
+def test_demonstrators_correct_their_slips(task, seed, tmp_path):
+    """Slips change the path, not the scene, and the demonstrator still succeeds after them."""
+    plain = record_episode(EpisodeConfig(task=task, seed=seed, width=96, height=72), tmp_path / "plain")
+    cfg = EpisodeConfig(task=task, seed=seed, width=96, height=72, slips=0.5)
+    slipped = record_episode(cfg, tmp_path / "slips")
+    a, b = (json.loads((tmp_path / n / "meta.json").read_text()) for n in ("plain", "slips"))
+    assert plain.success and slipped.success, b["objects"]
+    assert a["room"] == b["room"] and a["target"] == b["target"]
+    assert [o["xy"] for o in a["objects"]] == [o["xy"] for o in b["objects"]]
+    marks = np.array([f["slip"] for f in b["frames"]])
+    assert not any(f["slip"] for f in a["frames"])
+    assert 0 < marks.mean() < 0.5  # some frames slip, most are the demonstration itself
+    # each slip ends and is followed by frames that are not slipping (the correction)
+    ends = np.flatnonzero(marks[:-1] & ~marks[1:])
+    assert len(ends) >= 1 and not marks[-1]
+    ta, tb = read_tum(tmp_path / "plain" / "groundtruth.txt"), read_tum(tmp_path / "slips" / "groundtruth.txt")
+    n = min(len(ta), len(tb))
+    assert np.abs(ta.c[:n] - tb.c[:n]).max() > 0.01  # the path differs by more than tremor
+
+
 def test_splits_do_not_overlap():
     train = {k.name for k in KINDS if k.split == "train"}
     held = {k.name for k in KINDS if k.split == "heldout"}
