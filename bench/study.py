@@ -163,9 +163,7 @@ def stage_pipeline(folders: list[Path], out: Path, finger_model: Path | None, sh
         ws = pipeline_workspace(out, folder)
         cache = ws / "report.json"
         if k % shard[1] != shard[0]:
-            if cache.exists():
-                reports[folder.name] = json.loads(cache.read_text())
-            continue
+            continue  # another process's: read below, once this one's are done
         if not cache.exists():
             meta = json.loads((folder / "meta.json").read_text())
             k = meta["intrinsics"]
@@ -182,6 +180,10 @@ def stage_pipeline(folders: list[Path], out: Path, finger_model: Path | None, sh
                 ws.mkdir(parents=True, exist_ok=True)
                 cache.write_text(json.dumps({"failed": str(exc), "flags": [{"flag": "failed"}]}))
         reports[folder.name] = json.loads(cache.read_text())
+    for folder in folders:  # the other processes' demos finished so far
+        cache = pipeline_workspace(out, folder) / "report.json"
+        if folder.name not in reports and cache.exists():
+            reports[folder.name] = json.loads(cache.read_text())
     return reports
 
 
