@@ -84,36 +84,41 @@ def stage_record(task: str, n: int, split: str, out: Path, size: tuple[int, int]
     demonstrators who sometimes slip off course and correct it (sim.demonstrators)."""
     from tqdm import tqdm
 
-    from sim.record import EpisodeConfig, record_episode
+    from sim.record import EpisodeConfig
 
     folders = []
     where = split if not slips else f"{split}-slips"
     for i in tqdm(range(n), desc=f"record {where}", unit="demo"):
         seed = RECORD_SEED[split] + i
         folder = out / "episodes" / where / f"{task}_{seed:06d}"
-        if not (folder / "meta.json").exists():
-            config = EpisodeConfig(task=task, seed=seed, split=split, width=size[0], height=size[1], slips=slips)
-            record_episode(config, folder)
-        meta = json.loads((folder / "meta.json").read_text())
-        if meta["success"]:  # a failed scripted demonstration is no demonstration (the oracle bench checks them)
+        config = EpisodeConfig(task=task, seed=seed, split=split, width=size[0], height=size[1], slips=slips)
+        if recorded(config, folder)["success"]:  # a failed scripted demonstration is no demonstration
             folders.append(folder)
     return folders
+
+
+def recorded(config, folder: Path) -> dict:
+    """The episode ``config`` describes, recorded into ``folder`` unless it is there already; its meta."""
+    from sim.record import record_episode
+
+    if not (folder / "meta.json").exists():
+        record_episode(config, folder)
+    return json.loads((folder / "meta.json").read_text())
 
 
 def stage_aberrant(task: str, n: int, out: Path, size: tuple[int, int]) -> list[Path]:
     """``n`` aberrant demonstrations in the training rooms, one kind after another (sim.record)."""
     from tqdm import tqdm
 
-    from sim.record import ABERRATIONS, EpisodeConfig, record_episode
+    from sim.record import ABERRATIONS, EpisodeConfig
 
     folders = []
     for i in tqdm(range(n), desc="record aberrant", unit="demo"):
         seed = ABERRANT_SEED + i
         folder = out / "episodes" / "aberrant" / f"{task}_{seed:06d}"
-        if not (folder / "meta.json").exists():
-            kind = ABERRATIONS[i % len(ABERRATIONS)]
-            config = EpisodeConfig(task=task, seed=seed, split="train", width=size[0], height=size[1], aberrant=kind)
-            record_episode(config, folder)
+        kind = ABERRATIONS[i % len(ABERRATIONS)]
+        config = EpisodeConfig(task=task, seed=seed, split="train", width=size[0], height=size[1], aberrant=kind)
+        recorded(config, folder)
         folders.append(folder)
     return folders
 
@@ -165,10 +170,9 @@ def stage_pipeline(folders: list[Path], out: Path, finger_model: Path | None, sh
         if k % shard[1] != shard[0]:
             continue  # another process's: read below, once this one's are done
         if not cache.exists():
-            meta = json.loads((folder / "meta.json").read_text())
-            k = meta["intrinsics"]
+            cam = json.loads((folder / "meta.json").read_text())["intrinsics"]
             try:
-                intrinsics = [k["fx"], k["fy"], k["cx"], k["cy"]]
+                intrinsics = [cam["fx"], cam["fy"], cam["cx"], cam["cy"]]
                 run_offline(
                     folder / "video.mp4",
                     ws,

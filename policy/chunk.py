@@ -15,9 +15,9 @@ Example::
 
     >>> import numpy as np
     >>> step = np.array([[0.1, 0, 0, 1, 0, 0, 0, 1, 0, 1]] * 3)   # three steps of 0.1 along x
-    >>> future_poses(step, 3)[0, :, 0].round(3).tolist()           # 2 and 3 steps ahead of step 0
+    >>> future_poses(step, 3)[0, :, 0].astype(float).round(3).tolist()        # 2 and 3 steps ahead of step 0
     [0.2, 0.3]
-    >>> future_poses(step, 3)[2, :, 0].round(3).tolist()           # the last step: the tool stays
+    >>> future_poses(step, 3)[2, :, 0].astype(float).round(3).tolist()        # the last step: the tool stays
     [0.1, 0.1]
 """
 
@@ -28,13 +28,12 @@ from collections import deque
 import numpy as np
 import torch
 
-from core.action import ACTION_DIM, GRIPPER, ROTATION_6D, TRANSLATION
-from core.geometry import matrix_from_rot6d, rot6d_from_matrix
+from core.action import ACTION_DIM, GRIPPER, ROTATION_6D, TRANSLATION, flip_vectors
+from core.geometry import apply_motion, matrix_from_rot6d, relative_motion, rot6d_from_matrix
 
 POSE_DIM = 9  # a future pose: translation (3) and rotation (6D)
-# F = diag(-1, 1, 1): F t negates x; F R F negates r21, r31 (first column) and r12 (second). A
-# mirrored image mirrors every future pose as it mirrors the action (core.action.flip_vectors).
-POSE_FLIP_SIGNS = (-1.0, 1, 1, 1, -1, -1, -1, 1, 1)
+# a mirrored image mirrors every future pose as it mirrors the action's motion (core.action.flip_vectors)
+ACTION_FLIP_SIGNS = flip_vectors(np.ones(ACTION_DIM))
 
 
 class ChunkError(ValueError):
@@ -59,12 +58,11 @@ def future_poses(actions: np.ndarray, chunk: int) -> np.ndarray:
     dR = matrix_from_rot6d(actions[:, ROTATION_6D])
     dx = actions[:, TRANSLATION]
     for t in range(n):
-        R, c = dR[t].copy(), dx[t].copy()  # pose of step t+1 in frame t
+        R, c = dR[t], dx[t]  # pose of step t+1 in frame t
         for i in range(chunk - 1):
             k = t + 1 + i
             if k < n:  # one more step: pose_{k+1} = pose_k ∘ motion_k
-                c = c + R @ dx[k]
-                R = R @ dR[k]
+                R, c = apply_motion(R, c, dx[k], dR[k])
             out[t, i, :3] = c
             out[t, i, 3:] = rot6d_from_matrix(R)
     return out
@@ -81,10 +79,12 @@ def flip_signs(width: int) -> torch.Tensor:
     extra = width - ACTION_DIM
     if extra < 0 or extra % POSE_DIM:
         raise ChunkError(f"a target row has {ACTION_DIM} + 9·(chunk − 1) columns, got {width}")
-    return torch.tensor([*POSE_FLIP_SIGNS, 1.0] + list(POSE_FLIP_SIGNS) * (extra // POSE_DIM))
+    poses = np.tile(ACTION_FLIP_SIGNS[:POSE_DIM], extra // POSE_DIM)
+    return torch.from_numpy(np.concatenate([ACTION_FLIP_SIGNS, poses])).float()
 
 
 def _pose(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(R, c)`` of a pose row ``[t (3), rot6d (6)]``."""
     return matrix_from_rot6d(v[3:9]), np.asarray(v[:3], dtype=float)
 
 
@@ -109,8 +109,8 @@ class TemporalEnsemble:
                 R0, c0 = np.eye(3), np.zeros(3)
             else:
                 R0, c0 = _pose(p[age - 1])
-            R1, c1 = _pose(p[age])
-            steps.append(np.concatenate([R0.T @ (c1 - c0), rot6d_from_matrix(R0.T @ R1)]))
+            dx, dR = relative_motion(R0, c0, *_pose(p[age]))
+            steps.append(np.concatenate([dx, rot6d_from_matrix(dR)]))
             weights.append(np.exp(-self.decay * age))
         w = np.asarray(weights)[:, None] / np.sum(weights)
         mean = (np.asarray(steps) * w).sum(0)

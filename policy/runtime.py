@@ -63,7 +63,7 @@ class LoadedPolicy:
         self.preprocess = preprocess
         self.config = config
         self.device = device
-        chunk = int(config.get("model_params", {}).get("chunk", 1))
+        chunk = int(config.get("chunk", 1))
         self.ensemble = TemporalEnsemble(chunk, ensemble_decay) if chunk > 1 else None
 
     @torch.inference_mode()

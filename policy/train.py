@@ -32,6 +32,7 @@ from torch import nn
 from core.training import AUGMENTATIONS
 from policy.augment import Augment, check_names, flip_actions
 from policy.checkpoint import save_checkpoint, write_atomic
+from policy.chunk import target_width
 from policy.dataset import SnapshotSteps
 from policy.loss import LossWeights, bc_loss
 from policy.models import MODELS, ModelError, build_model
@@ -87,8 +88,7 @@ class TrainConfig:
             raise ValueError(f"min_step_norm {self.min_step_norm} must lie in [0, 1) (normalised steps are at most 1)")
         if self.label_source not in ("pipeline", "ground_truth"):
             raise ValueError(f"label_source {self.label_source!r}: use 'pipeline' or 'ground_truth'")
-        if self.chunk < 1:
-            raise ValueError(f"chunk ({self.chunk}) must be at least 1 (1: the action alone)")
+        target_width(self.chunk)  # refuses a chunk below 1
         if self.chunk > 1 and not getattr(MODELS[self.model], "trainable", True):
             raise ModelError(f"model {self.model!r} predicts no action chunk: use chunk 1")
         pre = from_config(self.preprocess)

@@ -19,12 +19,13 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from policy.chunk import POSE_DIM, target_width
+
 
 class ActionHeads(nn.Module):
     def __init__(self, in_features: int, hidden: int = 512, latent: int = 256, chunk: int = 1) -> None:
         super().__init__()
-        if chunk < 1:
-            raise ValueError(f"chunk must be at least 1 (1: the action alone), got {chunk}")
+        target_width(chunk)  # refuses a chunk below 1
         self.chunk = chunk
         self.trunk = nn.Sequential(
             nn.Linear(in_features, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, latent), nn.ReLU(inplace=True)
@@ -38,7 +39,7 @@ class ActionHeads(nn.Module):
             self.rotation[-1].bias.copy_(torch.tensor([1.0, 0, 0, 0, 1, 0]))
         if chunk > 1:  # the future poses, each starting at "here, unturned"
             self.future = nn.Sequential(
-                nn.Linear(latent + 3, latent), nn.ReLU(inplace=True), nn.Linear(latent, 9 * (chunk - 1))
+                nn.Linear(latent + 3, latent), nn.ReLU(inplace=True), nn.Linear(latent, POSE_DIM * (chunk - 1))
             )
             nn.init.zeros_(self.future[-1].weight)
             with torch.no_grad():
@@ -54,5 +55,5 @@ class ActionHeads(nn.Module):
             "gripper_logit": self.gripper(features).squeeze(1),
         }
         if self.chunk > 1:
-            out["future"] = self.future(zt).view(-1, self.chunk - 1, 9)
+            out["future"] = self.future(zt).view(-1, self.chunk - 1, POSE_DIM)
         return out
