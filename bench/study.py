@@ -39,7 +39,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from core.evaluation import seed_list, wilson_interval  # noqa: E402
+from core.evaluation import MILESTONE, seed_list, wilson_interval  # noqa: E402
 from core.training import PAPER_BEST_AUGMENTATIONS  # noqa: E402
 
 RECORD_SEED = {"train": 600_000, "heldout": 650_000}  # demonstrations; evaluation seeds are 700 000+
@@ -354,33 +354,6 @@ def stage_offline(folder: Path, snapshot: Path, split: str = "test") -> dict:
 
 
 VIDEOS_PER_ARM = 3
-MOVED_M = 0.01  # push: the object moved this far from where it stood, so the tool reached it
-LIFTED_M = 0.02  # stack: the small object rose this far off the table, so the grasp held
-
-
-class Milestones:
-    """The paper's partial successes, read from the simulator's privileged state after every step:
-    push — reached the object (it moved at least MOVED_M); stack — grasped (the small object lifted
-    at least LIFTED_M)."""
-
-    def __init__(self, task: str, robot) -> None:
-        self.task, self.robot = task, robot
-        self.index = 0 if task == "push" else 1
-        self.start = None
-        self.moved = 0.0
-        self.lifted = 0.0
-
-    def __call__(self, _step: dict) -> None:
-        p = self.robot.on_sim_thread(lambda: self.robot.env.world.object_position(self.index).copy())
-        if self.start is None:
-            self.start = p
-        self.moved = max(self.moved, float(np.linalg.norm(p[:2] - self.start[:2])))
-        self.lifted = max(self.lifted, float(p[2] - self.start[2]))
-
-    def result(self) -> dict:
-        if self.task == "push":
-            return {"object_moved_m": round(self.moved, 4), "reached": self.moved >= MOVED_M}
-        return {"object_lifted_m": round(self.lifted, 4), "grasped": self.lifted >= LIFTED_M}
 
 
 def episodes_dir(folder: Path, driver: str, split: str = "heldout") -> Path:
@@ -420,7 +393,6 @@ def stage_closed_loop(
                 robot.connect()
             robot.reset_fault("study")
             robot.arm("study")
-            milestones = Milestones(task, robot)
             r = run_episode(
                 robot,
                 policy,
@@ -436,7 +408,6 @@ def stage_closed_loop(
                 episodes_dir(folder, driver, split).parent
                 / ("episodes" if driver == "sim" else f"episodes-{driver}")
                 / (str(seed) if split == "heldout" else f"{split}-{seed}"),
-                on_step=milestones,
             )
             cache.parent.mkdir(parents=True, exist_ok=True)
             cache.write_text(
@@ -446,7 +417,7 @@ def stage_closed_loop(
                         "outcome": r.outcome,
                         "success": bool(r.success),
                         "steps": r.steps,
-                        **milestones.result(),
+                        **(r.summary.get("milestones") or {}),
                     }
                 )
             )
@@ -508,7 +479,7 @@ def rate(k: int, n: int) -> str:
 
 def report(out: Path, task: str, driver: str = "sim") -> None:
     """The paper's table for ``task``: partial and full success (Wilson 95 %) beside offline BC-MSE."""
-    partial = "reached" if task == "push" else "grasped"
+    partial = MILESTONE[task]
     rows = []
     for name in arms(task):
         folder = arm_dir(out, task, name)
@@ -589,7 +560,7 @@ def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: in
     from sim.tasks import task_scene
     from sim.tool import TCP
 
-    partial = "reached" if task == "push" else "grasped"
+    partial = MILESTONE[task]
     done = []
     for name in arms(task):
         eps = [json.loads(p.read_text()) for p in sorted(episodes_dir(arm_dir(out, task, name), driver).glob("*.json"))]

@@ -1,4 +1,5 @@
-"""Closed-loop evaluation conventions: fixed seed lists per split, and Wilson 95 % intervals.
+"""Closed-loop evaluation conventions: fixed seed lists per split, Wilson 95 % intervals, and the
+paper's partial success per task (``MILESTONE``: push *reached* the object, stack *grasped* it).
 
 Every compared arm runs the same episodes: ``seed_list(split, n)`` is a fixed list (the first ``n``
 of an endless one), so 50 episodes of one policy and of another meet the same scenes and starts.
@@ -14,6 +15,8 @@ Example::
 from __future__ import annotations
 
 import math
+
+MILESTONE = {"push": "reached", "stack": "grasped"}  # judged by the simulator (sim.demonstrators.Milestones)
 
 # far from the recording seeds (demonstrations use 0…599 999 in the benches): no overlap
 SEED_BASES = {"heldout": 700_000, "train": 800_000}

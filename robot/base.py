@@ -229,6 +229,12 @@ class Robot(ABC):
         """Success from privileged state (simulation only); None on a real robot."""
         return None
 
+    def privileged_milestones(self) -> dict | None:
+        """The task's partial success so far from privileged state (simulation only: push
+        ``reached``, stack ``grasped``, ``sim.demonstrators.Milestones``); None on a real robot.
+        The control loop asks after every step."""
+        return None
+
     @property
     def task(self) -> str | None:
         """The task a simulated robot's scene is set up for (None on a real robot)."""

@@ -237,6 +237,7 @@ class _Episode:
         self.gripper = GripperHysteresis(spec.gripper_close, spec.gripper_open)
         self.outcome: str | None = None
         self.success: bool | None = None
+        self.milestones: dict | None = None  # the partial success (simulation only)
         self.error: str | None = None
         self.sent = self.dropped = self.clipped = 0
         self.latencies: dict[str, list[float]] = {k: [] for k in STAGES}
@@ -289,6 +290,7 @@ class _Episode:
             return outcome
         if self.on_step is not None:
             self.on_step(record)
+        self.milestones = robot.privileged_milestones()
         self.success = robot.privileged_success()
         return "success" if self.success else None
 
@@ -331,6 +333,7 @@ class _Episode:
             "outcome": self.outcome,
             "error": self.error,
             "success": self.success,
+            "milestones": self.milestones,
             "steps": steps,
             "sent": self.sent,
             "dropped": self.dropped,

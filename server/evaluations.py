@@ -10,10 +10,11 @@ import io
 import json
 
 import numpy as np
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from core.evaluation import wilson_interval
-from server.models import EvaluationEpisode, ModelStatus, Policy, Robot
+from core.evaluation import MILESTONE, wilson_interval
+from server.models import EvaluationEpisode, Job, JobKind, ModelStatus, Policy, Robot
 from server.storage import BlobNotFound
 from server.timeline import Timeline
 
@@ -31,6 +32,12 @@ DEFAULTS = {
 
 def evaluation_summary(db: Session, job_id: int) -> dict:
     eps = db.query(EvaluationEpisode).filter_by(job_id=job_id).order_by(EvaluationEpisode.index).all()
+    return summarise_episodes(eps)
+
+
+def summarise_episodes(eps: list[EvaluationEpisode]) -> dict:
+    """Episodes counted: outcomes, the success rate over the judged ones with its Wilson 95 %
+    interval, and the partial success where the simulator judged it."""
     outcomes: dict[str, int] = {}
     for e in eps:
         outcomes[e.outcome] = outcomes.get(e.outcome, 0) + 1
@@ -44,6 +51,83 @@ def evaluation_summary(db: Session, job_id: int) -> dict:
         "success_rate": wins / len(judged) if judged else 0.0,
         "ci95": [lo, hi],
         "outcomes": outcomes,
+        "milestone": milestone_summary(eps),
+    }
+
+
+def milestone_summary(eps: list[EvaluationEpisode]) -> dict | None:
+    """The paper's partial success over the episodes the simulator judged it for (push: reached
+    the object; stack: grasped it; ``core.evaluation.MILESTONE``), with its Wilson 95 % interval;
+    None where no episode has it (a real robot's)."""
+    if not eps:
+        return None
+    name = MILESTONE[eps[0].task.value]
+    seen = [m[name] for e in eps if isinstance(m := (e.summary or {}).get("milestones"), dict) and name in m]
+    if not seen:
+        return None
+    k = sum(bool(v) for v in seen)
+    lo, hi = wilson_interval(k, len(seen))
+    return {"name": name, "count": k, "judged": len(seen), "rate": k / len(seen), "ci95": [lo, hi]}
+
+
+def results_table(db: Session, task: str | None = None) -> list[dict]:
+    """The paper's table from what was deployed: one row per deployment job that ran an episode,
+    its policy (model, augmentations, data fraction, offline BC-MSE against random actions) beside
+    its closed-loop partial and full success with Wilson 95 % intervals. Four queries, whatever the
+    number of rows."""
+    jobs = db.scalars(select(Job).where(Job.kind == JobKind.deploy_policy).order_by(Job.id)).all()
+    by_job: dict[int, list[EvaluationEpisode]] = {}
+    if jobs:
+        q = select(EvaluationEpisode).where(EvaluationEpisode.job_id.in_([j.id for j in jobs]))
+        for e in db.scalars(q.order_by(EvaluationEpisode.index)):
+            by_job.setdefault(e.job_id, []).append(e)
+    jobs = [j for j in jobs if j.id in by_job]
+    versions = {j.params.get("policy_version") for j in jobs}
+    policies = {p.version: p for p in db.scalars(select(Policy).where(Policy.version.in_(versions)))} if jobs else {}
+    robot_ids = {j.params.get("robot_id") for j in jobs}
+    robots = {r.id: r for r in db.scalars(select(Robot).where(Robot.id.in_(robot_ids)))} if jobs else {}
+    rows = []
+    for job in jobs:
+        eps = by_job[job.id]
+        if task is not None and eps[0].task.value != task:
+            continue
+        policy, robot = policies.get(job.params.get("policy_version")), robots.get(job.params.get("robot_id"))
+        rows.append(
+            {
+                "job_id": job.id,
+                "status": job.status.value,
+                "created_at": job.created_at.isoformat(),
+                "task": eps[0].task.value,
+                "split": job.params.get("split", DEFAULTS["split"]),
+                "policy": _policy_row(policy, job.params.get("policy_version")),
+                "robot": {"id": robot.id, "name": robot.name, "driver": robot.driver} if robot else None,
+                **summarise_episodes(eps),
+            }
+        )
+    return rows
+
+
+def _policy_row(policy: Policy | None, version: int | None) -> dict:
+    """What the results table shows of a policy: its recipe and its offline error."""
+    if policy is None:
+        return {"version": version, "deleted": True}
+    m, cfg = policy.metrics or {}, policy.config or {}
+    bc = (m.get("bc_mse") or {}).get("value")
+    rand = ((m.get("random") or {}).get("bc_mse") or {}).get("value")
+    return {
+        "version": policy.version,
+        "status": policy.status.value,
+        "model": policy.model,
+        "dataset_id": policy.dataset_id,
+        "augmentations": list(cfg.get("augmentations") or []),
+        "fraction": cfg.get("fraction", 1.0),
+        "steps": cfg.get("steps"),
+        "chunk": cfg.get("chunk", 1),
+        "offline_split": m.get("split"),
+        "bc_mse": bc,
+        "bc_mse_ci95": (m.get("bc_mse") or {}).get("ci95"),
+        "random_bc_mse": rand,
+        "random_ratio": rand / bc if bc and rand else None,
     }
 
 

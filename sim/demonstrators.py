@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.evaluation import MILESTONE
 from sim.hand import Frame, Hand, ToolPose
 from sim.scene import TABLE_TOP, TARGET_RADIUS
 from sim.world import World
@@ -267,3 +268,33 @@ def stack_success(world: World) -> bool:
 
 SCRIPTS = {"push": PushScript, "stack": StackScript}
 SUCCESS = {"push": push_success, "stack": stack_success}
+
+MOVED_M = 0.01  # push: the object moved this far from where it stood, so the tool reached it
+LIFTED_M = 0.02  # stack: the small object rose this far off the table, so the grasp held
+
+
+class Milestones:
+    """The paper's partial successes, from privileged state: push — *reached* the object (it moved
+    at least ``MOVED_M`` across the table from where it stood); stack — *grasped* (the small object
+    rose at least ``LIFTED_M``). :meth:`update` after every control step keeps the most so far."""
+
+    def __init__(self, task: str) -> None:
+        self.task = task
+        self.index = 0 if task == "push" else 1  # the pushed object; the small object stacked on top
+        self.start: np.ndarray | None = None
+        self.moved = 0.0
+        self.lifted = 0.0
+
+    def update(self, world: World) -> dict:
+        p = world.object_position(self.index)
+        if self.start is None:
+            self.start = p.copy()
+        self.moved = max(self.moved, float(np.linalg.norm(p[:2] - self.start[:2])))
+        self.lifted = max(self.lifted, float(p[2] - self.start[2]))
+        return self.result()
+
+    def result(self) -> dict:
+        name = MILESTONE[self.task]
+        if self.task == "push":
+            return {"object_moved_m": round(self.moved, 4), name: self.moved >= MOVED_M}
+        return {"object_lifted_m": round(self.lifted, 4), name: self.lifted >= LIFTED_M}

@@ -26,7 +26,7 @@ import numpy as np
 
 from core.action import Action
 from core.geometry import apply_motion, matrix_from_quat_wxyz, quat_wxyz_from_matrix
-from sim.demonstrators import SUCCESS, start_pose
+from sim.demonstrators import SUCCESS, Milestones, start_pose
 from sim.record import random_streams
 from sim.tasks import task_scene
 from sim.tool import camera_centre_for_tcp, tool_orientation
@@ -65,6 +65,7 @@ class GrabberEnv:
         self._R = np.eye(3)
         self._c = np.zeros(3)
         self._gripper = 0
+        self._milestones = Milestones(task)
 
     def reset(self, seed: int, split: str = "train", start: tuple[np.ndarray, np.ndarray] | None = None) -> Observation:
         """A new episode; seed ``s`` gives the same scene as ``demoat sim record`` with seed ``s``."""
@@ -74,6 +75,8 @@ class GrabberEnv:
         spec = task_scene(rs["scene"], self.task, split)
         self.world = World(spec, width=self.width, height=self.height, fps=self.fps)
         self.world.settle(5)
+        self._milestones = Milestones(self.task)
+        self._milestones.update(self.world)  # where the objects stood when the episode began
         if start is None:
             start = self.default_start(seed)
         self._R, self._c = np.asarray(start[0], dtype=float), np.asarray(start[1], dtype=float)
@@ -155,6 +158,11 @@ class GrabberEnv:
     def success(self) -> bool:
         """The task's success test, from privileged state."""
         return bool(SUCCESS[self.task](self._world()))
+
+    def milestones(self) -> dict:
+        """The paper's partial success so far (``sim.demonstrators.Milestones``), from privileged
+        state: call it after each step; it keeps the most the object moved (push) or rose (stack)."""
+        return self._milestones.update(self._world())
 
     def _world(self) -> World:
         if self.world is None:

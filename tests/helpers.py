@@ -297,3 +297,78 @@ def build_push_dataset(api, admin, test_scene: str = "garage") -> int:
     job = wait_job(api, admin, r.json()["job_id"])
     assert job["status"] == "succeeded", job["error"]
     return r.json()["id"]
+
+
+def record_deployment(
+    *,
+    version: int,
+    model: str,
+    augmentations: list[str],
+    fraction: float,
+    bc_mse: float,
+    random_bc_mse: float,
+    successes: list[bool | None],
+    milestones: list[bool] | None,
+    robot: str = "sim-1",
+    driver: str = "sim",
+    task: str = "push",
+    split: str = "heldout",
+) -> int:
+    """A finished deployment as the worker leaves it in the database: the policy it ran (registered
+    with its recipe and offline metrics, if not yet), the robot, the job and one evaluation episode
+    per entry of ``successes`` (None: not judged yet), each with the simulator's partial success
+    from ``milestones`` (None: a real robot's, which has none). Returns the job's id."""
+    from sqlalchemy import select
+
+    from core.evaluation import MILESTONE
+    from server.db import session_scope
+    from server.models import EvaluationEpisode, Job, JobKind, JobStatus, Policy, Robot, Task
+
+    with session_scope() as s:
+        policy = s.scalars(select(Policy).where(Policy.version == version)).first()
+        if policy is None:
+            policy = Policy(
+                version=version,
+                task=Task(task),
+                model=model,
+                key=f"policies/v{version}",
+                config={"model": model, "augmentations": augmentations, "fraction": fraction, "steps": 8},
+                metrics={
+                    "split": "test",
+                    "bc_mse": {"value": bc_mse, "ci95": [bc_mse * 0.9, bc_mse * 1.1]},
+                    "random": {"bc_mse": {"value": random_bc_mse}},
+                },
+            )
+            s.add(policy)
+        arm = s.scalars(select(Robot).where(Robot.name == robot)).first()
+        if arm is None:
+            arm = Robot(name=robot, url="http://127.0.0.1:9", driver=driver, token="t" * 16)
+            s.add(arm)
+        s.flush()
+        job = Job(
+            kind=JobKind.deploy_policy,
+            status=JobStatus.succeeded,
+            params={"policy_version": version, "robot_id": arm.id, "split": split, "episodes": len(successes)},
+        )
+        s.add(job)
+        s.flush()
+        for k, ok in enumerate(successes):
+            summary = {"outcome": "success" if ok else "max_steps", "success": ok}
+            if milestones is not None:
+                summary["milestones"] = {MILESTONE[task]: milestones[k]}
+            s.add(
+                EvaluationEpisode(
+                    job_id=job.id,
+                    policy_id=policy.id,
+                    robot_id=arm.id,
+                    task=Task(task),
+                    split=split,
+                    seed=700_000 + k,
+                    index=k,
+                    outcome=summary["outcome"],
+                    success=ok,
+                    steps=10,
+                    summary=summary,
+                )
+            )
+        return job.id

@@ -144,6 +144,7 @@ def _record(
                     for key in (
                         "outcome",
                         "success",
+                        "milestones",
                         "steps",
                         "clipped_steps",
                         "elapsed_s",

@@ -161,6 +161,9 @@ class SimRobot(Robot):
     def privileged_success(self) -> bool:
         return self._sim(lambda: self._env().success())
 
+    def privileged_milestones(self) -> dict:
+        return self._sim(lambda: self._env().milestones())
+
     def on_sim_thread(self, fn: Callable[[], T]) -> T:
         """Run ``fn`` where the simulator lives (tests and benches that inspect the world)."""
         return self._sim(fn)

@@ -32,6 +32,7 @@ def test_the_start_page_shows_each_role_its_pages_and_health_in_words(browser, l
         "/datasets.html",
         "/policies.html",
         "/robots.html",
+        "/results.html",
         "/jobs.html",
         "/users.html",
         "/files.html",

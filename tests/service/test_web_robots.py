@@ -4,10 +4,13 @@ driver and a taken name refused first, the API's words beside the form), sees it
 live camera, is refused a deployment while the robot is disarmed (in words), arms it, and presses
 the always-visible E-STOP, which the API confirms; when the controller goes away the page says
 offline. With the real worker, a tiny policy trained through the API is deployed for one episode
-from the page, its video shown and the episode marked by the operator. Desktop and phone width; a
+from the page, its video shown and the episode marked by the operator, and the deployment is a row
+of the results page. Desktop and phone width; a
 demonstrator gets 403."""
 
 from __future__ import annotations
+
+import re
 
 import httpx
 import pytest
@@ -269,6 +272,7 @@ def test_a_deployment_launched_from_the_page_runs_and_its_episode_is_marked(
         page.wait_for_selector(f"{card} .rate[data-judged='1'][data-successes='0']")
         assert "pushed the can off the table" in row.locator("td.note").inner_text()
         assert "0/1 judged successes" in page.inner_text(f"{card} .rate")
+        assert re.search(r"reached [01]/1 \(", page.inner_text(f"{card} .rate"))  # the simulator judged it
         got = httpx.get(f"{live_server}/api/jobs/{job_id}/episodes", headers=admin.headers).json()
         assert got["successes"] == 0 and got["judged"] == 1
         assert got["items"][0]["operator_note"] == "pushed the can off the table"
@@ -281,6 +285,16 @@ def test_a_deployment_launched_from_the_page_runs_and_its_episode_is_marked(
         got = httpx.get(f"{live_server}/api/jobs/{job_id}/episodes", headers=admin.headers).json()
         assert got["successes"] == 1 and got["success_rate"] == 1.0 and got["items"][0]["success"] is True
         assert page.locator(f"{card} svg.rate-bar line.whisker").count() == 3
+
+        # the results page has it as a row: the simulator judged the partial success of every episode
+        results = httpx.get(f"{live_server}/api/evaluations?task=push", headers=admin.headers).json()["items"]
+        assert [r["job_id"] for r in results] == [job_id] and results[0]["successes"] == 1
+        assert results[0]["milestone"]["name"] == "reached" and results[0]["milestone"]["judged"] == 1
+        assert results[0]["policy"]["version"] == 1 and results[0]["policy"]["bc_mse"] > 0
+        page.goto(f"{live_server}/results.html")
+        page.wait_for_selector(f"#results tr[data-job='{job_id}'] td.success[data-count='1'][data-n='1']")
+        page.goto(f"{live_server}/robots.html")
+        page.wait_for_selector(f"{card} tr[data-episode]")
 
         phone = browser.new_context(**PHONE)
         mobile = phone.new_page()

@@ -31,6 +31,7 @@ def pages(demo_id: int) -> dict[str, list[tuple[str, str]]]:
             ("datasets", "/datasets.html"),
             ("policies", "/policies.html"),
             ("robots", "/robots.html"),
+            ("results", "/results.html"),
             ("devices", "/devices.html"),
             ("jobs", "/jobs.html"),
             ("users", "/users.html"),

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from core.action import ACTION_LAYOUT
+from core.evaluation import MILESTONE
 from robot.control import EpisodeSpec, GripperHysteresis, run_episode, step_length, to_action
 from robot.drivers import make_robot
 from robot.policies import ConstantPolicy, PolicyMismatch, ReplayPolicy
@@ -53,6 +54,9 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
         robot, policy, EpisodeSpec(seed=seed, split="train", max_steps=len(policy) + 20, rate_hz=10), tmp_path / "ep"
     )
     assert result.outcome == "success", result.summary
+    # the paper's partial success, judged by the simulator: a push moved the object, a stack lifted it
+    partial = MILESTONE[task]
+    assert result.summary["milestones"][partial] is True, result.summary["milestones"]
     assert robot.frames == 3 * result.steps  # each 10 Hz step lasted its period: three 30 Hz frames
     assert result.summary["clipped_steps"] == 0
     steps = read_steps(tmp_path / "ep")
@@ -67,6 +71,7 @@ def test_the_oracle_succeeds_through_the_simulated_arm(demos, robots, tmp_path):
         robot, policy, EpisodeSpec(seed=12, split="train", max_steps=len(policy) + 20, rate_hz=10), tmp_path / "ep"
     )
     assert result.outcome == "success", result.summary
+    assert result.summary["milestones"]["grasped"] is True and result.summary["milestones"]["object_lifted_m"] > 0.02
     joints = [s["pose"] for s in read_steps(tmp_path / "ep")]
     assert len(joints) == result.steps
 
@@ -82,6 +87,8 @@ def test_the_episode_record(demos, robots, tmp_path):
     assert summary["outcome"] == "max_steps" and summary["spec"]["rate_hz"] == 10
     assert set(summary["latency"]) == {"capture_s", "inference_s", "safety_s", "command_s"}
     assert summary["step_length_source"] == "policy median metric step"
+    # eight steps from the start: the tool has not reached the object yet, and nothing moved it
+    assert summary["milestones"]["reached"] is False and summary["milestones"]["object_moved_m"] < 0.01
     steps = read_steps(folder)
     assert [s["step"] for s in steps] == list(range(8))
     assert all(s["latency"]["inference_s"] >= 0 and "commanded" in s for s in steps)

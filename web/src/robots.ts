@@ -5,6 +5,7 @@
 // frustum per step, synced with the video), and the operator's verdict (success, or failure with its reason).
 import { api, ApiError, CSRF, currentUser, el } from "./lib/api";
 import { $, FINISHED, fmtDate, Job, Policy, showJobState } from "./lib/ml";
+import { pct, rateBar } from "./lib/rates";
 
 interface Robot {
   id: number; name: string; url: string; driver: string; status: Record<string, unknown>; online: boolean;
@@ -19,9 +20,9 @@ interface Viewer { id: string; url: string; frustums: number; clients: number; s
 interface Episodes {
   items: Episode[]; episodes: number; judged: number; successes: number; success_rate: number; ci95: [number, number];
   outcomes: Record<string, number>;
+  milestone: { name: string; count: number; judged: number; rate: number; ci95: [number, number] } | null;
 }
 
-const SVG = "http://www.w3.org/2000/svg";
 const ROBOT_POLL_MS = 2000, CAMERA_MS = 500, JOBS_POLL_MS = 2000, VIEWER_POLL_MS = 500;
 let robots: Robot[] = [];
 const robotName = new Map<number, string>();
@@ -42,7 +43,6 @@ function words(e: unknown): string {
 }
 
 const yes = (v: unknown) => (v ? "yes" : "no");
-const pct = (v: number) => `${Math.round(100 * v)} %`;
 
 // --- robots -------------------------------------------------------------------------------------
 
@@ -351,39 +351,13 @@ function updateJob(jc: JobCard): void {
   else msg.textContent = job.message || (job.status === "queued" ? "waiting for a worker…" : "starting…");
 }
 
-function rateBar(s: Episodes): HTMLElement {
-  const svg = document.createElementNS(SVG, "svg");
-  svg.setAttribute("viewBox", "0 0 200 30");
-  svg.setAttribute("class", "rate-bar");
-  svg.setAttribute("role", "img");
-  const [lo, hi] = s.ci95 ?? [0, 1];
-  svg.setAttribute("aria-label", `success rate ${pct(s.success_rate)}, Wilson 95 % interval ${pct(lo)} to ${pct(hi)}`);
-  const add = (tag: string, attrs: Record<string, string | number>) => {
-    const e = document.createElementNS(SVG, tag);
-    for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, String(v));
-    svg.append(e);
-    return e;
-  };
-  const X = (v: number) => 4 + 192 * Math.max(0, Math.min(1, v));
-  add("rect", { x: 4, y: 6, width: 192, height: 12, rx: 2, class: "track" });
-  if (s.judged) {
-    add("rect", { x: 4, y: 6, width: X(s.success_rate) - 4, height: 12, rx: 2, class: "fill" });
-    add("line", { x1: X(lo), x2: X(hi), y1: 12, y2: 12, class: "whisker" });
-    for (const v of [lo, hi]) add("line", { x1: X(v), x2: X(v), y1: 3, y2: 21, class: "whisker" });
-  }
-  for (const v of [0, 0.5, 1]) {
-    const t = add("text", { x: X(v), y: 29, class: "tick", "text-anchor": v === 0 ? "start" : v === 1 ? "end" : "middle" });
-    t.textContent = pct(v);
-  }
-  return svg as unknown as HTMLElement;
-}
-
 function rateText(s: Episodes): string {
   if (!s.episodes) return "No episode recorded yet.";
   const outcomes = Object.entries(s.outcomes ?? {}).map(([k, n]) => `${k} ${n}`).join(", ");
   if (!s.judged) return `${s.episodes} episode${s.episodes === 1 ? "" : "s"} (${outcomes}), none judged yet.`;
+  const m = s.milestone;
   return `${s.successes}/${s.judged} judged successes: ${pct(s.success_rate)}, Wilson 95 % [${pct(s.ci95[0])}, ${pct(s.ci95[1])}]`
-    + ` · ${s.episodes} recorded (${outcomes})`;
+    + (m ? ` · ${m.name} ${m.count}/${m.judged} (${pct(m.rate)})` : "") + ` · ${s.episodes} recorded (${outcomes})`;
 }
 
 function episodeRow(e: Episode, fps: number): HTMLElement {
@@ -552,7 +526,7 @@ async function loadEpisodes(jc: JobCard): Promise<void> {
     const rate = card.querySelector<HTMLElement>(".rate")!;
     rate.dataset.successes = String(s.successes);
     rate.dataset.judged = String(s.judged);
-    rate.replaceChildren(rateBar(s), el("p", { class: "rate-text small" }, rateText(s)));
+    rate.replaceChildren(rateBar({ count: s.successes, n: s.judged, rate: s.success_rate, ci95: s.ci95 }), el("p", { class: "rate-text small" }, rateText(s)));
     const body = card.querySelector("tbody")!;
     for (const e of s.items) {
       let tr = jc.rows.get(e.id);

@@ -38,6 +38,7 @@ GUARDED = {
     "datasets.html": Role.admin,
     "policies.html": Role.admin,
     "robots.html": Role.admin,
+    "results.html": Role.admin,
     "jobs.html": Role.admin,
     "users.html": Role.admin,
     "files.html": Role.admin,

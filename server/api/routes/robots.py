@@ -16,10 +16,11 @@ from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
+from core.evaluation import MILESTONE
 from server.api.deps import AdminUser, SessionDep, SettingsDep
 from server.api.routes.viewer import ViewerOut, viewer_out
 from server.api.schemas import Strict
-from server.evaluations import EpisodeRecordMissing, episode_timeline, evaluation_summary
+from server.evaluations import EpisodeRecordMissing, episode_timeline, evaluation_summary, results_table
 from server.models import EvaluationEpisode, Job, Robot, utcnow
 from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
 from server.robot_hosts import RobotHostRefused
@@ -195,6 +196,19 @@ class EpisodeOut(BaseModel):
 class EpisodeMark(Strict):
     success: bool
     note: str = Field(default="", max_length=2000)  # the failure's reason, when it failed
+
+
+@episodes_router.get("/api/evaluations")
+def evaluations(admin: AdminUser, db: SessionDep, task: str | None = None) -> dict:
+    """The paper's table from every deployment that ran: per job, its policy (model, augmentations,
+    data fraction, offline BC-MSE against random actions) beside its closed-loop success and the
+    task's partial success (push: reached the object; stack: grasped it), with Wilson 95 %
+    intervals. ``task`` (push or stack) keeps that task's rows."""
+    if task is not None and task not in MILESTONE:
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT, f"task must be one of {', '.join(MILESTONE)}, not {task!r}"
+        )
+    return {"items": results_table(db, task), "milestones": MILESTONE}
 
 
 @episodes_router.get("/api/jobs/{job_id}/episodes")

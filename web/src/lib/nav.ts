@@ -17,6 +17,7 @@ export const PAGES: SitePage[] = [
   { href: "/datasets.html", title: "Datasets", what: "freeze accepted demos into a dataset", role: "admin" },
   { href: "/policies.html", title: "Policies", what: "train, compare and accept policies", role: "admin" },
   { href: "/robots.html", title: "Robots", what: "arm, deploy, watch and stop robots", role: "admin" },
+  { href: "/results.html", title: "Results", what: "closed-loop success of every deployment beside its offline error", role: "admin" },
   { href: "/jobs.html", title: "Jobs", what: "every job on the workers: progress, logs, cancel", role: "admin" },
   { href: "/users.html", title: "Users", what: "accounts, roles, passwords and tokens", role: "admin" },
   { href: "/files.html", title: "Files", what: "a demo's stored files and its original video", role: "admin" },

@@ -38,7 +38,7 @@ export function niceTicks(lo: number, hi: number, count = 5, minStep = 0): numbe
   return out;
 }
 
-function logTicks(lo: number, hi: number): number[] {
+export function logTicks(lo: number, hi: number): number[] {
   const a = Math.floor(Math.log10(lo)), b = Math.ceil(Math.log10(hi)), out: number[] = [];
   const mults = b - a <= 2 ? [1, 2, 5] : [1];
   for (let k = a; k <= b; k++) for (const m of mults) { const v = m * 10 ** k; if (v >= lo * 0.999 && v <= hi * 1.001) out.push(v); }

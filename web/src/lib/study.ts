@@ -51,7 +51,7 @@ export function summarise(runs: StudyRun[]): StudySummary {
     done: done.length, skipped: runs.filter((r) => r.skipped).map((r) => r.name) };
 }
 
-function svg(w: number, h: number, label: string, cls: string): SVGSVGElement {
+export function svg(w: number, h: number, label: string, cls: string): SVGSVGElement {
   const s = document.createElementNS(SVG, "svg");
   s.setAttribute("viewBox", `0 0 ${w} ${h}`);
   s.setAttribute("width", String(w));  // its own size at most (CSS shrinks it to fit, never enlarges it)
@@ -61,7 +61,7 @@ function svg(w: number, h: number, label: string, cls: string): SVGSVGElement {
   return s;
 }
 
-function add(parent: Element, tag: string, attrs: Record<string, string | number>, text?: string): SVGElement {
+export function add(parent: Element, tag: string, attrs: Record<string, string | number>, text?: string): SVGElement {
   const e = document.createElementNS(SVG, tag);
   for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, String(v));
   if (text != null) e.textContent = text;
@@ -126,9 +126,9 @@ export function heatmap(s: StudySummary, id: string): SVGSVGElement {
   return root;
 }
 
-const PALETTE = ["#1565c0", "#ef6c00", "#2e7d32", "#c2185b", "#6a1b9a", "#00838f", "#8d6e63", "#546e7a"];
+export const PALETTE = ["#1565c0", "#ef6c00", "#2e7d32", "#c2185b", "#6a1b9a", "#00838f", "#8d6e63", "#546e7a"];
 
-function niceStep(span: number, ticks = 4): number {
+export function niceStep(span: number, ticks = 4): number {
   const raw = span / ticks, p = 10 ** Math.floor(Math.log10(raw)), m = raw / p;
   return (m <= 1 ? 1 : m <= 2 ? 2 : m <= 5 ? 5 : 10) * p;
 }
