@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -24,6 +23,7 @@ from pathlib import Path
 
 import httpx
 
+from robot.local_service import free_port
 from server.up import api_argv
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -61,12 +61,6 @@ def run_child(env: dict, code: str, timeout_s: float = 300) -> str:
     if out.returncode != 0:
         raise SystemExit(f"could not prepare the database: {out.stderr[-2000:]}")
     return out.stdout
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @contextlib.contextmanager

@@ -3,9 +3,9 @@ closed-loop success on held-out rooms and objects, with each arm's offline BC-MS
 
 Every stage caches its results under ``--out`` and skips what is done, so a run that stops (a
 session's end) loses nothing; run it again with the same arguments to go on, or ``--report`` to
-print the tables of what is finished. Closed-loop episodes run through the robot's control loop
-in-process (``robot.control.run_episode`` on the ``sim`` driver: the same loop the controller
-service runs) on the fixed held-out seed list (``core.evaluation.seed_list``), so every arm meets
+print the tables of what is finished. Closed-loop episodes run through the robot controller service
+(``demoat robot serve`` in its own process, ``robot.local_service``, called with the deployment
+job's client) on the fixed held-out seed list (``core.evaluation.seed_list``), so every arm meets
 the same episodes.
 
     .venv/bin/python bench/study.py --task push --demos 300 --offline-heldout 30 --episodes 50 --out study/
@@ -373,58 +373,70 @@ def stage_closed_loop(
     split: str = "heldout",
     step_length_m: float | None = None,
 ) -> list[dict]:
-    """``n`` closed-loop episodes of the policy in ``folder`` (cached per seed); ``step_length_m``:
-    the metres one normalised unit moves (None: the policy's own, from its snapshot's metric scale)."""
+    """``n`` closed-loop episodes of the policy in ``folder`` (cached per seed), each through the
+    robot controller service as a deployment runs it: ``demoat robot serve`` in its own process
+    (``robot.local_service``) with the ``driver`` robot, the checkpoint folder as the policy, an
+    episode started and polled with the deployment job's client (``server.robot_client``), its
+    record fetched over the service's API. ``step_length_m``: the metres one normalised unit
+    moves (None: the policy's own, from its snapshot's metric scale)."""
+    import secrets
+    import tempfile
+
     from tqdm import tqdm
 
-    from robot.control import EpisodeSpec, run_episode
-    from robot.drivers import make_robot
-    from robot.policies import load_checkpoint
+    from robot.local_service import local_service
+    from robot.recording import FILES, VIDEO
+    from server.robot_client import RobotClient, RobotRefused
 
-    results = []
-    robot = None
-    policy = None
-    for k, seed in enumerate(tqdm(seed_list(split, n), desc=f"closed loop {folder.name}", unit="episode")):
-        cache = episodes_dir(folder, driver, split) / f"{seed}.json"
-        if not cache.exists():
-            if robot is None:
-                policy = load_checkpoint(folder, task=task, threads=1)
-                robot = make_robot(driver, {"task": task, "width": size[0], "height": size[1]})
-                robot.connect()
-            robot.reset_fault("study")
-            robot.arm("study")
-            r = run_episode(
-                robot,
-                policy,
-                EpisodeSpec(
-                    task=task,
-                    seed=seed,
-                    split=split,
-                    max_steps=max_steps,
-                    rate_hz=10,
-                    step_length_m=step_length_m,
-                    record_video=k < VIDEOS_PER_ARM and split == "heldout",  # examples for the report
-                ),
-                episodes_dir(folder, driver, split).parent
-                / ("episodes" if driver == "sim" else f"episodes-{driver}")
-                / (str(seed) if split == "heldout" else f"{split}-{seed}"),
-            )
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            cache.write_text(
-                json.dumps(
-                    {
-                        "seed": seed,
-                        "outcome": r.outcome,
-                        "success": bool(r.success),
-                        "steps": r.steps,
-                        **(r.summary.get("milestones") or {}),
-                    }
+    seeds = seed_list(split, n)
+    cache = {seed: episodes_dir(folder, driver, split) / f"{seed}.json" for seed in seeds}
+    records = episodes_dir(folder, driver, split).parent / ("episodes" if driver == "sim" else f"episodes-{driver}")
+    todo = [seed for seed in seeds if not cache[seed].exists()]
+    if todo:
+        token = secrets.token_urlsafe(16)
+        robot = {"task": task, "width": size[0], "height": size[1]}
+        with (
+            tempfile.TemporaryDirectory(prefix="study-robot-") as tmp,
+            local_service(Path(tmp), token, robot, driver) as url,
+        ):
+            client = RobotClient(url, token, timeout_s=30.0)
+            for seed in tqdm(todo, desc=f"closed loop {folder.name}", unit="episode"):
+                video = seeds.index(seed) < VIDEOS_PER_ARM and split == "heldout"  # examples for the report
+                try:
+                    client.reset("study")  # a stopped episode (stuck, refused) leaves the robot to be reset and armed
+                except RobotRefused:
+                    pass
+                client.arm("study")
+                request = {
+                    "policy": {"kind": "checkpoint", "path": str(folder.resolve())},
+                    "task": task,
+                    "seed": seed,
+                    "split": split,
+                    "max_steps": max_steps,
+                    "rate_hz": 10,
+                    "step_length_m": step_length_m,
+                    "record_video": video,
+                }
+                view = client.run_episode(request, poll_s=0.2)
+                r = view.get("result") or {}
+                record = records / (str(seed) if split == "heldout" else f"{split}-{seed}")
+                record.mkdir(parents=True, exist_ok=True)
+                for name in FILES:
+                    if name != VIDEO or video:
+                        (record / name).write_bytes(client.episode_file(view["id"], name))
+                cache[seed].parent.mkdir(parents=True, exist_ok=True)
+                cache[seed].write_text(
+                    json.dumps(
+                        {
+                            "seed": seed,
+                            "outcome": r.get("outcome") or view.get("state"),
+                            "success": bool(r.get("success")),
+                            "steps": int(r.get("steps") or 0),
+                            **(r.get("milestones") or {}),
+                        }
+                    )
                 )
-            )
-        results.append(json.loads(cache.read_text()))
-    if robot is not None:
-        robot.disconnect()
-    return results
+    return [json.loads(cache[seed].read_text()) for seed in seeds]
 
 
 def stage_select(

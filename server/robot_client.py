@@ -12,6 +12,8 @@ Example::
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from typing import Any
 
 import httpx
@@ -90,6 +92,22 @@ class RobotClient:
     def episode(self, episode_id: str) -> dict:
         """The episode's view; asking renews the controller's lease on it (it stops if nobody asks)."""
         return self._json("GET", f"/api/episodes/{episode_id}")
+
+    def run_episode(self, request: dict, poll_s: float = 1.0, on_poll: Callable[[dict], None] | None = None) -> dict:
+        """Start an episode and ask about it every ``poll_s`` (which keeps its lease) until it
+        ends; its last view, with ``result`` (the episode's summary). ``on_poll(view)`` runs after
+        each answer while it runs; when it raises, the episode is stopped and the error passes on."""
+        view = self.start_episode(request)
+        while view["state"] == "running":
+            time.sleep(poll_s)
+            if on_poll is not None:
+                try:
+                    on_poll(view)
+                except BaseException:
+                    self.stop_episode(view["id"])
+                    raise
+            view = self.episode(view["id"])
+        return view
 
     def stop_episode(self, episode_id: str) -> dict:
         return self._json("POST", f"/api/episodes/{episode_id}/stop", timeout_s=60.0)

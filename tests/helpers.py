@@ -197,70 +197,23 @@ def login(page, base, person, then="/upload.html"):
 # --- the robot controller ---------------------------------------------------------------------
 
 
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def robot_service(
     folder: Path, token: str, task: str = "push", driver: str = "sim", size=(64, 48), watchdog_stop_s: float = 10.0
 ):
     """``demoat robot serve`` in its own process on a free loopback port (a generator for
-    fixtures): yields its URL; the simulated robot renders ``size`` frames. The watchdog waits
-    longer than on a robot (a loaded 2-core test machine can take seconds for a step; the
-    watchdog itself is tested in tests/unit/test_robot_*)."""
-    import subprocess
-    import sys
+    fixtures; robot.local_service): yields its URL; the simulated robot renders ``size`` frames.
+    The watchdog waits longer than on a robot (a loaded 2-core test machine can take seconds for a
+    step; the watchdog itself is tested in tests/unit/test_robot_*)."""
+    from robot.local_service import local_service
 
-    import httpx
-
-    folder.mkdir(parents=True, exist_ok=True)
-    cfg = {
-        "driver": driver,
-        "token": token,
-        "episodes_dir": str(folder / "episodes"),
-        "policy_cache": str(folder / "cache"),
-        "robot": {
-            "task": task,
-            "width": size[0],
-            "height": size[1],
-            "safety": {"watchdog_hold_s": watchdog_stop_s / 2, "watchdog_stop_s": watchdog_stop_s},
-        },
+    robot = {
+        "task": task,
+        "width": size[0],
+        "height": size[1],
+        "safety": {"watchdog_hold_s": watchdog_stop_s / 2, "watchdog_stop_s": watchdog_stop_s},
     }
-    (folder / "robot.json").write_text(json.dumps(cfg))
-    port = free_port()
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    env.pop("DEMOAT_ROBOT_TOKEN", None)
-    log = open(folder / "robot.log", "w")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "robot.cli", "serve", "--config", str(folder / "robot.json"), "--port", str(port)],
-        cwd=ROOT,
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
-    url = f"http://127.0.0.1:{port}"
-
-    def up():
-        assert proc.poll() is None, (folder / "robot.log").read_text()[-3000:]
-        try:
-            return httpx.get(url + "/api/health", timeout=1).status_code == 200
-        except httpx.HTTPError:
-            return False
-
-    try:
-        wait_for(up, timeout=90, what="the robot controller")
+    with local_service(folder, token, robot, driver) as url:
         yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        log.close()
 
 
 # The ML flow through the API. ``api`` is anything with ``get`` and ``post`` on paths: FastAPI's

@@ -15,7 +15,6 @@ from __future__ import annotations
 import io
 import shutil
 import tarfile
-import time
 from pathlib import Path
 
 from core.evaluation import seed_list
@@ -26,7 +25,6 @@ from server.registry import archive_url
 from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
 from server.settings import get_settings
 from server.storage import get_blob_store
-from workers.jobs import JobCancelled
 
 RECORD_FILES = ("summary.json", "steps.jsonl", "events.json", "trajectory.txt", "video.mp4")
 POLL_S = 1.0
@@ -85,25 +83,18 @@ def run(params: dict, reporter) -> dict:
 
 
 def _run_episode(client: RobotClient, request: dict, reporter, k: int, n: int) -> dict:
+    def progress(view: dict) -> None:  # raises JobCancelled: the client stops the episode
+        reporter.progress(
+            (k + min(1.0, view.get("step", 0) / max(1, view.get("max_steps") or 1))) / n,
+            f"episode {k + 1}/{n}: step {view.get('step', 0)}",
+        )
+
     try:
-        view = client.start_episode(request)
+        return client.run_episode(request, POLL_S, progress)
     except RobotRefused as e:
         raise DeploymentError(f"the robot refused episode {k + 1}: {e.detail}") from e
     except RobotUnavailable as e:
         raise DeploymentError(str(e)) from e
-    episode_id = view["id"]
-    while view["state"] == "running":
-        time.sleep(POLL_S)
-        try:
-            reporter.progress(
-                (k + min(1.0, view.get("step", 0) / max(1, view.get("max_steps") or 1))) / n,
-                f"episode {k + 1}/{n}: step {view.get('step', 0)}",
-            )
-        except JobCancelled:
-            client.stop_episode(episode_id)
-            raise
-        view = client.episode(episode_id)
-    return view
 
 
 def _record(

@@ -23,17 +23,12 @@ from urllib.parse import urlparse
 import httpx
 import pytest
 
+from robot.local_service import free_port
 from server.up import worker_argv
 from tests.helpers import REDIS_DB, REDIS_SERVER, ROOT, RUN_ID, wait_for
 
 TUS = {"Tus-Resumable": "1.0.0"}
 OCTETS = {**TUS, "Content-Type": "application/offset+octet-stream"}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def b64(s: str) -> str:

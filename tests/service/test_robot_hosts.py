@@ -10,7 +10,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 
-from tests.helpers import free_port
+from robot.local_service import free_port
 
 
 @pytest.fixture

@@ -2,7 +2,6 @@
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -10,15 +9,10 @@ import time
 import httpx
 import pytest
 
+from robot.local_service import free_port
 from tests.helpers import ROOT, wait_for
 
 EMBEDDED_ENV = {k: v for k, v in os.environ.items() if not k.startswith("DEMOAT_")}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_up_help_lists_the_options():

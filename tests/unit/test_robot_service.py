@@ -5,7 +5,6 @@ import http.server
 import io
 import json
 import os
-import socket
 import subprocess
 import sys
 import tarfile
@@ -16,17 +15,12 @@ import av
 import httpx
 import pytest
 
+from robot.local_service import free_port
 from sim.record import EpisodeConfig, record_episode
 from tests.helpers import ROOT, wait_for
 
 TOKEN = "test-token-0123456789"
 SEED = 11
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
