@@ -73,25 +73,30 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-aug-100-pipeline-unreviewed"] = {**out["spatial-aug-100"], "snapshot": "pipeline-unreviewed"}
     # the spatial arm on demonstrations that slip off course and correct it (states off the planned path)
     out["spatial-aug-100-slips"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-slips"}
+    # the spatial arm in rooms that look like homes (wood, cloth, paper, paint), trained and run there
+    out["spatial-aug-100-home"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-home", "look": "home"}
     return out
 
 
 SLIPS = 0.3  # the slip arms' demonstrators: a move starts with a slip they correct this often
 
 
-def stage_record(task: str, n: int, split: str, out: Path, size: tuple[int, int], slips: float = 0.0) -> list[Path]:
+def stage_record(
+    task: str, n: int, split: str, out: Path, size: tuple[int, int], slips: float = 0.0, look: str = "studio"
+) -> list[Path]:
     """``n`` scripted demonstrations (cached); ``slips`` > 0: the same seeds and scenes, recorded by
-    demonstrators who sometimes slip off course and correct it (sim.demonstrators)."""
+    demonstrators who sometimes slip off course and correct it (sim.demonstrators); ``look``
+    "home": the same again in rooms with home surfaces (sim.scene.LOOKS)."""
     from tqdm import tqdm
 
     from sim.record import EpisodeConfig
 
     folders = []
-    where = split if not slips else f"{split}-slips"
+    where = split + ("-slips" if slips else "") + ("" if look == "studio" else f"-{look}")
     for i in tqdm(range(n), desc=f"record {where}", unit="demo"):
         seed = RECORD_SEED[split] + i
         folder = out / "episodes" / where / f"{task}_{seed:06d}"
-        config = EpisodeConfig(task=task, seed=seed, split=split, width=size[0], height=size[1], slips=slips)
+        config = EpisodeConfig(task=task, seed=seed, split=split, width=size[0], height=size[1], slips=slips, look=look)
         if recorded(config, folder)["success"]:  # a failed scripted demonstration is no demonstration
             folders.append(folder)
     return folders
@@ -222,7 +227,7 @@ def stage_snapshot(
     from policy.snapshot import assign_splits, write_snapshot
     from workers.datasets.episodes import EpisodeError, from_sim_episode
 
-    tag = {"ground_truth": "gt", "ground_truth-slips": "gt-slips"}.get(labels, labels)
+    tag = {"ground_truth": "gt", "ground_truth-slips": "gt-slips", "ground_truth-home": "gt-home"}.get(labels, labels)
     folder = out / "snapshots" / f"{task}-{tag}-{len(train)}-{len(heldout)}"
     if (folder / "manifest.json").exists():
         return folder
@@ -372,6 +377,7 @@ def stage_closed_loop(
     driver: str = "sim",
     split: str = "heldout",
     step_length_m: float | None = None,
+    look: str = "studio",
 ) -> list[dict]:
     """``n`` closed-loop episodes of the policy in ``folder`` (cached per seed), each through the
     robot controller service as a deployment runs it: ``demoat robot serve`` in its own process
@@ -394,7 +400,7 @@ def stage_closed_loop(
     todo = [seed for seed in seeds if not cache[seed].exists()]
     if todo:
         token = secrets.token_urlsafe(16)
-        robot = {"task": task, "width": size[0], "height": size[1]}
+        robot = {"task": task, "width": size[0], "height": size[1], "look": look}
         with (
             tempfile.TemporaryDirectory(prefix="study-robot-") as tmp,
             local_service(Path(tmp), token, robot, driver) as url,
@@ -440,7 +446,7 @@ def stage_closed_loop(
 
 
 def stage_select(
-    task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int], driver: str = "sim"
+    task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int], driver: str = "sim", look: str = "studio"
 ) -> list[dict]:
     """Issue 15 part 4: the checkpoint the validation loss picks against the one a short rollout
     picks. Candidates: the kept checkpoints (``keep_every``: ``checkpoints/step-N``) and the final one;
@@ -452,7 +458,7 @@ def stage_select(
     for candidate in [*sorted((folder / "checkpoints").glob("step-*")), folder]:
         config = json.loads((candidate / "config.json").read_text())
         step = int(config["training"].get("trained_steps", config["training"]["steps"]))
-        rollouts = stage_closed_loop(task, candidate, n, max_steps, size, driver, split="train")
+        rollouts = stage_closed_loop(task, candidate, n, max_steps, size, driver, split="train", look=look)
         heldout = [json.loads(p.read_text()) for p in sorted(episodes_dir(candidate, driver).glob("*.json"))]
         rows.append(
             {
@@ -687,6 +693,10 @@ def main() -> None:
         snapshots["ground_truth-slips"] = stage_snapshot(
             args.task, slipping, heldout_eps, args.out, "ground_truth-slips"
         )
+    if "ground_truth-home" in wanted:  # held-out demos in home rooms too: the offline metrics meet the same look
+        home = stage_record(args.task, args.demos, "train", args.out, size, look="home")
+        home_heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look="home")
+        snapshots["ground_truth-home"] = stage_snapshot(args.task, home, home_heldout, args.out, "ground_truth-home")
     if args.pipeline_demos or any(w.startswith("pipeline") for w in wanted):
         t = time.perf_counter()
         snapshots.update(stage_pipeline_snapshots(args, train_eps, heldout_eps, size))
@@ -696,14 +706,17 @@ def main() -> None:
     for name in chosen:
         arm = dict(arms(args.task)[name])
         snapshot = snapshots[arm.pop("snapshot", "ground_truth")]
+        look = arm.pop("look", "studio")
         t = time.perf_counter()
         folder = stage_train(name, arm, snapshot, args.out, args.steps, args.task, 1000 if args.select else 0)
         stage_offline(folder, snapshot)
         stage_offline(folder, snapshot, "train")
         length = metric_step(snapshots, snapshot)
-        stage_closed_loop(args.task, folder, args.episodes, args.max_steps, size, args.driver, step_length_m=length)
+        stage_closed_loop(
+            args.task, folder, args.episodes, args.max_steps, size, args.driver, step_length_m=length, look=look
+        )
         if args.select:
-            stage_select(args.task, folder, args.select, args.max_steps, size, args.driver)
+            stage_select(args.task, folder, args.select, args.max_steps, size, args.driver, look)
         stamps[f"{name}_s"] = time.perf_counter() - t
     (args.out / f"timing-{int(time.time())}.json").write_text(json.dumps(stamps, indent=1))
     report(args.out, args.task, args.driver)

@@ -44,14 +44,23 @@ def _resolution(_ctx, _param, value: str) -> tuple[int, int]:
     show_default=True,
     help="Share of episodes recorded the way real ones go wrong.",
 )
-def sim_record(task, episodes, seed, out, split, fps, resolution, aberrant_rate) -> None:
+@click.option(
+    "--look",
+    type=click.Choice(["studio", "home"]),
+    default="studio",
+    show_default=True,
+    help="The rooms' surfaces: random shapes for structure from motion, or wood, cloth, paper and paint.",
+)
+def sim_record(task, episodes, seed, out, split, fps, resolution, aberrant_rate, look) -> None:
     """Record scripted demonstrations: video.mp4, groundtruth.txt and meta.json per episode."""
     from tqdm import tqdm
 
     from sim.record import episode_configs, record_episode
 
     width, height = resolution
-    configs = episode_configs(task, episodes, seed, split, aberrant_rate, fps=fps, width=width, height=height)
+    configs = episode_configs(
+        task, episodes, seed, split, aberrant_rate, fps=fps, width=width, height=height, look=look
+    )
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     with tqdm(configs, unit="episode", desc=f"recording {task}") as bar:

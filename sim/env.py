@@ -28,6 +28,7 @@ from core.action import Action
 from core.geometry import apply_motion, matrix_from_quat_wxyz, quat_wxyz_from_matrix
 from sim.demonstrators import SUCCESS, Milestones, start_pose
 from sim.record import random_streams
+from sim.scene import LOOKS
 from sim.tasks import task_scene
 from sim.tool import camera_centre_for_tcp, tool_orientation
 from sim.world import World, _slerp
@@ -58,8 +59,10 @@ def interpolate_pose(start: tuple[np.ndarray, np.ndarray], goal: tuple[np.ndarra
 class GrabberEnv:
     """The floating grabber in a task scene; :meth:`move_to` and :meth:`step` advance physics."""
 
-    def __init__(self, task: str, *, width: int = 320, height: int = 240, fps: int = 30) -> None:
-        self.task, self.width, self.height, self.fps = task, width, height, fps
+    def __init__(self, task: str, *, width: int = 320, height: int = 240, fps: int = 30, look: str = "studio") -> None:
+        if look not in LOOKS:
+            raise ValueError(f"look must be one of {', '.join(LOOKS)}, not {look!r}")
+        self.task, self.width, self.height, self.fps, self.look = task, width, height, fps, look
         self.world: World | None = None
         self._steps = 0
         self._R = np.eye(3)
@@ -72,7 +75,7 @@ class GrabberEnv:
         if self.world is not None:
             self.world.close()
         rs = random_streams(seed)
-        spec = task_scene(rs["scene"], self.task, split)
+        spec = task_scene(rs["scene"], self.task, split, look=self.look)
         self.world = World(spec, width=self.width, height=self.height, fps=self.fps)
         self.world.settle(5)
         self._milestones = Milestones(self.task)

@@ -38,6 +38,7 @@ class EpisodeConfig:
     aberrant: str | None = None
     samples: int = 2  # MSAA samples when rendering
     slips: float = 0.0  # chance that a demonstrator's move starts with a slip it corrects (sim.demonstrators)
+    look: str = "studio"  # the room's surfaces (sim.scene.LOOKS)
 
 
 @dataclass
@@ -95,7 +96,7 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rs = random_streams(cfg.seed)
-    spec = task_scene(rs["scene"], cfg.task, cfg.split, textureless=cfg.aberrant == "textureless")
+    spec = task_scene(rs["scene"], cfg.task, cfg.split, textureless=cfg.aberrant == "textureless", look=cfg.look)
     plan = Plan(regrasp=bool(rs["plan"].random() < 0.2), slips=cfg.slips, slip_rng=rs["slips"])
     ab = rs["aberration"]
     covered = dropped = range(0)
@@ -187,6 +188,7 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
         "success": success,
         "aberrant": cfg.aberrant,
         "slips": cfg.slips,
+        "look": cfg.look,
         "tool": {
             "tcp_camera_frame": TCP.tolist(),
             "fingertip_depth": TIP_Z,

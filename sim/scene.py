@@ -4,6 +4,11 @@ Rooms come in families (think: the homes where demonstrators live). Training epi
 rooms 0–11 and held-out episodes rooms 12–15; within a room every episode moves the clutter,
 the lights and the task objects. ``textureless`` makes every surface a flat colour (an aberrant
 recording for quality control to catch).
+
+Two looks (``LOOKS``): ``studio``, every surface covered in random coloured shapes over noise (made
+for structure from motion), and ``home``: wood, woven cloth, printed paper, painted walls with a few
+framed pictures, clutter of card, wood and cloth (``sim.textures``' home look). A look changes the
+surfaces only: the same seed gives the same room, layout, lights and objects in either.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ TABLE_HALF = (0.6, 0.4)
 ROOM_HALF = 2.0
 WALL_HEIGHT = 2.5
 TARGET_RADIUS = 0.05
+LOOKS = ("studio", "home")
 
 
 @dataclass
@@ -57,6 +63,7 @@ class SceneSpec:
     room: int
     seed: int
     textureless: bool = False
+    look: str = "studio"  # the surfaces' look (LOOKS)
     lights: list[Light] = field(default_factory=list)
     clutter: list[Clutter] = field(default_factory=list)
     objects: list[ObjectSpec] = field(default_factory=list)
@@ -64,9 +71,11 @@ class SceneSpec:
     flat_colours: dict[str, list[float]] = field(default_factory=dict)
 
 
-def random_scene(rng: np.random.Generator, split: str, *, textureless: bool = False) -> SceneSpec:
+def random_scene(rng: np.random.Generator, split: str, *, textureless: bool = False, look: str = "studio") -> SceneSpec:
+    if look not in LOOKS:
+        raise ValueError(f"look must be one of {', '.join(LOOKS)}, not {look!r}")
     room = int(rng.choice(ROOMS[split]))
-    spec = SceneSpec(room=room, seed=int(rng.integers(1 << 31)), textureless=textureless)
+    spec = SceneSpec(room=room, seed=int(rng.integers(1 << 31)), textureless=textureless, look=look)
     for _ in range(int(rng.integers(2, 4))):
         spec.lights.append(
             Light(
@@ -109,10 +118,15 @@ def random_scene(rng: np.random.Generator, split: str, *, textureless: bool = Fa
 
 
 @lru_cache(maxsize=8)
-def _room_textures(room: int) -> dict[str, bytes]:
+def _room_textures(room: int, look: str = "studio") -> dict[str, bytes]:
     """The room's surfaces; the same for every episode in the room, so they are cached."""
     rng = np.random.default_rng(10_000 + room)
     out = {"floor.png": textures.png_bytes(textures.wood(rng, 512))}
+    if look == "home":
+        for i in range(4):
+            out[f"wall{i}.png"] = textures.png_bytes(textures.painted(rng, 768))
+        out["table.png"] = textures.png_bytes(textures.home_table(rng, 1024))
+        return out
     for i in range(4):
         out[f"wall{i}.png"] = textures.png_bytes(textures.textured(rng, 768, shapes=500))
     out["table.png"] = textures.png_bytes(textures.textured(rng, 1024, shapes=1500))
@@ -197,7 +211,7 @@ def build_mjcf(
             mats[f"wall{i}"] = f'<material name="wall{i}" rgba="{_rgba(fc["wall"])}"/>'
         xml_assets += mats.values()
     else:
-        assets.update(_room_textures(spec.room))
+        assets.update(_room_textures(spec.room, spec.look))
         xml_assets.append('<texture name="floor" type="2d" file="floor.png"/>')
         xml_assets.append('<material name="floor" texture="floor" texrepeat="4 4"/>')
         for i in range(4):
@@ -212,7 +226,11 @@ def build_mjcf(
             xml_assets.append(f'<material name="{mat}" rgba="{_rgba(spec.flat_colours["clutter"])}"/>')
         else:
             fname = f"clutter{i}.png"
-            assets[fname] = textures.png_bytes(textures.textured(np.random.default_rng(c.texture_seed), 128, shapes=25))
+            crng = np.random.default_rng(c.texture_seed)
+            surface = (
+                textures.home_object(crng, 128) if spec.look == "home" else textures.textured(crng, 128, shapes=25)
+            )
+            assets[fname] = textures.png_bytes(surface)
             xml_assets.append(f'<texture name="{mat}" type="cube" file="{fname}"/>')
             xml_assets.append(f'<material name="{mat}" texture="{mat}"/>')
         size = _vec(c.size) if c.shape == "box" else f"{c.size[0]:.5f} {c.size[2]:.5f}"

@@ -10,10 +10,12 @@ from sim.scene import SceneSpec, random_scene
 TASKS = ("push", "stack")
 
 
-def task_scene(rng: np.random.Generator, task: str, split: str, *, textureless: bool = False) -> SceneSpec:
+def task_scene(
+    rng: np.random.Generator, task: str, split: str, *, textureless: bool = False, look: str = "studio"
+) -> SceneSpec:
     if task not in TASKS:
         raise ValueError(f"task must be one of {TASKS}, not {task!r}")
-    spec = random_scene(rng, split, textureless=textureless)
+    spec = random_scene(rng, split, textureless=textureless, look=look)
     if task == "push":
         kind = rng.choice(kinds(split, push=True))
         obj = draw(rng, kind, "object")

@@ -80,20 +80,161 @@ def textured(rng: np.random.Generator, size: int = 512, shapes: int = 120) -> np
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def wood(rng: np.random.Generator, size: int = 512) -> np.ndarray:
-    """Planks with grain: a floor."""
+def wood(rng: np.random.Generator, size: int = 512, planks: int = 6, grain: float = 40.0) -> np.ndarray:
+    """Planks with grain: a floor (the defaults), or a table top seen close (more, finer grain)."""
     base = np.array([rng.uniform(90, 170), rng.uniform(60, 110), rng.uniform(30, 70)])
     yy, xx = np.mgrid[0:size, 0:size].astype(float)
-    planks = 6
     plank = (yy * planks // size).astype(int)
     offs = rng.random(planks + 1)[plank] * size
-    grain = np.sin((xx + offs) / size * 40 + fractal_noise(rng, size, 4, 2) * 12)
+    lines = np.sin((xx + offs) / size * grain + fractal_noise(rng, size, 4, 2) * 12)
     shade = 0.8 + 0.25 * rng.random(planks + 1)[plank]
-    img = base * (shade + 0.12 * grain)[..., None]
+    img = base * (shade + 0.12 * lines)[..., None]
     img[(yy % (size // planks)) < 2] *= 0.4
     img += (fractal_noise(rng, size, 3, 32)[..., None] - 0.5) * 40
+    if grain > 40:  # close up: the pores and streaks of the grain
+        img *= (0.9 + 0.2 * fractal_noise(rng, size, 3, 96))[..., None]
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
 def flat(colour: np.ndarray, size: int = 8) -> np.ndarray:
     return np.tile(np.asarray(colour, dtype=np.uint8), (size, size, 1))
+
+
+# --- the "home" look: surfaces as homes and offices have them ------------------------------------
+# Wood, woven cloth, printed paper and painted walls with a few framed pictures: structure that
+# structure from motion can hold on to (grain, weave, print, edges) without the studio look's
+# hundreds of saturated shapes, some of which look like the push target or the objects.
+
+NATURAL = np.array(  # muted colours of cloth, paint and card: no saturated primaries
+    [
+        [176, 160, 138],
+        [120, 134, 150],
+        [150, 120, 110],
+        [108, 128, 104],
+        [196, 186, 170],
+        [140, 110, 84],
+        [90, 98, 120],
+        [170, 150, 120],
+        [128, 116, 140],
+        [200, 196, 188],
+    ],
+    dtype=float,
+)
+
+
+def natural(rng: np.random.Generator) -> np.ndarray:
+    return NATURAL[rng.integers(len(NATURAL))] * rng.uniform(0.85, 1.1, 3)
+
+
+def _stripes(rng: np.random.Generator, size: int, colours: int) -> np.ndarray:
+    """Which of ``colours`` each pixel row belongs to: stripes of irregular widths (a tartan's
+    sett drawn at random, so the pattern never repeats exactly)."""
+    out, y = np.zeros(size, int), 0
+    while y < size:
+        w = int(size * np.exp(rng.uniform(np.log(0.008), np.log(0.07))))
+        out[y : y + w] = rng.integers(colours)
+        y += max(1, w)
+    return out
+
+
+def cloth(rng: np.random.Generator, size: int = 512) -> np.ndarray:
+    """A woven cloth: a tartan of a few muted colours in stripes of irregular widths, the weave's
+    fine crosshatch, soft folds and a stain or two."""
+    cols = np.stack([natural(rng) for _ in range(3)])
+    yy, xx = np.mgrid[0:size, 0:size].astype(float)
+    warp, weft = _stripes(rng, size, 3), _stripes(rng, size, 3)
+    img = (cols[warp][None, :, :] + cols[weft][:, None, :]) / 2
+    weave = np.sin(xx * np.pi / 1.5) * np.sin(yy * np.pi / 1.5)
+    folds = fractal_noise(rng, size, 3, 2)
+    img *= (0.8 + 0.35 * folds + 0.05 * weave)[..., None]
+    for _ in range(int(rng.integers(0, 3))):  # stains
+        cy, cx = rng.integers(0, size, 2)
+        r = size * rng.uniform(0.02, 0.06)
+        ring = np.exp(-(((yy - cy) ** 2 + (xx - cx) ** 2) / (r * r)))
+        img *= (1 - 0.25 * ring)[..., None]
+    img += (fractal_noise(rng, size, 2, 64)[..., None] - 0.5) * 18
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def paper(rng: np.random.Generator, size: int = 256) -> np.ndarray:
+    """A printed page: off-white, lines of words (dark dashes) in a column or two, maybe a picture."""
+    img = np.full((size, size, 3), rng.uniform(225, 245)) * np.array([1.0, 0.99, 0.95])
+    img += (fractal_noise(rng, size, 2, 8)[..., None] - 0.5) * 10
+    margin, line = int(size * 0.1), max(3, int(size * rng.uniform(0.025, 0.04)))
+    columns = int(rng.integers(1, 3))
+    col_w = (size - 2 * margin) // columns
+    ink = rng.uniform(20, 70)
+    for c in range(columns):
+        x0 = margin + c * col_w
+        for y in range(margin, size - margin - line, int(line * 1.7)):
+            x = x0
+            end = x0 + col_w - int(size * 0.03) - (int(rng.integers(0, col_w // 2)) if rng.random() < 0.15 else 0)
+            while x < end:
+                w = int(rng.integers(line, line * 4))
+                img[y : y + line, x : min(x + w, end)] = ink
+                x += w + max(2, line // 2)
+    if rng.random() < 0.5:  # a picture in the page
+        h = int(size * rng.uniform(0.2, 0.35))
+        y0, x0 = int(rng.integers(margin, size - margin - h)), margin
+        shade = 0.6 + 0.5 * fractal_noise(rng, size, 3, 3)[:h, : size - margin - x0, None]
+        img[y0 : y0 + h, x0 : size - margin] = natural(rng) * shade
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def painted(rng: np.random.Generator, size: int = 768) -> np.ndarray:
+    """A painted wall: one colour with the roller's faint texture, a skirting board and a few
+    framed pictures."""
+    img = natural(rng) * (0.95 + 0.1 * fractal_noise(rng, size, 4, 8))[..., None]
+    img[-size // 14 :] = natural(rng) * 0.7  # the skirting board (the image's bottom is the floor)
+    for _ in range(int(rng.integers(1, 4))):
+        h, w = (int(size * v) for v in rng.uniform(0.12, 0.3, 2))
+        y0, x0 = int(rng.integers(size // 10, size // 2)), int(rng.integers(0, size - w))
+        frame = max(3, size // 120)
+        img[y0 : y0 + h, x0 : x0 + w] = rng.uniform(20, 120, 3)
+        inner = cloth(rng, 128) if rng.random() < 0.5 else paper(rng, 128)
+        ys = np.linspace(0, 127, h - 2 * frame).astype(int)
+        xs = np.linspace(0, 127, w - 2 * frame).astype(int)
+        img[y0 + frame : y0 + h - frame, x0 + frame : x0 + w - frame] = inner[np.ix_(ys, xs)]
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _paste(img: np.ndarray, patch: np.ndarray, cy: float, cx: float, angle: float) -> None:
+    """``patch`` laid on ``img`` centred at (cy, cx), turned by ``angle`` (nearest pixel)."""
+    ph, pw = patch.shape[:2]
+    r = int(np.ceil(np.hypot(ph, pw) / 2))
+    y0, y1 = max(0, int(cy) - r), min(img.shape[0], int(cy) + r)
+    x0, x1 = max(0, int(cx) - r), min(img.shape[1], int(cx) + r)
+    yy, xx = np.mgrid[y0:y1, x0:x1].astype(float)
+    c, s = np.cos(angle), np.sin(angle)
+    u = c * (xx - cx) + s * (yy - cy) + pw / 2
+    v = -s * (xx - cx) + c * (yy - cy) + ph / 2
+    inside = (u >= 0) & (u < pw) & (v >= 0) & (v < ph)
+    img[y0:y1, x0:x1][inside] = patch[v[inside].astype(int), u[inside].astype(int)]
+
+
+def home_table(rng: np.random.Generator, size: int = 1024) -> np.ndarray:
+    """A table top as people have them: wood, often under a cloth, with a few sheets of paper, a
+    magazine or a place mat lying on it."""
+    img = wood(rng, size, planks=int(rng.integers(4, 9)), grain=rng.uniform(150, 260)).astype(float)
+    if rng.random() < 0.6:  # a cloth over most of it
+        m = int(size * rng.uniform(0.0, 0.08))
+        img[m : size - m, m : size - m] = cloth(rng, size)[m : size - m, m : size - m]
+    out = img.astype(np.uint8)
+    for _ in range(int(rng.integers(1, 5))):
+        side = int(size * rng.uniform(0.12, 0.22))
+        sheet = paper(rng, side) if rng.random() < 0.7 else cloth(rng, side)
+        _paste(out, sheet, rng.uniform(0.1, 0.9) * size, rng.uniform(0.1, 0.9) * size, rng.uniform(0, np.pi))
+    return out
+
+
+def home_object(rng: np.random.Generator, size: int = 128) -> np.ndarray:
+    """Clutter's surface at home: card, wood, cloth or print."""
+    kind = rng.integers(4)
+    if kind == 0:
+        return wood(rng, size)
+    if kind == 1:
+        return cloth(rng, size)
+    if kind == 2:
+        return paper(rng, size)
+    card = natural(rng) * (0.9 + 0.2 * fractal_noise(rng, size, 3, 4))[..., None]
+    return np.clip(card, 0, 255).astype(np.uint8)

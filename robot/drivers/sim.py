@@ -50,6 +50,7 @@ class SimConfig(RobotConfig):
     width: int = 320
     height: int = 240
     fps: int = 30  # the world's frame rate; a control step spans fps / rate frames
+    look: str = "studio"  # the rooms' surfaces (sim.scene.LOOKS): the look the policy was trained in
     safety: SafetyLimits = field(default_factory=sim_safety_limits)
 
 
@@ -79,7 +80,7 @@ class SimRobot(Robot):
 
     def _make_env(self) -> GrabberEnv:
         c = self.config
-        return GrabberEnv(c.task, width=c.width, height=c.height, fps=c.fps)
+        return GrabberEnv(c.task, width=c.width, height=c.height, fps=c.fps, look=c.look)
 
     def _sim(self, fn: Callable[[], T]) -> T:
         if self._executor is None:

@@ -40,7 +40,7 @@ class SimXArm7Robot(SimRobot):
 
     def _make_env(self) -> XArm7GrabberEnv:
         c = self.config
-        return XArm7GrabberEnv(c.task, width=c.width, height=c.height, fps=c.fps)
+        return XArm7GrabberEnv(c.task, width=c.width, height=c.height, fps=c.fps, look=c.look)
 
     def begin_episode(self, seed=None, split="train", task=None, start=None) -> None:
         try:

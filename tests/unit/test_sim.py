@@ -222,6 +222,44 @@ def test_demonstrators_correct_their_slips(task, seed, tmp_path):
     assert np.abs(ta.c[:n] - tb.c[:n]).max() > 0.01  # the path differs by more than tremor
 
 
+def _hue_bits(png: bytes) -> float:
+    """The entropy of a texture's hues (18 bins of 20°, coloured pixels only), in bits."""
+    import cv2
+
+    hsv = cv2.cvtColor(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2HSV)
+    p = np.bincount(hsv[..., 0][hsv[..., 1] > 60] // 10, minlength=18) / max(1, int((hsv[..., 1] > 60).sum()))
+    p = p[p > 0]
+    return float(-(p * np.log2(p)).sum())
+
+
+def test_the_home_look_changes_the_surfaces_not_the_scene(tmp_path):
+    """The same seed in the home look: the same room, objects, target and clutter, other surfaces —
+    the studio's table is covered in shapes of every hue, the home's in wood, a cloth of a few
+    colours and paper —
+    and the demonstrator still succeeds there."""
+    from sim.scene import _room_textures
+
+    cfg = {"task": "push", "seed": SEED, "width": 96, "height": 72}
+    studio = record_episode(EpisodeConfig(**cfg), tmp_path / "studio")
+    home = record_episode(EpisodeConfig(**cfg, look="home"), tmp_path / "home")
+    a, b = (json.loads((tmp_path / n / "meta.json").read_text()) for n in ("studio", "home"))
+    assert studio.success and home.success
+    assert (a["look"], b["look"]) == ("studio", "home")
+    assert a["room"] == b["room"] and a["target"] == b["target"]
+    assert [o["xy"] for o in a["objects"]] == [o["xy"] for o in b["objects"]]
+    for room in (*ROOMS["train"][:3], *ROOMS["heldout"][:2]):
+        s, h = _room_textures(room, "studio"), _room_textures(room, "home")
+        assert set(s) == set(h) and s["table.png"] != h["table.png"] and s["wall0.png"] != h["wall0.png"]
+        assert _hue_bits(s["table.png"]) > 3.5 > 2.5 > _hue_bits(h["table.png"])  # of log2(18) = 4.17 at most
+    first = [
+        av.open(str(tmp_path / n / "video.mp4")).decode(video=0).__next__().to_ndarray(format="rgb24")
+        for n in ("studio", "home")
+    ]
+    assert np.abs(first[0].astype(int) - first[1].astype(int)).mean() > 10  # the camera sees other surfaces
+    with pytest.raises(ValueError, match="look must be one of studio, home, not 'disco'"):
+        GrabberEnv("push", look="disco")
+
+
 def test_splits_do_not_overlap():
     train = {k.name for k in KINDS if k.split == "train"}
     held = {k.name for k in KINDS if k.split == "heldout"}
