@@ -3,6 +3,7 @@ photographs in ../shared/data/sfm and the real hand-held video in ../shared/data
 quality flags catch aberrant episodes.
 
     .venv/bin/python bench/reconstruction.py --episodes 50 --aberrant 20 --out /tmp/recon-bench
+    .venv/bin/python bench/reconstruction.py --episodes 10 --aberrant 0 --skip-real --look home --out /tmp/recon-home
     nice -n 10 .venv/bin/python bench/reconstruction.py --skip-sim --video-repeats 3 --video-fps 10,30
 
 Real video rows say where the reconstruction's time goes (SIFT extraction, sequential matching,
@@ -66,7 +67,9 @@ def run_tag(sfm: dict) -> str:
     return sfm["mapper"] + ("-upsample" if sfm["upsample"] else "")
 
 
-def sim_rows(n: int, n_aberrant: int, out: Path, sfm: dict, seed_offset: int = 0) -> tuple[list[dict], list[dict]]:
+def sim_rows(
+    n: int, n_aberrant: int, out: Path, sfm: dict, seed_offset: int = 0, look: str = "studio"
+) -> tuple[list[dict], list[dict]]:
     good, bad = [], []
     base_good, base_bad = 20_000 + seed_offset, 30_000 + seed_offset
     good_plan = [("push" if i % 2 == 0 else "stack", base_good + i, None) for i in range(n)]
@@ -89,8 +92,11 @@ def sim_rows(n: int, n_aberrant: int, out: Path, sfm: dict, seed_offset: int = 0
             continue
         ep = out / f"{task}_{seed}"
         if not (ep / "meta.json").exists():
-            record_episode(EpisodeConfig(task=task, seed=seed, aberrant=ab), ep)
+            record_episode(EpisodeConfig(task=task, seed=seed, aberrant=ab, look=look), ep)
         meta = json.loads((ep / "meta.json").read_text())
+        if meta.get("look", "studio") != look:
+            was = meta.get("look", "studio")
+            raise SystemExit(f"{ep} was recorded in the {was} look: give each look its own --out")
         gt = read_tum(ep / "groundtruth.txt")
         recon = ep / f"recon-{run_tag(sfm)}"  # one workspace per configuration: runs never overwrite each other
         t = time.perf_counter()
@@ -248,6 +254,9 @@ def main() -> None:
     )
     ap.add_argument("--reassess", action="store_true", help="only recompute flags of the run in --out")
     ap.add_argument("--report", action="store_true", help="only print the tables of the episodes measured so far")
+    ap.add_argument(
+        "--look", choices=["studio", "home"], default="studio", help="the rooms' surfaces (sim.scene.LOOKS); own --out"
+    )
     args = ap.parse_args()
     sfm = {"mapper": args.mapper, "upsample": args.upsample}
     if args.report:
@@ -278,7 +287,7 @@ def main() -> None:
         print_video(video_rows(sfm, args.out, args.video_repeats, [float(v) for v in args.video_fps.split(",")]))
     if args.skip_sim:
         return
-    good, bad = sim_rows(args.episodes, args.aberrant, args.out, sfm, args.seed_offset)
+    good, bad = sim_rows(args.episodes, args.aberrant, args.out, sfm, args.seed_offset, args.look)
     print_sim(good, bad)
     (args.out / f"rows-{run_tag(sfm)}.json").write_text(
         json.dumps({"good": good, "aberrant": bad, "real": real}, indent=1)
