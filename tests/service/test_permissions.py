@@ -117,6 +117,7 @@ ROUTES = {
     ("POST", "/api/robots/{robot_id}/estop"): (ADMIN, None),
     ("POST", "/api/robots/{robot_id}/reset"): (ADMIN, None),
     ("GET", "/api/robots/{robot_id}/camera.jpg"): (ADMIN, None),
+    ("GET", "/api/evaluations"): (ADMIN, None),
     ("GET", "/api/jobs/{job_id}/episodes"): (ADMIN, None),
     ("GET", "/api/jobs/{job_id}/episodes/lerobot.tar"): (ADMIN, None),
     ("POST", "/api/evaluation-episodes/{episode_id}/mark"): (ADMIN, {"success": True}),
