@@ -39,7 +39,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from core.evaluation import MILESTONE, seed_list, wilson_interval  # noqa: E402
+from core.evaluation import FAILURE_MODES, MILESTONE, failure_mode, seed_list, wilson_interval  # noqa: E402
 from core.training import PAPER_BEST_AUGMENTATIONS  # noqa: E402
 
 RECORD_SEED = {"train": 600_000, "heldout": 650_000}  # demonstrations; evaluation seeds are 700 000+
@@ -438,6 +438,7 @@ def stage_closed_loop(
                             "outcome": r.get("outcome") or view.get("state"),
                             "success": bool(r.get("success")),
                             "steps": int(r.get("steps") or 0),
+                            "max_steps": max_steps,
                             **(r.get("milestones") or {}),
                         }
                     )
@@ -498,7 +499,7 @@ def rate(k: int, n: int) -> str:
 def report(out: Path, task: str, driver: str = "sim") -> None:
     """The paper's table for ``task``: partial and full success (Wilson 95 %) beside offline BC-MSE."""
     partial = MILESTONE[task]
-    rows = []
+    rows, failures = [], []
     for name in arms(task):
         folder = arm_dir(out, task, name)
         offline = json.loads((folder / "offline.json").read_text()) if (folder / "offline.json").exists() else None
@@ -520,6 +521,11 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
         timing = folder / "seconds.json"
         seconds = json.loads(timing.read_text()).get("train_s") if timing.exists() else None
         ends = ", ".join(f"{o} {c}" for o, c in sorted(outcomes.items()))
+        modes = [failure_mode(task, e["success"], e, e.get("max_steps", 150)) for e in episodes]
+        if episodes:
+            failures.append(
+                f"| {name} | " + " | ".join(str(modes.count(m)) for m in (*FAILURE_MODES[task], "success")) + " |"
+            )
         rows.append(
             f"| {name} | {bc} | {ratio} | {direction} | {rate(reached, len(with_partial))} | {rate(k, len(episodes))} "
             f"| {ends} | "
@@ -532,6 +538,10 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
         "| train s |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
     )
     print("\n".join(rows))
+    print(f"\n### {task} on `{driver}`: how the episodes failed (core.evaluation.failure_mode)\n")
+    print("| arm | " + " | ".join((*FAILURE_MODES[task], "success")) + " |")
+    print("| --- |" + " --- |" * (len(FAILURE_MODES[task]) + 1))
+    print("\n".join(failures))
     pipeline_report(out, task)
 
 

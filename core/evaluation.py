@@ -1,5 +1,6 @@
-"""Closed-loop evaluation conventions: fixed seed lists per split, Wilson 95 % intervals, and the
-paper's partial success per task (``MILESTONE``: push *reached* the object, stack *grasped* it).
+"""Closed-loop evaluation conventions: fixed seed lists per split, Wilson 95 % intervals, the
+paper's partial success per task (``MILESTONE``: push *reached* the object, stack *grasped* it),
+and a failed episode's failure mode read from the simulator's milestones (``failure_mode``).
 
 Every compared arm runs the same episodes: ``seed_list(split, n)`` is a fixed list (the first ``n``
 of an endless one), so 50 episodes of one policy and of another meet the same scenes and starts.
@@ -38,3 +39,49 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+NEAR_M = 0.05  # the tool's centre point came this close to the object's side: it got there
+LATE = 0.7  # a grasp after this share of the episode's steps came too late to finish the stack
+FAILURE_MODES = {
+    "push": (
+        "never near the object",
+        "passed beside the object",
+        "pushed it away from the target",
+        "pushed it short of the target or off line",
+    ),
+    "stack": (
+        "never near the object",
+        "fingers did not hold it",
+        "grasped too late",
+        "not lifted high enough",
+        "put down beside the large object",
+        "on the large object, not stacked",
+    ),
+}
+
+
+def failure_mode(task: str, success: bool | None, milestones: dict | None, max_steps: int) -> str:
+    """What went wrong in a closed-loop episode, from the simulator's milestones
+    (``sim.demonstrators.Milestones``): ``"success"``; ``"unjudged"`` without milestones (a real
+    robot's episode) or before a verdict; else one of ``FAILURE_MODES[task]`` — the paper saw
+    fingers not wrapping round the object, grasping too late and not lifting high enough."""
+    if success:
+        return "success"
+    m = milestones or {}
+    if success is None or MILESTONE[task] not in m:
+        return "unjudged"
+    modes = FAILURE_MODES[task]
+    closest = m.get("closest_gap_m")
+    if not m[MILESTONE[task]]:
+        return modes[0] if closest is None or closest > NEAR_M else modes[1]
+    need = ("to_target_m", "start_to_target_m") if task == "push" else ("clearance_m", "to_base_m", "base_radius_m")
+    if any(m.get(k) is None for k in need):  # an older record, with the milestone only
+        return "unjudged"
+    if task == "push":
+        return modes[2] if m["to_target_m"] > m["start_to_target_m"] else modes[3]
+    if m.get("grasped_at_step") is not None and m["grasped_at_step"] > LATE * max_steps:
+        return modes[2]
+    if m["clearance_m"] < 0:
+        return modes[3]
+    return modes[4] if m["to_base_m"] > m["base_radius_m"] else modes[5]

@@ -13,7 +13,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from core.evaluation import MILESTONE, wilson_interval
+from core.evaluation import MILESTONE, failure_mode, wilson_interval
 from server.models import EvaluationEpisode, Job, JobKind, ModelStatus, Policy, Robot
 from server.storage import BlobNotFound
 from server.timeline import Timeline
@@ -102,9 +102,20 @@ def results_table(db: Session, task: str | None = None) -> list[dict]:
                 "policy": _policy_row(policy, job.params.get("policy_version")),
                 "robot": {"id": robot.id, "name": robot.name, "driver": robot.driver} if robot else None,
                 **summarise_episodes(eps),
+                "failure_modes": failure_modes(eps, int(job.params.get("max_steps") or DEFAULTS["max_steps"])),
             }
         )
     return rows
+
+
+def failure_modes(eps: list[EvaluationEpisode], max_steps: int) -> dict[str, int]:
+    """How many episodes ended each way (``core.evaluation.failure_mode``: success, a failure mode
+    the simulator's milestones tell, or unjudged), most common first."""
+    counts: dict[str, int] = {}
+    for e in eps:
+        mode = failure_mode(e.task.value, e.success, (e.summary or {}).get("milestones"), max_steps)
+        counts[mode] = counts.get(mode, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
 def _policy_row(policy: Policy | None, version: int | None) -> dict:

@@ -276,7 +276,12 @@ LIFTED_M = 0.02  # stack: the small object rose this far off the table, so the g
 class Milestones:
     """The paper's partial successes, from privileged state: push — *reached* the object (it moved
     at least ``MOVED_M`` across the table from where it stood); stack — *grasped* (the small object
-    rose at least ``LIFTED_M``). :meth:`update` after every control step keeps the most so far."""
+    rose at least ``LIFTED_M``). :meth:`update` after every control step keeps the most so far, and
+    what tells one failure from another (``core.evaluation.failure_mode``): how near the tool's
+    centre point came to the object's side (across the table), when the milestone was first met,
+    and where the object ended — push: its distance to the target at the start and now; stack: how
+    high above the large object's top it was carried and how far it ends from the large object's
+    centre."""
 
     def __init__(self, task: str) -> None:
         self.task = task
@@ -284,17 +289,48 @@ class Milestones:
         self.start: np.ndarray | None = None
         self.moved = 0.0
         self.lifted = 0.0
+        self.closest = float("inf")
+        self.first_step: int | None = None
+        self.steps = 0
+        self.last: dict = {}
 
     def update(self, world: World) -> dict:
         p = world.object_position(self.index)
-        if self.start is None:
+        if self.start is None:  # the episode's start, before any step
             self.start = p.copy()
+            if self.task == "push":
+                self.last["start_to_target_m"] = round(float(np.linalg.norm(p[:2] - np.array(world.spec.target))), 4)
+        else:
+            self.steps += 1
+            # from the tool's centre point (between the finger pads) to the object's side
+            gap = float(np.linalg.norm(world.tcp()[:2] - p[:2])) - world.spec.objects[self.index].footprint_radius
+            self.closest = min(self.closest, gap)
         self.moved = max(self.moved, float(np.linalg.norm(p[:2] - self.start[:2])))
         self.lifted = max(self.lifted, float(p[2] - self.start[2]))
+        if self.task == "push":
+            self.last["to_target_m"] = round(float(np.linalg.norm(p[:2] - np.array(world.spec.target))), 4)
+        else:
+            base, top = world.spec.objects[0], world.spec.objects[1]
+            base_top = TABLE_TOP + 2 * base.half_height
+            bottom = float(p[2] - top.half_height)  # the small object's underside
+            self.last["clearance_m"] = round(max(self.last.get("clearance_m", -1.0), bottom - base_top), 4)
+            self.last["to_base_m"] = round(float(np.linalg.norm(p[:2] - world.object_position(0)[:2])), 4)
+            self.last["base_radius_m"] = round(float(max(base.size[0], base.size[1])), 4)
+        if self.first_step is None and self._met():
+            self.first_step = self.steps
         return self.result()
+
+    def _met(self) -> bool:
+        return self.moved >= MOVED_M if self.task == "push" else self.lifted >= LIFTED_M
 
     def result(self) -> dict:
         name = MILESTONE[self.task]
+        out = {
+            name: self._met(),
+            f"{name}_at_step": self.first_step,
+            "closest_gap_m": round(self.closest, 4) if np.isfinite(self.closest) else None,
+            **self.last,
+        }
         if self.task == "push":
-            return {"object_moved_m": round(self.moved, 4), name: self.moved >= MOVED_M}
-        return {"object_lifted_m": round(self.lifted, 4), name: self.lifted >= LIFTED_M}
+            return {"object_moved_m": round(self.moved, 4), **out}
+        return {"object_lifted_m": round(self.lifted, 4), **out}

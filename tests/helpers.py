@@ -20,6 +20,8 @@ import av
 import numpy as np
 import pytest
 
+from core.evaluation import MILESTONE as MILESTONE_NAMES
+
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = ROOT / "test-artifacts"
 PG_SERVER = os.environ.get("DEMOAT_TEST_PG", "postgresql+psycopg://postgres@127.0.0.1:5432")
@@ -252,6 +254,16 @@ def build_push_dataset(api, admin, test_scene: str = "garage") -> int:
     return r.json()["id"]
 
 
+def _milestones(task: str, met: bool, success: bool) -> dict:
+    """What sim.demonstrators.Milestones leaves in a summary: met or not, and where things ended
+    (a failure after the milestone: pushed short of the target; carried high, put down beside)."""
+    name = MILESTONE_NAMES[task]
+    out = {name: met, f"{name}_at_step": 5 if met else None, "closest_gap_m": 0.01 if met else 0.12}
+    if task == "push":
+        return {**out, "start_to_target_m": 0.15, "to_target_m": 0.02 if success else (0.1 if met else 0.15)}
+    return {**out, "clearance_m": 0.02 if met else -0.03, "to_base_m": 0.01 if success else 0.1, "base_radius_m": 0.04}
+
+
 def record_deployment(
     *,
     version: int,
@@ -273,7 +285,6 @@ def record_deployment(
     from ``milestones`` (None: a real robot's, which has none). Returns the job's id."""
     from sqlalchemy import select
 
-    from core.evaluation import MILESTONE
     from server.db import session_scope
     from server.models import EvaluationEpisode, Job, JobKind, JobStatus, Policy, Robot, Task
 
@@ -308,7 +319,7 @@ def record_deployment(
         for k, ok in enumerate(successes):
             summary = {"outcome": "success" if ok else "max_steps", "success": ok}
             if milestones is not None:
-                summary["milestones"] = {MILESTONE[task]: milestones[k]}
+                summary["milestones"] = _milestones(task, milestones[k], bool(ok))
             s.add(
                 EvaluationEpisode(
                     job_id=job.id,

@@ -77,6 +77,12 @@ def test_the_results_table_counts_each_deployments_episodes(client, people):
     assert n["policy"]["augmentations"] == [] and n["policy"]["fraction"] == 0.1 and n["policy"]["model"] == "paper"
     assert abs(n["policy"]["random_ratio"] - 0.5 / 0.02) < 1e-9
     assert n["robot"]["driver"] == "sim" and n["split"] == "heldout" and n["outcomes"] == {"max_steps": 3, "success": 1}
+    # how each failed, from the simulator's milestones: reached but short of the target, or never near
+    assert n["failure_modes"] == {
+        "pushed it short of the target or off line": 2,
+        "never near the object": 1,
+        "success": 1,
+    }
 
     a = rows[aug]
     assert (a["successes"], a["judged"], a["milestone"]["count"]) == (4, 5, 5)
@@ -86,6 +92,7 @@ def test_the_results_table_counts_each_deployments_episodes(client, people):
 
     x = rows[real]  # a real robot: success is what the operator marked; no partial success
     assert (x["episodes"], x["judged"], x["successes"]) == (3, 2, 1) and x["milestone"] is None
+    assert x["failure_modes"] == {"unjudged": 2, "success": 1}  # no privileged state on a real robot
     assert x["robot"] == {"id": x["robot"]["id"], "name": "lab-xarm", "driver": "xarm7"}
 
     # the operator marks the unjudged episode a success: the row counts it

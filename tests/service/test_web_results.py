@@ -70,6 +70,12 @@ def test_the_results_page_shows_the_papers_table_and_charts(browser, live_server
         assert tr.locator("td.augs").inner_text() == (" + ".join(augs) or "naive")
         assert tr.locator("td.fraction").inner_text() == f"{round(100 * fraction)} %"
         assert tr.locator("td.ratio").inner_text() == f"{0.6 / bc:.1f}×"
+        # the failures: reached but short of the target, or never near the object
+        modes = dict(
+            tr.locator("td.modes div").evaluate_all("(ds) => ds.map((d) => [d.dataset.mode, +d.dataset.count])")
+        )
+        want = {"pushed it short of the target or off line": reached - wins, "never near the object": 10 - reached}
+        assert modes == {k: v for k, v in want.items() if v}
         row = next(r for r in api if r["job_id"] == jobs[version])
         assert tr.locator("td.bc-mse").inner_text().startswith(f"{row['policy']['bc_mse']:.3g}")
 

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from core.action import ACTION_LAYOUT
-from core.evaluation import MILESTONE
+from core.evaluation import MILESTONE, NEAR_M, failure_mode
 from robot.control import EpisodeSpec, GripperHysteresis, run_episode, step_length, to_action
 from robot.drivers import make_robot
 from robot.policies import ConstantPolicy, PolicyMismatch, ReplayPolicy
 from robot.recording import read_steps
 from sim.record import EpisodeConfig, record_episode
+from sim.scene import TARGET_RADIUS
 
 DEMOS = [("push", 11), ("push", 23), ("stack", 12), ("stack", 31)]
 
@@ -55,8 +56,13 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
     )
     assert result.outcome == "success", result.summary
     # the paper's partial success, judged by the simulator: a push moved the object, a stack lifted it
-    partial = MILESTONE[task]
-    assert result.summary["milestones"][partial] is True, result.summary["milestones"]
+    partial, m = MILESTONE[task], result.summary["milestones"]
+    assert m[partial] is True and 0 < m[f"{partial}_at_step"] < result.steps, m
+    assert m["closest_gap_m"] < NEAR_M  # the tool's centre came to the object
+    if task == "push":  # the object ended nearer the target than it started, inside the circle
+        assert m["to_target_m"] < TARGET_RADIUS < m["start_to_target_m"]
+    else:  # carried above the large object's top and put down on it
+        assert m["clearance_m"] > 0 and m["to_base_m"] < m["base_radius_m"]
     assert robot.frames == 3 * result.steps  # each 10 Hz step lasted its period: three 30 Hz frames
     assert result.summary["clipped_steps"] == 0
     steps = read_steps(tmp_path / "ep")
@@ -88,7 +94,12 @@ def test_the_episode_record(demos, robots, tmp_path):
     assert set(summary["latency"]) == {"capture_s", "inference_s", "safety_s", "command_s"}
     assert summary["step_length_source"] == "policy median metric step"
     # eight steps from the start: the tool has not reached the object yet, and nothing moved it
-    assert summary["milestones"]["reached"] is False and summary["milestones"]["object_moved_m"] < 0.01
+    m = summary["milestones"]
+    assert m["reached"] is False and m["object_moved_m"] < 0.01 and m["reached_at_step"] is None
+    assert m["to_target_m"] == m["start_to_target_m"] > TARGET_RADIUS  # nothing moved it
+    assert failure_mode("push", False, m, 8) == (
+        "never near the object" if m["closest_gap_m"] > NEAR_M else "passed beside the object"
+    )
     steps = read_steps(folder)
     assert [s["step"] for s in steps] == list(range(8))
     assert all(s["latency"]["inference_s"] >= 0 and "commanded" in s for s in steps)

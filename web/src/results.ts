@@ -1,6 +1,7 @@
 // The results page (admins): every deployment that ran, as the paper's table — a policy's recipe
 // and offline BC-MSE beside its closed-loop success and partial success with Wilson 95 % intervals
-// (GET /api/evaluations) — and two charts: success against the share of training data, one line
+// (GET /api/evaluations), with how the failed episodes failed (core.evaluation.failure_mode, from
+// the simulator's milestones) — and two charts: success against the share of training data, one line
 // per recipe (model, augmentations, robot), and success against offline BC-MSE.
 import { api, currentUser, el, problemText } from "./lib/api";
 import { $, fmtDate } from "./lib/ml";
@@ -17,7 +18,7 @@ interface Row {
   job_id: number; status: string; created_at: string; task: string; split: string; policy: PolicyRow;
   robot: { id: number; name: string; driver: string } | null;
   episodes: number; judged: number; successes: number; success_rate: number; ci95: [number, number];
-  outcomes: Record<string, number>; milestone: Milestone | null;
+  outcomes: Record<string, number>; milestone: Milestone | null; failure_modes: Record<string, number>;
 }
 interface Results { items: Row[]; milestones: Record<string, string>; }
 
@@ -56,7 +57,9 @@ function row(r: Row, milestoneName: string): HTMLElement {
     rateCell("success", success(r), "success rate"),
     el("td", { class: "bc-mse" }, bc),
     el("td", { class: "ratio" }, p.random_ratio == null ? "—" : `${p.random_ratio.toFixed(1)}×`),
-    el("td", { class: "ends small" }, ends));
+    el("td", { class: "ends small" }, ends),
+    el("td", { class: "modes small" }, ...Object.entries(r.failure_modes).filter(([m]) => m !== "success")
+      .map(([m, n]) => el("div", { "data-mode": m, "data-count": String(n) }, `${m}: ${n}`))));
 }
 
 function charts(rows: Row[]): void {
