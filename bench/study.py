@@ -282,6 +282,50 @@ def stage_pipeline_snapshots(args, train_eps: list[Path], heldout_eps: list[Path
     return {"pipeline": reviewed, "pipeline-unreviewed": unreviewed}
 
 
+def stage_look_check(task: str, out: Path, size: tuple[int, int], n: int) -> dict:
+    """Reconstruction in either look (issue 15: a plainer look must keep the reconstruction's
+    accuracy): the first ``n`` training demos in the studio and in the home rooms — the same seeds,
+    scenes and paths — through the offline pipeline (no finger detector: the camera's path is what
+    is measured); per look, how many failed or were flagged, and the labels' direction and rotation
+    error against the simulator's (scale-free; 95 % intervals over demos)."""
+    from policy.metrics import step_terms, summarise
+    from workers.datasets.episodes import EpisodeError, from_sim_episode
+
+    result = {}
+    for look in ("studio", "home"):
+        demos = stage_record(task, n, "train", out, size, look=look)
+        reports = stage_pipeline(demos, out, None)
+        terms, failed, flags = [], 0, {}
+        for f in demos:
+            for flag in reports[f.name].get("flags", []):
+                flags[flag["flag"]] = flags.get(flag["flag"], 0) + 1
+            try:
+                ep = from_sim_episode(f, workspace=pipeline_workspace(out, f))
+            except (EpisodeError, FileNotFoundError, ValueError):
+                failed += 1
+                continue
+            terms.append(step_terms(ep.actions, ep.actions_gt))
+        metrics = summarise(terms, bootstrap=500) if terms else {}
+        result[look] = {
+            "demos": len(demos),
+            "failed": failed,
+            "flagged": sum(bool(reports[f.name].get("flags")) for f in demos),
+            "flags": flags,
+            **{k: metrics[k] for k in ("direction_error_deg", "rotation_error_deg") if k in metrics},
+        }
+    (out / f"look-check-{task}.json").write_text(json.dumps(result, indent=1))
+    print("| look | demos | failed | flagged | direction error ° [95 %] | rotation error ° |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for look, r in result.items():
+        d, rot = r.get("direction_error_deg"), r.get("rotation_error_deg")
+        flagged = f"{r['flagged']} ({', '.join(f'{k} {v}' for k, v in r['flags'].items()) or 'none'})"
+        errors = (
+            f"{d['value']:.1f} [{d['ci95'][0]:.1f}, {d['ci95'][1]:.1f}] | {rot['value']:.2f}" if d and rot else "— | —"
+        )
+        print(f"| {look} | {r['demos']} | {r['failed']} | {flagged} | {errors} |")
+    return result
+
+
 def metric_step(snapshots: dict[str, Path], snapshot: Path) -> float | None:
     """The step length for a policy trained on ``snapshot``: its own (None) when the snapshot knows
     the metric scale; for the pipeline's (SfM knows no scale) the operator's setting that a metric
@@ -670,6 +714,9 @@ def main() -> None:
         "--aberrant", type=int, default=-1, help="aberrant demos beside them (default: 6 %% of the pipeline demos)"
     )
     ap.add_argument("--pipeline-only", action="store_true", help="run the pipeline and its snapshots, then stop")
+    ap.add_argument(
+        "--look-check", type=int, default=0, help="only: the first N demos of both looks through the pipeline, compared"
+    )
     ap.add_argument("--shard", default="0/1", help="i/n: this process runs every n-th pipeline demo from the i-th")
     ap.add_argument(
         "--threads", type=int, default=0, help="torch threads for training (0: torch's default; 1 on a shared machine)"
@@ -686,6 +733,9 @@ def main() -> None:
             print(f"\npicture: {picture}")
         return
     size = tuple(int(v) for v in args.resolution.split("x"))
+    if args.look_check:
+        stage_look_check(args.task, args.out, size, args.look_check)
+        return
     stamps: dict[str, float] = {}
     t = time.perf_counter()
     train_eps = stage_record(args.task, args.demos, "train", args.out, size)
