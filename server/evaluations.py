@@ -122,7 +122,8 @@ def _policy_row(policy: Policy | None, version: int | None) -> dict:
     """What the results table shows of a policy: its recipe and its offline error."""
     if policy is None:
         return {"version": version, "deleted": True}
-    m, cfg = policy.metrics or {}, policy.config or {}
+    m, cfg = policy.metrics or {}, policy.config or {}  # the checkpoint's config.json (policy.train)
+    training = cfg.get("training") or {}
     bc = (m.get("bc_mse") or {}).get("value")
     rand = ((m.get("random") or {}).get("bc_mse") or {}).get("value")
     return {
@@ -131,9 +132,9 @@ def _policy_row(policy: Policy | None, version: int | None) -> dict:
         "model": policy.model,
         "dataset_id": policy.dataset_id,
         "augmentations": list(cfg.get("augmentations") or []),
-        "fraction": cfg.get("fraction", 1.0),
-        "steps": cfg.get("steps"),
-        "chunk": cfg.get("chunk", 1),
+        "fraction": training.get("fraction", 1.0),
+        "steps": training.get("steps"),
+        "chunk": (training.get("config") or {}).get("chunk", 1),
         "offline_split": m.get("split"),
         "bc_mse": bc,
         "bc_mse_ci95": (m.get("bc_mse") or {}).get("ci95"),

@@ -296,7 +296,11 @@ def record_deployment(
                 task=Task(task),
                 model=model,
                 key=f"policies/v{version}",
-                config={"model": model, "augmentations": augmentations, "fraction": fraction, "steps": 8},
+                config={  # the checkpoint's config.json, as policy.train writes it
+                    "model": model,
+                    "augmentations": augmentations,
+                    "training": {"steps": 8, "fraction": fraction, "config": {"chunk": 1}},
+                },
                 metrics={
                     "split": "test",
                     "bc_mse": {"value": bc_mse, "ci95": [bc_mse * 0.9, bc_mse * 1.1]},

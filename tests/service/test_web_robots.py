@@ -15,6 +15,7 @@ import re
 import httpx
 import pytest
 
+from core.training import AUGMENTATIONS as PAPER_AUGMENTATIONS
 from tests.helpers import (
     ARTIFACTS,
     DESK,
@@ -199,6 +200,7 @@ def train_tiny_policy(api, admin) -> None:
         "batch_size": 4,
         "checkpoint_every": 4,
         "eval_every": 4,
+        "fraction": 0.99,  # (ranks are random: 0.99 keeps both training demos) the results page shows it
     }
     r = api.post("/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": params})
     assert r.status_code == 201, r.text
@@ -291,6 +293,8 @@ def test_a_deployment_launched_from_the_page_runs_and_its_episode_is_marked(
         assert [r["job_id"] for r in results] == [job_id] and results[0]["successes"] == 1
         assert results[0]["milestone"]["name"] == "reached" and results[0]["milestone"]["judged"] == 1
         assert results[0]["policy"]["version"] == 1 and results[0]["policy"]["bc_mse"] > 0
+        got = results[0]["policy"]
+        assert got["steps"] == 8 and got["fraction"] == 0.99 and got["augmentations"] == list(PAPER_AUGMENTATIONS)
         page.goto(f"{live_server}/results.html")
         page.wait_for_selector(f"#results tr[data-job='{job_id}'] td.success[data-count='1'][data-n='1']")
         page.goto(f"{live_server}/robots.html")
