@@ -253,6 +253,9 @@ def test_a_deployment_launched_from_the_page_runs_and_its_episode_is_marked(
         assert len(eps["items"]) == 1 and page.locator(f"{card} tr[data-episode]").count() == 1
         ep = eps["items"][0]
         assert ep["outcome"] in row.locator("td.outcome").inner_text()
+        # four steps from the start never reach the object: the simulator says how it failed
+        assert ep["failure_mode"] in ("never near the object", "passed beside the object"), ep
+        assert ep["failure_mode"] in row.locator("td.outcome .failure-mode").inner_text()
         assert row.locator("td.steps").inner_text() == str(ep["steps"])
         assert "Wilson 95 %" in page.inner_text(f"{card} .rate") or not eps["judged"]
 

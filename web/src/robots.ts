@@ -14,6 +14,7 @@ interface Robot {
 interface Episode {
   id: number; job_id: number | null; index: number; seed: number | null; outcome: string; success: boolean | null;
   steps: number; summary: Record<string, unknown>; operator_note: string; task: string; split: string;
+  failure_mode?: string;  // how it failed, where the simulator judged it (core.evaluation.failure_mode)
 }
 interface Viewer { id: string; url: string; frustums: number; clients: number; selected: number | null;
   selected_by: string; seq: number; episode_id: number | null; }
@@ -390,7 +391,9 @@ function fillRow(tr: HTMLElement, e: Episode): void {
   const set = (cls: string, text: string) => { tr.querySelector(`td.${cls}`)!.textContent = text; };
   set("idx", String(e.index + 1));
   set("seed", e.seed == null ? "—" : String(e.seed));
-  tr.querySelector("td.outcome")!.replaceChildren(el("span", { class: `badge outcome-${e.outcome}` }, e.outcome));
+  const how = e.failure_mode && !["success", "unjudged"].includes(e.failure_mode)
+    ? el("div", { class: "small muted failure-mode" }, e.failure_mode) : "";
+  tr.querySelector("td.outcome")!.replaceChildren(el("span", { class: `badge outcome-${e.outcome}` }, e.outcome), how);
   set("verdict", e.success == null ? "not judged" : e.success ? "✓ success" : "✗ failure");
   tr.querySelector("td.verdict")!.className = `verdict ${e.success == null ? "muted" : e.success ? "ok" : "bad"}`;
   set("steps", String(e.steps));

@@ -16,11 +16,11 @@ from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
-from core.evaluation import MILESTONE
+from core.evaluation import MILESTONE, failure_mode
 from server.api.deps import AdminUser, SessionDep, SettingsDep
 from server.api.routes.viewer import ViewerOut, viewer_out
 from server.api.schemas import Strict
-from server.evaluations import EpisodeRecordMissing, episode_timeline, evaluation_summary, results_table
+from server.evaluations import DEFAULTS, EpisodeRecordMissing, episode_timeline, evaluation_summary, results_table
 from server.models import EvaluationEpisode, Job, Robot, utcnow
 from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
 from server.robot_hosts import RobotHostRefused
@@ -213,13 +213,23 @@ def evaluations(admin: AdminUser, db: SessionDep, task: str | None = None) -> di
 
 @episodes_router.get("/api/jobs/{job_id}/episodes")
 def job_episodes(job_id: int, admin: AdminUser, db: SessionDep) -> dict:
-    """A deployment job's episodes and its success rate with a Wilson 95 % interval."""
-    if db.get(Job, job_id) is None:
+    """A deployment job's episodes, each with how it failed where the simulator judged it
+    (``failure_mode``), and its success rate with a Wilson 95 % interval."""
+    job = db.get(Job, job_id)
+    if job is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"No job {job_id}")
     eps = db.scalars(
         select(EvaluationEpisode).where(EvaluationEpisode.job_id == job_id).order_by(EvaluationEpisode.index)
     )
-    return {"items": [EpisodeOut.model_validate(e).model_dump() for e in eps], **evaluation_summary(db, job_id)}
+    max_steps = int((job.params or {}).get("max_steps") or DEFAULTS["max_steps"])
+    items = [
+        {
+            **EpisodeOut.model_validate(e).model_dump(),
+            "failure_mode": failure_mode(e.task.value, e.success, (e.summary or {}).get("milestones"), max_steps),
+        }
+        for e in eps
+    ]
+    return {"items": items, **evaluation_summary(db, job_id)}
 
 
 def _episode(db, episode_id: int) -> EvaluationEpisode:
