@@ -75,6 +75,8 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-aug-100-slips"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-slips"}
     # the spatial arm in rooms that look like homes (wood, cloth, paper, paint), trained and run there
     out["spatial-aug-100-home"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-home", "look": "home"}
+    # the same, trained twice as long (resumed from the 8000-step run when its checkpoints are copied over)
+    out["spatial-aug-100-home-16k"] = {**out["spatial-aug-100-home"], "steps": 16_000}
     return out
 
 
