@@ -82,10 +82,12 @@ def results_table(db: Session, task: str | None = None) -> list[dict]:
         for e in db.scalars(q.order_by(EvaluationEpisode.index)):
             by_job.setdefault(e.job_id, []).append(e)
     jobs = [j for j in jobs if j.id in by_job]
+    if not jobs:
+        return []
     versions = {j.params.get("policy_version") for j in jobs}
-    policies = {p.version: p for p in db.scalars(select(Policy).where(Policy.version.in_(versions)))} if jobs else {}
+    policies = {p.version: p for p in db.scalars(select(Policy).where(Policy.version.in_(versions)))}
     robot_ids = {j.params.get("robot_id") for j in jobs}
-    robots = {r.id: r for r in db.scalars(select(Robot).where(Robot.id.in_(robot_ids)))} if jobs else {}
+    robots = {r.id: r for r in db.scalars(select(Robot).where(Robot.id.in_(robot_ids)))}
     rows = []
     for job in jobs:
         eps = by_job[job.id]
@@ -102,7 +104,7 @@ def results_table(db: Session, task: str | None = None) -> list[dict]:
                 "policy": _policy_row(policy, job.params.get("policy_version")),
                 "robot": {"id": robot.id, "name": robot.name, "driver": robot.driver} if robot else None,
                 **summarise_episodes(eps),
-                "failure_modes": failure_modes(eps, int(job.params.get("max_steps") or DEFAULTS["max_steps"])),
+                "failure_modes": failure_modes(eps, deployed_max_steps(job)),
             }
         )
     return rows
@@ -113,9 +115,19 @@ def failure_modes(eps: list[EvaluationEpisode], max_steps: int) -> dict[str, int
     the simulator's milestones tell, or unjudged), most common first."""
     counts: dict[str, int] = {}
     for e in eps:
-        mode = failure_mode(e.task.value, e.success, (e.summary or {}).get("milestones"), max_steps)
+        mode = episode_failure_mode(e, max_steps)
         counts[mode] = counts.get(mode, 0) + 1
     return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def episode_failure_mode(e: EvaluationEpisode, max_steps: int) -> str:
+    """How one episode ended (``core.evaluation.failure_mode`` on its summary's milestones)."""
+    return failure_mode(e.task.value, e.success, (e.summary or {}).get("milestones"), max_steps)
+
+
+def deployed_max_steps(job: Job) -> int:
+    """The control steps a deployment job gave each episode."""
+    return int((job.params or {}).get("max_steps") or DEFAULTS["max_steps"])
 
 
 def _policy_row(policy: Policy | None, version: int | None) -> dict:

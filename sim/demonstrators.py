@@ -296,10 +296,12 @@ class Milestones:
 
     def update(self, world: World) -> dict:
         p = world.object_position(self.index)
+        if self.task == "push":
+            self.last["to_target_m"] = round(float(np.linalg.norm(p[:2] - np.array(world.spec.target))), 4)
         if self.start is None:  # the episode's start, before any step
             self.start = p.copy()
             if self.task == "push":
-                self.last["start_to_target_m"] = round(float(np.linalg.norm(p[:2] - np.array(world.spec.target))), 4)
+                self.last["start_to_target_m"] = self.last["to_target_m"]
         else:
             self.steps += 1
             # from the tool's centre point (between the finger pads) to the object's side
@@ -307,9 +309,7 @@ class Milestones:
             self.closest = min(self.closest, gap)
         self.moved = max(self.moved, float(np.linalg.norm(p[:2] - self.start[:2])))
         self.lifted = max(self.lifted, float(p[2] - self.start[2]))
-        if self.task == "push":
-            self.last["to_target_m"] = round(float(np.linalg.norm(p[:2] - np.array(world.spec.target))), 4)
-        else:
+        if self.task == "stack":
             base, top = world.spec.objects[0], world.spec.objects[1]
             base_top = TABLE_TOP + 2 * base.half_height
             bottom = float(p[2] - top.half_height)  # the small object's underside

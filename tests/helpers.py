@@ -267,22 +267,23 @@ def _milestones(task: str, met: bool, success: bool) -> dict:
 def record_deployment(
     *,
     version: int,
-    model: str,
-    augmentations: list[str],
-    fraction: float,
-    bc_mse: float,
-    random_bc_mse: float,
     successes: list[bool | None],
     milestones: list[bool] | None,
+    model: str = "paper",
+    augmentations: tuple[str, ...] = (),
+    fraction: float = 1.0,
+    bc_mse: float = 0.02,
+    random_bc_mse: float = 0.5,
     robot: str = "sim-1",
     driver: str = "sim",
     task: str = "push",
     split: str = "heldout",
 ) -> int:
     """A finished deployment as the worker leaves it in the database: the policy it ran (registered
-    with its recipe and offline metrics, if not yet), the robot, the job and one evaluation episode
-    per entry of ``successes`` (None: not judged yet), each with the simulator's partial success
-    from ``milestones`` (None: a real robot's, which has none). Returns the job's id."""
+    with its recipe and offline metrics when that version is new; an existing version keeps its
+    own), the robot, the job and one evaluation episode per entry of ``successes`` (None: not
+    judged yet), each with the simulator's partial success from ``milestones`` (None: a real
+    robot's, which has none). Returns the job's id."""
     from sqlalchemy import select
 
     from server.db import session_scope
@@ -298,7 +299,7 @@ def record_deployment(
                 key=f"policies/v{version}",
                 config={  # the checkpoint's config.json, as policy.train writes it
                     "model": model,
-                    "augmentations": augmentations,
+                    "augmentations": list(augmentations),
                     "training": {"steps": 8, "fraction": fraction, "config": {"chunk": 1}},
                 },
                 metrics={

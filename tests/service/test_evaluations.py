@@ -14,22 +14,12 @@ from tests.helpers import record_deployment
 def test_the_results_table_counts_each_deployments_episodes(client, people):
     admin = people["admin"]
     naive = record_deployment(
-        version=1,
-        model="paper",
-        augmentations=[],
-        fraction=0.1,
-        bc_mse=0.02,
-        random_bc_mse=0.5,
-        successes=[False, False, True, False],
-        milestones=[True, False, True, True],
+        version=1, fraction=0.1, successes=[False, False, True, False], milestones=[True, False, True, True]
     )
     aug = record_deployment(
         version=2,
-        model="paper",
-        augmentations=["crop", "jitter"],
-        fraction=1.0,
+        augmentations=("crop", "jitter"),
         bc_mse=0.04,
-        random_bc_mse=0.5,
         successes=[True, True, False, True, True],
         milestones=[True, True, True, True, True],
     )
@@ -44,13 +34,8 @@ def test_the_results_table_counts_each_deployments_episodes(client, people):
         milestones=[True, False],
         task="stack",
     )
-    real = record_deployment(
+    real = record_deployment(  # the same policy v2, now on a real arm
         version=2,
-        model="paper",
-        augmentations=["crop", "jitter"],
-        fraction=1.0,
-        bc_mse=0.04,
-        random_bc_mse=0.5,
         successes=[True, None, False],
         milestones=None,
         robot="lab-xarm",
@@ -122,16 +107,7 @@ def test_the_results_table_refuses_a_bad_task_and_non_admins(client, people):
 def test_a_deleted_policy_keeps_its_rows(client, people, db):
     from server.models import Policy
 
-    job = record_deployment(
-        version=7,
-        model="paper",
-        augmentations=[],
-        fraction=0.5,
-        bc_mse=0.02,
-        random_bc_mse=0.5,
-        successes=[True],
-        milestones=[True],
-    )
+    job = record_deployment(version=7, fraction=0.5, successes=[True], milestones=[True])
     db.query(Policy).filter_by(version=7).delete()
     db.commit()
     row = client.get("/api/evaluations", headers=people["admin"].headers).json()["items"][0]

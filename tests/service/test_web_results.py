@@ -29,7 +29,6 @@ def test_the_results_page_shows_the_papers_table_and_charts(browser, live_server
     for version, augs, fraction, bc, wins, reached in PUSH:
         jobs[version] = record_deployment(
             version=version,
-            model="paper",
             augmentations=augs,
             fraction=fraction,
             bc_mse=bc,
@@ -40,10 +39,8 @@ def test_the_results_page_shows_the_papers_table_and_charts(browser, live_server
     stack = record_deployment(
         version=5,
         model="spatial",
-        augmentations=["rotate", "jitter"],
-        fraction=1.0,
+        augmentations=("rotate", "jitter"),
         bc_mse=0.03,
-        random_bc_mse=0.5,
         successes=[True, False, False],
         milestones=[True, True, False],
         task="stack",

@@ -5,7 +5,7 @@
 // per recipe (model, augmentations, robot), and success against offline BC-MSE.
 import { api, currentUser, el, problemText } from "./lib/api";
 import { $, fmtDate } from "./lib/ml";
-import { pct, Rate, rateBar, rateChart, RateSeries } from "./lib/rates";
+import { Milestone, pct, Rate, rateBar, rateChart, RateSeries } from "./lib/rates";
 import { fmt3 } from "./lib/study";
 
 interface PolicyRow {
@@ -13,7 +13,6 @@ interface PolicyRow {
   augmentations?: string[]; fraction?: number; steps?: number | null; chunk?: number; offline_split?: string | null;
   bc_mse?: number | null; bc_mse_ci95?: [number, number] | null; random_bc_mse?: number | null; random_ratio?: number | null;
 }
-interface Milestone { name: string; count: number; judged: number; rate: number; ci95: [number, number]; }
 interface Row {
   job_id: number; status: string; created_at: string; task: string; split: string; policy: PolicyRow;
   robot: { id: number; name: string; driver: string } | null;
@@ -62,26 +61,25 @@ function row(r: Row, milestoneName: string): HTMLElement {
       .map(([m, n]) => el("div", { "data-mode": m, "data-count": String(n) }, `${m}: ${n}`))));
 }
 
+/** Each row's success at ``x(row)`` (rows without one left out), one series per recipe. */
+function byRecipe(rows: Row[], x: (r: Row) => number | null | undefined): RateSeries[] {
+  const series = new Map<string, RateSeries>();
+  for (const r of rows) {
+    const at = x(r);
+    if (at == null) continue;
+    const s = series.get(recipe(r)) ?? { name: recipe(r), points: [] };
+    s.points.push({ x: at, rate: success(r), label: `v${r.policy.version} (deployment #${r.job_id})` });
+    series.set(recipe(r), s);
+  }
+  return [...series.values()];
+}
+
 function charts(rows: Row[]): void {
   const held = rows.filter((r) => r.split === "heldout" && r.judged);
-  const byRecipe = new Map<string, RateSeries>();
-  for (const r of held) {
-    if (r.policy.fraction == null) continue;
-    const s = byRecipe.get(recipe(r)) ?? { name: recipe(r), points: [] };
-    s.points.push({ x: r.policy.fraction, rate: success(r), label: `v${r.policy.version} (deployment #${r.job_id})` });
-    byRecipe.set(recipe(r), s);
-  }
-  const fraction = rateChart([...byRecipe.values()], { xLabel: "training data, % of the training split", xFormat: pct,
-    log: true, lines: true, cls: "results-fraction-chart" });
-  const offline: RateSeries[] = [];
-  for (const r of held) {
-    if (r.policy.bc_mse == null) continue;
-    let s = offline.find((x) => x.name === recipe(r));
-    if (!s) offline.push(s = { name: recipe(r), points: [] });
-    s.points.push({ x: r.policy.bc_mse, rate: success(r), label: `v${r.policy.version} (deployment #${r.job_id})` });
-  }
-  const bc = rateChart(offline, { xLabel: "BC-MSE, held-out split (lower is better)", xFormat: fmt3, log: true,
-    cls: "results-offline-chart" });
+  const fraction = rateChart(byRecipe(held, (r) => r.policy.fraction), { xLabel: "training data, % of the training split",
+    xFormat: pct, log: true, lines: true, cls: "results-fraction-chart" });
+  const bc = rateChart(byRecipe(held, (r) => r.policy.bc_mse), { xLabel: "BC-MSE, held-out split (lower is better)",
+    xFormat: fmt3, log: true, cls: "results-offline-chart" });
   document.querySelector(".results-fraction .chart-box")!.replaceChildren(fraction.chart, fraction.legend);
   document.querySelector(".results-offline .chart-box")!.replaceChildren(bc.chart, bc.legend);
 }

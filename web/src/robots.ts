@@ -5,7 +5,7 @@
 // frustum per step, synced with the video), and the operator's verdict (success, or failure with its reason).
 import { api, ApiError, CSRF, currentUser, el } from "./lib/api";
 import { $, FINISHED, fmtDate, Job, Policy, showJobState } from "./lib/ml";
-import { pct, rateBar } from "./lib/rates";
+import { Milestone, pct, rateBar } from "./lib/rates";
 
 interface Robot {
   id: number; name: string; url: string; driver: string; status: Record<string, unknown>; online: boolean;
@@ -21,7 +21,7 @@ interface Viewer { id: string; url: string; frustums: number; clients: number; s
 interface Episodes {
   items: Episode[]; episodes: number; judged: number; successes: number; success_rate: number; ci95: [number, number];
   outcomes: Record<string, number>;
-  milestone: { name: string; count: number; judged: number; rate: number; ci95: [number, number] } | null;
+  milestone: Milestone | null;
 }
 
 const ROBOT_POLL_MS = 2000, CAMERA_MS = 500, JOBS_POLL_MS = 2000, VIEWER_POLL_MS = 500;

@@ -16,11 +16,18 @@ from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
-from core.evaluation import MILESTONE, failure_mode
+from core.evaluation import MILESTONE
 from server.api.deps import AdminUser, SessionDep, SettingsDep
 from server.api.routes.viewer import ViewerOut, viewer_out
 from server.api.schemas import Strict
-from server.evaluations import DEFAULTS, EpisodeRecordMissing, episode_timeline, evaluation_summary, results_table
+from server.evaluations import (
+    EpisodeRecordMissing,
+    deployed_max_steps,
+    episode_failure_mode,
+    episode_timeline,
+    evaluation_summary,
+    results_table,
+)
 from server.models import EvaluationEpisode, Job, Robot, utcnow
 from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
 from server.robot_hosts import RobotHostRefused
@@ -221,13 +228,9 @@ def job_episodes(job_id: int, admin: AdminUser, db: SessionDep) -> dict:
     eps = db.scalars(
         select(EvaluationEpisode).where(EvaluationEpisode.job_id == job_id).order_by(EvaluationEpisode.index)
     )
-    max_steps = int((job.params or {}).get("max_steps") or DEFAULTS["max_steps"])
+    max_steps = deployed_max_steps(job)
     items = [
-        {
-            **EpisodeOut.model_validate(e).model_dump(),
-            "failure_mode": failure_mode(e.task.value, e.success, (e.summary or {}).get("milestones"), max_steps),
-        }
-        for e in eps
+        {**EpisodeOut.model_validate(e).model_dump(), "failure_mode": episode_failure_mode(e, max_steps)} for e in eps
     ]
     return {"items": items, **evaluation_summary(db, job_id)}
 

@@ -6,6 +6,8 @@ import { logTicks, niceTicks } from "./plot";
 import { add, PALETTE, svg } from "./study";
 
 export interface Rate { count: number; n: number; rate: number; ci95: [number, number]; }
+/** The task's partial success as the API counts it (server/evaluations.py milestone_summary). */
+export interface Milestone { name: string; count: number; judged: number; rate: number; ci95: [number, number]; }
 export const pct = (v: number) => `${Math.round(100 * v)} %`;
 
 /** ``count``/``n`` as a filled bar from 0 to 100 % with the interval's whiskers; ``what`` names it. */

@@ -128,7 +128,7 @@ export function heatmap(s: StudySummary, id: string): SVGSVGElement {
 
 export const PALETTE = ["#1565c0", "#ef6c00", "#2e7d32", "#c2185b", "#6a1b9a", "#00838f", "#8d6e63", "#546e7a"];
 
-export function niceStep(span: number, ticks = 4): number {
+function niceStep(span: number, ticks = 4): number {
   const raw = span / ticks, p = 10 ** Math.floor(Math.log10(raw)), m = raw / p;
   return (m <= 1 ? 1 : m <= 2 ? 2 : m <= 5 ? 5 : 10) * p;
 }
