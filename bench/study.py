@@ -77,6 +77,8 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-aug-100-home"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-home", "look": "home"}
     # the same, trained twice as long (resumed from the 8000-step run when its checkpoints are copied over)
     out["spatial-aug-100-home-16k"] = {**out["spatial-aug-100-home"], "steps": 16_000}
+    # the paper net, exactly the paper's recipe, in home rooms; 4000 steps (1000 underfit the gripper)
+    out["paper-aug-100-home"] = {**out["paper-aug-100"], "snapshot": "ground_truth-home", "look": "home", "steps": 4000}
     return out
 
 
@@ -739,17 +741,19 @@ def main() -> None:
         stage_look_check(args.task, args.out, size, args.look_check)
         return
     stamps: dict[str, float] = {}
+    chosen = [a for a in args.arms.split(",") if a] or list(arms(args.task))
+    wanted = {arms(args.task)[a].get("snapshot", "ground_truth") for a in chosen}
+    # the studio rooms' demonstrations: every snapshot but the home one starts from them
+    studio = args.record_only or wanted - {"ground_truth-home"} or args.pipeline_demos
     t = time.perf_counter()
-    train_eps = stage_record(args.task, args.demos, "train", args.out, size)
-    heldout_eps = stage_record(args.task, args.offline_heldout, "heldout", args.out, size)
+    train_eps = stage_record(args.task, args.demos, "train", args.out, size) if studio else []
+    heldout_eps = stage_record(args.task, args.offline_heldout, "heldout", args.out, size) if studio else []
     stamps["record_s"] = time.perf_counter() - t
     if args.record_only:
         return
     t = time.perf_counter()
-    snapshots = {"ground_truth": stage_snapshot(args.task, train_eps, heldout_eps, args.out)}
+    snapshots = {"ground_truth": stage_snapshot(args.task, train_eps, heldout_eps, args.out)} if studio else {}
     stamps["snapshot_s"] = time.perf_counter() - t
-    chosen = [a for a in args.arms.split(",") if a] or list(arms(args.task))
-    wanted = {arms(args.task)[a].get("snapshot", "ground_truth") for a in chosen}
     if "ground_truth-slips" in wanted:
         slipping = stage_record(args.task, args.demos, "train", args.out, size, slips=SLIPS)
         snapshots["ground_truth-slips"] = stage_snapshot(

@@ -53,6 +53,13 @@ class SfmOptions:
     # real video"). COLMAP checks it between steps: an initial-pair search under way finishes first.
     mapping_seconds_per_frame: float = 1.5
     mapping_min_seconds: int = 60
+    # Incremental mapping is not deterministic on several threads, and its initial pair decides how far
+    # a model grows: the same clean simulated clip registered 100 % of its frames in most runs and
+    # 63 % in one. When the largest model holds fewer than this share of the frames, map again with
+    # the next seed, up to ``mapping_attempts`` times in all, and keep the model with the most frames
+    # (not after a run stopped at its time limit: that limit is for runaways)
+    retry_below_ratio: float = 0.9
+    mapping_attempts: int = 2
 
 
 @dataclass
@@ -146,42 +153,71 @@ def reconstruct(
         ba.refine_focal_length = ba.refine_extra_params = opts.refine_intrinsics
         models = pycolmap.global_mapping(db, image_dir, out, gopts)
     elif opts.mapper == "incremental":
-        iopts = pycolmap.IncrementalPipelineOptions()
-        iopts.num_threads = opts.num_threads
-        iopts.random_seed = opts.random_seed
-        iopts.ba_refine_focal_length = opts.refine_intrinsics
-        iopts.ba_refine_extra_params = opts.refine_intrinsics
-        if opts.camera_params is not None and not opts.refine_intrinsics:
-            # COLMAP rejects a camera whose distortion parameters exceed max_extra_param (1.0) as
-            # bogus — meant for a self-calibration gone wrong, but it also refuses every frame of a
-            # known lens with a large coefficient (the TUM Kinect's k3 is 1.16): a calibration is trusted.
-            iopts.max_extra_param = max(iopts.max_extra_param, 2 * max(map(abs, opts.camera_params[4:]), default=0))
-        iopts.ba_global_frames_ratio = iopts.ba_global_points_ratio = opts.ba_global_ratio
-        limit = max(opts.mapping_min_seconds, round(opts.mapping_seconds_per_frame * len(image_names)))
-        iopts.max_runtime_seconds = int(limit)
-        # models started (each a new initial pair: many when the footage has little parallax) and
-        # frames registered across them: what makes the mapping's time vary from video to video
-        inits, registered = [0], [0]
-
-        def started() -> None:
-            inits[0] += 1
-
-        def grew() -> None:
-            registered[0] += 1
-
-        models = pycolmap.incremental_mapping(
-            db, image_dir, out, iopts, initial_image_pair_callback=started, next_image_callback=grew
-        )
-        seconds["mapping_limit"] = limit
-        seconds["mapping_models_started"], seconds["mapping_registrations"] = inits[0], registered[0]
+        models = {}
+        for attempt in range(max(1, opts.mapping_attempts)):
+            tried = _incremental_mapping(db, image_dir, out / str(attempt), image_names, opts, attempt, seconds)
+            if _registered(tried) > _registered(models):
+                models = tried
+            ratio = _registered(models) / max(1, len(image_names))
+            seconds["mapping_attempts"] = attempt + 1
+            if ratio >= opts.retry_below_ratio or attempt + 1 >= opts.mapping_attempts:
+                break
+            if seconds.get("mapping_stopped_at_limit"):
+                break  # the limit stops a runaway: mapping it again would double its time, not mend it
+            report(0.55, f"only {ratio:.0%} of the frames registered: mapping again with another seed")
     else:
         raise ValueError(f"mapper must be 'incremental' or 'global', not {opts.mapper!r}")
     seconds["mapping"] = time.perf_counter() - t
-    if "mapping_limit" in seconds and seconds["mapping"] >= seconds["mapping_limit"]:
-        seconds["mapping_stopped_at_limit"] = 1
+    if seconds.get("mapping_stopped_at_limit"):
         report(0.95, f"mapping stopped at its limit of {seconds['mapping_limit']:.0f} s; keeping what it has")
     report(0.95, "collecting the model")
     return _result(models, image_names, seconds)
+
+
+def _registered(models: dict) -> int:
+    return max((r.num_reg_images() for r in models.values()), default=0)
+
+
+def _incremental_mapping(
+    db: Path, image_dir: Path, out: Path, image_names: list[str], opts: SfmOptions, attempt: int, seconds: dict
+) -> dict:
+    """One incremental mapping run (seed ``random_seed + attempt``) into ``out``; its models."""
+    import time
+
+    out.mkdir()
+    iopts = pycolmap.IncrementalPipelineOptions()
+    iopts.num_threads = opts.num_threads
+    iopts.random_seed = opts.random_seed + attempt
+    iopts.ba_refine_focal_length = opts.refine_intrinsics
+    iopts.ba_refine_extra_params = opts.refine_intrinsics
+    if opts.camera_params is not None and not opts.refine_intrinsics:
+        # COLMAP rejects a camera whose distortion parameters exceed max_extra_param (1.0) as
+        # bogus — meant for a self-calibration gone wrong, but it also refuses every frame of a
+        # known lens with a large coefficient (the TUM Kinect's k3 is 1.16): a calibration is trusted.
+        iopts.max_extra_param = max(iopts.max_extra_param, 2 * max(map(abs, opts.camera_params[4:]), default=0))
+    iopts.ba_global_frames_ratio = iopts.ba_global_points_ratio = opts.ba_global_ratio
+    limit = max(opts.mapping_min_seconds, round(opts.mapping_seconds_per_frame * len(image_names)))
+    iopts.max_runtime_seconds = int(limit)
+    # models started (each a new initial pair: many when the footage has little parallax) and
+    # frames registered across them: what makes the mapping's time vary from video to video
+    inits, registered = [0], [0]
+
+    def started() -> None:
+        inits[0] += 1
+
+    def grew() -> None:
+        registered[0] += 1
+
+    t = time.perf_counter()
+    models = pycolmap.incremental_mapping(
+        db, image_dir, out, iopts, initial_image_pair_callback=started, next_image_callback=grew
+    )
+    seconds["mapping_limit"] = limit
+    if time.perf_counter() - t >= limit:
+        seconds["mapping_stopped_at_limit"] = seconds.get("mapping_stopped_at_limit", 0) + 1
+    seconds["mapping_models_started"] = seconds.get("mapping_models_started", 0) + inits[0]
+    seconds["mapping_registrations"] = seconds.get("mapping_registrations", 0) + registered[0]
+    return models
 
 
 def loop_pairs(names: list[str], every: int, overlap: int, per_frame: float = 2.0) -> list[tuple[str, str]]:

@@ -93,3 +93,30 @@ def test_upsampling_before_sift_finds_more_features(tmp_path):
         counts[octave] = db.execute("SELECT AVG(rows) FROM keypoints").fetchone()[0]
         db.close()
     assert counts[-1] > 1.5 * counts[0], counts
+
+
+@pytest.mark.slow
+def test_a_short_model_is_mapped_again_and_the_largest_kept(tmp_path):
+    """Incremental mapping is not deterministic on several threads: a largest model below
+    ``retry_below_ratio`` of the frames is mapped again with the next seed, and the run that
+    registered most frames is the one returned."""
+    import pycolmap
+
+    ep = tmp_path / "ep"
+    record_episode(EpisodeConfig(task="push", seed=24, width=320, height=240), ep)
+    sampled = write_frames(ep / "video.mp4", tmp_path / "frames", every=3)[:24]
+    names = [f.name for f in sampled]
+    mask = ep / "tool_mask.png"
+    # a bar no model can clear (more than every frame): every attempt runs, the best one is kept
+    opts = SfmOptions(mask_path=mask, max_num_features=1024, retry_below_ratio=1.01, mapping_attempts=3)
+    result = reconstruct(tmp_path / "frames", names, tmp_path / "sfm", opts)
+    assert result.seconds["mapping_attempts"] == 3
+    runs = sorted((tmp_path / "sfm" / "sparse").iterdir())
+    assert [r.name for r in runs] == ["0", "1", "2"]
+    per_run = [max((pycolmap.Reconstruction(m).num_reg_images() for m in r.iterdir()), default=0) for r in runs]
+    assert len(result.poses) == max(per_run) >= 0.9 * len(names), per_run
+    # at the default bar a model of (nearly) every frame is kept at once
+    again = reconstruct(
+        tmp_path / "frames", names, tmp_path / "sfm2", SfmOptions(mask_path=mask, max_num_features=1024)
+    )
+    assert again.seconds["mapping_attempts"] == 1 and again.registered_ratio >= 0.9
