@@ -77,6 +77,8 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-aug-100-home"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-home", "look": "home"}
     # the same, trained twice as long (resumed from the 8000-step run when its checkpoints are copied over)
     out["spatial-aug-100-home-16k"] = {**out["spatial-aug-100-home"], "steps": 16_000}
+    # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
+    out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
     # the paper net, exactly the paper's recipe, in home rooms; 4000 steps (1000 underfit the gripper)
     out["paper-aug-100-home"] = {**out["paper-aug-100"], "snapshot": "ground_truth-home", "look": "home", "steps": 4000}
     return out

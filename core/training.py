@@ -32,6 +32,8 @@ def check_model(name: str) -> str:
     return name
 
 
+IDLE_STEPS = ("drop", "gripper")  # what training does with the steps it counts as idle (min_step_norm)
+
 # job parameters → policy.train.TrainConfig fields (the rest keep TrainConfig's defaults)
 TRAIN_FIELDS = (
     "model",
@@ -48,6 +50,7 @@ TRAIN_FIELDS = (
     "eval_every",
     "chunk",
     "min_step_norm",
+    "idle_steps",
 )
 
 
@@ -81,6 +84,8 @@ def check_train_params(params: dict) -> dict:
         raise TrainingParamsError("fraction must be above 0 and at most 1 (of the training split)")
     if "min_step_norm" in out and not (isinstance(out["min_step_norm"], int | float) and 0 <= out["min_step_norm"] < 1):
         raise TrainingParamsError("min_step_norm must lie in [0, 1): normalised steps are at most 1")
+    if out.get("idle_steps", "drop") not in IDLE_STEPS:
+        raise TrainingParamsError('idle_steps must be "drop" (left out) or "gripper" (they teach the gripper alone)')
     if "lr" in out and not (isinstance(out["lr"], int | float) and 0 < out["lr"] < 1):
         raise TrainingParamsError("lr must be a learning rate above 0 and below 1")
     if out.get("label_source", "pipeline") not in ("pipeline", "ground_truth"):

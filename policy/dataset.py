@@ -20,6 +20,7 @@ import torch
 
 from core.action import GRIPPER, ROTATION_6D, TRANSLATION
 from core.geometry import matrix_from_rot6d
+from core.training import IDLE_STEPS
 from policy.chunk import chunk_targets
 from policy.preprocess import Preprocess
 from policy.snapshot import Episode
@@ -43,7 +44,10 @@ def moving_steps(actions: np.ndarray, min_step_norm: float, min_rotation_deg: fl
 class SnapshotSteps:
     """Every (episode, frame) of ``episodes``; ``ground_truth`` reads the simulator's labels.
 
-    ``min_step_norm > 0`` leaves out the idle steps (:func:`moving_steps`); ``chunk > 1`` makes each
+    ``min_step_norm > 0`` leaves out the idle steps (:func:`moving_steps`), or with ``idle="gripper"``
+    keeps them for the gripper head alone (``moving`` says which steps the motion terms learn from:
+    a grasp's pause is when the fingers close, and a policy that never saw it may open them again);
+    ``chunk > 1`` makes each
     step's target its action and the poses 2 … ``chunk`` steps ahead (:func:`policy.chunk.chunk_targets`,
     composed from the whole episode, idle steps included).
     """
@@ -56,17 +60,23 @@ class SnapshotSteps:
         cache_bytes: int = 4 << 30,
         min_step_norm: float = 0.0,
         chunk: int = 1,
+        idle: str = "drop",
     ) -> None:
+        if idle not in IDLE_STEPS:
+            raise ValueError(f"idle steps {idle!r}: use one of {list(IDLE_STEPS)}")
         self.episodes = list(episodes)
         self.preprocess = preprocess
-        index, actions = [], []
+        index, actions, moving = [], [], []
         for i, ep in enumerate(self.episodes):
             a = ep.actions(ground_truth)
-            keep = moving_steps(a, min_step_norm) if min_step_norm > 0 else np.ones(len(a), bool)
+            move = moving_steps(a, min_step_norm) if min_step_norm > 0 else np.ones(len(a), bool)
+            keep = move if idle == "drop" else np.ones(len(a), bool)
             index += [(i, t) for t in np.flatnonzero(keep)]
             actions.append((chunk_targets(a, chunk) if chunk > 1 else a)[keep])
+            moving.append(move[keep])
         self.index = np.array(index, dtype=np.int64).reshape(-1, 2)
         self.actions = torch.from_numpy(np.concatenate(actions))
+        self.moving = torch.from_numpy(np.concatenate(moving))  # (steps,) bool: the motion terms learn here
         self.episode_of = torch.from_numpy(self.index[:, 0].copy())
         self._cache: dict[int, np.ndarray] = {}
         self._cache_left = cache_bytes

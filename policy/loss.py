@@ -64,27 +64,47 @@ def direction_angle(pred: torch.Tensor, target: torch.Tensor, eps: float = 1e-8)
     return torch.arccos(cos.clamp(-1 + 1e-6, 1 - 1e-6))
 
 
-def bc_loss(pred: dict[str, torch.Tensor], target: torch.Tensor, weights: LossWeights = LossWeights()):
+def bc_loss(
+    pred: dict[str, torch.Tensor],
+    target: torch.Tensor,
+    weights: LossWeights = LossWeights(),
+    moving: torch.Tensor | None = None,
+):
     """``(total, parts)`` for predictions (see ``policy.models``) against actions ``(B, 10)`` (or
-    chunk targets ``(B, 10 + 9·(K − 1))`` for a model that predicts ``future``)."""
+    chunk targets ``(B, 10 + 9·(K − 1))`` for a model that predicts ``future``). ``moving`` (B,)
+    bool: only those rows teach the motion (translation, direction, rotation, chunk); every row
+    teaches the gripper."""
     if ("future" in pred) != (target.shape[1] > ACTION_DIM):
         raise ValueError(
             f"targets of {target.shape[1]} columns for a model {'with' if 'future' in pred else 'without'} "
             "an action chunk: train with the model's chunk length"
         )
-    t, r, g = target[:, TRANSLATION], target[:, ROTATION_6D], target[:, GRIPPER]
-    moving = t.norm(dim=-1) >= weights.min_norm
-    angles = direction_angle(pred["translation"][moving], t[moving])
+    g = target[:, GRIPPER]
+    gripper = F.binary_cross_entropy_with_logits(pred["gripper_logit"], g)
+    if moving is not None:  # the motion terms on the moving rows alone (none in the batch: zero)
+        pred = {k: v[moving] for k, v in pred.items()}
+        target = target[moving]
+    t, r = target[:, TRANSLATION], target[:, ROTATION_6D]
+    directed = t.norm(dim=-1) >= weights.min_norm
+    angles = direction_angle(pred["translation"][directed], t[directed])
+
+    def mean_of(loss, a, b):
+        return loss(a, b) if len(a) else t.new_zeros(())
+
     parts = {
-        "l1": F.l1_loss(pred["translation"], t),
-        "l2": F.mse_loss(pred["translation"], t),
+        "l1": mean_of(F.l1_loss, pred["translation"], t),
+        "l2": mean_of(F.mse_loss, pred["translation"], t),
         "direction": angles.mean() if len(angles) else t.new_zeros(()),
-        "rotation": F.mse_loss(pred["rotation"], r),
-        "gripper": F.binary_cross_entropy_with_logits(pred["gripper_logit"], g),
+        "rotation": mean_of(F.mse_loss, pred["rotation"], r),
+        "gripper": gripper,
     }
     if "future" in pred:
         future = target[:, ACTION_DIM:].reshape(pred["future"].shape)
         ft, pt = future[..., :3], pred["future"][..., :3]
-        parts["chunk"] = F.l1_loss(pt, ft) + F.mse_loss(pt, ft) + F.mse_loss(pred["future"][..., 3:], future[..., 3:])
+        parts["chunk"] = (
+            mean_of(F.l1_loss, pt, ft)
+            + mean_of(F.mse_loss, pt, ft)
+            + mean_of(F.mse_loss, pred["future"][..., 3:], future[..., 3:])
+        )
     total = sum(getattr(weights, name) * value for name, value in parts.items())
     return total, parts

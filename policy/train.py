@@ -33,7 +33,7 @@ from core.training import AUGMENTATIONS
 from policy.augment import Augment, check_names, flip_actions
 from policy.checkpoint import save_checkpoint, write_atomic
 from policy.chunk import target_width
-from policy.dataset import SnapshotSteps
+from policy.dataset import IDLE_STEPS, SnapshotSteps
 from policy.loss import LossWeights, bc_loss
 from policy.models import MODELS, ModelError, build_model
 from policy.preprocess import Preprocess, from_config
@@ -60,6 +60,7 @@ class TrainConfig:
     val_split: str = "val"
     label_source: str = "pipeline"  # or "ground_truth": the snapshot's simulator labels
     min_step_norm: float = 0.0  # > 0: training leaves out idle steps (policy.dataset.moving_steps)
+    idle_steps: str = "drop"  # or "gripper": the idle steps teach the gripper head alone
     chunk: int = 1  # > 1: the model also predicts the poses 2 … chunk steps ahead (policy.chunk)
     loss: dict = field(default_factory=lambda: LossWeights().to_config())
     preprocess: dict = field(default_factory=lambda: Preprocess().to_config())
@@ -86,6 +87,8 @@ class TrainConfig:
             raise ValueError(f"keep_every ({self.keep_every}) must be 0 (off) or a number of steps")
         if not 0 <= self.min_step_norm < 1:
             raise ValueError(f"min_step_norm {self.min_step_norm} must lie in [0, 1) (normalised steps are at most 1)")
+        if self.idle_steps not in IDLE_STEPS:
+            raise ValueError(f"idle_steps {self.idle_steps!r}: use one of {list(IDLE_STEPS)}")
         if self.label_source not in ("pipeline", "ground_truth"):
             raise ValueError(f"label_source {self.label_source!r}: use 'pipeline' or 'ground_truth'")
         target_width(self.chunk)  # refuses a chunk below 1
@@ -144,7 +147,12 @@ def train(
     pre = from_config(cfg.preprocess)
     ground_truth = cfg.label_source == "ground_truth"
     train_steps = SnapshotSteps(
-        snap.select(cfg.train_split, cfg.fraction), pre, ground_truth, min_step_norm=cfg.min_step_norm, chunk=cfg.chunk
+        snap.select(cfg.train_split, cfg.fraction),
+        pre,
+        ground_truth,
+        min_step_norm=cfg.min_step_norm,
+        chunk=cfg.chunk,
+        idle=cfg.idle_steps,
     )
     val_steps = _optional_split(snap, cfg.val_split, pre, ground_truth, cfg.chunk)
     device = pick_device(cfg.device)
@@ -201,9 +209,11 @@ def train_step(
 ) -> float:
     """One gradient step on a freshly drawn, augmented batch; returns its loss."""
     model.train()
-    frames, actions = steps.batch(steps.sample(batch_size, generator))
+    drawn = steps.sample(batch_size, generator)
+    frames, actions = steps.batch(drawn)
     images, actions = augment(frames.to(device), actions.to(device), generator)
-    loss, _ = bc_loss(model(pre.normalise(images)), actions, weights)
+    moving = None if bool(steps.moving.all()) else steps.moving[drawn].to(device)
+    loss, _ = bc_loss(model(pre.normalise(images)), actions, weights, moving)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from core.action import Action
 from core.geometry import rot_z
 from policy.dataset import SnapshotSteps, moving_steps
+from policy.loss import bc_loss
 from policy.snapshot import EpisodeData, load_snapshot, write_snapshot
 from policy.synthetic import frame_for
 from policy.train import TrainConfig
@@ -57,7 +59,44 @@ def test_training_steps_leave_out_idle_steps_only_when_asked(tmp_path):
     np.testing.assert_allclose(actions.numpy(), np.stack([moving[0], moving[2]]), atol=1e-6)
     np.testing.assert_array_equal(frames[1].permute(1, 2, 0).numpy(), steps.preprocess.small(episodes[0].frame(2)))
 
+    # idle steps kept for the gripper head: every step is drawn, and ``moving`` marks the two that move
+    kept = SnapshotSteps(episodes, min_step_norm=0.05, idle="gripper")
+    assert kept.index[:, 1].tolist() == [0, 1, 2, 3] and kept.moving.tolist() == [True, False, True, False]
+    with pytest.raises(ValueError, match="idle steps"):
+        SnapshotSteps(episodes, min_step_norm=0.05, idle="skip")
+
+
+def test_idle_rows_teach_the_gripper_and_nothing_else():
+    torch.manual_seed(0)
+    target = torch.from_numpy(np.stack([vec([0.3, 0, 0.5]), vec([0, 0, 0], gripper=1), vec([0, 0.2, 0.4])]))
+    target = target.float()
+    pred = {
+        "translation": torch.randn(3, 3, requires_grad=True),
+        "rotation": torch.randn(3, 6, requires_grad=True),
+        "gripper_logit": torch.randn(3, requires_grad=True),
+    }
+    moving = torch.tensor([True, False, True])
+    total, parts = bc_loss(pred, target, moving=moving)
+    _, on_moving = bc_loss({k: v[moving] for k, v in pred.items()}, target[moving])
+    _, on_all = bc_loss(pred, target)
+    for name in ("l1", "l2", "direction", "rotation"):  # the motion terms: the moving rows' alone
+        assert float(parts[name]) == pytest.approx(float(on_moving[name]))
+    assert float(parts["gripper"]) == pytest.approx(float(on_all["gripper"]))  # the gripper: every row
+    total.backward()
+    assert pred["translation"].grad[1].abs().sum() == 0 and pred["rotation"].grad[1].abs().sum() == 0
+    assert pred["gripper_logit"].grad[1] != 0
+    # a batch of idle rows only: the motion terms are zero, not NaN
+    _, idle = bc_loss({k: v[~moving] for k, v in pred.items()}, target[~moving], moving=torch.tensor([False]))
+    assert all(float(idle[n]) == 0 for n in ("l1", "l2", "direction", "rotation")) and float(idle["gripper"]) > 0
+
 
 def test_min_step_norm_out_of_range_is_refused():
     with pytest.raises(ValueError, match="min_step_norm"):
         TrainConfig(min_step_norm=1.5).checked()
+    with pytest.raises(ValueError, match="idle_steps"):
+        TrainConfig(idle_steps="skip").checked()
+    from core.training import TrainingParamsError, check_train_params
+
+    with pytest.raises(TrainingParamsError, match="idle_steps"):
+        check_train_params({"dataset_id": 1, "idle_steps": "skip"})
+    assert check_train_params({"dataset_id": 1, "idle_steps": "gripper"})["idle_steps"] == "gripper"
