@@ -11,6 +11,7 @@ import pytest
 
 from core.geometry import relative_motion, rotation_angle
 from core.trajectory import read_tum
+from core.video import frames
 from sim.env import Action, GrabberEnv
 from sim.objects import KINDS
 from sim.record import ABERRATIONS, EpisodeConfig, record_episode
@@ -251,10 +252,11 @@ def test_the_home_look_changes_the_surfaces_not_the_scene(tmp_path):
         s, h = _room_textures(room, "studio"), _room_textures(room, "home")
         assert set(s) == set(h) and s["table.png"] != h["table.png"] and s["wall0.png"] != h["wall0.png"]
         assert _hue_bits(s["table.png"]) > 3.5 > 2.5 > _hue_bits(h["table.png"])  # of log2(18) = 4.17 at most
-    first = [
-        av.open(str(tmp_path / n / "video.mp4")).decode(video=0).__next__().to_ndarray(format="rgb24")
-        for n in ("studio", "home")
-    ]
+    first = []
+    for n in ("studio", "home"):
+        decoded = frames(tmp_path / n / "video.mp4")
+        first.append(next(decoded)[2])
+        decoded.close()  # closes the container
     assert np.abs(first[0].astype(int) - first[1].astype(int)).mean() > 10  # the camera sees other surfaces
     with pytest.raises(ValueError, match="look must be one of studio, home, not 'disco'"):
         GrabberEnv("push", look="disco")
