@@ -145,3 +145,44 @@ def test_a_calibration_video_over_the_request_limit_is_taken_as_an_upload(live_s
     big.write_bytes(b"\0" * (get_settings().max_request_bytes + 1))
     r = calibrate(live_server, people["admin"], dev["id"], big, wait=0)
     assert r.status_code == 422 and "not a video" in r.json()["detail"], r.text
+
+
+def test_the_device_list_costs_the_same_queries_for_one_device_or_many(client, people, db):
+    """Each device's demonstrator and calibrations come in one query each, not one per device."""
+    from sqlalchemy import event
+
+    from server.db import get_engine
+    from server.models import CalibrationStatus, Device
+
+    admin = people["admin"]
+    statements: list[str] = []
+
+    def count(_conn, _cursor, statement, *_args):
+        statements.append(statement)
+
+    def listed() -> tuple[int, list[dict]]:
+        statements.clear()
+        event.listen(get_engine(), "before_cursor_execute", count)
+        try:
+            r = client.get("/api/devices", headers=admin.headers)
+        finally:
+            event.remove(get_engine(), "before_cursor_execute", count)
+        assert r.status_code == 200, r.text
+        return len(statements), r.json()
+
+    def add(i: int) -> None:
+        dev = Device(name=f"grabber-{i}", width=640, height=480, demonstrator_id=people["demonstrator"].id)
+        dev.calibrations.append(
+            DeviceCalibration(status=CalibrationStatus.accepted, video_key=f"calibrations/{i}.mp4", message="ok")
+        )
+        db.add(dev)
+        db.commit()
+
+    add(0)
+    listed()  # the first request also notes the token's use
+    one, devices = listed()
+    for i in range(1, 6):
+        add(i)
+    many, devices = listed()
+    assert len(devices) == 6 and many == one, statements
+    assert all(d["demonstrator"] == people["demonstrator"].username and d["calibration"] for d in devices)

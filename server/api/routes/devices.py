@@ -15,6 +15,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, File, Form, HTTPException, Query, Response, UploadFile, status
 from sqlalchemy import select
+from sqlalchemy.orm import selectinload
 from starlette.concurrency import run_in_threadpool
 
 from core.calibration_board import BOARD
@@ -35,7 +36,9 @@ MAX_CALIBRATION_VIDEO_BYTES = 1 << 30  # a 10–20 s clip is tens of MB even in 
 
 @router.get("", response_model=list[DeviceOut])
 def list_devices(user: CurrentUser, db: SessionDep) -> list[Device]:
-    return list(db.execute(select(Device).order_by(Device.name)).scalars())
+    # each device's demonstrator and calibrations in one query each, not one per device
+    query = select(Device).options(selectinload(Device.demonstrator), selectinload(Device.calibrations))
+    return list(db.execute(query.order_by(Device.name)).scalars())
 
 
 @router.post("", response_model=DeviceOut, status_code=status.HTTP_201_CREATED)
