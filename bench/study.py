@@ -79,6 +79,8 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-aug-100-home-16k"] = {**out["spatial-aug-100-home"], "steps": 16_000}
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
     out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
+    # home rooms, demonstrators who slip and correct it, the slips' motion not imitated (DART's idea)
+    out["spatial-dart-100-home"] = {**out["spatial-aug-100-home"], "snapshot": "ground_truth-home-slips"}
     # the paper net, exactly the paper's recipe, in home rooms; 4000 steps (1000 underfit the gripper)
     out["paper-aug-100-home"] = {**out["paper-aug-100"], "snapshot": "ground_truth-home", "look": "home", "steps": 4000}
     return out
@@ -233,7 +235,13 @@ def stage_snapshot(
     from policy.snapshot import assign_splits, write_snapshot
     from workers.datasets.episodes import EpisodeError, from_sim_episode
 
-    tag = {"ground_truth": "gt", "ground_truth-slips": "gt-slips", "ground_truth-home": "gt-home"}.get(labels, labels)
+    tags = {
+        "ground_truth": "gt",
+        "ground_truth-slips": "gt-slips",
+        "ground_truth-home": "gt-home",
+        "ground_truth-home-slips": "gt-home-slips",
+    }
+    tag = tags.get(labels, labels)
     folder = out / "snapshots" / f"{task}-{tag}-{len(train)}-{len(heldout)}"
     if (folder / "manifest.json").exists():
         return folder
@@ -247,6 +255,8 @@ def stage_snapshot(
             continue
         if ws is None and labels.startswith("pipeline"):  # held-out demos: scored on the truth, labels both ways
             ep.actions_gt = ep.actions.copy()
+        if labels == "ground_truth-slips":  # session 7's arm: the slips imitated as recorded
+            ep.unimitated = []
         eps.append(ep)
     assign_splits(eps, val_fraction=0.1, seed=0)
     for ep in eps:
@@ -746,7 +756,7 @@ def main() -> None:
     chosen = [a for a in args.arms.split(",") if a] or list(arms(args.task))
     wanted = {arms(args.task)[a].get("snapshot", "ground_truth") for a in chosen}
     # the studio rooms' demonstrations: every snapshot but the home one starts from them
-    studio = args.record_only or wanted - {"ground_truth-home"} or args.pipeline_demos
+    studio = args.record_only or wanted - {"ground_truth-home", "ground_truth-home-slips"} or args.pipeline_demos
     t = time.perf_counter()
     train_eps = stage_record(args.task, args.demos, "train", args.out, size) if studio else []
     heldout_eps = stage_record(args.task, args.offline_heldout, "heldout", args.out, size) if studio else []
@@ -765,6 +775,12 @@ def main() -> None:
         home = stage_record(args.task, args.demos, "train", args.out, size, look="home")
         home_heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look="home")
         snapshots["ground_truth-home"] = stage_snapshot(args.task, home, home_heldout, args.out, "ground_truth-home")
+    if "ground_truth-home-slips" in wanted:  # slipping demonstrators in home rooms; held-out demos as above
+        slipping = stage_record(args.task, args.demos, "train", args.out, size, slips=SLIPS, look="home")
+        home_heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look="home")
+        snapshots["ground_truth-home-slips"] = stage_snapshot(
+            args.task, slipping, home_heldout, args.out, "ground_truth-home-slips"
+        )
     if args.pipeline_demos or any(w.startswith("pipeline") for w in wanted):
         t = time.perf_counter()
         snapshots.update(stage_pipeline_snapshots(args, train_eps, heldout_eps, size))

@@ -44,7 +44,8 @@ def moving_steps(actions: np.ndarray, min_step_norm: float, min_rotation_deg: fl
 class SnapshotSteps:
     """Every (episode, frame) of ``episodes``; ``ground_truth`` reads the simulator's labels.
 
-    ``min_step_norm > 0`` leaves out the idle steps (:func:`moving_steps`), or with ``idle="gripper"``
+    ``min_step_norm > 0`` leaves out the idle steps (:func:`moving_steps`) — and an episode's
+    ``unimitated`` steps count as idle whatever ``min_step_norm`` — or with ``idle="gripper"``
     keeps them for the gripper head alone (``moving`` says which steps the motion terms learn from:
     a grasp's pause is when the fingers close, and a policy that never saw it may open them again);
     ``chunk > 1`` makes each
@@ -70,6 +71,7 @@ class SnapshotSteps:
         for i, ep in enumerate(self.episodes):
             a = ep.actions(ground_truth)
             move = moving_steps(a, min_step_norm) if min_step_norm > 0 else np.ones(len(a), bool)
+            move[list(ep.unimitated)] = False  # a slip: its frames seen, its motion not learnt
             keep = move if idle == "drop" else np.ones(len(a), bool)
             index += [(i, t) for t in np.flatnonzero(keep)]
             actions.append((chunk_targets(a, chunk) if chunk > 1 else a)[keep])

@@ -7,6 +7,9 @@ A snapshot is a folder::
     episodes/<id>/actions.npy           float32 (steps, 10): the action at frame t (core.action layout)
     episodes/<id>/actions_gt.npy        optional: the simulator's ground truth, same layout
 
+An episode may name steps whose motion is not to be imitated (``unimitated``: a slip the
+demonstrator went on to correct): their frames stay, and so does the correction that follows.
+
 Splits belong to the snapshot: every episode names its split, and a seeded ``rank`` in [0, 1) nests
 the training fractions (an episode is in fraction ``f`` iff ``rank < f``, so 10 % lies inside 50 %).
 
@@ -68,6 +71,8 @@ class EpisodeData:
     metric_scale_m: float | None = None  # the same scale in metres, when known (metric dx = dx · this)
     labels: dict[str, Any] = field(default_factory=dict)  # provenance: reconstruction, finger model…
     actions_gt: np.ndarray | None = None
+    # steps whose motion training must not imitate (a slip off course, corrected in the steps after it)
+    unimitated: Sequence[int] = ()
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,7 @@ class Episode:
     scale: float
     metric_scale_m: float | None
     labels: dict
+    unimitated: tuple[int, ...] = ()
 
     def frame_path(self, t: int) -> Path:
         return self.folder / "frames" / f"{t:06d}.jpg"
@@ -265,6 +271,8 @@ def _check_episodes(episodes: Sequence[EpisodeData]) -> None:
             raise SnapshotError(f"episode {ep.id}: actions_gt {np.shape(ep.actions_gt)} ≠ actions {actions.shape}")
         if not ep.scale > 0:
             raise SnapshotError(f"episode {ep.id}: scale must be positive, got {ep.scale}")
+        if any(not 0 <= int(t) < len(actions) for t in ep.unimitated):
+            raise SnapshotError(f"episode {ep.id}: unimitated steps must lie in [0, {len(actions)})")
     if not any(ep.split == "train" for ep in episodes):
         raise SnapshotError("the train split is empty: assign some episodes to 'train'")
 
@@ -277,6 +285,7 @@ def _write_episode(folder: Path, ep: EpisodeData, rank: float) -> dict:
     np.save(folder / "actions.npy", np.asarray(ep.actions, dtype=np.float32), allow_pickle=False)
     if ep.actions_gt is not None:
         np.save(folder / "actions_gt.npy", np.asarray(ep.actions_gt, dtype=np.float32), allow_pickle=False)
+    unimitated = {"unimitated": sorted({int(t) for t in ep.unimitated})} if len(ep.unimitated) else {}
     return {
         "id": ep.id,
         "demo_id": ep.demo_id,
@@ -288,6 +297,7 @@ def _write_episode(folder: Path, ep: EpisodeData, rank: float) -> dict:
         "scale": float(ep.scale),
         "metric_scale_m": None if ep.metric_scale_m is None else float(ep.metric_scale_m),
         "labels": ep.labels,
+        **unimitated,
     }
 
 
@@ -405,4 +415,5 @@ def _load_episode(root: Path, entry: dict) -> Episode:
         scale=float(entry["scale"]),
         metric_scale_m=entry.get("metric_scale_m"),
         labels=entry.get("labels", {}),
+        unimitated=tuple(int(t) for t in entry.get("unimitated", ())),
     )

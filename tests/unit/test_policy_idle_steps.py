@@ -80,7 +80,7 @@ def test_idle_rows_teach_the_gripper_and_nothing_else():
     _, on_moving = bc_loss({k: v[moving] for k, v in pred.items()}, target[moving])
     _, on_all = bc_loss(pred, target)
     for name in ("l1", "l2", "direction", "rotation"):  # the motion terms: the moving rows' alone
-        assert float(parts[name]) == pytest.approx(float(on_moving[name]))
+        assert float(parts[name].detach()) == pytest.approx(float(on_moving[name].detach()))
     assert float(parts["gripper"]) == pytest.approx(float(on_all["gripper"]))  # the gripper: every row
     total.backward()
     assert pred["translation"].grad[1].abs().sum() == 0 and pred["rotation"].grad[1].abs().sum() == 0
@@ -100,3 +100,34 @@ def test_min_step_norm_out_of_range_is_refused():
     with pytest.raises(TrainingParamsError, match="idle_steps"):
         check_train_params({"dataset_id": 1, "idle_steps": "skip"})
     assert check_train_params({"dataset_id": 1, "idle_steps": "gripper"})["idle_steps"] == "gripper"
+
+
+def test_a_slip_is_seen_but_its_motion_not_imitated(tmp_path):
+    """DART's idea with the demonstrator's own corrections: the steps during which the hand slipped
+    off course are marked in the episode and the snapshot, and training learns no motion from them
+    (the correction that follows stays)."""
+    import json
+
+    from sim.record import EpisodeConfig, record_episode
+    from workers.datasets.episodes import from_sim_episode
+
+    record_episode(EpisodeConfig(task="push", seed=3, width=96, height=72, slips=0.5), tmp_path / "slips")
+    record_episode(EpisodeConfig(task="push", seed=3, width=96, height=72), tmp_path / "plain")
+    assert from_sim_episode(tmp_path / "plain").unimitated == []
+    ep = from_sim_episode(tmp_path / "slips")
+    marks = [f["slip"] for f in json.loads((tmp_path / "slips" / "meta.json").read_text())["frames"]]
+    assert 0 < len(ep.unimitated) < 0.5 * len(ep.actions)
+    every = 3  # 30 fps sampled at 10
+    for k in range(len(ep.actions)):  # a step is unimitated iff the hand slipped between its two frames
+        assert (k in ep.unimitated) == any(marks[k * every + 1 : (k + 1) * every + 1]), k
+    write_snapshot(tmp_path / "snap", [ep], {"task": "push"})
+    (loaded,) = load_snapshot(tmp_path / "snap").select("train")
+    assert list(loaded.unimitated) == sorted(ep.unimitated)
+    steps = SnapshotSteps([loaded])
+    assert len(steps) == len(ep.actions) - len(ep.unimitated)
+    assert not set(steps.index[:, 1].tolist()) & set(ep.unimitated)
+    kept = SnapshotSteps([loaded], idle="gripper")  # kept for the gripper head, not for the motion
+    assert len(kept) == len(ep.actions) and (~kept.moving).sum() == len(ep.unimitated)
+    ep.unimitated = [len(ep.actions)]
+    with pytest.raises(ValueError, match="unimitated steps must lie in"):
+        write_snapshot(tmp_path / "bad", [ep], {"task": "push"})

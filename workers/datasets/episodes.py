@@ -125,7 +125,8 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
     by the largest step (metric scale known: the simulator works in metres), with the true gripper
     at t+1. With ``workspace`` (the pipeline run on the same video), the actions are the pipeline's
     and the ground truth rides along as ``actions_gt`` (steps where the pipeline has no action — an
-    unregistered frame — are left out of both).
+    unregistered frame — are left out of both). Steps during which the demonstrator slipped off course
+    (``slip`` in the recording's frames) are the episode's ``unimitated`` steps.
     """
     folder = Path(folder)
     meta = json.loads((folder / "meta.json").read_text())
@@ -139,6 +140,10 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
         raise EpisodeError(f"{folder.name}: only {len(index)} frames; too short for an episode")
     acts = actions_from_poses(gt.R[index], gt.c[index])
     grip = np.array([meta["frames"][i]["gripper"] for i in index], np.float32)
+    # step k moves from sampled frame index[k] to index[k + 1]: a slip if the hand slipped on the way
+    slipped = [
+        k for k in range(len(index) - 1) if any(f.get("slip") for f in meta["frames"][index[k] + 1 : index[k + 1] + 1])
+    ]
     truth = np.concatenate([acts.dx, acts.rot6d, grip[1:, None]], axis=1).astype(np.float32)
     objects = [o["kind"] for o in meta.get("objects", []) if o.get("role") in ("object", "top", "base")]
     common = {
@@ -160,6 +165,7 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
             actions=truth,
             scale=acts.scale,
             metric_scale_m=acts.scale,
+            unimitated=slipped,
             **common,
         )
     (pipe,) = from_workspace(workspace, episode_id=folder.name, missing_gripper="open")[:1]
@@ -174,6 +180,7 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
         frames=[Path(p) for p in pipe.frames][: len(keep)],
         actions=actions,
         actions_gt=truth[keep],
+        unimitated=[j for j, k in enumerate(keep) if k in set(slipped)],
         scale=pipe.scale,
         metric_scale_m=None,
         **{**common, "labels": {**common["labels"], "source": "pipeline"}},
