@@ -577,6 +577,8 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
         test_dir = offline["direction_error_deg"]["value"] if offline else None
         direction = f"{train_dir:.0f} / {test_dir:.0f}" if train_dir is not None and test_dir is not None else "—"
         bc = f"{offline['bc_mse']['value']:.4f}" if offline else "—"
+        f1 = offline.get("gripper_f1") if offline else None
+        grip = f"{f1['value']:.3f} [{f1['ci95'][0]:.3f}, {f1['ci95'][1]:.3f}]" if f1 else "—"
         ratio = f"{offline['random_over_model_bc_mse']:.1f}×" if offline else "—"
         timing = folder / "seconds.json"
         seconds = json.loads(timing.read_text()).get("train_s") if timing.exists() else None
@@ -587,15 +589,16 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
                 f"| {name} | " + " | ".join(str(modes.count(m)) for m in (*FAILURE_MODES[task], "success")) + " |"
             )
         rows.append(
-            f"| {name} | {bc} | {ratio} | {direction} | {rate(reached, len(with_partial))} | {rate(k, len(episodes))} "
+            f"| {name} | {bc} | {ratio} | {direction} | {grip} | {rate(reached, len(with_partial))} "
+            f"| {rate(k, len(episodes))} "
             f"| {ends} | "
             f"{seconds if seconds is not None else '—'} |"
         )
     print(f"\n### {task} on `{driver}`: success on held-out rooms and objects (Wilson 95 %), offline BC-MSE\n")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}\n")
     print(
-        f"| arm | BC-MSE (test) | random / policy | direction ° train / test | {partial} | success | episode ends "
-        "| train s |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
+        f"| arm | BC-MSE (test) | random / policy | direction ° train / test | gripper F1 (test) | {partial} | success "
+        "| episode ends | train s |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
     )
     print("\n".join(rows))
     print(f"\n### {task} on `{driver}`: how the episodes failed (core.evaluation.failure_mode)\n")
