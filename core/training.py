@@ -51,6 +51,7 @@ TRAIN_FIELDS = (
     "chunk",
     "min_step_norm",
     "idle_steps",
+    "preprocess",
 )
 
 
@@ -84,6 +85,8 @@ def check_train_params(params: dict) -> dict:
         raise TrainingParamsError("fraction must be above 0 and at most 1 (of the training split)")
     if "min_step_norm" in out and not (isinstance(out["min_step_norm"], int | float) and 0 <= out["min_step_norm"] < 1):
         raise TrainingParamsError("min_step_norm must lie in [0, 1): normalised steps are at most 1")
+    if "preprocess" in out:
+        out["preprocess"] = check_preprocess(out["preprocess"])
     if out.get("idle_steps", "drop") not in IDLE_STEPS:
         raise TrainingParamsError('idle_steps must be "drop" (left out) or "gripper" (they teach the gripper alone)')
     if "lr" in out and not (isinstance(out["lr"], int | float) and 0 < out["lr"] < 1):
@@ -91,6 +94,17 @@ def check_train_params(params: dict) -> dict:
     if out.get("label_source", "pipeline") not in ("pipeline", "ground_truth"):
         raise TrainingParamsError("label_source must be pipeline or ground_truth")
     return out
+
+
+def check_preprocess(pre) -> dict:
+    """The input a policy sees: ``size`` (the 240×240 frame squashed to it) and ``crop`` (the square
+    the network takes, random in training, centred at run time), 32 ≤ crop ≤ size ≤ 240."""
+    if not isinstance(pre, dict) or set(pre) - {"size", "crop"}:
+        raise TrainingParamsError('preprocess takes size and crop only, e.g. {"size": 72, "crop": 64}')
+    size, crop = pre.get("size", 240), pre.get("crop", 224)
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in (size, crop)) or not 32 <= crop <= size <= 240:
+        raise TrainingParamsError("preprocess needs whole numbers with 32 ≤ crop ≤ size ≤ 240 (pixels)")
+    return {"size": size, "crop": crop}
 
 
 # --- studies: a grid of training runs ---------------------------------------------------------
