@@ -579,6 +579,8 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
         bc = f"{offline['bc_mse']['value']:.4f}" if offline else "—"
         f1 = offline.get("gripper_f1") if offline else None
         grip = f"{f1['value']:.3f} [{f1['ci95'][0]:.3f}, {f1['ci95'][1]:.3f}]" if f1 else "—"
+        if offline and offline.get("gripper_f1_one_step"):
+            grip += f" / {offline['gripper_f1_one_step']['value']:.3f}"
         ratio = f"{offline['random_over_model_bc_mse']:.1f}×" if offline else "—"
         timing = folder / "seconds.json"
         seconds = json.loads(timing.read_text()).get("train_s") if timing.exists() else None
@@ -597,8 +599,8 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
     print(f"\n### {task} on `{driver}`: success on held-out rooms and objects (Wilson 95 %), offline BC-MSE\n")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}\n")
     print(
-        f"| arm | BC-MSE (test) | random / policy | direction ° train / test | gripper F1 (test) | {partial} | success "
-        "| episode ends | train s |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        "| arm | BC-MSE (test) | random / policy | direction ° train / test | gripper F1 (test) / one step "
+        f"| {partial} | success | episode ends | train s |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
     )
     print("\n".join(rows))
     print(f"\n### {task} on `{driver}`: how the episodes failed (core.evaluation.failure_mode)\n")

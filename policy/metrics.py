@@ -1,6 +1,12 @@
 """Offline metrics, in one place: BC-MSE (and the same for random actions), direction and rotation
 errors, gripper accuracy and F1, per split, with bootstrap 95 % intervals over episodes.
 
+**Gripper F1** counts "closed" as the positive class, step by step. ``gripper_f1_one_step`` is the
+same F1 with a prediction forgiven where it matches the label one step before or after: a change
+of state predicted one step (0.1 s at 10 Hz) early or late. The step at which a demonstrator
+squeezes the trigger is not in its frame (the frame before it looks the same), so most of a
+good policy's strict errors are that step; the two figures together tell timing from state.
+
 **BC-MSE** (docs/policy.md): over every step t of the split's episodes, the mean of the squared
 differences between the predicted and recorded entries ``dx, dy, dz`` (translation normalised by the
 trajectory's scale) and ``r11, r21, r31, r12, r22, r32`` (the 6D rotation), i.e.
@@ -51,6 +57,9 @@ def step_terms(pred: np.ndarray, true: np.ndarray) -> dict[str, np.ndarray]:
     trace = np.einsum("nij,nij->n", Rp, Rt)  # tr(Rpᵀ Rt)
     rotation = np.degrees(np.arccos(np.clip((trace - 1) / 2, -1, 1)))
     g_pred, g_true = pred[:, GRIPPER] >= 0.5, true[:, GRIPPER] >= 0.5
+    # the label one step either side: a change predicted a step early or late is on time for this
+    before, after = np.r_[g_true[:1], g_true[:-1]], np.r_[g_true[1:], g_true[-1:]]
+    g_near = np.where((g_pred == before) | (g_pred == after), g_pred, g_true)
     return {
         "bc_mse": se.mean(axis=1),
         "translation_mse": se[:, :3].mean(axis=1),
@@ -61,6 +70,9 @@ def step_terms(pred: np.ndarray, true: np.ndarray) -> dict[str, np.ndarray]:
         "tp": (g_pred & g_true).astype(float),
         "fp": (g_pred & ~g_true).astype(float),
         "fn": (~g_pred & g_true).astype(float),
+        "tp_near": (g_pred & g_near).astype(float),
+        "fp_near": (g_pred & ~g_near).astype(float),
+        "fn_near": (~g_pred & g_near).astype(float),
     }
 
 
@@ -73,12 +85,14 @@ def _pooled(sums: dict[str, np.ndarray], counts: np.ndarray) -> dict[str, np.nda
     }
     out["direction_error_deg"] = s["direction_error_deg"] / np.maximum(s["n_direction"], 1)
     out["gripper_f1"] = 2 * s["tp"] / np.maximum(2 * s["tp"] + s["fp"] + s["fn"], 1)
+    out["gripper_f1_one_step"] = 2 * s["tp_near"] / np.maximum(2 * s["tp_near"] + s["fp_near"] + s["fn_near"], 1)
     return out
 
 
 def summarise(per_episode: list[dict[str, np.ndarray]], bootstrap: int = 1000, seed: int = 0) -> dict:
     """Pooled metrics over episodes' step terms, each with a bootstrap 95 % interval (episodes resampled)."""
     keys = ["bc_mse", "translation_mse", "rotation_mse", "rotation_error_deg", "gripper_correct", "tp", "fp", "fn"]
+    keys += ["tp_near", "fp_near", "fn_near"]
     sums = {k: np.array([np.sum(e[k]) for e in per_episode]) for k in keys}
     sums["direction_error_deg"] = np.array([np.nansum(e["direction_error_deg"]) for e in per_episode])
     sums["n_direction"] = np.array([np.sum(~np.isnan(e["direction_error_deg"])) for e in per_episode], dtype=float)
@@ -146,6 +160,7 @@ def format_table(report: dict) -> str:
         "rotation_error_deg",
         "gripper_accuracy",
         "gripper_f1",
+        "gripper_f1_one_step",
     ):
         m, r = report[key], report["random"][key]
         rows.append(f"| {key} | {m['value']:.4f} | [{m['ci95'][0]:.4f}, {m['ci95'][1]:.4f}] | {r['value']:.4f} |")

@@ -8,7 +8,7 @@ import pytest
 
 from core.action import Action
 from core.geometry import rot_x, rot_z
-from policy.metrics import evaluate, random_actions, step_terms
+from policy.metrics import evaluate, random_actions, step_terms, summarise
 from policy.snapshot import load_snapshot
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
@@ -85,3 +85,20 @@ def test_random_actions_are_in_the_unit_ball_with_rotations():
     np.testing.assert_allclose(np.linalg.norm(a[:, 3:6], axis=1), 1, atol=1e-5)
     np.testing.assert_allclose((a[:, 3:6] * a[:, 6:9]).sum(1), 0, atol=1e-5)
     assert not np.array_equal(a, random_actions(2000, seed=2))
+
+
+def test_a_change_of_gripper_one_step_off_is_forgiven_only_by_the_one_step_f1():
+    """Closed from step 3 on; predicted from step 4 (a step late), and a spurious close at step 8
+    of a later open stretch: strict F1 counts both, the one-step F1 only the spurious one."""
+    true = np.zeros((12, 10))
+    true[:, 3] = true[:, 7] = 1  # identity rotation
+    pred = true.copy()
+    true[3:7, 9] = 1  # closed at steps 3–6, open again from 7
+    pred[4:7, 9] = 1  # one step late
+    pred[10, 9] = 1  # wrong: three steps from the nearest change
+    s = summarise([step_terms(pred, true)], bootstrap=10)
+    # strict: tp 3 (4, 5, 6), fn 1 (3), fp 1 (10) → 6 / 8
+    assert s["gripper_f1"]["value"] == pytest.approx(6 / 8)
+    # one step: step 3 forgiven (its neighbour's label is open); step 10 is not → tp 3, fp 1 → 6 / 7
+    assert s["gripper_f1_one_step"]["value"] == pytest.approx(6 / 7)
+    assert summarise([step_terms(true, true)], bootstrap=10)["gripper_f1_one_step"]["value"] == 1
