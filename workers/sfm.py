@@ -156,6 +156,8 @@ def reconstruct(
         models = {}
         for attempt in range(max(1, opts.mapping_attempts)):
             tried = _incremental_mapping(db, image_dir, out / str(attempt), image_names, opts, attempt, seconds)
+            if attempt == 0:
+                seconds["mapping_first_registered"] = _registered(tried)  # what one run alone would have kept
             if _registered(tried) > _registered(models):
                 models = tried
             ratio = _registered(models) / max(1, len(image_names))

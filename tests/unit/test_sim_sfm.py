@@ -115,6 +115,7 @@ def test_a_short_model_is_mapped_again_and_the_largest_kept(tmp_path):
     assert [r.name for r in runs] == ["0", "1", "2"]
     per_run = [max((pycolmap.Reconstruction(m).num_reg_images() for m in r.iterdir()), default=0) for r in runs]
     assert len(result.poses) == max(per_run) >= 0.9 * len(names), per_run
+    assert result.seconds["mapping_first_registered"] == per_run[0]
     # at the default bar a model of (nearly) every frame is kept at once
     again = reconstruct(
         tmp_path / "frames", names, tmp_path / "sfm2", SfmOptions(mask_path=mask, max_num_features=1024)
