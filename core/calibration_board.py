@@ -1,6 +1,5 @@
 """The printed ChArUco board that device calibration expects: one definition for the server (which
-renders the printable PNG) and the workers (which detect it); ``opencv()`` builds OpenCV's board
-from these numbers, ``printable_png()`` renders it.
+renders the printable PNG) and the workers (which detect it). Numbers only; OpenCV builds it.
 
 A ChArUco board is a chessboard whose white squares carry ArUco markers: every corner is identified
 by the markers around it, so a frame that shows only part of the board still counts, and the
@@ -42,23 +41,6 @@ class CharucoBoardSpec:
         w, h = self.board_mm
         m, s = self.margin_mm, self.print_px_per_mm
         return (round((w + 2 * m) * s), round((h + 2 * m) * s))
-
-    def opencv(self):
-        """OpenCV's ``cv2.aruco.CharucoBoard`` for these numbers (millimetres)."""
-        import cv2
-
-        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
-        return cv2.aruco.CharucoBoard((self.squares_x, self.squares_y), self.square_mm, self.marker_mm, dictionary)
-
-    def printable_png(self) -> bytes:
-        """The board with its white margin as a PNG of ``image_px``, to print at 100 %."""
-        import cv2
-
-        margin = round(self.margin_mm * self.print_px_per_mm)
-        ok, png = cv2.imencode(".png", self.opencv().generateImage(self.image_px, marginSize=margin, borderBits=1))
-        if not ok:
-            raise RuntimeError("OpenCV could not encode the board as PNG")
-        return png.tobytes()
 
     def to_json(self) -> dict:
         return asdict(self)

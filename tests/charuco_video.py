@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from core.calibration_board import BOARD
+from workers.devices.calibration import opencv_board
 
 SUPERSAMPLE = 2
 
@@ -47,7 +48,7 @@ class BoardCamera:
         self.K, self.dist, self.size = np.asarray(K, float), np.asarray(dist, float), size
         self.px_per_mm = px_per_mm
         w, h = BOARD.board_mm
-        self.texture = BOARD.opencv().generateImage((round(w * px_per_mm), round(h * px_per_mm)), marginSize=0)
+        self.texture = opencv_board().generateImage((round(w * px_per_mm), round(h * px_per_mm)), marginSize=0)
         # the ray of every (supersampled) output pixel, once: normalised, distortion removed
         W, H = size[0] * SUPERSAMPLE, size[1] * SUPERSAMPLE
         u, v = np.meshgrid((np.arange(W) + 0.5) / SUPERSAMPLE - 0.5, (np.arange(H) + 0.5) / SUPERSAMPLE - 0.5)

@@ -5,10 +5,9 @@ import cv2
 import numpy as np
 import pytest
 
-from core.calibration_board import BOARD
 from core.geometry import scale_intrinsics
 from tests.charuco_video import BoardCamera, background, board_video, write_video
-from workers.devices.calibration import CalibrationRefused, calibrate_video
+from workers.devices.calibration import CalibrationRefused, calibrate_video, opencv_board
 from workers.pipeline.stages import camera_model
 
 K_TRUE = np.array([[520.0, 0, 322.0], [0, 515.0, 245.0], [0, 0, 1]])
@@ -37,7 +36,7 @@ def test_the_board_png_the_api_serves_is_the_board_the_detector_expects():
 
     png = calibration_board(None).body
     img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
-    _corners, ids, _m, _mi = cv2.aruco.CharucoDetector(BOARD.opencv()).detectBoard(img)
+    _corners, ids, _m, _mi = cv2.aruco.CharucoDetector(opencv_board()).detectBoard(img)
     assert ids is not None and len(ids) == 24  # every inner corner of the 7×5 board
 
 

@@ -76,6 +76,13 @@ class Calibration:
         return {"camera_model": CAMERA_MODEL, **asdict(self)}
 
 
+def opencv_board(spec: CharucoBoardSpec = BOARD):
+    """OpenCV's board for ``spec`` (the API renders the printable PNG from the same numbers; a test
+    checks that this detector finds every corner of that PNG)."""
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary))
+    return cv2.aruco.CharucoBoard((spec.squares_x, spec.squares_y), spec.square_mm, spec.marker_mm, dictionary)
+
+
 @dataclass
 class View:
     frame: int
@@ -99,7 +106,7 @@ def detect_views(
     total = info.frames or int(round(info.fps * info.duration_s)) or limits.max_examined
     every = max(1, -(-total // limits.max_examined))  # ceil: at most max_examined frames
     rot = {90: cv2.ROTATE_90_CLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_COUNTERCLOCKWISE}.get(info.rotation)
-    board = spec.opencv()
+    board = opencv_board(spec)
     detector = cv2.aruco.CharucoDetector(board)
     views, examined, size = [], 0, None
     for i, _stamp, rgb in frames(video, every):

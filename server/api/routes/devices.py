@@ -90,9 +90,15 @@ def add_device(
 @router.get("/board.png", response_class=Response, responses={200: {"content": {"image/png": {}}}})
 def calibration_board(user: CurrentUser) -> Response:
     """The ChArUco board calibration expects, to print at 100 % (A4 or Letter, landscape)."""
+    import cv2
+
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, BOARD.dictionary))
+    board = cv2.aruco.CharucoBoard((BOARD.squares_x, BOARD.squares_y), BOARD.square_mm, BOARD.marker_mm, dictionary)
+    margin = round(BOARD.margin_mm * BOARD.print_px_per_mm)
+    ok, png = cv2.imencode(".png", board.generateImage(BOARD.image_px, marginSize=margin, borderBits=1))
     w, h = BOARD.board_mm
     return Response(
-        BOARD.printable_png(),
+        png.tobytes(),
         media_type="image/png",
         headers={
             "Content-Disposition": 'inline; filename="demoat-charuco-board.png"',
