@@ -81,7 +81,8 @@ def test_idle_rows_teach_the_gripper_and_nothing_else():
     _, on_all = bc_loss(pred, target)
     for name in ("l1", "l2", "direction", "rotation"):  # the motion terms: the moving rows' alone
         assert float(parts[name].detach()) == pytest.approx(float(on_moving[name].detach()))
-    assert float(parts["gripper"]) == pytest.approx(float(on_all["gripper"]))  # the gripper: every row
+    # the gripper: every row
+    assert float(parts["gripper"].detach()) == pytest.approx(float(on_all["gripper"].detach()))
     total.backward()
     assert pred["translation"].grad[1].abs().sum() == 0 and pred["rotation"].grad[1].abs().sum() == 0
     assert pred["gripper_logit"].grad[1] != 0
