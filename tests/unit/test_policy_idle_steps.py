@@ -88,7 +88,8 @@ def test_idle_rows_teach_the_gripper_and_nothing_else():
     assert pred["gripper_logit"].grad[1] != 0
     # a batch of idle rows only: the motion terms are zero, not NaN
     _, idle = bc_loss({k: v[~moving] for k, v in pred.items()}, target[~moving], moving=torch.tensor([False]))
-    assert all(float(idle[n]) == 0 for n in ("l1", "l2", "direction", "rotation")) and float(idle["gripper"]) > 0
+    assert all(float(idle[n].detach()) == 0 for n in ("l1", "l2", "direction", "rotation"))
+    assert float(idle["gripper"].detach()) > 0
 
 
 def test_min_step_norm_out_of_range_is_refused():
