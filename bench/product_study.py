@@ -228,8 +228,10 @@ def review(api: Api, demos: dict[int, dict], state: State) -> dict:
     verdicts = state["verdicts"]
     for demo_id, d in demos.items():
         key = str(demo_id)
-        if key in verdicts or d["status"] != "needs_review":
-            verdicts.setdefault(key, {"verdict": "failed" if d["status"] == "failed" else verdicts.get(key)})
+        if key in verdicts:
+            continue
+        if d["status"] != "needs_review":  # the pipeline failed it (or it was rejected at upload)
+            verdicts[key] = {"verdict": d["status"]}
             continue
         flags = [f["flag"] for f in d["quality"].get("flags", [])]
         body = {"verdict": "accept"} if not flags else {"verdict": "discard", "reason": REASON.get(flags[0], "other")}
@@ -305,25 +307,33 @@ def deploy_arm(api: Api, name: str, version: int, robot_id: int, args, step_leng
     return state["deployments"][key]
 
 
-def demo_step_length(folders: list[Path]) -> float:
-    """The operator's step-length setting: the demonstrations' median metric step (SfM knows no
-    scale; the simulator's poses do), what the study's pipeline arms use too (study.metric_step)."""
-    import numpy as np
-
+def demo_metric_step(folders: list[Path]) -> float:
+    """The demonstrations' median metric step in metres (SfM knows no scale; the simulator's poses do),
+    from the first 40 training recordings."""
+    from policy.snapshot import normalisation_stats
     from workers.datasets.episodes import from_sim_episode
 
-    steps = []
-    for f in folders[:40]:
-        ep = from_sim_episode(f)
-        steps.append(np.linalg.norm(ep.actions[:, :3], axis=1) * ep.metric_scale_m)
-    return float(np.median(np.concatenate(steps)))
+    return float(normalisation_stats([from_sim_episode(f) for f in folders[:40]])["median_metric_step_m"])
+
+
+def step_length(api: Api, version: int, metric_step_m: float) -> float:
+    """The operator's step-length setting for a policy trained on the pipeline's labels: the metric
+    step per median normalised step of its training labels, the rule ``robot.control.step_length``
+    applies when both are known (``study.metric_step`` for the study's pipeline arms)."""
+    import io
+    import tarfile
+
+    archive = api.call("GET", f"/api/policies/{version}/archive.tar").content
+    with tarfile.open(fileobj=io.BytesIO(archive)) as t:
+        norm = json.load(t.extractfile(f"policy-v{version}/normalisation.json"))
+    return min(0.2, metric_step_m / float(norm["median_step_norm"]))  # the deployment's own upper bound
 
 
 def report(api: Api, task: str, state: State, aberrant: set[int]) -> None:
     verdicts = state["verdicts"]
-    kept = {int(k) for k, v in verdicts.items() if v and v.get("verdict") == "accept"}
-    reviewed = {int(k) for k, v in verdicts.items() if v and v.get("verdict") in ("accept", "discard")}
-    failed = {int(k) for k, v in verdicts.items() if v and v.get("verdict") == "failed"}
+    kept = {int(k) for k, v in verdicts.items() if v["verdict"] == "accept"}
+    reviewed = {int(k) for k, v in verdicts.items() if v["verdict"] in ("accept", "discard")}
+    failed = {int(k) for k in verdicts} - reviewed  # failed in the pipeline, or rejected at upload
     slipped, lost = len(kept & aberrant), len((reviewed - kept) - aberrant)
     print(f"\n### {task} through the product\n")
     print(f"demos {len(verdicts)}: {len(kept)} accepted, {len(reviewed - kept)} discarded, {len(failed)} failed")
@@ -396,16 +406,16 @@ def main() -> None:
         demos = wait_processed(api, first + rest, "reconstruct and label the demos")
         verdicts = review(api, demos, state)
         # the labelling demos were reconstructed before the detector existed: no gripper labels, left out
-        kept = [int(k) for k, v in verdicts.items() if v and v.get("verdict") == "accept" and int(k) not in first]
+        kept = [int(k) for k, v in verdicts.items() if v["verdict"] == "accept" and int(k) not in first]
         dataset_id = build_dataset(api, args.task, kept, state)
         robot = {"task": args.task, "width": size[0], "height": size[1], "look": args.look}
         url = stack.enter_context(local_service(args.out / "robot", ROBOT_TOKEN, robot, args.driver))
         robot_id = register_robot(api, url, args.driver)
-        length = demo_step_length(train)
+        metric_step = demo_metric_step(train)
         for name in [a for a in args.arms.split(",") if a]:
             arm = dict(study.arms(args.task)[name])
             version = train_arm(api, name, arm, dataset_id, arm.pop("steps", args.steps), state)
-            deploy_arm(api, name, version, robot_id, args, length, state)
+            deploy_arm(api, name, version, robot_id, args, step_length(api, version, metric_step), state)
         report(api, args.task, state, {state["demos"][f.name] for f in aberrant})
 
 

@@ -776,13 +776,13 @@ def main() -> None:
         snapshots["ground_truth-slips"] = stage_snapshot(
             args.task, slipping, heldout_eps, args.out, "ground_truth-slips"
         )
-    if "ground_truth-home" in wanted:  # held-out demos in home rooms too: the offline metrics meet the same look
+    if wanted & {"ground_truth-home", "ground_truth-home-slips"}:  # the offline metrics meet the same look
+        home_heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look="home")
+    if "ground_truth-home" in wanted:
         home = stage_record(args.task, args.demos, "train", args.out, size, look="home")
-        home_heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look="home")
         snapshots["ground_truth-home"] = stage_snapshot(args.task, home, home_heldout, args.out, "ground_truth-home")
-    if "ground_truth-home-slips" in wanted:  # slipping demonstrators in home rooms; held-out demos as above
+    if "ground_truth-home-slips" in wanted:  # slipping demonstrators in home rooms
         slipping = stage_record(args.task, args.demos, "train", args.out, size, slips=SLIPS, look="home")
-        home_heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look="home")
         snapshots["ground_truth-home-slips"] = stage_snapshot(
             args.task, slipping, home_heldout, args.out, "ground_truth-home-slips"
         )

@@ -79,6 +79,7 @@ class SnapshotSteps:
         self.index = np.array(index, dtype=np.int64).reshape(-1, 2)
         self.actions = torch.from_numpy(np.concatenate(actions))
         self.moving = torch.from_numpy(np.concatenate(moving))  # (steps,) bool: the motion terms learn here
+        self.all_moving = bool(self.moving.all())  # then the loss needs no mask
         self.episode_of = torch.from_numpy(self.index[:, 0].copy())
         self._cache: dict[int, np.ndarray] = {}
         self._cache_left = cache_bytes

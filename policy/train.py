@@ -212,7 +212,7 @@ def train_step(
     drawn = steps.sample(batch_size, generator)
     frames, actions = steps.batch(drawn)
     images, actions = augment(frames.to(device), actions.to(device), generator)
-    moving = None if bool(steps.moving.all()) else steps.moving[drawn].to(device)
+    moving = None if steps.all_moving else steps.moving[drawn].to(device)
     loss, _ = bc_loss(model(pre.normalise(images)), actions, weights, moving)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()

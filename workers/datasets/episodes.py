@@ -141,9 +141,9 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
     acts = actions_from_poses(gt.R[index], gt.c[index])
     grip = np.array([meta["frames"][i]["gripper"] for i in index], np.float32)
     # step k moves from sampled frame index[k] to index[k + 1]: a slip if the hand slipped on the way
-    slipped = [
+    slipped = {
         k for k in range(len(index) - 1) if any(f.get("slip") for f in meta["frames"][index[k] + 1 : index[k + 1] + 1])
-    ]
+    }
     truth = np.concatenate([acts.dx, acts.rot6d, grip[1:, None]], axis=1).astype(np.float32)
     objects = [o["kind"] for o in meta.get("objects", []) if o.get("role") in ("object", "top", "base")]
     common = {
@@ -165,7 +165,7 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
             actions=truth,
             scale=acts.scale,
             metric_scale_m=acts.scale,
-            unimitated=slipped,
+            unimitated=sorted(slipped),
             **common,
         )
     (pipe,) = from_workspace(workspace, episode_id=folder.name, missing_gripper="open")[:1]
@@ -180,7 +180,7 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
         frames=[Path(p) for p in pipe.frames][: len(keep)],
         actions=actions,
         actions_gt=truth[keep],
-        unimitated=[j for j, k in enumerate(keep) if k in set(slipped)],
+        unimitated=[j for j, k in enumerate(keep) if k in slipped],
         scale=pipe.scale,
         metric_scale_m=None,
         **{**common, "labels": {**common["labels"], "source": "pipeline"}},
