@@ -79,6 +79,11 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-aug-100-home-16k"] = {**out["spatial-aug-100-home"], "steps": 16_000}
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
     out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
+    # the same seeing two steps' frames (t − 1, t): the tool slowing down, when the fingers close
+    out["spatial-grip2-100-home"] = {
+        **out["spatial-grip-100-home"],
+        "preprocess": {**out["spatial-grip-100-home"]["preprocess"], "history": 2},
+    }
     # home rooms, demonstrators who slip and correct it, the slips' motion not imitated (DART's idea)
     out["spatial-dart-100-home"] = {**out["spatial-aug-100-home"], "snapshot": "ground_truth-home-slips"}
     # the paper net, exactly the paper's recipe, in home rooms; 4000 steps (1000 underfit the gripper)

@@ -32,6 +32,7 @@ def check_model(name: str) -> str:
     return name
 
 
+MAX_HISTORY = 4  # the most steps' frames a policy may see together (policy.preprocess)
 IDLE_STEPS = ("drop", "gripper")  # what training does with the steps it counts as idle (min_step_norm)
 
 # job parameters → policy.train.TrainConfig fields (the rest keep TrainConfig's defaults)
@@ -97,14 +98,17 @@ def check_train_params(params: dict) -> dict:
 
 
 def check_preprocess(pre) -> dict:
-    """The input a policy sees: ``size`` (the 240×240 frame squashed to it) and ``crop`` (the square
-    the network takes, random in training, centred at run time), 32 ≤ crop ≤ size ≤ 240."""
-    if not isinstance(pre, dict) or set(pre) - {"size", "crop"}:
-        raise TrainingParamsError('preprocess takes size and crop only, e.g. {"size": 72, "crop": 64}')
-    size, crop = pre.get("size", 240), pre.get("crop", 224)
+    """The input a policy sees: ``size`` (the 240×240 frame squashed to it), ``crop`` (the square
+    the network takes, random in training, centred at run time), 32 ≤ crop ≤ size ≤ 240, and
+    ``history`` (how many steps' frames it sees together, 1 to 4: policy.preprocess)."""
+    if not isinstance(pre, dict) or set(pre) - {"size", "crop", "history"}:
+        raise TrainingParamsError('preprocess takes size, crop and history only, e.g. {"size": 72, "crop": 64}')
+    size, crop, history = pre.get("size", 240), pre.get("crop", 224), pre.get("history", 1)
     if not all(isinstance(v, int) and not isinstance(v, bool) for v in (size, crop)) or not 32 <= crop <= size <= 240:
         raise TrainingParamsError("preprocess needs whole numbers with 32 ≤ crop ≤ size ≤ 240 (pixels)")
-    return {"size": size, "crop": crop}
+    if not isinstance(history, int) or isinstance(history, bool) or not 1 <= history <= MAX_HISTORY:
+        raise TrainingParamsError(f"preprocess history must be a whole number of steps from 1 to {MAX_HISTORY}")
+    return {"size": size, "crop": crop, **({"history": history} if history > 1 else {})}
 
 
 # --- studies: a grid of training runs ---------------------------------------------------------

@@ -11,6 +11,10 @@ Names (each a flag in the training config, in the paper's set):
   with it: ``dx' = F dx``, ``dR' = F dR F``, ``F = diag(−1, 1, 1)`` (:func:`flip_actions`; an
   action chunk's future poses are mirrored the same way).
 
+Images may stack several steps' frames along the channels (``(B, 3h, …)``: a policy with
+``history``): each sample's frames then get the same draw — one crop, one angle, one mirror, the same
+jitter factors and the same box — so the frames differ only as the steps did.
+
 Random numbers come from one CPU ``torch.Generator`` (so a seeded run is reproducible and its state
 can be checkpointed) and are moved to the batch's device; the pixel work runs there.
 
@@ -64,14 +68,14 @@ def flip_actions(actions: torch.Tensor, mask: torch.Tensor | None = None) -> tor
 
 
 class Augment:
-    """The augmentations named in ``names``, applied to ``(B, 3, size, size)`` images in [0, 1]."""
+    """The augmentations named in ``names``, applied to ``(B, 3h, size, size)`` images in [0, 1]."""
 
     def __init__(self, names: Sequence[str] = (), crop: int = 224) -> None:
         self.names = check_names(names)
         self.crop = crop
 
     def __call__(self, images: torch.Tensor, actions: torch.Tensor, generator: torch.Generator):
-        """``images (B, 3, size, size)``, uint8 or float in [0, 1] → ``(float images (B, 3, crop, crop),
+        """``images (B, 3h, size, size)``, uint8 or float in [0, 1] → ``(float images (B, 3h, crop, crop),
         actions (B, 10) or chunk targets)``; the inputs are left untouched."""
         if actions.shape[-1] < ACTION_DIM or (actions.shape[-1] - ACTION_DIM) % POSE_DIM:
             raise ValueError(
@@ -100,10 +104,12 @@ class Augment:
             idx = flip.nonzero().flatten()
             images[idx] = images[idx].flip(-1)
             actions = flip_actions(actions, flip)
+        frames = images.view(b * (images.shape[1] // 3), 3, *images.shape[-2:])  # each step's frame alone
+        per_frame = images.shape[1] // 3
         if "jitter" in self.names:
-            _jitter_(images, 1 + (draw(b, 3) * 2 - 1) * JITTER)
+            _jitter_(frames, (1 + (draw(b, 3) * 2 - 1) * JITTER).repeat_interleave(per_frame, 0))
         if "cutout" in self.names:
-            _cutout_(images, torch.rand(b, 8, generator=generator))
+            _cutout_(frames, torch.rand(b, 8, generator=generator).repeat_interleave(per_frame, 0))
         return images, actions.clone()
 
 

@@ -9,6 +9,8 @@ Example::
     >>> frames, actions = steps.batch(steps.sample(16, generator))   # doctest: +SKIP
     >>> frames.dtype, tuple(frames.shape)                            # doctest: +SKIP
     (torch.uint8, (16, 3, 240, 240))
+
+With ``preprocess.history = h`` each step's frames come with the ``h − 1`` before it: ``(16, 3h, 240, 240)``.
 """
 
 from __future__ import annotations
@@ -81,7 +83,7 @@ class SnapshotSteps:
         self.moving = torch.from_numpy(np.concatenate(moving))  # (steps,) bool: the motion terms learn here
         self.all_moving = bool(self.moving.all())  # then the loss needs no mask
         self.episode_of = torch.from_numpy(self.index[:, 0].copy())
-        self._cache: dict[int, np.ndarray] = {}
+        self._cache: dict[tuple[int, int], np.ndarray] = {}  # (episode, step) → small frame
         self._cache_left = cache_bytes
 
     def __len__(self) -> int:
@@ -92,17 +94,32 @@ class SnapshotSteps:
 
     def frame(self, i: int) -> np.ndarray:
         """Step ``i``'s small frame, RGB uint8 ``(size, size, 3)``."""
-        if i in self._cache:
-            return self._cache[i]
         e, t = self.index[i]
-        frame = self.preprocess.small(self.episodes[e].frame(int(t)))
+        return self._small(int(e), int(t))
+
+    def inputs(self, i: int) -> np.ndarray:
+        """Step ``i``'s frames as the network sees them: ``(size, size, 3h)`` uint8, the ``history``
+        steps up to it, oldest first (an episode's first frame standing in for the past before it,
+        as :meth:`policy.preprocess.Preprocess.stack` does; idle steps left out of training still
+        show as the past of the steps after them)."""
+        e, t = (int(v) for v in self.index[i])
+        h = self.preprocess.history
+        if h == 1:
+            return self._small(e, t)
+        return np.concatenate([self._small(e, max(t - k, 0)) for k in range(h - 1, -1, -1)], axis=2)
+
+    def _small(self, e: int, t: int) -> np.ndarray:
+        key = (e, t)
+        if key in self._cache:
+            return self._cache[key]
+        frame = self.preprocess.small(self.episodes[e].frame(t))
         if self._cache_left >= frame.nbytes:
-            self._cache[i] = frame
+            self._cache[key] = frame
             self._cache_left -= frame.nbytes
         return frame
 
     def batch(self, indices: torch.Tensor | Sequence[int]) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(frames uint8 (B, 3, size, size), actions float32 (B, 10))`` (chunk targets: wider)."""
+        """``(frames uint8 (B, 3h, size, size), actions float32 (B, 10))`` (chunk targets: wider)."""
         idx = [int(i) for i in indices]
-        frames = torch.from_numpy(np.stack([self.frame(i) for i in idx])).permute(0, 3, 1, 2).contiguous()
+        frames = torch.from_numpy(np.stack([self.inputs(i) for i in idx])).permute(0, 3, 1, 2).contiguous()
         return frames, self.actions[idx]

@@ -109,11 +109,14 @@ def summarise(per_episode: list[dict[str, np.ndarray]], bootstrap: int = 1000, s
 
 
 def predict_episode(policy, episode, batch_size: int = 32) -> np.ndarray:
-    """The policy's actions for every frame of a snapshot episode."""
-    out = [
-        policy.predict_batch([episode.frame(t) for t in range(i, min(i + batch_size, episode.steps))])
-        for i in range(0, episode.steps, batch_size)
-    ]
+    """The policy's actions for every frame of a snapshot episode (each batch led by the frames a
+    policy with ``history`` needs before it, their own actions dropped)."""
+    past = int(getattr(policy, "history", 1)) - 1
+    out = []
+    for i in range(0, episode.steps, batch_size):
+        lead = min(past, i)
+        frames = [episode.frame(t) for t in range(i - lead, min(i + batch_size, episode.steps))]
+        out.append(policy.predict_batch(frames)[lead:])
     return np.concatenate(out)
 
 

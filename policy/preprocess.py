@@ -8,6 +8,11 @@ are saved in each checkpoint's config and rebuilt from there by :func:`from_conf
 offline evaluation and the robot use them unchanged. (The paper's code resized to 240 in training
 and to 250 at test time.)
 
+``history = h > 1``: the network sees the frames of the last ``h`` steps (t − h + 1 … t), each
+preprocessed alone and stacked along the channels, oldest first — ``(B, 3h, crop, crop)``. A single
+frame cannot show that the tool is slowing down, which is when a demonstrator closes the gripper.
+An episode's first steps have no past: their earliest frame stands in for it (:meth:`Preprocess.stack`).
+
 Example::
 
     >>> import numpy as np
@@ -28,6 +33,7 @@ import numpy as np
 import torch
 
 from core.frames import SMALL
+from core.training import MAX_HISTORY
 
 NAME = "squash-area-centre-crop"
 CROP = 224
@@ -39,19 +45,36 @@ STD = (0.229, 0.224, 0.225)
 
 @dataclass(frozen=True)
 class Preprocess:
-    """Frame → ``(B, 3, crop, crop)`` float tensor; ``size`` is the squashed frame's side."""
+    """Frame → ``(B, 3, crop, crop)`` float tensor; ``size`` is the squashed frame's side, ``history``
+    the steps whose frames the network sees together (:meth:`stack`)."""
 
     size: int = SMALL
     crop: int = CROP
     mean: tuple[float, ...] = field(default=MEAN)
     std: tuple[float, ...] = field(default=STD)
     name: str = NAME
+    history: int = 1
 
     def __post_init__(self) -> None:
         if self.name != NAME:
             raise ValueError(f"unknown preprocessing {self.name!r}: this code knows {NAME!r}")
         if not 0 < self.crop <= self.size:
             raise ValueError(f"crop {self.crop} must lie in (0, size {self.size}]")
+        if not 1 <= self.history <= MAX_HISTORY:
+            raise ValueError(f"history {self.history} must be 1 (one frame) to {MAX_HISTORY} steps")
+
+    @property
+    def channels(self) -> int:
+        """The network's input channels: RGB per step of history."""
+        return 3 * self.history
+
+    def stack(self, x: torch.Tensor) -> torch.Tensor:
+        """One episode's consecutive preprocessed frames ``(N, 3, …)`` → each step with its history,
+        ``(N, 3h, …)``: row t holds frames ``max(t − h + 1, 0) … t``, oldest first."""
+        if self.history == 1:
+            return x
+        t = torch.arange(x.shape[0], device=x.device)
+        return torch.cat([x[(t - k).clamp_(min=0)] for k in range(self.history - 1, -1, -1)], 1)
 
     def __call__(self, frames: np.ndarray | Sequence[np.ndarray]) -> torch.Tensor:
         """RGB uint8 frame ``(H, W, 3)`` or a batch of them → normalised centre crops ``(B, 3, crop, crop)``.
@@ -95,14 +118,17 @@ class Preprocess:
         return x[..., o : o + self.crop, o : o + self.crop]
 
     def normalise(self, x: torch.Tensor) -> torch.Tensor:
-        """[0, 1] images → the network's input scale (on ``x``'s device)."""
-        mean = torch.tensor(self.mean, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
-        std = torch.tensor(self.std, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
+        """[0, 1] images ``(B, 3k, …)`` (k stacked frames) → the network's input scale (on ``x``'s device)."""
+        k = x.shape[1] // 3
+        mean = torch.tensor(self.mean, device=x.device, dtype=x.dtype).repeat(k).view(1, 3 * k, 1, 1)
+        std = torch.tensor(self.std, device=x.device, dtype=x.dtype).repeat(k).view(1, 3 * k, 1, 1)
         return (x - mean) / std
 
     def to_config(self) -> dict:
         d = asdict(self)
         d["mean"], d["std"] = list(self.mean), list(self.std)
+        if self.history == 1:
+            del d["history"]  # a one-frame policy's config as before history existed (same hash)
         return d
 
 
@@ -117,4 +143,5 @@ def from_config(config: dict | None) -> Preprocess:
         mean=tuple(c.get("mean", MEAN)),
         std=tuple(c.get("std", STD)),
         name=c.get("name", NAME),
+        history=int(c.get("history", 1)),
     )

@@ -8,6 +8,11 @@ the **probability** that the gripper is closed at t+1. A policy trained with act
 of its last ``chunk`` predictions; :meth:`LoadedPolicy.reset` forgets them (a new episode), and
 ``predict_batch`` gives each frame's own action (the offline metrics' view).
 
+A policy with ``history = h > 1`` (:mod:`policy.preprocess`) sees each step's frame with the
+``h − 1`` before it: :meth:`LoadedPolicy.predict` keeps them between calls (one call per control
+step, as the controller makes; :meth:`LoadedPolicy.reset` forgets them), and ``predict_batch`` reads
+its frames as one episode's consecutive steps.
+
 Example::
 
     >>> policy = load_policy("runs/push-paper", task="push")   # doctest: +SKIP
@@ -20,6 +25,7 @@ Example::
 from __future__ import annotations
 
 import os
+from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -65,29 +71,43 @@ class LoadedPolicy:
         self.device = device
         chunk = int(config.get("chunk", 1))
         self.ensemble = TemporalEnsemble(chunk, ensemble_decay) if chunk > 1 else None
+        self.history = preprocess.history
+        self._past: deque[torch.Tensor] = deque(maxlen=self.history - 1)  # earlier steps' inputs, oldest first
 
     @torch.inference_mode()
-    def _outputs(self, images: np.ndarray | Sequence[np.ndarray]) -> dict[str, torch.Tensor]:
-        x = self.preprocess(images).to(self.device).contiguous(memory_format=torch.channels_last)
-        return self.model(x)
+    def _outputs(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self.model(x.to(self.device).contiguous(memory_format=torch.channels_last))
+
+    def outputs(self, images: np.ndarray | Sequence[np.ndarray]) -> dict[str, torch.Tensor]:
+        """The model's raw heads for RGB uint8 frames (with history: one episode's consecutive steps,
+        the first with no past)."""
+        return self._outputs(self.preprocess.stack(self.preprocess(images)))
 
     def predict_batch(self, images: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
-        """RGB uint8 frames (any size, each squashed as the pipeline does) → ``(B, 10)`` float32."""
-        return action_vectors(self._outputs(images)).float().cpu().numpy()
+        """RGB uint8 frames (any size, each squashed as the pipeline does) → ``(B, 10)`` float32; with
+        history, the frames are one episode's consecutive steps, the first with no past."""
+        return action_vectors(self.outputs(images)).float().cpu().numpy()
 
     def predict(self, image_rgb_uint8: np.ndarray) -> np.ndarray:
         """One RGB uint8 frame ``(H, W, 3)`` → the action ``(10,)`` float32 (the ensemble's, with chunks)."""
         image = np.asarray(image_rgb_uint8)
         if image.ndim != 3:
             raise ValueError(f"predict takes one frame (H, W, 3), got shape {image.shape}: use predict_batch")
-        out = self._outputs([image])
+        x = self.preprocess([image])
+        if self.history > 1:
+            past = list(self._past) or [x]  # an episode's first step: its own frame stands in for the past
+            stacked = torch.cat([past[0]] * (self.history - 1 - len(past)) + past + [x], 1)
+            self._past.append(x)
+            x = stacked
+        out = self._outputs(x)
         action = action_vectors(out).float().cpu().numpy()[0]
         if self.ensemble is None:
             return action
         return self.ensemble(action, out["future"][0].float().cpu().numpy())
 
     def reset(self) -> None:
-        """A new episode: earlier predictions no longer apply."""
+        """A new episode: earlier frames and predictions no longer apply."""
+        self._past.clear()
         if self.ensemble is not None:
             self.ensemble.reset()
 
@@ -107,6 +127,7 @@ def load_policy(path: str | os.PathLike, task: str | None = None, device: str = 
         "model_params": cfg.get("model_params", {}),
         "chunk": int(cfg.get("model_params", {}).get("chunk", 1)),
         "preprocess": cfg.get("preprocess", Preprocess().to_config()),
+        "history": int(cfg.get("preprocess", {}).get("history", 1)),
         "augmentations": cfg.get("augmentations", []),
         "median_step_norm": norm.get("median_step_norm"),
         "median_metric_step_m": norm.get("median_metric_step_m"),

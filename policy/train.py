@@ -96,6 +96,9 @@ class TrainConfig:
             raise ModelError(f"model {self.model!r} predicts no action chunk: use chunk 1")
         pre = from_config(self.preprocess)
         params = {"input_size": pre.crop, **self.model_params}
+        params.pop("history", None)  # the preprocessing decides what the network sees
+        if pre.history > 1:
+            params["history"] = pre.history
         if self.chunk > 1:
             params["chunk"] = self.chunk
         return TrainConfig(

@@ -28,11 +28,17 @@ class KNNPolicy(nn.Module):
     trainable = False
 
     def __init__(
-        self, bank_size: int = 0, pool: int = 16, k: int = 5, temperature: float = 0.05, input_size: int = 224
+        self,
+        bank_size: int = 0,
+        pool: int = 16,
+        k: int = 5,
+        temperature: float = 0.05,
+        input_size: int = 224,
+        history: int = 1,
     ) -> None:
-        super().__init__()
+        super().__init__()  # history: the steps whose frames come stacked in, each pooled alike
         self.pool, self.k, self.temperature = pool, k, temperature
-        self.register_buffer("bank_features", torch.zeros(bank_size, 3 * pool * pool))
+        self.register_buffer("bank_features", torch.zeros(bank_size, 3 * history * pool * pool))
         self.register_buffer("bank_actions", torch.zeros(bank_size, 10))
 
     @property

@@ -21,10 +21,11 @@ from torch import nn
 from policy.models.heads import ActionHeads
 
 
-def alexnet_features() -> nn.Sequential:
-    """torchvision's ``alexnet().features`` layer for layer (same shapes, so its weights would load)."""
+def alexnet_features(channels: int = 3) -> nn.Sequential:
+    """torchvision's ``alexnet().features`` layer for layer (same shapes, so its weights would load;
+    ``channels`` > 3: stacked frames of a policy with history)."""
     return nn.Sequential(
-        nn.Conv2d(3, 64, kernel_size=11, stride=4, padding=2),
+        nn.Conv2d(channels, 64, kernel_size=11, stride=4, padding=2),
         nn.ReLU(inplace=True),
         nn.MaxPool2d(kernel_size=3, stride=2),
         nn.Conv2d(64, 192, kernel_size=5, padding=2),
@@ -41,14 +42,15 @@ def alexnet_features() -> nn.Sequential:
 
 
 class PaperNet(nn.Module):
-    """``input_size`` is the crop side (224); the first FC layer's width follows from it."""
+    """``input_size`` is the crop side (224); the first FC layer's width follows from it. ``history``:
+    the steps whose frames come stacked in (policy.preprocess; the paper's net sees one)."""
 
-    def __init__(self, input_size: int = 224, chunk: int = 1) -> None:
+    def __init__(self, input_size: int = 224, chunk: int = 1, history: int = 1) -> None:
         super().__init__()
-        self.features = alexnet_features()
+        self.features = alexnet_features(3 * history)
         self.conv = nn.Sequential(nn.Conv2d(256, 256, kernel_size=3, padding=1), nn.ReLU(inplace=True))
         with torch.no_grad():
-            n = self.conv(self.features(torch.zeros(1, 3, input_size, input_size))).numel()
+            n = self.conv(self.features(torch.zeros(1, 3 * history, input_size, input_size))).numel()
         self.heads = ActionHeads(n, chunk=chunk)
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:

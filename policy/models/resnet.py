@@ -62,12 +62,15 @@ class SpatialSoftmax(nn.Module):
 
 
 class ResNetPolicy(nn.Module):
-    """``width`` is the first stage's channels (64 in ResNet-18); stages double it."""
+    """``width`` is the first stage's channels (64 in ResNet-18); stages double it; ``history``: the
+    steps whose frames come stacked in (policy.preprocess)."""
 
-    def __init__(self, input_size: int = 224, width: int = 64, keypoints: int = 32, chunk: int = 1) -> None:
+    def __init__(
+        self, input_size: int = 224, width: int = 64, keypoints: int = 32, chunk: int = 1, history: int = 1
+    ) -> None:
         super().__init__()
         self.stem = nn.Sequential(
-            nn.Conv2d(3, width, 7, 2, 3, bias=False), group_norm(width), nn.ReLU(inplace=True), nn.MaxPool2d(3, 2, 1)
+            nn.Conv2d(3 * history, width, 7, 2, 3, bias=False), group_norm(width), nn.ReLU(inplace=True), nn.MaxPool2d(3, 2, 1)
         )
         blocks, cin = [], width
         for i in range(4):

@@ -32,12 +32,15 @@ def conv(cin: int, cout: int, kernel: int, stride: int) -> nn.Sequential:
 
 
 class SpatialPolicy(nn.Module):
-    """``width`` channels after the first convolution, twice and four times that deeper."""
+    """``width`` channels after the first convolution, twice and four times that deeper; ``history``:
+    the steps whose frames come stacked in (policy.preprocess)."""
 
-    def __init__(self, input_size: int = 88, width: int = 32, keypoints: int = 32, chunk: int = 1) -> None:
+    def __init__(
+        self, input_size: int = 88, width: int = 32, keypoints: int = 32, chunk: int = 1, history: int = 1
+    ) -> None:
         super().__init__()  # input_size: any works (the keypoints are read on a quarter-size map)
         self.encoder = nn.Sequential(
-            conv(3, width, 5, 2),
+            conv(3 * history, width, 5, 2),
             conv(width, 2 * width, 3, 1),
             conv(2 * width, 2 * width, 3, 2),
             conv(2 * width, 4 * width, 3, 1),

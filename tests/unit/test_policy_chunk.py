@@ -131,7 +131,7 @@ def test_a_chunked_policy_learns_its_futures_and_acts_on_their_ensemble(syntheti
     assert steps.actions.shape[1] == target_width(3)
     episode = snap.select("train")[0]
     frames = [episode.frame(t) for t in range(episode.steps)]
-    outputs = policy._outputs(frames)
+    outputs = policy.outputs(frames)
     future = outputs["future"].numpy().reshape(len(frames), -1)
     truth = chunk_targets(episode.actions(), 3)[:, 10:]
     spread = float(truth.var(axis=0).mean())

@@ -11,12 +11,17 @@ def test_a_training_job_may_choose_its_input_size_within_the_frame():
     params = check_train_params({"dataset_id": 1, "model": "spatial", "preprocess": {"size": 72, "crop": 64}})
     assert params["preprocess"] == {"size": 72, "crop": 64}
     assert check_train_params({"dataset_id": 1, "preprocess": {}})["preprocess"] == {"size": 240, "crop": 224}
+    two = check_train_params({"dataset_id": 1, "preprocess": {"size": 72, "crop": 64, "history": 2}})
+    assert two["preprocess"] == {"size": 72, "crop": 64, "history": 2}
     for bad, words in [
         ({"size": 72, "crop": 80}, "32 ≤ crop ≤ size ≤ 240"),
         ({"size": 300, "crop": 224}, "32 ≤ crop ≤ size ≤ 240"),
         ({"size": 72.5, "crop": 64}, "whole numbers"),
-        ({"size": 72, "crop": 64, "mean": [0, 0, 0]}, "size and crop only"),
-        ("72x64", "size and crop only"),
+        ({"size": 72, "crop": 64, "mean": [0, 0, 0]}, "size, crop and history only"),
+        ("72x64", "size, crop and history only"),
+        ({"size": 72, "crop": 64, "history": 0}, "history must be a whole number of steps from 1 to 4"),
+        ({"size": 72, "crop": 64, "history": 5}, "history must be a whole number of steps from 1 to 4"),
+        ({"size": 72, "crop": 64, "history": True}, "history must be a whole number"),
     ]:
         with pytest.raises(TrainingParamsError, match=words):
             check_train_params({"dataset_id": 1, "preprocess": bad})
