@@ -80,14 +80,23 @@ def arms(task: str) -> dict[str, dict]:
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
     out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
     # the same seeing two steps' frames (t − 1, t): the tool slowing down, when the fingers close
+    # (checkpoints kept every 1000 steps: the gripper's F1 along the way)
     out["spatial-grip2-100-home"] = {
         **out["spatial-grip-100-home"],
         "preprocess": {**out["spatial-grip-100-home"]["preprocess"], "history": 2},
+        "keep_every": 1000,
     }
     # home rooms, demonstrators who slip and correct it, the slips' motion not imitated (DART's idea)
     out["spatial-dart-100-home"] = {**out["spatial-aug-100-home"], "snapshot": "ground_truth-home-slips"}
     # the paper net, exactly the paper's recipe, in home rooms; 4000 steps (1000 underfit the gripper)
     out["paper-aug-100-home"] = {**out["paper-aug-100"], "snapshot": "ground_truth-home", "look": "home", "steps": 4000}
+    # the paper's recipe seeing two steps' frames, 2000 steps (its best gripper F1 came at 2000 with one)
+    out["paper-aug2-100-home"] = {
+        **out["paper-aug-100-home"],
+        "preprocess": {"size": 240, "crop": 224, "history": 2},
+        "steps": 2000,
+        "keep_every": 500,
+    }
     return out
 
 

@@ -174,6 +174,20 @@ async function renderDetail(): Promise<void> {
   }
 }
 
+// IDLE_STEP: the normalised step below which a step counts as idle (bench/study.py's arms use it too)
+const IDLE_STEP = 0.05;
+
+// the form's input choices as train_policy parameters (core/training.py: preprocess, min_step_norm, idle_steps);
+// the defaults are left out, so a job that keeps them reads as before these choices existed
+function inputParams(f: FormData): Record<string, unknown> {
+  const [size, crop] = String(f.get("input") ?? "240/224").split("/").map(Number);
+  const history = Number(f.get("history") ?? 1), idle = String(f.get("idle") ?? "keep");
+  const out: Record<string, unknown> = {};
+  if (history > 1 || size !== 240 || crop !== 224) out.preprocess = { size, crop, ...(history > 1 ? { history } : {}) };
+  if (idle !== "keep") Object.assign(out, { min_step_norm: IDLE_STEP, idle_steps: idle });
+  return out;
+}
+
 async function train(ev: SubmitEvent): Promise<void> {
   ev.preventDefault();
   const d = datasets.find((x) => x.id === selected);
@@ -183,6 +197,7 @@ async function train(ev: SubmitEvent): Promise<void> {
     dataset_id: d.id, model: f.get("model"), augmentations: f.getAll("aug").map(String),
     steps: num("steps"), batch_size: num("batch_size"), lr: num("lr"), seed: num("seed"), fraction: num("fraction"),
     checkpoint_every: num("checkpoint_every"), eval_every: num("eval_every"),
+    ...inputParams(f),
   };
   const status = $("train-status"), btn = $<HTMLButtonElement>("train-send");
   btn.disabled = true;

@@ -277,11 +277,15 @@ const frames = new Map<number, HTMLImageElement>();
 
 function showMeta(p: Policy): void {
   const c = p.config ?? {};
+  // the checkpoint's config (policy/train.py): the run's settings under "training", the input under "preprocess"
+  const t = (c.training ?? {}) as Record<string, unknown>, pre = (c.preprocess ?? {}) as Record<string, unknown>;
   const augs = Array.isArray(c.augmentations) ? (c.augmentations.length ? c.augmentations.join(", ") : "none") : "—";
+  const history = Number(pre.history ?? 1);
   $("detail-title").textContent = `Policy v${p.version} · ${p.model} · ${p.task}`;
   $("detail-meta").textContent = [p.status + (p.in_use ? " (in use)" : ""), p.dataset_id != null ? dsName(p.dataset_id) : "",
-    `augmentations: ${augs}`, c.steps != null ? `${c.steps} steps` : "", c.batch_size != null ? `batch ${c.batch_size}` : "",
-    c.lr != null ? `lr ${c.lr}` : "", c.seed != null ? `seed ${c.seed}` : "", p.job_id != null ? `job #${p.job_id}` : "",
+    `augmentations: ${augs}`, pre.crop != null ? `input ${pre.crop} px` : "", history > 1 ? `sees ${history} steps' frames` : "",
+    t.steps != null ? `${t.steps} steps` : "", t.batch_size != null ? `batch ${t.batch_size}` : "",
+    t.lr != null ? `lr ${t.lr}` : "", t.seed != null ? `seed ${t.seed}` : "", p.job_id != null ? `job #${p.job_id}` : "",
     p.archive_sha256 ? `archive sha256 ${p.archive_sha256.slice(0, 12)}…` : ""].filter(Boolean).join(" · ");
 }
 
