@@ -19,7 +19,7 @@ import json
 import click
 
 from core.training import AUGMENTATIONS as NAMES
-from core.training import MODELS
+from core.training import IDLE_STEPS, MODELS
 
 # torch and the training code load inside the commands: `demoat --help` stays light
 
@@ -70,9 +70,17 @@ def cli() -> None:
 @click.option("--labels", type=click.Choice(["pipeline", "ground_truth"]), default="pipeline", show_default=True)
 @click.option("--size", type=int, default=240, show_default=True, help="squashed frame side (preprocessing)")
 @click.option("--crop", type=int, default=224, show_default=True, help="crop side (preprocessing)")
+@click.option("--history", type=int, default=1, show_default=True, help="steps whose frames the policy sees (t−h+1 … t)")
 @click.option("--checkpoint-every", type=int, default=500, show_default=True)
 @click.option("--chunk", type=int, default=1, show_default=True, help="predict the poses up to CHUNK steps ahead")
-@click.option("--min-step-norm", type=float, default=0.0, show_default=True, help="leave out steps shorter than this")
+@click.option("--min-step-norm", type=float, default=0.0, show_default=True, help="idle: steps shorter than this")
+@click.option(
+    "--idle-steps",
+    type=click.Choice(list(IDLE_STEPS)),
+    default="drop",
+    show_default=True,
+    help="idle steps left out, or teaching the gripper alone",
+)
 @click.option("--device", default="auto", show_default=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="checkpoint folder")
 @click.option("--fresh", is_flag=True, help="start over instead of resuming the run in --out")
@@ -89,9 +97,11 @@ def train_command(
     labels,
     size,
     crop,
+    history,
     checkpoint_every,
     chunk,
     min_step_norm,
+    idle_steps,
     device,
     out_dir,
     fresh,
@@ -115,10 +125,11 @@ def train_command(
         seed=seed,
         fraction=fraction,
         label_source=labels,
-        preprocess={"size": size, "crop": crop},
+        preprocess={"size": size, "crop": crop, "history": history},
         checkpoint_every=checkpoint_every,
         chunk=chunk,
         min_step_norm=min_step_norm,
+        idle_steps=idle_steps,
         device=device,
     )
     with tqdm(total=steps, desc=f"train {model}", unit="step") as bar:

@@ -37,6 +37,8 @@ def test_cli_trains_then_evaluates(snap_dir, tmp_path):
             "72",
             "--crop",
             "64",
+            "--history",
+            "2",
             "--out",
             str(out),
             "--seed",
@@ -44,7 +46,8 @@ def test_cli_trains_then_evaluates(snap_dir, tmp_path):
         ],
     )
     assert result.exit_code == 0, result.output
-    assert json.loads((out / "config.json").read_text())["augmentations"] == ["crop", "flip"]
+    config = json.loads((out / "config.json").read_text())
+    assert config["augmentations"] == ["crop", "flip"] and config["preprocess"]["history"] == 2
     result = runner.invoke(
         cli,
         ["eval", str(out), str(snap_dir), "--split", "test", "--bootstrap", "50", "--json", str(tmp_path / "r.json")],
@@ -60,3 +63,6 @@ def test_cli_refuses_bad_input_with_the_reason(snap_dir, tmp_path):
     result = runner.invoke(cli, ["train", str(snap_dir), "--augment", "crop,blur", "--out", str(tmp_path / "x")])
     assert result.exit_code != 0 and "unknown augmentation ['blur']" in result.output
     assert cli.name == "policy"
+    result = runner.invoke(cli, ["train", str(snap_dir), "--history", "9", "--out", str(tmp_path / "y")])
+    assert result.exit_code != 0 and "history 9 must be 1 (one frame) to 4 steps" in result.output
+    assert not (tmp_path / "y" / "config.json").exists()
