@@ -88,6 +88,11 @@ def arms(task: str) -> dict[str, dict]:
     }
     # home rooms, demonstrators who slip and correct it, the slips' motion not imitated (DART's idea)
     out["spatial-dart-100-home"] = {**out["spatial-aug-100-home"], "snapshot": "ground_truth-home-slips"}
+    # the home arm seeing two steps' frames (for push: the object's drift shows between them)
+    out["spatial-aug2-100-home"] = {
+        **out["spatial-aug-100-home"],
+        "preprocess": {**out["spatial-aug-100-home"]["preprocess"], "history": 2},
+    }
     # the paper net, exactly the paper's recipe, in home rooms; 4000 steps (1000 underfit the gripper)
     out["paper-aug-100-home"] = {**out["paper-aug-100"], "snapshot": "ground_truth-home", "look": "home", "steps": 4000}
     # the paper's recipe seeing two steps' frames, 2000 steps (its best gripper F1 came at 2000 with one)

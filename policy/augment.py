@@ -104,8 +104,8 @@ class Augment:
             idx = flip.nonzero().flatten()
             images[idx] = images[idx].flip(-1)
             actions = flip_actions(actions, flip)
-        frames = images.view(b * (images.shape[1] // 3), 3, *images.shape[-2:])  # each step's frame alone
-        per_frame = images.shape[1] // 3
+        per_frame = images.shape[1] // 3  # a policy with history: its steps' frames, drawn alike
+        frames = images.view(b * per_frame, 3, *images.shape[-2:])  # each step's frame alone
         if "jitter" in self.names:
             _jitter_(frames, (1 + (draw(b, 3) * 2 - 1) * JITTER).repeat_interleave(per_frame, 0))
         if "cutout" in self.names:
