@@ -88,6 +88,12 @@ def arms(task: str) -> dict[str, dict]:
     }
     # home rooms, demonstrators who slip and correct it, the slips' motion not imitated (DART's idea)
     out["spatial-dart-100-home"] = {**out["spatial-aug-100-home"], "snapshot": "ground_truth-home-slips"}
+    # three steps' frames: two displacements, so the tool's deceleration itself (the step before a change
+    # of the gripper moves about 0.15, the change step's own frame 0.05: median normalised steps, stack)
+    out["spatial-grip3-100-home"] = {
+        **out["spatial-grip2-100-home"],
+        "preprocess": {**out["spatial-grip-100-home"]["preprocess"], "history": 3},
+    }
     # the home arm seeing two steps' frames (for push: the object's drift shows between them)
     out["spatial-aug2-100-home"] = {
         **out["spatial-aug-100-home"],
