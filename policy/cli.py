@@ -70,7 +70,7 @@ def cli() -> None:
 @click.option("--labels", type=click.Choice(["pipeline", "ground_truth"]), default="pipeline", show_default=True)
 @click.option("--size", type=int, default=240, show_default=True, help="squashed frame side (preprocessing)")
 @click.option("--crop", type=int, default=224, show_default=True, help="crop side (preprocessing)")
-@click.option("--history", type=int, default=1, show_default=True, help="steps whose frames the policy sees (t−h+1 … t)")
+@click.option("--history", type=int, default=1, show_default=True, help="steps whose frames the policy sees")
 @click.option("--checkpoint-every", type=int, default=500, show_default=True)
 @click.option("--chunk", type=int, default=1, show_default=True, help="predict the poses up to CHUNK steps ahead")
 @click.option("--min-step-norm", type=float, default=0.0, show_default=True, help="idle: steps shorter than this")

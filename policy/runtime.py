@@ -118,6 +118,7 @@ def load_policy(path: str | os.PathLike, task: str | None = None, device: str = 
         device = "cuda" if torch.cuda.is_available() else "cpu"
     ckpt = load_checkpoint(path, task=task)
     cfg, norm = ckpt.config, ckpt.normalisation
+    pre = from_config(cfg.get("preprocess"))
     snapshot = cfg.get("snapshot", {})
     summary = {
         "task": cfg.get("task"),
@@ -126,8 +127,8 @@ def load_policy(path: str | os.PathLike, task: str | None = None, device: str = 
         "model": cfg["model"],
         "model_params": cfg.get("model_params", {}),
         "chunk": int(cfg.get("model_params", {}).get("chunk", 1)),
-        "preprocess": cfg.get("preprocess", Preprocess().to_config()),
-        "history": int(cfg.get("preprocess", {}).get("history", 1)),
+        "preprocess": cfg.get("preprocess") or pre.to_config(),
+        "history": pre.history,
         "augmentations": cfg.get("augmentations", []),
         "median_step_norm": norm.get("median_step_norm"),
         "median_metric_step_m": norm.get("median_metric_step_m"),
@@ -137,4 +138,4 @@ def load_policy(path: str | os.PathLike, task: str | None = None, device: str = 
         "steps": cfg.get("training", {}).get("steps"),
         "path": str(ckpt.folder),
     }
-    return LoadedPolicy(ckpt.model, from_config(cfg.get("preprocess")), summary, device=device)
+    return LoadedPolicy(ckpt.model, pre, summary, device=device)

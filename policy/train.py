@@ -96,7 +96,11 @@ class TrainConfig:
             raise ModelError(f"model {self.model!r} predicts no action chunk: use chunk 1")
         pre = from_config(self.preprocess)
         params = {"input_size": pre.crop, **self.model_params}
-        params.pop("history", None)  # the preprocessing decides what the network sees
+        if params.pop("history", pre.history) != pre.history:  # the preprocessing decides what the network sees
+            raise ModelError(
+                f"model_params history {self.model_params['history']} differs from the preprocessing's "
+                f"{pre.history}: set preprocess history (--history) instead"
+            )
         if pre.history > 1:
             params["history"] = pre.history
         if self.chunk > 1:

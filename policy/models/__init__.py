@@ -1,6 +1,7 @@
 """The policy models behind one interface: ``build_model(name, params)``.
 
-Every model maps a normalised ``(B, 3, crop, crop)`` batch to ``{"translation": (B, 3),
+Every model maps a normalised ``(B, 3h, crop, crop)`` batch (h = 1, or the steps of a policy's
+``history``: :mod:`policy.preprocess`) to ``{"translation": (B, 3),
 "rotation": (B, 6), "gripper_logit": (B,)}`` (and ``"future": (B, K − 1, 9)`` when built with
 ``chunk = K > 1``: :mod:`policy.chunk`); ``trainable`` says whether gradient steps apply
 (the kNN baseline is fitted instead). ``params`` are the constructor's keyword arguments, saved in

@@ -12,6 +12,7 @@ from core.geometry import rot_z
 from policy.augment import Augment
 from policy.dataset import SnapshotSteps
 from policy.metrics import predict_episode
+from policy.models import ModelError
 from policy.preprocess import Preprocess, from_config
 from policy.runtime import load_policy
 from policy.snapshot import EpisodeData, load_snapshot, write_snapshot
@@ -59,6 +60,11 @@ def test_each_step_comes_with_the_frames_before_it(tmp_path):
     with pytest.raises(ValueError, match="history 5"):
         Preprocess(history=5)
     assert "history" not in Preprocess().to_config() and from_config(pre.to_config()) == pre
+    # the preprocessing decides what the network sees: a model parameter that disagrees is refused
+    with pytest.raises(ModelError, match="set preprocess history"):
+        TrainConfig(model="spatial", model_params={"history": 2}).checked()
+    both = TrainConfig(model="spatial", model_params={"history": 2}, preprocess={"history": 2}).checked()
+    assert both.model_params["history"] == 2 and both.checked() == both
 
 
 def test_the_augmentations_draw_once_per_sample_for_all_its_frames():
