@@ -94,6 +94,8 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-grip2-100-home"],
         "preprocess": {**out["spatial-grip-100-home"]["preprocess"], "history": 3},
     }
+    # the same trained twice as long (resumed from the 8000-step run when its folder is copied over)
+    out["spatial-grip3-100-home-16k"] = {**out["spatial-grip3-100-home"], "steps": 16_000}
     # the home arm seeing two steps' frames (for push: the object's drift shows between them)
     out["spatial-aug2-100-home"] = {
         **out["spatial-aug-100-home"],
