@@ -32,24 +32,33 @@ from policy.augment import NAMES, Augment  # noqa: E402
 from policy.dataset import SnapshotSteps  # noqa: E402
 from policy.loss import LossWeights  # noqa: E402
 from policy.models import build_model  # noqa: E402
-from policy.preprocess import Preprocess  # noqa: E402
+from policy.preprocess import from_config  # noqa: E402
 from policy.runtime import load_policy  # noqa: E402
 from policy.snapshot import load_snapshot, write_snapshot  # noqa: E402
 from policy.synthetic import synthetic_episodes  # noqa: E402
 from policy.train import TrainConfig, train, train_step  # noqa: E402
 
-MODELS = {"paper": {}, "resnet18": {}, "knn": {}}
+# bench name → (model, its parameters, its preprocessing): the spatial net as the study's arms use it
+MODELS = {
+    "paper": ("paper", {}, {}),
+    "resnet18": ("resnet18", {}, {}),
+    "knn": ("knn", {}, {}),
+    "spatial": ("spatial", {"width": 32}, {"size": 72, "crop": 64}),
+    "spatial-h3": ("spatial", {"width": 32}, {"size": 72, "crop": 64, "history": 3}),
+}
 
 
 class Trainer:
     """One model's training steps with a fixed augmentation set (for alternating timings)."""
 
-    def __init__(self, model_name: str, steps: SnapshotSteps, augmentations, batch: int, seed: int) -> None:
+    def __init__(self, name: str, steps: SnapshotSteps, augmentations, batch: int, seed: int) -> None:
         torch.manual_seed(seed)
-        self.model = build_model(model_name, MODELS[model_name])
+        model, params, _ = MODELS[name]
+        self.pre = steps.preprocess
+        self.model = build_model(model, {"input_size": self.pre.crop, "history": self.pre.history, **params})
         self.opt = torch.optim.Adam(self.model.parameters(), lr=1e-4)
         self.gen = torch.Generator().manual_seed(seed)
-        self.aug, self.pre, self.w = Augment(augmentations), Preprocess(), LossWeights()
+        self.aug, self.w = Augment(augmentations, crop=self.pre.crop), LossWeights()
         self.steps, self.batch = steps, batch
         self.step()  # warm-up
 
@@ -74,7 +83,7 @@ def time_on_off(model_name: str, steps: SnapshotSteps, n: int, batch: int) -> tu
 
 def time_augment(steps: SnapshotSteps, batch: int, n: int = 20) -> float:
     frames, actions = steps.batch(range(batch))
-    aug, gen = Augment(NAMES), torch.Generator().manual_seed(0)
+    aug, gen = Augment(NAMES, crop=steps.preprocess.crop), torch.Generator().manual_seed(0)
     aug(frames, actions, gen)
     t = time.perf_counter()
     for _ in range(n):
@@ -84,7 +93,7 @@ def time_augment(steps: SnapshotSteps, batch: int, n: int = 20) -> float:
 
 def time_inference(policy, frame: np.ndarray, n: int = 100) -> tuple[float, float, float]:
     """ms per predict with preprocessing (median), the model alone (median) and predict's fastest run."""
-    x = policy.preprocess(frame)
+    x = policy.preprocess(frame).repeat(1, policy.history, 1, 1)  # with history: the frame as its own past
     full, bare = [], []
     with torch.inference_mode():
         for _ in range(5):
@@ -104,15 +113,20 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=20, help="timed training steps with and without augmentation")
     ap.add_argument("--batch", type=int, default=16)
-    ap.add_argument("--models", default="paper,resnet18,knn")
+    ap.add_argument("--models", default="paper,resnet18,knn,spatial,spatial-h3", help=f"from {', '.join(MODELS)}")
     ap.add_argument("--inference-only", action="store_true", help="skip the training throughput")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     work = Path(tempfile.mkdtemp(prefix="policy-bench-"))
     write_snapshot(work / "snap", synthetic_episodes(4, steps=32, splits=("train",)), {"task": "push"})
     snap = load_snapshot(work / "snap")
-    steps = SnapshotSteps(snap.select("train"))
-    steps.batch(range(len(steps)))  # decode every frame once: the bench times training, not JPEG
+
+    def steps_for(name: str) -> SnapshotSteps:
+        steps = SnapshotSteps(snap.select("train"), from_config(MODELS[name][2]))
+        steps.batch(range(len(steps)))  # decode every frame once: the bench times training, not JPEG
+        return steps
+
+    steps = steps_for("paper")
     frame = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores (nproc), torch {torch.__version__}, "
@@ -125,7 +139,10 @@ def main() -> None:
     )
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for name in args.models.split(","):
-        cfg = TrainConfig(model=name, model_params=MODELS[name], steps=1, batch_size=2, augmentations=[])
+        model, params, preprocess = MODELS[name]
+        cfg = TrainConfig(
+            model=model, model_params=params, preprocess=preprocess, steps=1, batch_size=2, augmentations=[]
+        )
         out = train(cfg, snap, work / name)
         policy = load_policy(out)
         predict_ms, model_ms, fastest_ms = time_inference(policy, frame)
@@ -141,7 +158,7 @@ def main() -> None:
         if args.inference_only:
             print(f"| {name} | – | – | – | {predict_ms:.2f} | {fastest_ms:.2f} | {model_ms:.2f} |")
             continue
-        t_on, t_off = time_on_off(name, steps, args.steps, args.batch)
+        t_on, t_off = time_on_off(name, steps if name == "paper" else steps_for(name), args.steps, args.batch)
         s_on, s_off = args.batch / t_on, args.batch / t_off
         print(
             f"| {name} | {s_on:.1f} | {s_off:.1f} | {100 * s_on / s_off:.0f} % | {predict_ms:.2f} | {fastest_ms:.2f} "
