@@ -121,10 +121,15 @@ def main() -> None:
     write_snapshot(work / "snap", synthetic_episodes(4, steps=32, splits=("train",)), {"task": "push"})
     snap = load_snapshot(work / "snap")
 
+    decoded: dict = {}
+
     def steps_for(name: str) -> SnapshotSteps:
-        steps = SnapshotSteps(snap.select("train"), from_config(MODELS[name][2]))
-        steps.batch(range(len(steps)))  # decode every frame once: the bench times training, not JPEG
-        return steps
+        """The training steps under this model's preprocessing, decoded once per preprocessing."""
+        pre = from_config(MODELS[name][2])
+        if pre not in decoded:
+            decoded[pre] = SnapshotSteps(snap.select("train"), pre)
+            decoded[pre].batch(range(len(decoded[pre])))  # decode every frame once: the bench times training, not JPEG
+        return decoded[pre]
 
     steps = steps_for("paper")
     frame = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
@@ -158,7 +163,7 @@ def main() -> None:
         if args.inference_only:
             print(f"| {name} | – | – | – | {predict_ms:.2f} | {fastest_ms:.2f} | {model_ms:.2f} |")
             continue
-        t_on, t_off = time_on_off(name, steps if name == "paper" else steps_for(name), args.steps, args.batch)
+        t_on, t_off = time_on_off(name, steps_for(name), args.steps, args.batch)
         s_on, s_off = args.batch / t_on, args.batch / t_off
         print(
             f"| {name} | {s_on:.1f} | {s_off:.1f} | {100 * s_on / s_off:.0f} % | {predict_ms:.2f} | {fastest_ms:.2f} "
