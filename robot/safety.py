@@ -6,7 +6,8 @@ Every motion a driver makes has passed :meth:`SafetyLayer.filter`, which turns a
 1. per-step translation and rotation limits;
 2. speed caps (translation and rotation per second of the control period);
 3. an acceleration cap (the change of velocity from the previous step);
-4. a workspace box for the tool centre point (the target is pushed back inside).
+4. a workspace box for the tool: its centre point and the fingers' far corners (the target is
+   pushed back until every one of them is inside, so the fingers never dig into the table below).
 
 It also holds the stops: an operator must :meth:`arm` before any motion (disarmed refuses), an
 e-stop latches until :meth:`reset`, a watchdog holds the robot when no fresh command arrives within
@@ -42,6 +43,11 @@ from core.geometry import apply_motion, axis_angle, relative_motion, rotation_an
 # The grabber's tool centre point in the camera frame (between the finger pads); the same number
 # as sim.tool.TCP, repeated because the safety layer must not import the simulator.
 GRABBER_TCP = (0.0, 0.055, 0.36)
+# The fingers' far corners in the camera frame, wide open (sim.tool's finger boxes: centre y 0.055,
+# z 0.34, half-extents 0.005 × 0.011 × 0.045, outer faces at most 0.056 from the axis). Tilted down
+# 50°, the lowest of them sits 26 mm below the TCP: a box that confined the TCP alone let the
+# fingertips press 1–2 mm into a table the TCP stayed 25 mm above.
+GRABBER_FINGER_CORNERS = tuple((x, y, 0.385) for x in (-0.056, 0.056) for y in (0.044, 0.066))
 
 CLIPS = ("max_step_m", "max_step_rad", "max_speed", "max_angular_speed", "max_accel", "workspace")
 STOPS = ("estop", "watchdog_stop", "lost_client", "stuck", "fault", "operator_stop")
@@ -66,7 +72,9 @@ class SafetyLimits:
     max_accel_m_s2: float = 8.0
     workspace_lo: tuple[float, float, float] = (-1.0, -1.0, 0.0)
     workspace_hi: tuple[float, float, float] = (1.0, 1.0, 1.5)
-    tcp: tuple[float, float, float] = GRABBER_TCP  # the point the workspace box confines, camera frame
+    tcp: tuple[float, float, float] = GRABBER_TCP  # the tool's centre point, camera frame
+    # further points of the tool the workspace box confines beside the TCP, camera frame
+    tool_points: tuple[tuple[float, float, float], ...] = GRABBER_FINGER_CORNERS
     watchdog_hold_s: float = 0.5
     watchdog_stop_s: float = 2.0
     stuck_error_m: float = 0.03
@@ -78,6 +86,9 @@ class SafetyLimits:
         for k in ("workspace_lo", "workspace_hi", "tcp"):
             if k in d:
                 d[k] = tuple(float(v) for v in d[k])
+        if "tool_points" in d:
+            points = np.asarray(d["tool_points"], dtype=float).reshape(-1, 3)
+            d["tool_points"] = tuple(tuple(float(v) for v in p) for p in points)
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
             raise ValueError(f"unknown safety limits {sorted(unknown)}; known: {sorted(cls.__dataclass_fields__)}")
@@ -85,6 +96,27 @@ class SafetyLimits:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def confined_points(self) -> np.ndarray:
+        """``(N, 3)``: the TCP first, then the other tool points, camera frame."""
+        return np.asarray([self.tcp, *self.tool_points], dtype=float).reshape(-1, 3)
+
+    def reach_m(self) -> float:
+        """How far the farthest confined point lies from the camera."""
+        return float(np.linalg.norm(self.confined_points(), axis=1).max())
+
+
+def workspace_shift(points_world: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The translation that brings every point inside ``[lo, hi]`` (zero when all are): along each
+    axis, up to the lowest point's floor, else down to the highest point's ceiling (the floor wins
+    where the points span more than the box).
+
+    >>> workspace_shift(np.array([[0.0, 0, 0.5], [0, 0, -0.02]]), np.zeros(3), np.ones(3)).tolist()
+    [0.0, 0.0, 0.02]
+    """
+    below = np.maximum(lo - points_world.min(axis=0), 0.0)
+    above = np.maximum(points_world.max(axis=0) - hi, 0.0)
+    return np.where(below > 0, below, -above)
 
 
 @dataclass
@@ -216,14 +248,16 @@ class SafetyLayer:
                 self.record(step, "max_accel", f"|dv| {np.linalg.norm(dv):.3f} > {dv_max:.3f} m/s")
 
             R, c = apply_motion(R0, c0, dx, dR)
-            tcp = c + R @ np.asarray(lim.tcp)
-            lo, hi = np.asarray(lim.workspace_lo), np.asarray(lim.workspace_hi)
-            inside = np.clip(tcp, lo, hi)
-            if not np.allclose(inside, tcp, atol=1e-12):
-                c = c + (inside - tcp)
+            points = c + lim.confined_points() @ R.T
+            shift = workspace_shift(points, np.asarray(lim.workspace_lo), np.asarray(lim.workspace_hi))
+            if np.abs(shift).max() > 1e-12:
+                c = c + shift
                 clipped.append("workspace")
                 self.record(
-                    step, "workspace", f"tcp {np.round(tcp, 4).tolist()} moved to {np.round(inside, 4).tolist()}"
+                    step,
+                    "workspace",
+                    f"tcp {np.round(points[0], 4).tolist()} moved by {np.round(shift, 4).tolist()} "
+                    "(every tool point inside)",
                 )
 
             sent_dx, sent_dR = relative_motion(R0, c0, R, c)

@@ -32,10 +32,16 @@ from sim.tool import TCP
 T = TypeVar("T")
 
 
+# how far above the table top the tool's lowest point (a fingertip corner) must stay: not into
+# the table. The demonstrators' commanded poses clear it by 2.4 mm or more; the measured tool, which
+# sags a little against what it pushes or grips, by 0.1 mm or more (20 push, 2 stack demos)
+FINGER_CLEARANCE_M = 0.0
+
+
 def sim_safety_limits(**overrides) -> SafetyLimits:
-    """The simulated table's workspace: over the table, not into it, not too high."""
+    """The simulated table's workspace: over the table, the fingers never into it, not too high."""
     base = dict(
-        workspace_lo=(-TABLE_HALF[0], -TABLE_HALF[1] - 0.1, TABLE_TOP + 0.025),
+        workspace_lo=(-TABLE_HALF[0], -TABLE_HALF[1] - 0.1, TABLE_TOP + FINGER_CLEARANCE_M),
         workspace_hi=(TABLE_HALF[0], TABLE_HALF[1], TABLE_TOP + 0.45),
         tcp=tuple(float(v) for v in TCP),
     )

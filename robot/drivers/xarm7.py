@@ -94,7 +94,7 @@ class XArm7Config(RobotConfig):
     move_timeout_s: float = 5.0
     reduced_tcp_speed_mm_s: float = 250.0  # the arm's own cap, below the safety layer's as a second line
     # [x_max, x_min, y_max, y_min, z_max, z_min] mm for the arm's TCP (the camera); None: the
-    # safety workspace grown by the camera-to-grabber-TCP distance
+    # safety workspace grown by the camera's distance to the farthest tool point
     tcp_boundary_mm: tuple[float, ...] | None = None
     collision_sensitivity: int = 3  # 0..5
     gripper_io: str = "tgpio"  # "tgpio" or "modbus"
@@ -111,7 +111,7 @@ class XArm7Config(RobotConfig):
     def boundary_mm(self) -> list[float]:
         if self.tcp_boundary_mm is not None:
             return [float(v) for v in self.tcp_boundary_mm]
-        grow = float(np.linalg.norm(self.safety.tcp))
+        grow = self.safety.reach_m()
         lo = np.asarray(self.safety.workspace_lo) - grow
         hi = np.asarray(self.safety.workspace_hi) + grow
         return [float(v) * 1000 for v in (hi[0], lo[0], hi[1], lo[1], hi[2], lo[2])]

@@ -81,6 +81,7 @@ def test_workspace_box_confines_the_tool_centre_point():
             workspace_lo=(-0.2, -0.2, 0.1),
             workspace_hi=(0.2, 0.2, 0.6),
             tcp=(0, 0, 0.3),
+            tool_points=(),
             max_speed_m_s=10,
             max_accel_m_s2=1e3,
         )
@@ -94,6 +95,41 @@ def test_workspace_box_confines_the_tool_centre_point():
         assert (c + R @ [0, 0, 0.3])[2] >= 0.1 - 1e-12
     assert "workspace" in cmd.clipped and (c + R @ [0, 0, 0.3])[2] == pytest.approx(0.1)
     assert kinds(s).count("workspace") >= 15
+
+
+def test_workspace_box_confines_every_tool_point():
+    # a tool tilted 50° down: its lowest point is a finger corner, 26 mm below the TCP
+    lim = SafetyLimits(workspace_lo=(-1, -1, 0.75), workspace_hi=(1, 1, 1.5), max_speed_m_s=10, max_accel_m_s2=1e3)
+    s = SafetyLayer(lim)
+    s.arm()
+    p = np.radians(50)
+    f, up = np.array([0.0, np.cos(0), 0.0]), np.array([0.0, 0.0, 1.0])
+    x = np.cross(f, up)
+    z = np.cos(p) * f - np.sin(p) * up
+    R = np.stack([x, np.cross(z, x), z], axis=1)
+    c = np.array([0.0, 0.0, 1.1])
+    for step in range(30):  # straight down along the world
+        cmd = s.filter(Action(dx=R.T @ np.array([0.0, 0.0, -0.04])), (R, c), 0.1, step=step)
+        c = cmd.c
+        assert (c + lim.confined_points() @ R.T)[:, 2].min() >= 0.75 - 1e-12
+    points = c + lim.confined_points() @ R.T
+    assert points[:, 2].min() == pytest.approx(0.75)  # a finger corner rests on the floor
+    assert points[0, 2] - 0.75 > 0.02  # and the TCP stays well above it
+    assert int(np.argmin(points[:, 2])) > 0
+    # the TCP alone would have gone down to the floor itself
+    tcp_only = SafetyLayer(SafetyLimits(**{**lim.to_dict(), "tool_points": ()}))
+    tcp_only.arm()
+    c = np.array([0.0, 0.0, 1.1])
+    for step in range(30):
+        c = tcp_only.filter(Action(dx=R.T @ np.array([0.0, 0.0, -0.04])), (R, c), 0.1, step=step).c
+    assert (c + R @ np.asarray(lim.tcp))[2] == pytest.approx(0.75)
+
+
+def test_tool_points_round_trip_through_dicts():
+    lim = SafetyLimits.from_dict({"tool_points": [[0, 0.06, 0.38], [0.01, 0.06, 0.38]], "workspace_lo": [0, 0, 0]})
+    assert lim.tool_points == ((0.0, 0.06, 0.38), (0.01, 0.06, 0.38))
+    assert SafetyLimits.from_dict(lim.to_dict()) == lim
+    assert lim.reach_m() == pytest.approx(np.linalg.norm([0.01, 0.06, 0.38]))
 
 
 def test_estop_latches_until_reset():
@@ -150,10 +186,17 @@ def test_the_workspace_cannot_be_left_in_simulation(sim_robot):
         R, _ = robot.env.commanded_pose()
         sent = robot.send_action(Action(dx=R.T @ np.array([0.0, 0.0, -0.05]), gripper=1), period_s=0.1, step=step)
     R, c = robot.env.commanded_pose()
-    tcp = c + R @ np.asarray(lim.tcp)
-    assert tcp[2] == pytest.approx(lim.workspace_lo[2], abs=1e-9) and np.linalg.norm(sent.dx) < 1e-9
+    points = c + lim.confined_points() @ R.T
+    assert points[:, 2].min() == pytest.approx(lim.workspace_lo[2], abs=1e-9) and np.linalg.norm(sent.dx) < 1e-9
     measured = robot.env.world.tcp()
-    assert measured[2] > lim.workspace_lo[2] - 0.01  # the tool itself stayed above the table
+    assert measured[2] > points[0, 2] - 0.003  # the tool itself stayed where it was held
+    # the fingers never touched the table
+    world = robot.env.world
+    m, d = world.model, world.data
+    fingers = {m.geom(f"finger_{side}").id for side in ("left", "right")}
+    table = m.geom("table_top").id
+    touching = [i for i in range(d.ncon) if {d.contact[i].geom1, d.contact[i].geom2} & fingers]
+    assert not [i for i in touching if table in (d.contact[i].geom1, d.contact[i].geom2)]
     clips = [e for e in robot.safety.events if e.kind == "workspace"]
     assert clips and {e.step for e in clips} <= set(range(30))
 
@@ -259,3 +302,16 @@ def test_a_new_episode_starts_the_watchdog_afresh():
     assert s.watchdog() == "ok" and s.stopped is None
     s.last_command_time = _time.monotonic() - 1.0
     assert s.watchdog() == "stop"  # within an episode the watchdog still stops a silent loop
+
+
+def test_the_safety_layers_tool_is_the_simulated_grabber():
+    # the layer may not import the simulator, so its numbers are repeated: they must agree
+    from robot.safety import GRABBER_FINGER_CORNERS, GRABBER_TCP
+    from sim import tool
+
+    assert np.allclose(GRABBER_TCP, tool.TCP)
+    fx, fy, fz = tool.FINGER_HALF
+    corners = np.asarray(GRABBER_FINGER_CORNERS)
+    assert np.allclose(np.abs(corners[:, 0]), tool.FINGER_GAP0 + tool.FINGER_TRAVEL + fx)
+    assert np.allclose(sorted(set(corners[:, 1])), [tool.FINGER_Y - fy, tool.FINGER_Y + fy])
+    assert np.allclose(corners[:, 2], tool.FINGER_CENTRE_Z + fz)
