@@ -101,6 +101,12 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-aug-100-home"],
         "preprocess": {**out["spatial-aug-100-home"]["preprocess"], "history": 2},
     }
+    # three steps' frames on push (stack's grasps gained most from three: the tool's deceleration shows)
+    out["spatial-aug3-100-home"] = {
+        **out["spatial-aug-100-home"],
+        "preprocess": {**out["spatial-aug-100-home"]["preprocess"], "history": 3},
+        "keep_every": 2000,
+    }
     # the paper net, exactly the paper's recipe, in home rooms; 4000 steps (1000 underfit the gripper)
     out["paper-aug-100-home"] = {**out["paper-aug-100"], "snapshot": "ground_truth-home", "look": "home", "steps": 4000}
     # the paper's recipe seeing two steps' frames, 2000 steps (its best gripper F1 came at 2000 with one)
@@ -448,6 +454,25 @@ def stage_offline(folder: Path, snapshot: Path, split: str = "test") -> dict:
 VIDEOS_PER_ARM = 3
 
 
+def _tcp_floor() -> dict:
+    from robot.drivers.sim import sim_safety_limits
+    from sim.scene import TABLE_HALF, TABLE_TOP
+
+    lo = (-TABLE_HALF[0], -TABLE_HALF[1] - 0.1, TABLE_TOP + 0.025)
+    return sim_safety_limits(workspace_lo=lo, tool_points=()).to_dict()
+
+
+# the closed loop's workspace floor: "fingers", the sim driver's own (no tool point into the table);
+# "tcp-25mm", the one before session 10 (the TCP alone, 25 mm above the table: the fingertips
+# pressed into it), for comparison
+FLOORS = {"fingers": None, "tcp-25mm": _tcp_floor}
+
+
+def condition(driver: str, floor: str = "fingers") -> str:
+    """The name a closed loop's results are kept under: the driver, and the floor where not its own."""
+    return driver if floor == "fingers" else f"{driver}+{floor}"
+
+
 def episodes_dir(folder: Path, driver: str, split: str = "heldout") -> Path:
     """Where an arm's closed-loop results on ``driver`` are cached (``split`` "train": the
     validation rollouts that choose a checkpoint, in training rooms on seeds no demo used)."""
@@ -465,13 +490,15 @@ def stage_closed_loop(
     split: str = "heldout",
     step_length_m: float | None = None,
     look: str = "studio",
+    floor: str = "fingers",
 ) -> list[dict]:
     """``n`` closed-loop episodes of the policy in ``folder`` (cached per seed), each through the
     robot controller service as a deployment runs it: ``demoat robot serve`` in its own process
     (``robot.local_service``) with the ``driver`` robot, the checkpoint folder as the policy, an
     episode started and polled with the deployment job's client (``server.robot_client``), its
     record fetched over the service's API. ``step_length_m``: the metres one normalised unit
-    moves (None: the policy's own, from its snapshot's metric scale)."""
+    moves (None: the policy's own, from its snapshot's metric scale). ``floor``: the workspace's
+    floor (``FLOORS``); the results of another than the default are kept apart from its own."""
     import secrets
     import tempfile
 
@@ -482,12 +509,15 @@ def stage_closed_loop(
     from server.robot_client import RobotClient, RobotRefused
 
     seeds = seed_list(split, n)
-    cache = {seed: episodes_dir(folder, driver, split) / f"{seed}.json" for seed in seeds}
-    records = episodes_dir(folder, driver, split).parent / ("episodes" if driver == "sim" else f"episodes-{driver}")
+    label = condition(driver, floor)
+    cache = {seed: episodes_dir(folder, label, split) / f"{seed}.json" for seed in seeds}
+    records = episodes_dir(folder, label, split).parent / ("episodes" if label == "sim" else f"episodes-{label}")
     todo = [seed for seed in seeds if not cache[seed].exists()]
     if todo:
         token = secrets.token_urlsafe(16)
         robot = {"task": task, "width": size[0], "height": size[1], "look": look}
+        if FLOORS[floor] is not None:
+            robot["safety"] = FLOORS[floor]()
         with (
             tempfile.TemporaryDirectory(prefix="study-robot-") as tmp,
             local_service(Path(tmp), token, robot, driver) as url,
@@ -609,6 +639,7 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
         if offline and offline.get("gripper_f1_one_step"):
             grip += f" / {offline['gripper_f1_one_step']['value']:.3f}"
         ratio = f"{offline['random_over_model_bc_mse']:.1f}×" if offline else "—"
+        speed = f"{offline['speed_ratio']['value']:.2f}" if offline and "speed_ratio" in offline else "—"
         timing = folder / "seconds.json"
         seconds = json.loads(timing.read_text()).get("train_s") if timing.exists() else None
         ends = ", ".join(f"{o} {c}" for o, c in sorted(outcomes.items()))
@@ -618,7 +649,7 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
                 f"| {name} | " + " | ".join(str(modes.count(m)) for m in (*FAILURE_MODES[task], "success")) + " |"
             )
         rows.append(
-            f"| {name} | {bc} | {ratio} | {direction} | {grip} | {rate(reached, len(with_partial))} "
+            f"| {name} | {bc} | {ratio} | {direction} | {speed} | {grip} | {rate(reached, len(with_partial))} "
             f"| {rate(k, len(episodes))} "
             f"| {ends} | "
             f"{seconds if seconds is not None else '—'} |"
@@ -626,8 +657,9 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
     print(f"\n### {task} on `{driver}`: success on held-out rooms and objects (Wilson 95 %), offline BC-MSE\n")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}\n")
     print(
-        "| arm | BC-MSE (test) | random / policy | direction ° train / test | gripper F1 (test) / one step "
-        f"| {partial} | success | episode ends | train s |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        "| arm | BC-MSE (test) | random / policy | direction ° train / test | speed ratio (test) "
+        f"| gripper F1 (test) / one step | {partial} | success | episode ends | train s |\n"
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
     )
     print("\n".join(rows))
     print(f"\n### {task} on `{driver}`: how the episodes failed (core.evaluation.failure_mode)\n")
@@ -746,6 +778,9 @@ def main() -> None:
     ap.add_argument("--report", action="store_true", help="only print the tables of what is finished")
     ap.add_argument("--driver", default="sim", choices=["sim", "sim-xarm7"], help="the closed loop's robot")
     ap.add_argument(
+        "--floor", default="fingers", choices=sorted(FLOORS), help="the closed loop's workspace floor (FLOORS)"
+    )
+    ap.add_argument(
         "--select",
         type=int,
         default=0,
@@ -774,9 +809,10 @@ def main() -> None:
         import torch
 
         torch.set_num_threads(args.threads)
+    label = condition(args.driver, args.floor)
     if args.report:
-        report(args.out, args.task, args.driver)
-        picture = plot_report(args.out, args.task, args.driver, args.out / f"report-{args.task}-{args.driver}.png")
+        report(args.out, args.task, label)
+        picture = plot_report(args.out, args.task, label, args.out / f"report-{args.task}-{label}.png")
         if picture:
             print(f"\npicture: {picture}")
         return
@@ -829,13 +865,21 @@ def main() -> None:
         stage_offline(folder, snapshot, "train")
         length = metric_step(snapshots, snapshot)
         stage_closed_loop(
-            args.task, folder, args.episodes, args.max_steps, size, args.driver, step_length_m=length, look=look
+            args.task,
+            folder,
+            args.episodes,
+            args.max_steps,
+            size,
+            args.driver,
+            step_length_m=length,
+            look=look,
+            floor=args.floor,
         )
         if args.select:
             stage_select(args.task, folder, args.select, args.max_steps, size, args.driver, look)
         stamps[f"{name}_s"] = time.perf_counter() - t
     (args.out / f"timing-{int(time.time())}.json").write_text(json.dumps(stamps, indent=1))
-    report(args.out, args.task, args.driver)
+    report(args.out, args.task, label)
 
 
 if __name__ == "__main__":

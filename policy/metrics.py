@@ -7,6 +7,11 @@ of state predicted one step (0.1 s at 10 Hz) early or late. The step at which a 
 squeezes the trigger is not in its frame (the frame before it looks the same), so most of a
 good policy's strict errors are that step; the two figures together tell timing from state.
 
+**Speed ratio**: the predicted translations' summed length over the recorded ones', on the steps
+that move (recorded length at least ``MIN_NORM``). Below one, a robot that follows the policy with
+the demonstrations' step length moves slower than the demonstrators did: a regression that is
+unsure of a step's direction averages the candidates into a shorter vector.
+
 **BC-MSE** (docs/policy.md): over every step t of the split's episodes, the mean of the squared
 differences between the predicted and recorded entries ``dx, dy, dz`` (translation normalised by the
 trajectory's scale) and ``r11, r21, r31, r12, r22, r32`` (the 6D rotation), i.e.
@@ -52,7 +57,8 @@ def step_terms(pred: np.ndarray, true: np.ndarray) -> dict[str, np.ndarray]:
     pt, tt = pred[:, TRANSLATION], true[:, TRANSLATION]
     norms = np.linalg.norm(pt, axis=1) * np.linalg.norm(tt, axis=1)
     cos = np.sum(pt * tt, axis=1) / np.maximum(norms, 1e-12)
-    direction = np.where(np.linalg.norm(tt, axis=1) >= MIN_NORM, np.degrees(np.arccos(np.clip(cos, -1, 1))), np.nan)
+    moving = np.linalg.norm(tt, axis=1) >= MIN_NORM
+    direction = np.where(moving, np.degrees(np.arccos(np.clip(cos, -1, 1))), np.nan)
     Rp, Rt = matrix_from_rot6d(pred[:, ROTATION_6D]), matrix_from_rot6d(true[:, ROTATION_6D])
     trace = np.einsum("nij,nij->n", Rp, Rt)  # tr(Rpᵀ Rt)
     rotation = np.degrees(np.arccos(np.clip((trace - 1) / 2, -1, 1)))
@@ -65,6 +71,8 @@ def step_terms(pred: np.ndarray, true: np.ndarray) -> dict[str, np.ndarray]:
         "translation_mse": se[:, :3].mean(axis=1),
         "rotation_mse": se[:, 3:9].mean(axis=1),
         "direction_error_deg": direction,
+        "predicted_length": np.where(moving, np.linalg.norm(pt, axis=1), 0.0),
+        "recorded_length": np.where(moving, np.linalg.norm(tt, axis=1), 0.0),
         "rotation_error_deg": rotation,
         "gripper_correct": (g_pred == g_true).astype(float),
         "tp": (g_pred & g_true).astype(float),
@@ -84,6 +92,7 @@ def _pooled(sums: dict[str, np.ndarray], counts: np.ndarray) -> dict[str, np.nda
         for k in ("bc_mse", "translation_mse", "rotation_mse", "rotation_error_deg", "gripper_correct")
     }
     out["direction_error_deg"] = s["direction_error_deg"] / np.maximum(s["n_direction"], 1)
+    out["speed_ratio"] = s["predicted_length"] / np.maximum(s["recorded_length"], 1e-12)
     out["gripper_f1"] = 2 * s["tp"] / np.maximum(2 * s["tp"] + s["fp"] + s["fn"], 1)
     out["gripper_f1_one_step"] = 2 * s["tp_near"] / np.maximum(2 * s["tp_near"] + s["fp_near"] + s["fn_near"], 1)
     return out
@@ -92,7 +101,7 @@ def _pooled(sums: dict[str, np.ndarray], counts: np.ndarray) -> dict[str, np.nda
 def summarise(per_episode: list[dict[str, np.ndarray]], bootstrap: int = 1000, seed: int = 0) -> dict:
     """Pooled metrics over episodes' step terms, each with a bootstrap 95 % interval (episodes resampled)."""
     keys = ["bc_mse", "translation_mse", "rotation_mse", "rotation_error_deg", "gripper_correct", "tp", "fp", "fn"]
-    keys += ["tp_near", "fp_near", "fn_near"]
+    keys += ["tp_near", "fp_near", "fn_near", "predicted_length", "recorded_length"]
     sums = {k: np.array([np.sum(e[k]) for e in per_episode]) for k in keys}
     sums["direction_error_deg"] = np.array([np.nansum(e["direction_error_deg"]) for e in per_episode])
     sums["n_direction"] = np.array([np.sum(~np.isnan(e["direction_error_deg"])) for e in per_episode], dtype=float)

@@ -44,6 +44,7 @@ def test_a_perfect_policy_scores_zero_and_random_actions_do_not(snap_dir):
     assert report["bc_mse"]["value"] == pytest.approx(0, abs=1e-10)
     assert report["gripper_accuracy"]["value"] == 1 and report["gripper_f1"]["value"] == 1
     assert report["direction_error_deg"]["value"] < 0.01 and report["rotation_error_deg"]["value"] < 0.01
+    assert report["speed_ratio"]["value"] == pytest.approx(1)
     assert report["random"]["bc_mse"]["value"] > 0.2
     assert report["random_over_model_bc_mse"] > 1e6
 
@@ -58,6 +59,17 @@ def test_bc_mse_is_the_mean_squared_error_of_the_nine_motion_entries(snap_dir):
     assert report["gripper_accuracy"]["value"] == pytest.approx(9 / 10)
     lo, hi = report["gripper_accuracy"]["ci95"]
     assert lo < 0.9 <= hi <= 1.0  # one of two episodes has the error: the bootstrap sees it
+
+
+def test_the_speed_ratio_is_the_predicted_steps_length_over_the_recorded():
+    true = np.zeros((4, 10))
+    true[:, 3] = true[:, 7] = 1  # identity rotations
+    true[:3, 0] = [0.2, 0.4, 0.6]  # three moving steps, one still
+    pred = true.copy()
+    pred[:3, :3] = [[0.1, 0, 0], [0, 0.2, 0], [0, 0, 0.3]]  # half as long, whatever the direction
+    pred[3, 0] = 0.5  # moving where the recording stood still: not counted
+    report = summarise([step_terms(pred, true)], bootstrap=10)
+    assert report["speed_ratio"]["value"] == pytest.approx(0.5)
 
 
 def test_angles_in_degrees():
