@@ -78,8 +78,12 @@ def xarm_from_pose(R: np.ndarray, c: np.ndarray) -> list[float]:
 
 
 def xarm_safety_limits() -> SafetyLimits:
-    """A box in front of the arm's base for the grabber's TCP (base frame, metres)."""
-    return SafetyLimits(workspace_lo=(0.2, -0.4, 0.02), workspace_hi=(0.75, 0.4, 0.55), max_speed_m_s=0.25)
+    """A box in front of the arm's base for the grabber's TCP and fingertips (base frame, metres).
+
+    The base stands on the table (z = 0 is its top): every tool point stays 5 mm above it. (A floor
+    at 2 cm for the TCP alone, the default before, let the tilted fingertips 6 mm into the table.)
+    """
+    return SafetyLimits(workspace_lo=(0.2, -0.4, 0.005), workspace_hi=(0.75, 0.4, 0.55), max_speed_m_s=0.25)
 
 
 @dataclass
