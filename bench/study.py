@@ -468,9 +468,18 @@ def _tcp_floor() -> dict:
 FLOORS = {"fingers": None, "tcp-25mm": _tcp_floor}
 
 
-def condition(driver: str, floor: str = "fingers") -> str:
-    """The name a closed loop's results are kept under: the driver, and the floor where not its own."""
-    return driver if floor == "fingers" else f"{driver}+{floor}"
+def condition(driver: str, floor: str = "fingers", least_step: str = "none") -> str:
+    """The name a closed loop's results are kept under: the driver, and the floor and least step
+    where not the defaults."""
+    return driver + ("" if floor == "fingers" else f"+{floor}") + ("" if least_step == "none" else "+least-step")
+
+
+def least_step_norm(folder: Path, least_step: str) -> float | None:
+    """``EpisodeSpec.min_step_norm`` for ``--least-step``: None, or the policy's training data's
+    median normalised step ("median")."""
+    if least_step == "none":
+        return None
+    return float(json.loads((folder / "normalisation.json").read_text())["median_step_norm"])
 
 
 def episodes_dir(folder: Path, driver: str, split: str = "heldout") -> Path:
@@ -491,6 +500,7 @@ def stage_closed_loop(
     step_length_m: float | None = None,
     look: str = "studio",
     floor: str = "fingers",
+    least_step: str = "none",
 ) -> list[dict]:
     """``n`` closed-loop episodes of the policy in ``folder`` (cached per seed), each through the
     robot controller service as a deployment runs it: ``demoat robot serve`` in its own process
@@ -498,7 +508,9 @@ def stage_closed_loop(
     episode started and polled with the deployment job's client (``server.robot_client``), its
     record fetched over the service's API. ``step_length_m``: the metres one normalised unit
     moves (None: the policy's own, from its snapshot's metric scale). ``floor``: the workspace's
-    floor (``FLOORS``); the results of another than the default are kept apart from its own."""
+    floor (``FLOORS``); ``least_step`` "median": predicted translations shorter than the training
+    data's median step lengthened to it (``EpisodeSpec.min_step_norm``). Results under another floor
+    or least step than the defaults are kept apart."""
     import secrets
     import tempfile
 
@@ -509,7 +521,7 @@ def stage_closed_loop(
     from server.robot_client import RobotClient, RobotRefused
 
     seeds = seed_list(split, n)
-    label = condition(driver, floor)
+    label = condition(driver, floor, least_step)
     cache = {seed: episodes_dir(folder, label, split) / f"{seed}.json" for seed in seeds}
     records = episodes_dir(folder, label, split).parent / ("episodes" if label == "sim" else f"episodes-{label}")
     todo = [seed for seed in seeds if not cache[seed].exists()]
@@ -538,6 +550,7 @@ def stage_closed_loop(
                     "max_steps": max_steps,
                     "rate_hz": 10,
                     "step_length_m": step_length_m,
+                    "min_step_norm": least_step_norm(folder, least_step),
                     "record_video": video,
                 }
                 view = client.run_episode(request, poll_s=0.2)
@@ -781,6 +794,12 @@ def main() -> None:
         "--floor", default="fingers", choices=sorted(FLOORS), help="the closed loop's workspace floor (FLOORS)"
     )
     ap.add_argument(
+        "--least-step",
+        default="none",
+        choices=["none", "median"],
+        help="median: predicted steps shorter than the training data's median lengthened to it",
+    )
+    ap.add_argument(
         "--select",
         type=int,
         default=0,
@@ -809,7 +828,7 @@ def main() -> None:
         import torch
 
         torch.set_num_threads(args.threads)
-    label = condition(args.driver, args.floor)
+    label = condition(args.driver, args.floor, args.least_step)
     if args.report:
         report(args.out, args.task, label)
         picture = plot_report(args.out, args.task, label, args.out / f"report-{args.task}-{label}.png")
@@ -874,6 +893,7 @@ def main() -> None:
             step_length_m=length,
             look=look,
             floor=args.floor,
+            least_step=args.least_step,
         )
         if args.select:
             stage_select(args.task, folder, args.select, args.max_steps, size, args.driver, look)

@@ -51,6 +51,10 @@ class EpisodeSpec:
     split: str = "heldout"
     max_steps: int = 200
     step_length_m: float | None = None  # None: from the policy's config (see step_length)
+    # a predicted translation shorter than this (normalised units) is lengthened to it, its direction
+    # kept (None: as predicted): a one-frame policy that starts from rest reads the demonstrators'
+    # slow first steps in its own start and stalls there
+    min_step_norm: float | None = None
     mode: str = "stepwise"
     rate_hz: float = 10.0
     gripper_close: float = 0.6  # hysteresis: close at or above, open at or below gripper_open
@@ -69,6 +73,8 @@ class EpisodeSpec:
             raise ValueError("need 0 <= gripper_open <= gripper_close <= 1")
         if self.step_length_m is not None and self.step_length_m <= 0:
             raise ValueError("step_length_m must be positive")
+        if self.min_step_norm is not None and not 0 <= self.min_step_norm <= 1:
+            raise ValueError("min_step_norm must lie in 0..1 (normalised units)")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -120,12 +126,23 @@ def step_length(requested: float | None, policy_config: dict, max_step_m: float)
     return length, source
 
 
-def to_action(vector: np.ndarray, length_m: float, gripper: GripperHysteresis) -> Action:
-    """A policy's output ``[dx/L, rot6d, p(closed)]`` as a metric action."""
+def to_action(
+    vector: np.ndarray, length_m: float, gripper: GripperHysteresis, min_step_norm: float | None = None
+) -> Action:
+    """A policy's output ``[dx/L, rot6d, p(closed)]`` as a metric action; with ``min_step_norm``, a
+    translation shorter than it (normalised units) lengthened to it in its own direction.
+
+    >>> g = GripperHysteresis()
+    >>> a = to_action(np.array([0.01, 0, 0, 1, 0, 0, 0, 1, 0, 0]), 0.05, g, min_step_norm=0.2)
+    >>> a.dx.round(4).tolist()
+    [0.01, 0.0, 0.0]
+    """
     v = np.asarray(vector, dtype=float).reshape(-1)
-    return Action(
-        dx=v[TRANSLATION] * length_m, dR=matrix_from_rot6d(v[ROTATION_6D]), gripper=gripper(float(v[GRIPPER]))
-    )
+    t = v[TRANSLATION]
+    n = float(np.linalg.norm(t))
+    if min_step_norm is not None and 1e-9 < n < min_step_norm:
+        t = t * (min_step_norm / n)
+    return Action(dx=t * length_m, dR=matrix_from_rot6d(v[ROTATION_6D]), gripper=gripper(float(v[GRIPPER])))
 
 
 @contextmanager
@@ -267,7 +284,7 @@ class _Episode:
             return "stuck"
         vector = np.asarray(self.policy.predict(obs.image), dtype=float)
         t2 = time.perf_counter()
-        action = to_action(vector, self.length, self.gripper)
+        action = to_action(vector, self.length, self.gripper, self.spec.min_step_norm)
         record = {
             "step": step,
             "t": round(obs.stamp - self.t_start, 6),

@@ -61,6 +61,9 @@ class EpisodeRequest(BaseModel):
     split: str = Field("heldout", description="simulation: train or heldout rooms and objects")
     max_steps: int = Field(200, ge=1, le=100000)
     step_length_m: float | None = Field(None, gt=0, description="default: the policy's median metric step")
+    min_step_norm: float | None = Field(
+        None, ge=0, le=1, description="lengthen shorter predicted translations to this (normalised units)"
+    )
     mode: Literal["stepwise", "streaming"] = "stepwise"
     rate_hz: float = Field(10.0, ge=0.5, le=100)
     gripper_close: float = Field(0.6, ge=0, le=1)

@@ -120,6 +120,22 @@ def test_step_length_is_never_above_the_safety_limit():
     assert np.allclose(a.dx, [0, 0, 0.02]) and a.gripper == 1
 
 
+def test_a_stalling_policy_is_lengthened_to_the_least_step(robots, tmp_path):
+    robot = robots("sim", "push")
+    creep = [0.0, 0.0, 0.02, 1, 0, 0, 0, 1, 0, 1]  # 2 % of a unit forward every step
+    paths = {}
+    for least in (None, 0.5):
+        robot.arm("test")
+        spec = EpisodeSpec(seed=3, split="train", max_steps=6, min_step_norm=least, record_video=False)
+        run_episode(robot, ConstantPolicy(creep, task="push", step_m=0.01), spec, tmp_path / f"ep-{least}")
+        steps = read_steps(tmp_path / f"ep-{least}")
+        paths[least] = np.array([np.linalg.norm(s["sent"][:3]) for s in steps])
+    assert np.allclose(paths[None], 0.0002, atol=1e-6)  # as predicted: 0.02 × 1 cm
+    assert np.allclose(paths[0.5][1:], 0.005, atol=1e-6)  # lengthened to 0.5 × 1 cm (after the accel cap)
+    with pytest.raises(ValueError, match="min_step_norm"):
+        EpisodeSpec(min_step_norm=2.0)
+
+
 def test_gripper_hysteresis():
     g = GripperHysteresis(close=0.6, open_=0.4)
     assert [g(p) for p in (0.5, 0.61, 0.5, 0.45, 0.39, 0.55, 0.6)] == [0, 1, 1, 1, 0, 0, 1]
