@@ -25,6 +25,7 @@ DEFAULTS = {
     "mode": "stepwise",
     "rate_hz": 10.0,
     "step_length_m": None,
+    "min_step_norm": None,  # lengthen shorter predicted translations to it (robot.control.EpisodeSpec)
     "seed_offset": 0,
     "registry_url": None,
 }  # where the robot fetches the policy; None: DEMOAT_PUBLIC_BASE_URL
@@ -185,6 +186,9 @@ def check_deploy_params(params: dict) -> dict:
         isinstance(out["step_length_m"], int | float) and 0 < out["step_length_m"] <= 0.2
     ):
         raise DeploymentError("step_length_m must be above 0 and at most 0.2 m (the controller caps it further)")
+    least = out["min_step_norm"]
+    if least is not None and not (isinstance(least, int | float) and not isinstance(least, bool) and 0 <= least <= 1):
+        raise DeploymentError("min_step_norm must be from 0 to 1 (normalised units), or null to act as predicted")
     url = out["registry_url"]
     if url is not None and not (isinstance(url, str) and url.startswith(("http://", "https://")) and len(url) < 500):
         raise DeploymentError("registry_url must be the http(s) address at which the robot reaches this server")

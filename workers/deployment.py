@@ -65,6 +65,7 @@ def run(params: dict, reporter) -> dict:
             "mode": params["mode"],
             "rate_hz": params["rate_hz"],
             "step_length_m": params["step_length_m"],
+            "min_step_norm": params.get("min_step_norm"),
             "record_video": True,
         }
         view = _run_episode(client, request, reporter, k, len(seeds))

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import hashlib
 import io
+import json
 import tarfile
 
+import numpy as np
 import pytest
 
 from tests.helpers import accept_demo, wait_job
@@ -176,6 +178,7 @@ def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
             "split": "heldout",
             "max_steps": 4,
             "step_length_m": 0.01,
+            "min_step_norm": 1.0,  # every step lengthened to a whole unit: 1 cm
             "registry_url": registry_url,
         }
         r = client.post("/api/jobs", headers=admin.headers, json={"kind": "deploy_policy", "params": params})
@@ -184,6 +187,10 @@ def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
             "/api/jobs", headers=admin.headers, json={"kind": "deploy_policy", "params": {**params, "episodes": 0}}
         )
         assert r.status_code == 422 and "episodes must be" in r.json()["detail"]
+        r = client.post(
+            "/api/jobs", headers=admin.headers, json={"kind": "deploy_policy", "params": {**params, "min_step_norm": 2}}
+        )
+        assert r.status_code == 422 and "min_step_norm must be" in r.json()["detail"]
         assert client.post(f"/api/robots/{robot['id']}/arm", headers=admin.headers).json()["status"]["armed"]
         r = client.post("/api/jobs", headers=admin.headers, json={"kind": "deploy_policy", "params": params})
         assert r.status_code == 201, r.text
@@ -201,6 +208,8 @@ def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
         assert video.status_code == 200 and len(video.content) > 1000
         steps = client.get(f"/api/evaluation-episodes/{first['id']}/files/steps.jsonl", headers=admin.headers).text
         assert len(steps.strip().splitlines()) == first["steps"]
+        moves = [np.linalg.norm(json.loads(line)["action"][:3]) for line in steps.strip().splitlines()]
+        assert min(moves) >= 0.01 - 1e-9, moves  # the least step reached the controller
         assert store.exists(f"evaluations/job{job['id']}/0001/summary.json")
         # the episodes in the LeRobot layout, next.success where an episode succeeded
         tar = client.get(f"/api/jobs/{job['id']}/episodes/lerobot.tar", headers=admin.headers)

@@ -282,7 +282,7 @@ async function deploy(ev: Event): Promise<void> {
   const params: Record<string, unknown> = {
     policy_version: Number(v("policy_version")), robot_id: Number(v("robot_id")), episodes: num("episodes"),
     split: v("split"), max_steps: num("max_steps"), mode: v("mode"), rate_hz: num("rate_hz"),
-    step_length_m: num("step_length_m"),
+    step_length_m: num("step_length_m"), min_step_norm: num("min_step_norm"),
   };
   if (v("registry_url")) params.registry_url = v("registry_url");
   for (const k of Object.keys(params)) if (params[k] === undefined) delete params[k];
@@ -312,7 +312,8 @@ const openJobs = new Set<number>();
 function paramText(p: Record<string, unknown>): string {
   return [`${p.episodes ?? "?"} episode${p.episodes === 1 ? "" : "s"}`, String(p.split ?? "heldout"),
     `${p.mode ?? "stepwise"} at ${p.rate_hz ?? "?"} Hz`, `max ${p.max_steps ?? "?"} steps`,
-    p.step_length_m != null ? `step ${p.step_length_m} m` : "default step length"].join(" · ");
+    p.step_length_m != null ? `step ${p.step_length_m} m` : "default step length",
+    ...(p.min_step_norm != null ? [`least step ${p.min_step_norm}`] : [])].join(" · ");
 }
 
 function jobCard(job: Job): JobCard {
