@@ -64,11 +64,15 @@ def test_an_admin_lists_a_demos_files_and_downloads_the_original(client, people,
     r = client.get(f"/api/demos/{d['id']}/files", headers=admin.headers)
     assert r.status_code == 200, r.text
     listing = r.json()
-    paths = [f["path"] for f in listing["files"]]
-    assert paths == ["original/video.mp4"] and listing["filename"] == "kitchen take 1.mp4"
-    assert listing["total_bytes"] == d["size_bytes"]
+    by_path = {f["path"]: f for f in listing["files"]}
+    # the suite's worker may already have probed it: what the pipeline derived is listed beside
+    assert "original/video.mp4" in by_path and listing["filename"] == "kitchen take 1.mp4"
+    assert all(p == "original/video.mp4" or p.startswith("derived/") for p in by_path), list(by_path)
+    original = by_path["original/video.mp4"]
+    assert original["size"] == d["size_bytes"]
+    assert listing["total_bytes"] == sum(f["size"] for f in listing["files"])
 
-    r = client.get(listing["files"][0]["url"], headers=admin.headers)
+    r = client.get(original["url"], headers=admin.headers)
     assert r.status_code == 200 and r.headers["content-type"] == "video/mp4"
     assert r.content == (tmp_path / "v.mp4").read_bytes()
     disposition = r.headers["content-disposition"]
