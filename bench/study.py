@@ -522,6 +522,7 @@ def stage_closed_loop(
 
     seeds = seed_list(split, n)
     label = condition(driver, floor, least_step)
+    least = least_step_norm(folder, least_step)
     cache = {seed: episodes_dir(folder, label, split) / f"{seed}.json" for seed in seeds}
     records = episodes_dir(folder, label, split).parent / ("episodes" if label == "sim" else f"episodes-{label}")
     todo = [seed for seed in seeds if not cache[seed].exists()]
@@ -550,7 +551,7 @@ def stage_closed_loop(
                     "max_steps": max_steps,
                     "rate_hz": 10,
                     "step_length_m": step_length_m,
-                    "min_step_norm": least_step_norm(folder, least_step),
+                    "min_step_norm": least,
                     "record_video": video,
                 }
                 view = client.run_episode(request, poll_s=0.2)

@@ -13,6 +13,7 @@ from robot.control import EpisodeSpec, run_episode
 from robot.drivers import make_robot
 from robot.policies import ConstantPolicy
 from robot.safety import Refused, SafetyLayer, SafetyLimits
+from sim.tool import tool_orientation
 
 REF = (np.eye(3), np.array([0.0, 0.0, 0.5]))
 BIG = dict(workspace_lo=(-5, -5, -5), workspace_hi=(5, 5, 5))
@@ -102,11 +103,7 @@ def test_workspace_box_confines_every_tool_point():
     lim = SafetyLimits(workspace_lo=(-1, -1, 0.75), workspace_hi=(1, 1, 1.5), max_speed_m_s=10, max_accel_m_s2=1e3)
     s = SafetyLayer(lim)
     s.arm()
-    p = np.radians(50)
-    f, up = np.array([0.0, np.cos(0), 0.0]), np.array([0.0, 0.0, 1.0])
-    x = np.cross(f, up)
-    z = np.cos(p) * f - np.sin(p) * up
-    R = np.stack([x, np.cross(z, x), z], axis=1)
+    R = tool_orientation(np.pi / 2, np.radians(50))
     c = np.array([0.0, 0.0, 1.1])
     for step in range(30):  # straight down along the world
         cmd = s.filter(Action(dx=R.T @ np.array([0.0, 0.0, -0.04])), (R, c), 0.1, step=step)
