@@ -60,6 +60,16 @@ class SfmOptions:
     # (not after a run stopped at its time limit: that limit is for runaways)
     retry_below_ratio: float = 0.9
     mapping_attempts: int = 2
+    # Incremental mapping now and then leaves one frame in a pose both its neighbours contradict:
+    # on the suite's clean simulated clip, frame 11 turned 73–95° away from frames 10 and 12, which
+    # agree with each other within 1.4°, in 7 of 14 single-threaded runs, held by 25–32 points where
+    # its neighbours hold 220. Such a frame (turning more than ``relocalise_turn_deg`` from both
+    # neighbours, which are within it of each other) is localised again against the model's points
+    # that its matches to the ``relocalise_neighbours`` registered frames on each side observe, and
+    # the new pose is kept when it holds at least twice the points the old one did (and 30).
+    # 0 turns it off.
+    relocalise_turn_deg: float = 25.0
+    relocalise_neighbours: int = 2
 
 
 @dataclass
@@ -172,6 +182,12 @@ def reconstruct(
     seconds["mapping"] = time.perf_counter() - t
     if seconds.get("mapping_stopped_at_limit"):
         report(0.95, f"mapping stopped at its limit of {seconds['mapping_limit']:.0f} s; keeping what it has")
+    if models and opts.relocalise_turn_deg > 0:
+        largest = max(models.values(), key=lambda r: r.num_reg_images())
+        moved = relocalise_contradicted(largest, db, image_names, opts.relocalise_turn_deg, opts.relocalise_neighbours)
+        seconds["relocalised_frames"] = len(moved)
+        if moved:
+            report(0.95, f"localised {len(moved)} frame(s) again that their neighbours contradicted")
     report(0.95, "collecting the model")
     return _result(models, image_names, seconds)
 
@@ -220,6 +236,79 @@ def _incremental_mapping(
     seconds["mapping_models_started"] = seconds.get("mapping_models_started", 0) + inits[0]
     seconds["mapping_registrations"] = seconds.get("mapping_registrations", 0) + registered[0]
     return models
+
+
+MIN_RELOCALISED_INLIERS = 30  # COLMAP's own bar for registering a frame (abs_pose_min_num_inliers)
+
+
+def contradicted_frames(rotations: dict[str, np.ndarray], image_names: list[str], turn_deg: float) -> list[str]:
+    """Frames (``image_names`` in sequence order; ``rotations`` name -> R_wc of the registered ones)
+    that turn more than ``turn_deg`` from both neighbours while the neighbours are within it of each
+    other: a camera cannot turn that far and back between two frames, so the frame's pose is wrong."""
+    from core.geometry import rotation_angle
+
+    def turn(a: str, b: str) -> float:
+        return float(np.degrees(rotation_angle(rotations[a].T @ rotations[b])))
+
+    out = []
+    for prev, name, nxt in zip(image_names, image_names[1:], image_names[2:], strict=False):
+        if all(n in rotations for n in (prev, name, nxt)):
+            if turn(prev, name) > turn_deg and turn(name, nxt) > turn_deg and turn(prev, nxt) <= turn_deg:
+                out.append(name)
+    return out
+
+
+def relocalise_contradicted(rec, db_path: Path, image_names: list[str], turn_deg: float, neighbours: int) -> list[str]:
+    """Localise the ``contradicted_frames`` of the model ``rec`` again (see ``SfmOptions``) from the
+    model's points their matches to nearby registered frames observe; the names of those moved."""
+    by_name = {im.name: im for im in rec.images.values() if im.has_pose}
+    rotations = {n: im.cam_from_world().rotation.matrix().T for n, im in by_name.items()}
+    suspects = contradicted_frames(rotations, image_names, turn_deg)
+    if not suspects:
+        return []
+    order = {n: i for i, n in enumerate(image_names)}
+    db = pycolmap.Database.open(str(db_path))
+    moved = []
+    try:
+        for name in suspects:
+            image = by_name[name]
+            i = order[name]
+            near = [
+                n
+                for n in image_names[max(0, i - neighbours) : i] + image_names[i + 1 : i + 1 + neighbours]
+                if n in by_name and n not in suspects
+            ]
+            uv, xyz, tracks = [], [], []
+            for n in near:
+                other = by_name[n]
+                for k, kn in db.read_two_view_geometry(image.image_id, other.image_id).inlier_matches:
+                    p = other.points2D[int(kn)]
+                    if p.has_point3D():
+                        uv.append(image.points2D[int(k)].xy)
+                        xyz.append(rec.points3D[p.point3D_id].xyz)
+                        tracks.append((int(k), p.point3D_id))
+            held = image.num_points3D
+            if len(uv) < max(MIN_RELOCALISED_INLIERS, 2 * held):
+                continue
+            camera = rec.cameras[image.camera_id]
+            found = pycolmap.estimate_and_refine_absolute_pose(np.array(uv), np.array(xyz), camera)
+            if found is None or found["num_inliers"] < max(MIN_RELOCALISED_INLIERS, 2 * held):
+                continue
+            # the old pose's observations go (a point seen twice goes with them); the new inliers come
+            for k, p in enumerate(image.points2D):
+                if p.has_point3D():
+                    rec.delete_observation(image.image_id, k)
+            rec.frames[image.frame_id].set_cam_from_world(image.camera_id, found["cam_from_world"])
+            used_keypoints, used_points = set(), set()
+            for (k, pid), ok in zip(tracks, found["inlier_mask"], strict=True):
+                if ok and k not in used_keypoints and pid not in used_points and rec.exists_point3D(pid):
+                    rec.add_observation(pid, pycolmap.TrackElement(image.image_id, k))
+                    used_keypoints.add(k)
+                    used_points.add(pid)
+            moved.append(name)
+    finally:
+        db.close()
+    return moved
 
 
 def loop_pairs(names: list[str], every: int, overlap: int, per_frame: float = 2.0) -> list[tuple[str, str]]:

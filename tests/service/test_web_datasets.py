@@ -152,7 +152,10 @@ def test_an_admin_builds_a_dataset_trains_on_it_and_accepts_the_policy_from_the_
     running = page.locator(f".job[data-job='{r.json()['id']}']")
     page.wait_for_selector(f".job[data-job='{r.json()['id']}'][data-status=running]", timeout=120_000)
     points(page, f".job[data-job='{r.json()['id']}'] canvas", 1)
-    assert "step " in running.locator(".job-message").inner_text() and "ETA" in running.inner_text()
+    # the curve and the job's message come from separate polls: the message may still say it is
+    # fetching the dataset when the first point is drawn, so wait for it to count the steps
+    page.wait_for_selector(f".job[data-job='{r.json()['id']}'] .job-message:has-text('step ')")
+    assert "ETA" in running.inner_text()
     page.screenshot(path=str(ARTIFACTS / "policies-desk-running.png"), full_page=True)
     running.locator("button.cancel").click()
     page.wait_for_selector(f".job[data-job='{r.json()['id']}'][data-status=cancelled]")

@@ -121,3 +121,68 @@ def test_a_short_model_is_mapped_again_and_the_largest_kept(tmp_path):
         tmp_path / "frames", names, tmp_path / "sfm2", SfmOptions(mask_path=mask, max_num_features=1024)
     )
     assert again.seconds["mapping_attempts"] == 1 and again.registered_ratio >= 0.9
+
+
+def test_a_frame_both_neighbours_contradict_is_found_and_a_real_turn_is_not():
+    from core.geometry import rot_z
+    from workers.sfm import contradicted_frames
+
+    names = [f"{i:06d}.jpg" for i in range(8)]
+    steady = {n: rot_z(np.radians(2.0 * i)) for i, n in enumerate(names)}
+    assert contradicted_frames(steady, names, 25.0) == []
+    spike = {**steady, names[3]: rot_z(np.radians(6.0 + 90.0))}
+    assert contradicted_frames(spike, names, 25.0) == [names[3]]
+    # a quick turn that goes on (its neighbours do not agree) is the demonstrator's, not the model's
+    turning = {n: rot_z(np.radians(30.0 * i)) for i, n in enumerate(names)}
+    assert contradicted_frames(turning, names, 25.0) == []
+    # a frame without both neighbours registered is not judged
+    del spike[names[2]]
+    assert contradicted_frames(spike, names, 25.0) == []
+
+
+@pytest.mark.slow
+def test_a_frame_left_in_a_wrong_pose_is_localised_again(tmp_path):
+    """A frame left turned 80° away from both neighbours, held by a few points (as incremental
+    mapping sometimes leaves one), is localised again from its matches to its neighbours' points."""
+    import pycolmap
+
+    from core.geometry import rot_x, rotation_angle
+    from workers.sfm import relocalise_contradicted
+
+    ep = tmp_path / "ep"
+    record_episode(EpisodeConfig(task="push", seed=24, width=320, height=240), ep)
+    names = [f.name for f in write_frames(ep / "video.mp4", tmp_path / "frames", every=3)[:24]]
+    opts = SfmOptions(mask_path=ep / "tool_mask.png", max_num_features=1024, relocalise_turn_deg=0)
+    result = reconstruct(tmp_path / "frames", names, tmp_path / "sfm", opts)
+    assert "relocalised_frames" not in result.seconds
+    models = [pycolmap.Reconstruction(m) for r in (tmp_path / "sfm" / "sparse").iterdir() for m in r.iterdir()]
+    rec = max(models, key=lambda r: r.num_reg_images())
+    by_name = {im.name: im for im in rec.images.values() if im.has_pose}
+    name = next(n for i, n in enumerate(names) if i >= 10 and {names[i - 1], n, names[i + 1]} <= set(by_name))
+    image = by_name[name]
+    before = {n: im.cam_from_world() for n, im in by_name.items()}
+    assert relocalise_contradicted(rec, tmp_path / "sfm" / "database.db", names, 25.0, 2) == []
+
+    wrong = before[name]
+    wrong = pycolmap.Rigid3d(pycolmap.Rotation3d(rot_x(np.radians(80.0)) @ wrong.rotation.matrix()), wrong.translation)
+    rec.frames[image.frame_id].set_cam_from_world(image.camera_id, wrong)
+    kept = 0
+    for k, p in enumerate(image.points2D):
+        if p.has_point3D():
+            if kept < 20:
+                kept += 1
+            else:
+                rec.delete_observation(image.image_id, k)
+    assert image.num_points3D == 20
+
+    moved = relocalise_contradicted(rec, tmp_path / "sfm" / "database.db", names, 25.0, 2)
+    assert moved == [name]
+    after = {im.name: im.cam_from_world() for im in rec.images.values() if im.has_pose}
+    back = rotation_angle(after[name].rotation.matrix() @ before[name].rotation.matrix().T)
+    assert np.degrees(back) < 1.0, np.degrees(back)
+    shift = np.linalg.norm(after[name].translation - before[name].translation)
+    assert shift < 0.05 * np.linalg.norm(before[name].translation), shift
+    assert image.num_points3D > 40
+    for n in before:
+        if n != name:
+            assert np.allclose(after[n].rotation.matrix(), before[n].rotation.matrix())
