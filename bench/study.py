@@ -75,8 +75,11 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-aug-100-slips"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-slips"}
     # the spatial arm in rooms that look like homes (wood, cloth, paper, paint), trained and run there
     out["spatial-aug-100-home"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-home", "look": "home"}
-    # the same, trained twice as long (resumed from the 8000-step run when its checkpoints are copied over)
-    out["spatial-aug-100-home-16k"] = {**out["spatial-aug-100-home"], "steps": 16_000}
+    # the same, trained twice as long (resumed from the 8000-step run when its checkpoints are copied
+    # over); the 8000-step checkpoint kept, so one run gives both lengths
+    out["spatial-aug-100-home-16k"] = {**out["spatial-aug-100-home"], "steps": 16_000, "keep_every": 8000}
+    # the same recipe from another training seed: how far one training's success is from another's
+    out["spatial-aug-100-home-seed1"] = {**out["spatial-aug-100-home"], "seed": 1}
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
     out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
     # the same seeing two steps' frames (t − 1, t): the tool slowing down, when the fingers close
