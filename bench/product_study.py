@@ -414,6 +414,8 @@ def main() -> None:
         metric_step = demo_metric_step(train)
         for name in [a for a in args.arms.split(",") if a]:
             arm = dict(study.arms(args.task)[name])
+            if "kept_of" in arm:
+                raise SystemExit(f"{name} is another arm's kept checkpoint: train {arm['kept_of'][0]} instead")
             version = train_arm(api, name, arm, dataset_id, arm.pop("steps", args.steps), state)
             deploy_arm(api, name, version, robot_id, args, step_length(api, version, metric_step), state)
         report(api, args.task, state, {state["demos"][f.name] for f in aberrant})

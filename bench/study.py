@@ -29,6 +29,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -78,6 +79,11 @@ def arms(task: str) -> dict[str, dict]:
     # the same, trained twice as long (resumed from the 8000-step run when its checkpoints are copied
     # over); the 8000-step checkpoint kept, so one run gives both lengths
     out["spatial-aug-100-home-16k"] = {**out["spatial-aug-100-home"], "steps": 16_000, "keep_every": 8000}
+    # that run's weights at 8000 steps (its kept checkpoint): the 8000-step arm from another training
+    out["spatial-aug-100-home-16k-at-8k"] = {
+        **out["spatial-aug-100-home"],
+        "kept_of": ("spatial-aug-100-home-16k", 8000),
+    }
     # the same recipe from another training seed: how far one training's success is from another's
     out["spatial-aug-100-home-seed1"] = {**out["spatial-aug-100-home"], "seed": 1}
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
@@ -435,6 +441,17 @@ def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int, tas
     timing = folder / "seconds.json"
     if not timing.exists():
         timing.write_text(json.dumps({"train_s": round(time.perf_counter() - t0, 1)}))
+    return folder
+
+
+def stage_kept(name: str, source: str, step: int, out: Path, task: str) -> Path:
+    """The arm ``name``'s folder: the checkpoint the arm ``source`` kept at ``step`` (copied once)."""
+    folder = arm_dir(out, task, name)
+    if not folder.exists():
+        kept = arm_dir(out, task, source) / "checkpoints" / f"step-{step:06d}"
+        if not kept.exists():
+            raise SystemExit(f"{name} is {source}'s checkpoint at step {step}: train {source} first")
+        shutil.copytree(kept, folder)
     return folder
 
 
@@ -883,7 +900,11 @@ def main() -> None:
         snapshot = snapshots[arm.pop("snapshot", "ground_truth")]
         look = arm.pop("look", "studio")
         t = time.perf_counter()
-        folder = stage_train(name, arm, snapshot, args.out, args.steps, args.task, 1000 if args.select else 0)
+        kept = arm.pop("kept_of", None)
+        if kept:
+            folder = stage_kept(name, *kept, args.out, args.task)
+        else:
+            folder = stage_train(name, arm, snapshot, args.out, args.steps, args.task, 1000 if args.select else 0)
         stage_offline(folder, snapshot)
         stage_offline(folder, snapshot, "train")
         length = metric_step(snapshots, snapshot)
