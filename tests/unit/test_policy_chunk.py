@@ -116,7 +116,9 @@ def test_a_chunked_policy_learns_its_futures_and_acts_on_their_ensemble(syntheti
         model="spatial",
         model_params={"width": 16},
         augmentations=[],
-        steps=300,
+        # 300 steps left the futures' error at 11 % of their spread on one machine (the bar is
+        # 10 %); 500 steps leave 0.9–3.0 % over three seeds
+        steps=500,
         batch_size=16,
         lr=1e-3,
         chunk=3,
