@@ -287,12 +287,12 @@ def relocalise_contradicted(rec, db_path: Path, image_names: list[str], turn_deg
                         uv.append(image.points2D[int(k)].xy)
                         xyz.append(rec.points3D[p.point3D_id].xyz)
                         tracks.append((int(k), p.point3D_id))
-            held = image.num_points3D
-            if len(uv) < max(MIN_RELOCALISED_INLIERS, 2 * held):
+            need = max(MIN_RELOCALISED_INLIERS, 2 * image.num_points3D)  # twice what the old pose held
+            if len(uv) < need:
                 continue
             camera = rec.cameras[image.camera_id]
             found = pycolmap.estimate_and_refine_absolute_pose(np.array(uv), np.array(xyz), camera)
-            if found is None or found["num_inliers"] < max(MIN_RELOCALISED_INLIERS, 2 * held):
+            if found is None or found["num_inliers"] < need:
                 continue
             # the old pose's observations go (a point seen twice goes with them); the new inliers come
             for k, p in enumerate(image.points2D):
