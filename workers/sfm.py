@@ -62,12 +62,12 @@ class SfmOptions:
     mapping_attempts: int = 2
     # Incremental mapping now and then leaves one frame in a pose both its neighbours contradict:
     # on the suite's clean simulated clip, frame 11 turned 73–95° away from frames 10 and 12, which
-    # agree with each other within 1.4°, in 7 of 14 single-threaded runs, held by 25–32 points where
-    # its neighbours hold 220. Such a frame (turning more than ``relocalise_turn_deg`` from both
-    # neighbours, which are within it of each other) is localised again against the model's points
-    # that its matches to the ``relocalise_neighbours`` registered frames on each side observe, and
-    # the new pose is kept when it holds at least twice the points the old one did (and 30).
-    # 0 turns it off.
+    # agree with each other within 1.4°, in 2 of 8 pipeline runs and 6 of 7 seeds mapping its database
+    # again, held by 25–32 points where its neighbours hold 220. Such a frame (turning more than
+    # ``relocalise_turn_deg`` from both neighbours, which are within it of each other) is localised
+    # again against the model's points that its matches to the ``relocalise_neighbours`` registered
+    # frames on each side observe, and the new pose is kept when it holds at least twice the points
+    # the old one did (and 30). 0 turns it off.
     relocalise_turn_deg: float = 25.0
     relocalise_neighbours: int = 2
 
