@@ -416,6 +416,8 @@ def main() -> None:
             arm = dict(study.arms(args.task)[name])
             if "kept_of" in arm:
                 raise SystemExit(f"{name} is another arm's kept checkpoint: train {arm['kept_of'][0]} instead")
+            if "ensemble_of" in arm:  # the product deploys one policy version at a time
+                raise SystemExit(f"{name} is an ensemble of other arms: bench/study.py runs it")
             version = train_arm(api, name, arm, dataset_id, arm.pop("steps", args.steps), state)
             deploy_arm(api, name, version, robot_id, args, step_length(api, version, metric_step), state)
         report(api, args.task, state, {state["demos"][f.name] for f in aberrant})

@@ -86,6 +86,17 @@ def arms(task: str) -> dict[str, dict]:
     }
     # the same recipe from another training seed: how far one training's success is from another's
     out["spatial-aug-100-home-seed1"] = {**out["spatial-aug-100-home"], "seed": 1}
+    # the 16 000-step run from other training seeds, each keeping its step-8000 weights as an arm too
+    for seed in (1, 2):
+        long = f"spatial-aug-100-home-16k-seed{seed}"
+        out[long] = {**out["spatial-aug-100-home-16k"], "seed": seed}
+        out[f"{long}-at-8k"] = {**out["spatial-aug-100-home"], "seed": seed, "kept_of": (long, 8000)}
+    # two trainings acting as one (policy.ensemble: their mean action each step), nothing trained
+    for length in ("-at-8k", ""):
+        out[f"spatial-ens2-100-home-16k{length}"] = {
+            **out["spatial-aug-100-home"],
+            "ensemble_of": [f"spatial-aug-100-home-16k-seed{seed}{length}" for seed in (1, 2)],
+        }
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
     out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
     # the same seeing two steps' frames (t − 1, t): the tool slowing down, when the fingers close
@@ -455,18 +466,52 @@ def stage_kept(name: str, source: str, step: int, out: Path, task: str) -> Path:
     return folder
 
 
+ENSEMBLE = "ensemble.json"  # an ensemble arm's folder: its members' folders, instead of a checkpoint
+
+
+def stage_ensemble(name: str, members: list[str], out: Path, task: str) -> Path:
+    """The arm ``name``'s folder for the trained arms ``members`` acting as one (policy.ensemble):
+    their folders in ``ensemble.json``, and the first one's normalisation (the ensemble refuses
+    members whose normalisations differ)."""
+    folder = arm_dir(out, task, name)
+    paths = [arm_dir(out, task, m).resolve() for m in members]
+    missing = [m for m, p in zip(members, paths, strict=True) if not (p / "config.json").exists()]
+    if missing:
+        raise SystemExit(f"{name} is the ensemble of {', '.join(members)}: train {', '.join(missing)} first")
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / ENSEMBLE).write_text(json.dumps({"members": [str(p) for p in paths]}, indent=1))
+    shutil.copy2(paths[0] / "normalisation.json", folder / "normalisation.json")
+    return folder
+
+
+def policy_source(folder: Path) -> dict:
+    """The controller service's ``policy`` field for an arm's folder: its checkpoint, or its ensemble."""
+    if (folder / ENSEMBLE).exists():
+        members = json.loads((folder / ENSEMBLE).read_text())["members"]
+        return {"kind": "ensemble", "members": [{"kind": "checkpoint", "path": m} for m in members]}
+    return {"kind": "checkpoint", "path": str(folder.resolve())}
+
+
+def load_arm_policy(folder: Path):
+    from policy.ensemble import load_ensemble
+    from policy.runtime import load_policy
+
+    if (folder / ENSEMBLE).exists():
+        return load_ensemble(json.loads((folder / ENSEMBLE).read_text())["members"])
+    return load_policy(folder)
+
+
 def stage_offline(folder: Path, snapshot: Path, split: str = "test") -> dict:
     """Offline metrics on ``split``: "test" (held-out rooms and objects) for the table, and "train"
     beside it — a test error near the training error says the policy underfits, not that it fails
     to generalise."""
     from policy.metrics import evaluate
-    from policy.runtime import load_policy
     from policy.snapshot import load_snapshot
 
     cache = folder / ("offline.json" if split == "test" else f"offline-{split}.json")
     if cache.exists():
         return json.loads(cache.read_text())
-    report = evaluate(load_policy(folder), load_snapshot(snapshot), split=split, bootstrap=500)
+    report = evaluate(load_arm_policy(folder), load_snapshot(snapshot), split=split, bootstrap=500)
     cache.write_text(json.dumps(report))
     return report
 
@@ -564,7 +609,7 @@ def stage_closed_loop(
                     pass
                 client.arm("study")
                 request = {
-                    "policy": {"kind": "checkpoint", "path": str(folder.resolve())},
+                    "policy": policy_source(folder),
                     "task": task,
                     "seed": seed,
                     "split": split,
@@ -901,8 +946,11 @@ def main() -> None:
         look = arm.pop("look", "studio")
         t = time.perf_counter()
         kept = arm.pop("kept_of", None)
+        members = arm.pop("ensemble_of", None)
         if kept:
             folder = stage_kept(name, *kept, args.out, args.task)
+        elif members:
+            folder = stage_ensemble(name, members, args.out, args.task)
         else:
             folder = stage_train(name, arm, snapshot, args.out, args.steps, args.task, 1000 if args.select else 0)
         stage_offline(folder, snapshot)

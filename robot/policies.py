@@ -141,6 +141,13 @@ class ConstantPolicy:
         return self.action.copy()
 
 
+def _set_torch_threads(threads: int | None) -> None:
+    if threads:
+        import torch
+
+        torch.set_num_threads(int(threads))
+
+
 def load_checkpoint(path: str | Path, task: str | None = None, threads: int | None = None) -> Policy:
     """A trained policy folder, through ``policy.runtime`` (torch is imported only here).
 
@@ -149,8 +156,13 @@ def load_checkpoint(path: str | Path, task: str | None = None, threads: int | No
     """
     from policy.runtime import load_policy  # lazily: the controller must start without torch
 
-    if threads:
-        import torch
-
-        torch.set_num_threads(int(threads))
+    _set_torch_threads(threads)
     return load_policy(path, task=task)
+
+
+def load_ensemble(paths: list[str | Path], task: str | None = None, threads: int | None = None) -> Policy:
+    """Trained policy folders acting as one (``policy.ensemble``: their mean action each step)."""
+    from policy.ensemble import load_ensemble as load  # lazily, as load_checkpoint
+
+    _set_torch_threads(threads)
+    return load(paths, task=task)

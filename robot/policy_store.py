@@ -6,6 +6,8 @@ A policy source is a small dict (the HTTP API's ``policy`` field)::
     {"kind": "checkpoint", "url": "https://…/push-v3.tar.gz", "sha256": "…"}  # fetched, checked, cached
     {"kind": "replay", "path": "/demos/push_000011"}                         # oracle: a demo's actions
     {"kind": "constant", "action": [0, 0, 1, 1, 0, 0, 0, 1, 0, 0], "step_m": 0.01}
+    {"kind": "ensemble", "members": [{"path": "/models/push-v3"}, {"url": "…", "sha256": "…"}]}
+                                                    # policy.ensemble: the members' mean action
 
 A URL's download must match its sha256 before anything is unpacked; archives (``.tar``, ``.tar.gz``,
 ``.tgz``, ``.zip``) unpack into ``cache/<sha256>/``, where the next request for that hash finds
@@ -26,9 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from robot.policies import ConstantPolicy, Policy, ReplayPolicy, load_checkpoint
+from robot.policies import ConstantPolicy, Policy, ReplayPolicy, load_checkpoint, load_ensemble
 
-KINDS = ("checkpoint", "replay", "constant")
+KINDS = ("checkpoint", "replay", "constant", "ensemble")
 
 
 class PolicySourceError(ValueError):
@@ -116,6 +118,42 @@ def fetch(url: str, sha256: str, cache: Path, timeout_s: float = 60.0, max_bytes
         download.unlink(missing_ok=True)
 
 
+def local_path(source: dict, cache: Path) -> Path:
+    """The folder a ``path`` or ``url`` (+ ``sha256``) source names on this computer (fetched when a URL)."""
+    if source.get("url"):
+        if not str(source["url"]).startswith(("http://", "https://")):
+            raise PolicySourceError("a policy URL must be http(s)")
+        if not source.get("sha256"):
+            raise PolicySourceError("a policy URL needs its expected sha256")
+        path = fetch(str(source["url"]), str(source["sha256"]), cache)
+    elif source.get("path"):
+        path = Path(source["path"]).expanduser()
+    else:
+        raise PolicySourceError("a policy source needs 'path' or 'url'")
+    if not path.exists():
+        raise PolicySourceError(f"policy path {str(path)!r} does not exist on the robot's computer")
+    return path
+
+
+def _ensemble(source: dict, cache: Path, task: str | None, threads: int | None) -> Resolved:
+    members = source.get("members")
+    if not isinstance(members, list) or not members:
+        raise PolicySourceError("an ensemble policy needs 'members': a list of checkpoint sources (path or url)")
+    for m in members:
+        if not isinstance(m, dict) or m.get("kind", "checkpoint") != "checkpoint":
+            raise PolicySourceError("an ensemble's members are checkpoints: {'path': …} or {'url': …, 'sha256': …}")
+    paths = [local_path(m, cache) for m in members]
+    info = {
+        "kind": "ensemble",
+        "members": [{k: v for k, v in m.items() if k in ("path", "url", "sha256")} for m in members],
+        "resolved_paths": [str(p) for p in paths],
+    }
+    try:
+        return Resolved(load_ensemble(paths, task=task, threads=threads), info)
+    except (OSError, KeyError, ValueError) as e:
+        raise PolicySourceError(f"could not load the ensemble policy: {e}") from e
+
+
 def resolve_policy(
     source: dict, cache: Path, rate_hz: float, task: str | None = None, threads: int | None = None
 ) -> Resolved:
@@ -124,6 +162,8 @@ def resolve_policy(
     if kind not in KINDS:
         raise PolicySourceError(f"policy kind must be one of {KINDS}, not {kind!r}")
     info = {k: v for k, v in source.items() if k in ("kind", "path", "url", "sha256")}
+    if kind == "ensemble":
+        return _ensemble(source, cache, task, threads)
     if kind == "constant":
         if "action" not in source:
             raise PolicySourceError("a constant policy needs 'action' (10 numbers)")
@@ -137,18 +177,7 @@ def resolve_policy(
         except ValueError as e:
             raise PolicySourceError(str(e)) from e
         return Resolved(p, info)
-    if source.get("url"):
-        if not str(source["url"]).startswith(("http://", "https://")):
-            raise PolicySourceError("a policy URL must be http(s)")
-        if not source.get("sha256"):
-            raise PolicySourceError("a policy URL needs its expected sha256")
-        path = fetch(str(source["url"]), str(source["sha256"]), cache)
-    elif source.get("path"):
-        path = Path(source["path"]).expanduser()
-    else:
-        raise PolicySourceError("a policy source needs 'path' or 'url'")
-    if not path.exists():
-        raise PolicySourceError(f"policy path {str(path)!r} does not exist on the robot's computer")
+    path = local_path(source, cache)
     info["resolved_path"] = str(path)
     try:
         if kind == "replay":

@@ -44,11 +44,14 @@ class ServiceConfig:
 
 
 class PolicySource(BaseModel):
-    kind: Literal["checkpoint", "replay", "constant"] = "checkpoint"
+    kind: Literal["checkpoint", "replay", "constant", "ensemble"] = "checkpoint"
     path: str | None = Field(None, description="a folder on the robot's computer")
     url: str | None = Field(None, description="http(s) URL of the policy (an archive of the folder)")
     sha256: str | None = Field(None, description="the URL's expected sha256 (required with url)")
     action: list[float] | None = Field(None, description="constant policies: the 10-vector")
+    members: list[PolicySource] | None = Field(
+        None, description="ensembles: checkpoint sources (path, or url and sha256) whose mean action is taken"
+    )
     step_m: float | None = None
     task: str | None = None
     action_layout: list[str] | None = None

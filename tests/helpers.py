@@ -104,6 +104,24 @@ def make_video(path, seconds=3.0, codec="libx264", fps=30, size=(96, 64), fmt=No
     return path
 
 
+def untrained_checkpoint(folder, seed, task="push", history=1, norm=None):
+    """A small spatial net with weights drawn from ``seed``, saved as training saves one (its
+    normalisation ``norm``, by default a 0.006 m median step at 0.5 normalised)."""
+    import torch
+
+    from policy.checkpoint import save_checkpoint
+    from policy.models import build_model
+
+    params = {"width": 8, "keypoints": 4, **({"history": history} if history > 1 else {})}
+    preprocess = {"size": 40, "crop": 32, **({"history": history} if history > 1 else {})}
+    torch.manual_seed(seed)
+    cfg = {"model": "spatial", "model_params": params, "task": task, "preprocess": preprocess}
+    save_checkpoint(
+        folder, build_model("spatial", params), cfg, norm or {"median_step_norm": 0.5, "median_metric_step_m": 0.006}
+    )
+    return folder
+
+
 def make_demo(db, owner_id: int, episode, scene: str, tmp_path) -> int:
     """A demo uploaded from a simulated episode, with its probe and frames stages run for real."""
     from server.models import Task, User

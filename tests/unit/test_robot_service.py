@@ -17,7 +17,7 @@ import pytest
 
 from robot.local_service import free_port
 from sim.record import EpisodeConfig, record_episode
-from tests.helpers import ROOT, wait_for
+from tests.helpers import ROOT, untrained_checkpoint, wait_for
 
 TOKEN = "test-token-0123456789"
 SEED = 11
@@ -237,6 +237,24 @@ def test_a_policy_from_a_url_is_checked_and_cached(service, demo, tmp_path):
         assert (tmp / "cache" / digest / "push" / "meta.json").exists()
     finally:
         server.shutdown()
+
+
+def test_an_ensemble_of_checkpoints_over_http(service, tmp_path):
+    client, tmp = service
+    members = [{"path": str(untrained_checkpoint(tmp_path / f"m{k}", k))} for k in range(2)]
+    client.post("/api/arm", json={"operator": "tester"})
+    nested = {"kind": "ensemble", "members": [members[0], {"kind": "ensemble", "members": members}]}
+    r = client.post("/api/episodes", json={"policy": nested, "seed": SEED, "max_steps": 3})
+    assert r.status_code == 422 and "checkpoints" in r.json()["detail"]
+    r = client.post(
+        "/api/episodes", json={"policy": {"kind": "ensemble", "members": members}, "seed": SEED, "max_steps": 3}
+    )
+    assert r.status_code == 202, r.text
+    done = finished(client, r.json()["id"])
+    assert done["result"]["outcome"] == "max_steps" and done["result"]["steps"] == 3
+    summary = json.loads(client.get(f"/api/episodes/{r.json()['id']}/files/summary.json").text)
+    assert summary["policy"]["kind"] == "ensemble"
+    assert summary["policy"]["resolved_paths"] == [m["path"] for m in members]
 
 
 def test_the_cli_estop_and_status(service):
