@@ -28,6 +28,7 @@ DEFAULTS = {
     "min_step_norm": None,  # lengthen shorter predicted translations to it (robot.control.EpisodeSpec)
     "seed_offset": 0,
     "registry_url": None,
+    "ensemble_with": [],  # other policy versions acting with it as one (policy.ensemble: the mean action)
 }  # where the robot fetches the policy; None: DEMOAT_PUBLIC_BASE_URL
 
 
@@ -103,6 +104,7 @@ def results_table(db: Session, task: str | None = None) -> list[dict]:
                 "task": eps[0].task.value,
                 "split": job.params.get("split", DEFAULTS["split"]),
                 "policy": _policy_row(policy, job.params.get("policy_version")),
+                "ensemble_with": job.params.get("ensemble_with") or [],
                 "robot": {"id": robot.id, "name": robot.name, "driver": robot.driver} if robot else None,
                 **summarise_episodes(eps),
                 "failure_modes": failure_modes(eps, deployed_max_steps(job)),
@@ -189,10 +191,37 @@ def check_deploy_params(params: dict) -> dict:
     least = out["min_step_norm"]
     if least is not None and not (isinstance(least, int | float) and not isinstance(least, bool) and 0 <= least <= 1):
         raise DeploymentError("min_step_norm must be from 0 to 1 (normalised units), or null to act as predicted")
+    others = out["ensemble_with"]
+    if not isinstance(others, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in others):
+        raise DeploymentError("ensemble_with must be a list of policy versions")
+    if len(set(others)) != len(others) or out["policy_version"] in others:
+        raise DeploymentError("ensemble_with must name other policy versions, each once")
+    if len(others) > MAX_ENSEMBLE - 1:
+        raise DeploymentError(f"an ensemble has at most {MAX_ENSEMBLE} policies (the robot runs each every step)")
     url = out["registry_url"]
     if url is not None and not (isinstance(url, str) and url.startswith(("http://", "https://")) and len(url) < 500):
         raise DeploymentError("registry_url must be the http(s) address at which the robot reaches this server")
     return out
+
+
+MAX_ENSEMBLE = 8  # policy.ensemble.MAX_MEMBERS (the server does not import the policy package)
+
+
+def check_ensemble(policy: Policy, members: list[Policy | None], versions: list[int]) -> None:
+    """Why the policies of ``ensemble_with`` cannot act with ``policy`` as one; nothing when they can.
+    They must exist, be usable, and come from the same dataset (their translations' normalisation)."""
+    for version, member in zip(versions, members, strict=True):
+        if member is None:
+            raise DeploymentError(f"no policy version {version} to ensemble with")
+        if member.status == ModelStatus.rejected:
+            raise DeploymentError(f"policy v{version} was rejected; it cannot join an ensemble")
+        if member.task != policy.task:
+            raise DeploymentError(f"policy v{version} does {member.task.value}, v{policy.version} {policy.task.value}")
+        if member.dataset_id != policy.dataset_id:
+            raise DeploymentError(
+                f"policy v{version} was trained on another dataset than v{policy.version}: an ensemble's "
+                "members share one dataset (their actions' normalisation)"
+            )
 
 
 def preflight(policy: Policy | None, robot: Robot | None, status: dict) -> None:

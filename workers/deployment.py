@@ -8,6 +8,10 @@ second — which keeps the controller's lease, so if this job dies the robot sto
 finished episode's record (summary, steps, events, trajectory, video) is copied to the blob store
 under ``evaluations/job<id>/<k>/`` with an ``EvaluationEpisode`` row; the job's result holds the
 success rate with its Wilson 95 % interval. A cancel stops the running episode on the robot.
+
+With ``ensemble_with`` (other versions trained on the same dataset), the controller gets every
+version's archive as one ensemble policy (``policy.ensemble``: their mean action each step); the
+episodes are counted under ``policy_version``, and the results table names the others beside it.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from pathlib import Path
 
 from core.evaluation import seed_list
 from server.db import session_scope
-from server.evaluations import DeploymentError, check_deploy_params, evaluation_summary, preflight
+from server.evaluations import DeploymentError, check_deploy_params, check_ensemble, evaluation_summary, preflight
 from server.models import EvaluationEpisode, Policy, Robot, utcnow
 from server.registry import archive_url
 from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
@@ -40,11 +44,18 @@ def run(params: dict, reporter) -> dict:
         if policy is None or robot is None:
             preflight(policy, robot, {})
         client = RobotClient(robot.url, robot.token)
-        policy_ref = {
-            "kind": "checkpoint",
-            "url": archive_url(settings, policy, base_url=params["registry_url"]),
-            "sha256": policy.archive_sha256,
-        }
+        versions = params["ensemble_with"]
+        members = [db.query(Policy).filter_by(version=v).one_or_none() for v in versions]
+        check_ensemble(policy, members, versions)
+        refs = [
+            {
+                "kind": "checkpoint",
+                "url": archive_url(settings, p, base_url=params["registry_url"]),
+                "sha256": p.archive_sha256,
+            }
+            for p in [policy, *members]
+        ]
+        policy_ref = refs[0] if len(refs) == 1 else {"kind": "ensemble", "members": refs}
         policy_id, robot_id, task, robot_name = policy.id, robot.id, policy.task.value, robot.name
         try:
             status = client.status()
@@ -75,8 +86,9 @@ def run(params: dict, reporter) -> dict:
         summary = evaluation_summary(db, reporter.job_id)
     reporter.progress(0.99, "exporting the episodes (LeRobot v3.0)")
     _export(store, reporter.job_id, task, params["rate_hz"], settings.work_dir)
+    names = " + ".join(f"v{v}" for v in [params["policy_version"], *params["ensemble_with"]])
     reporter.log(
-        f"policy v{params['policy_version']} on {robot_name}: {summary['successes']}/{summary['episodes']} "
+        f"policy {names} on {robot_name}: {summary['successes']}/{summary['episodes']} "
         f"succeeded ({100 * summary['success_rate']:.0f} %, 95 % CI {100 * summary['ci95'][0]:.0f}–"
         f"{100 * summary['ci95'][1]:.0f} %)"
     )

@@ -149,11 +149,11 @@ def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
     assert sorted(r["name"] for r in runs) == sorted([r["name"] for r in res["results"]] + res["skipped"])
 
     # deployment: the policy runs closed loop on a simulated robot through its controller service
-    for k, ep in enumerate(deploy(client, admin, tmp_path, live_server)):
+    for k, ep in enumerate(deploy(client, admin, tmp_path, live_server, ds["id"])):
         assert ep["index"] == k and ep["task"] == "push" and ep["split"] == "heldout" and ep["steps"] > 0
 
 
-def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
+def deploy(client, admin, tmp_path, registry_url: str, dataset_id: int) -> list[dict]:
     from core.evaluation import seed_list
     from server.settings import get_settings
     from server.storage import get_blob_store
@@ -231,6 +231,7 @@ def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
             assert r.status_code == 200
         again = client.get(f"/api/jobs/{job['id']}/episodes", headers=admin.headers).json()
         assert again["successes"] == 1 and again["judged"] == 2 and 0 < again["ci95"][0] < 0.5 < again["ci95"][1]
+        ensemble_deployment(client, admin, params, dataset_id, store)
         # the big button
         stopped = client.post(f"/api/robots/{robot['id']}/estop", headers=admin.headers).json()
         assert stopped["status"]["estopped"] and not stopped["status"]["armed"]
@@ -239,3 +240,33 @@ def deploy(client, admin, tmp_path, registry_url: str) -> list[dict]:
         return eps["items"]
     finally:
         service.close()
+
+
+def ensemble_deployment(client, admin, params: dict, dataset_id: int, store) -> None:
+    """A second training of the dataset deployed with v1 as one policy (policy.ensemble); bad
+    ensembles refused before anything runs."""
+    train = {"dataset_id": dataset_id, "model": "paper", "steps": 2, "batch_size": 4, "seed": 1, "eval_every": 2}
+    r = client.post("/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": train})
+    assert r.status_code == 201, r.text
+    job = wait_job(client, admin, r.json()["id"], timeout=600)
+    assert job["status"] == "succeeded" and job["result"]["version"] == 2, job["error"]
+    for others, words in (([1], "other policy versions"), ([99], "no policy version 99"), ("2", "list of policy")):
+        r = client.post(
+            "/api/jobs",
+            headers=admin.headers,
+            json={"kind": "deploy_policy", "params": {**params, "ensemble_with": others}},
+        )
+        assert r.status_code == 422 and words in r.json()["detail"], (others, r.text)
+    r = client.post(
+        "/api/jobs",
+        headers=admin.headers,
+        json={"kind": "deploy_policy", "params": {**params, "episodes": 1, "ensemble_with": [2]}},
+    )
+    assert r.status_code == 201, r.text
+    job = wait_job(client, admin, r.json()["id"], timeout=300)
+    assert job["status"] == "succeeded", (job["error"], [x["message"] for x in job["logs"]][-5:])
+    assert any("policy v1 + v2 on sim-1" in x["message"] for x in job["logs"])
+    summary = json.loads(store.read_bytes(f"evaluations/job{job['id']}/0000/summary.json"))
+    assert summary["policy"]["kind"] == "ensemble" and len(summary["policy"]["resolved_paths"]) == 2
+    results = client.get("/api/evaluations?task=push", headers=admin.headers).json()["items"]
+    assert [r["ensemble_with"] for r in results if r["job_id"] == job["id"]] == [[2]]

@@ -15,6 +15,7 @@ interface PolicyRow {
 }
 interface Row {
   job_id: number; status: string; created_at: string; task: string; split: string; policy: PolicyRow;
+  ensemble_with?: number[];
   robot: { id: number; name: string; driver: string } | null;
   episodes: number; judged: number; successes: number; success_rate: number; ci95: [number, number];
   outcomes: Record<string, number>; milestone: Milestone | null; failure_modes: Record<string, number>;
@@ -45,7 +46,8 @@ function row(r: Row, milestoneName: string): HTMLElement {
   return el("tr", { "data-job": String(r.job_id), "data-version": String(p.version ?? "") },
     el("td", { class: "job" }, el("a", { href: `/jobs.html?id=${r.job_id}`, title: "the job: its logs and parameters" }, `#${r.job_id}`),
       el("div", { class: "small muted" }, `${r.status} · ${fmtDate(r.created_at)}`)),
-    el("td", { class: "version" }, p.deleted ? `v${p.version} (deleted)` : `v${p.version}`),
+    el("td", { class: "version", title: r.ensemble_with?.length ? "an ensemble: the versions' mean action each step" : "" },
+      (p.deleted ? `v${p.version} (deleted)` : `v${p.version}`) + (r.ensemble_with ?? []).map((v) => ` + v${v}`).join("")),
     el("td", { class: "model" }, `${p.model ?? "—"}${p.chunk && p.chunk > 1 ? ` (chunk ${p.chunk})` : ""}`),
     el("td", { class: "augs" }, p.deleted ? "—" : augText(p)),
     el("td", { class: "fraction" }, p.fraction == null ? "—" : pct(p.fraction)),
@@ -68,7 +70,7 @@ function byRecipe(rows: Row[], x: (r: Row) => number | null | undefined): RateSe
     const at = x(r);
     if (at == null) continue;
     const s = series.get(recipe(r)) ?? { name: recipe(r), points: [] };
-    s.points.push({ x: at, rate: success(r), label: `v${r.policy.version} (deployment #${r.job_id})` });
+    s.points.push({ x: at, rate: success(r), label: `v${[r.policy.version, ...(r.ensemble_with ?? [])].join(" + v")} (deployment #${r.job_id})` });
     series.set(recipe(r), s);
   }
   return [...series.values()];

@@ -279,12 +279,18 @@ async function deploy(ev: Event): Promise<void> {
   if (!v("policy_version")) { err.textContent = "Choose a policy version: none is trained yet."; return; }
   if (!v("robot_id")) { err.textContent = "Choose a robot: register one first."; return; }
   const num = (n: string) => (v(n) === "" ? undefined : Number(v(n)));
+  const others = v("ensemble_with").split(/[\s,+]+/).filter(Boolean).map((x) => Number(x.replace(/^v/i, "")));
+  if (others.some((x) => !Number.isInteger(x))) {
+    err.textContent = "Ensemble with: policy versions, separated by commas (e.g. 4, 5).";
+    return;
+  }
   const params: Record<string, unknown> = {
     policy_version: Number(v("policy_version")), robot_id: Number(v("robot_id")), episodes: num("episodes"),
     split: v("split"), max_steps: num("max_steps"), mode: v("mode"), rate_hz: num("rate_hz"),
     step_length_m: num("step_length_m"), min_step_norm: num("min_step_norm"),
   };
   if (v("registry_url")) params.registry_url = v("registry_url");
+  if (others.length) params.ensemble_with = others;
   for (const k of Object.keys(params)) if (params[k] === undefined) delete params[k];
   err.textContent = "";
   send.disabled = true;
@@ -345,7 +351,8 @@ function updateJob(jc: JobCard): void {
   showJobState(card, job);
   const rid = Number(p.robot_id);
   card.querySelector(".job-title")!.textContent =
-    `Job #${job.id} · policy v${p.policy_version} on ${robotName.get(rid) ?? `robot ${rid}`}`;
+    `Job #${job.id} · policy ${[p.policy_version, ...((p.ensemble_with as number[] | undefined) ?? [])].map((x) => `v${x}`).join(" + ")}` +
+    ` on ${robotName.get(rid) ?? `robot ${rid}`}`;
   const msg = card.querySelector<HTMLElement>(".job-message")!;
   if (job.status === "failed") msg.replaceChildren(el("span", { class: "bad" }, `Failed: ${job.error ?? job.message}`));
   else if (job.status === "cancelled") msg.textContent = `Cancelled${job.message ? ` at ${job.message}` : ""}`;
