@@ -240,13 +240,22 @@ def test_a_deployment_launched_from_the_page_runs_and_its_episode_is_marked(
         page.fill("#deploy input[name=min_step_norm]", "0.05")
         page.click("#deploy summary")
         page.fill("#deploy input[name=registry_url]", live_server)  # where the robot fetches the policy
+        # an ensemble: the page checks the versions, the API that they are others of the same dataset
+        page.fill("#deploy input[name=ensemble_with]", "v2, two")
+        page.click("#deploy-send")
+        page.wait_for_selector("#deploy-error:has-text('Ensemble with: policy versions')")
+        page.fill("#deploy input[name=ensemble_with]", "v1")
+        page.click("#deploy-send")
+        page.wait_for_selector("#deploy-error:has-text('Refused, check the fields')")
+        assert "other policy versions" in page.inner_text("#deploy-error")
+        page.fill("#deploy input[name=ensemble_with]", "")
         page.click("#deploy-send")
         page.wait_for_selector("#deploy-error:has-text('launched')")
         job_id = int(page.inner_text("#deploy-error").split("#")[1].split()[0])
         job = httpx.get(f"{live_server}/api/jobs/{job_id}", headers=admin.headers).json()
         assert job["params"]["episodes"] == 1 and job["params"]["max_steps"] == 4
         assert job["params"]["step_length_m"] == 0.01 and job["params"]["split"] == "heldout"
-        assert job["params"]["min_step_norm"] == 0.05
+        assert job["params"]["min_step_norm"] == 0.05 and job["params"]["ensemble_with"] == []
         card = f".deploy-job[data-job='{job_id}']"
         page.wait_for_selector(f"{card}[data-status=succeeded]", timeout=300_000)
         row = page.locator(f"{card} tr[data-episode]")
