@@ -471,24 +471,34 @@ ENSEMBLE = "ensemble.json"  # an ensemble arm's folder: its members' folders, in
 
 def stage_ensemble(name: str, members: list[str], out: Path, task: str) -> Path:
     """The arm ``name``'s folder for the trained arms ``members`` acting as one (policy.ensemble):
-    their folders in ``ensemble.json``, and the first one's normalisation (the ensemble refuses
-    members whose normalisations differ)."""
+    their names in ``ensemble.json`` (sibling folders), and the first one's normalisation (the
+    ensemble refuses members whose normalisations differ). Each member must be trained to its
+    arm's steps: a 16 000-step run's folder may hold an 8 000-step result it resumes from."""
     folder = arm_dir(out, task, name)
-    paths = [arm_dir(out, task, m).resolve() for m in members]
-    missing = [m for m, p in zip(members, paths, strict=True) if not (p / "config.json").exists()]
-    if missing:
-        raise SystemExit(f"{name} is the ensemble of {', '.join(members)}: train {', '.join(missing)} first")
+    for m in members:
+        config = arm_dir(out, task, m) / "config.json"
+        want = arms(task)[m].get("steps")
+        done = json.loads(config.read_text())["training"] if config.exists() else None
+        if done is None or (want and done.get("trained_steps", done.get("steps")) != want):
+            raise SystemExit(f"{name} is the ensemble of {', '.join(members)}: train {m} first")
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / ENSEMBLE).write_text(json.dumps({"members": [str(p) for p in paths]}, indent=1))
-    shutil.copy2(paths[0] / "normalisation.json", folder / "normalisation.json")
+    (folder / ENSEMBLE).write_text(json.dumps({"members": members}, indent=1))
+    shutil.copy2(arm_dir(out, task, members[0]) / "normalisation.json", folder / "normalisation.json")
     return folder
+
+
+def ensemble_members(folder: Path) -> list[Path] | None:
+    """An ensemble arm's members' folders (its siblings); None for a trained arm."""
+    if not (folder / ENSEMBLE).exists():
+        return None
+    return [(folder.parent / m).resolve() for m in json.loads((folder / ENSEMBLE).read_text())["members"]]
 
 
 def policy_source(folder: Path) -> dict:
     """The controller service's ``policy`` field for an arm's folder: its checkpoint, or its ensemble."""
-    if (folder / ENSEMBLE).exists():
-        members = json.loads((folder / ENSEMBLE).read_text())["members"]
-        return {"kind": "ensemble", "members": [{"kind": "checkpoint", "path": m} for m in members]}
+    members = ensemble_members(folder)
+    if members:
+        return {"kind": "ensemble", "members": [{"kind": "checkpoint", "path": str(m)} for m in members]}
     return {"kind": "checkpoint", "path": str(folder.resolve())}
 
 
@@ -496,9 +506,8 @@ def load_arm_policy(folder: Path):
     from policy.ensemble import load_ensemble
     from policy.runtime import load_policy
 
-    if (folder / ENSEMBLE).exists():
-        return load_ensemble(json.loads((folder / ENSEMBLE).read_text())["members"])
-    return load_policy(folder)
+    members = ensemble_members(folder)
+    return load_ensemble(members) if members else load_policy(folder)
 
 
 def stage_offline(folder: Path, snapshot: Path, split: str = "test") -> dict:
@@ -968,7 +977,7 @@ def main() -> None:
             floor=args.floor,
             least_step=args.least_step,
         )
-        if args.select:
+        if args.select and not members:  # an ensemble has no checkpoints of its own to choose among
             stage_select(args.task, folder, args.select, args.max_steps, size, args.driver, look)
         stamps[f"{name}_s"] = time.perf_counter() - t
     (args.out / f"timing-{int(time.time())}.json").write_text(json.dumps(stamps, indent=1))

@@ -31,6 +31,7 @@ from typing import Any
 from robot.policies import ConstantPolicy, Policy, ReplayPolicy, load_checkpoint, load_ensemble
 
 KINDS = ("checkpoint", "replay", "constant", "ensemble")
+MAX_ENSEMBLE = 8  # policy.ensemble.MAX_MEMBERS (the controller starts without torch, so not imported)
 
 
 class PolicySourceError(ValueError):
@@ -139,13 +140,15 @@ def _ensemble(source: dict, cache: Path, task: str | None, threads: int | None) 
     members = source.get("members")
     if not isinstance(members, list) or not members:
         raise PolicySourceError("an ensemble policy needs 'members': a list of checkpoint sources (path or url)")
+    if len(members) > MAX_ENSEMBLE:  # before anything is downloaded
+        raise PolicySourceError(f"an ensemble has at most {MAX_ENSEMBLE} members, not {len(members)}")
     for m in members:
-        if not isinstance(m, dict) or m.get("kind", "checkpoint") != "checkpoint":
+        if not isinstance(m, dict) or (m.get("kind") or "checkpoint") != "checkpoint":
             raise PolicySourceError("an ensemble's members are checkpoints: {'path': …} or {'url': …, 'sha256': …}")
     paths = [local_path(m, cache) for m in members]
     info = {
         "kind": "ensemble",
-        "members": [{k: v for k, v in m.items() if k in ("path", "url", "sha256")} for m in members],
+        "members": [{k: v for k, v in m.items() if k in ("path", "url", "sha256") and v is not None} for m in members],
         "resolved_paths": [str(p) for p in paths],
     }
     try:

@@ -50,7 +50,9 @@ class PolicySource(BaseModel):
     sha256: str | None = Field(None, description="the URL's expected sha256 (required with url)")
     action: list[float] | None = Field(None, description="constant policies: the 10-vector")
     members: list[PolicySource] | None = Field(
-        None, description="ensembles: checkpoint sources (path, or url and sha256) whose mean action is taken"
+        None,
+        max_length=8,
+        description="ensembles: checkpoint sources (path, or url and sha256) whose mean action is taken",
     )
     step_m: float | None = None
     task: str | None = None

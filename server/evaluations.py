@@ -162,6 +162,11 @@ class DeploymentError(ValueError):
     """The deployment cannot run as asked; the message says what to change."""
 
 
+def _row_id(v) -> bool:
+    """A whole number a database key can hold (1 … 2³¹ − 1)."""
+    return isinstance(v, int) and not isinstance(v, bool) and 1 <= v < 2**31
+
+
 def check_deploy_params(params: dict) -> dict:
     """Known fields and sane values (the API's check; the robot's state is checked when it runs)."""
     unknown = set(params) - {"policy_version", "robot_id", *DEFAULTS}
@@ -172,7 +177,7 @@ def check_deploy_params(params: dict) -> dict:
         )
     out = {**DEFAULTS, **params}
     for k in ("policy_version", "robot_id"):
-        if not isinstance(out.get(k), int) or isinstance(out.get(k), bool):
+        if not _row_id(out.get(k)):
             raise DeploymentError(f"deploy_policy needs {k}")
     if not isinstance(out["episodes"], int) or not 1 <= out["episodes"] <= 1000:
         raise DeploymentError("episodes must be a whole number from 1 to 1000")
@@ -191,9 +196,10 @@ def check_deploy_params(params: dict) -> dict:
     least = out["min_step_norm"]
     if least is not None and not (isinstance(least, int | float) and not isinstance(least, bool) and 0 <= least <= 1):
         raise DeploymentError("min_step_norm must be from 0 to 1 (normalised units), or null to act as predicted")
-    others = out["ensemble_with"]
-    if not isinstance(others, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in others):
+    others = [] if out["ensemble_with"] is None else out["ensemble_with"]
+    if not isinstance(others, list) or not all(_row_id(v) for v in others):
         raise DeploymentError("ensemble_with must be a list of policy versions")
+    out["ensemble_with"] = list(others)  # the job's own list, never DEFAULTS' one
     if len(set(others)) != len(others) or out["policy_version"] in others:
         raise DeploymentError("ensemble_with must name other policy versions, each once")
     if len(others) > MAX_ENSEMBLE - 1:
@@ -217,6 +223,11 @@ def check_ensemble(policy: Policy, members: list[Policy | None], versions: list[
             raise DeploymentError(f"policy v{version} was rejected; it cannot join an ensemble")
         if member.task != policy.task:
             raise DeploymentError(f"policy v{version} does {member.task.value}, v{policy.version} {policy.task.value}")
+        if member.dataset_id is None or policy.dataset_id is None:
+            raise DeploymentError(
+                f"the dataset of v{version if member.dataset_id is None else policy.version} was deleted: "
+                "an ensemble's members must be known to share one dataset"
+            )
         if member.dataset_id != policy.dataset_id:
             raise DeploymentError(
                 f"policy v{version} was trained on another dataset than v{policy.version}: an ensemble's "

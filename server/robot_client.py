@@ -87,7 +87,9 @@ class RobotClient:
         return self._json("POST", "/api/reset", {"operator": operator})
 
     def start_episode(self, request: dict) -> dict:
-        return self._json("POST", "/api/episodes", request, timeout_s=max(self.timeout_s, 120.0))
+        # the controller fetches and loads the policy (each member of an ensemble) before it answers
+        members = len((request.get("policy") or {}).get("members") or []) or 1
+        return self._json("POST", "/api/episodes", request, timeout_s=max(self.timeout_s, 120.0 * members))
 
     def episode(self, episode_id: str) -> dict:
         """The episode's view; asking renews the controller's lease on it (it stops if nobody asks)."""

@@ -296,6 +296,7 @@ def record_deployment(
     driver: str = "sim",
     task: str = "push",
     split: str = "heldout",
+    ensemble_with: tuple[int, ...] = (),
 ) -> int:
     """A finished deployment as the worker leaves it in the database: the policy it ran (registered
     with its recipe and offline metrics when that version is new; an existing version keeps its
@@ -335,7 +336,13 @@ def record_deployment(
         job = Job(
             kind=JobKind.deploy_policy,
             status=JobStatus.succeeded,
-            params={"policy_version": version, "robot_id": arm.id, "split": split, "episodes": len(successes)},
+            params={
+                "policy_version": version,
+                "robot_id": arm.id,
+                "split": split,
+                "episodes": len(successes),
+                **({"ensemble_with": list(ensemble_with)} if ensemble_with else {}),
+            },
         )
         s.add(job)
         s.flush()

@@ -36,6 +36,10 @@ def test_the_results_page_shows_the_papers_table_and_charts(browser, live_server
             successes=[k < wins for k in range(10)],
             milestones=[k < reached for k in range(10)],
         )
+    # v4 and v3 as one policy (an ensemble): its own recipe line, no offline error of its own
+    ensemble = record_deployment(
+        version=4, successes=[k < 8 for k in range(10)], milestones=[k < 9 for k in range(10)], ensemble_with=(3,)
+    )
     stack = record_deployment(
         version=5,
         model="spatial",
@@ -51,7 +55,7 @@ def test_the_results_page_shows_the_papers_table_and_charts(browser, live_server
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     login(page, live_server, admin, "/results.html")
-    page.wait_for_selector("body[data-rows='4']")
+    page.wait_for_selector("body[data-rows='5']")
     assert page.locator("header nav a[href='/results.html'][aria-current=page]").count() == 1
     assert page.inner_text(".milestone-head") == "Partial: reached"
 
@@ -76,20 +80,26 @@ def test_the_results_page_shows_the_papers_table_and_charts(browser, live_server
         row = next(r for r in api if r["job_id"] == jobs[version])
         assert tr.locator("td.bc-mse").inner_text().startswith(f"{row['policy']['bc_mse']:.3g}")
 
+    tr = page.locator(f"#results tr[data-job='{ensemble}']")
+    assert tr.locator("td.version").inner_text() == "v4 + v3"
+    assert tr.locator("td.bc-mse").inner_text().endswith("(v4 alone)")
+    assert tr.locator("td.ratio").inner_text() == f"{0.6 / 0.024:.1f}× (v4 alone)"
+
     # success against the data fraction: one line per recipe, a point per deployment at its rate
     fraction = page.locator("svg.results-fraction-chart")
     assert sorted(fraction.locator("g.series").evaluate_all("(gs) => gs.map((g) => g.dataset.series)")) == [
         "paper · crop + jitter · sim",
+        "paper · crop + jitter · sim · ensemble of 2",
         "paper · naive · sim",
     ]
     points = fraction.locator("g.point").evaluate_all(
         "(ps) => ps.map((p) => [+p.dataset.x, +p.dataset.rate, p.querySelectorAll('line.whisker').length])"
     )
-    assert sorted(points) == sorted([[f, w / 10, 3] for _, _, f, _, w, _ in PUSH])
+    assert sorted(points) == sorted([[f, w / 10, 3] for _, _, f, _, w, _ in PUSH] + [[1.0, 0.8, 3]])
     assert fraction.locator("polyline").count() == 2
     ticks = fraction.locator("text.x-tick").evaluate_all("(ts) => ts.map((t) => t.textContent)")
     assert "10 %" in ticks and "100 %" in ticks and "log scale" in fraction.inner_html()
-    # success against offline BC-MSE: a point per deployment at its policy's BC-MSE
+    # success against offline BC-MSE: a point per deployment at its policy's BC-MSE (not the ensemble's)
     offline = page.locator("svg.results-offline-chart g.point")
     got = offline.evaluate_all("(ps) => ps.map((p) => [+p.dataset.x, +p.dataset.rate])")
     assert sorted(got) == sorted([bc, w / 10] for _, _, _, bc, w, _ in PUSH)
@@ -109,7 +119,7 @@ def test_the_results_page_shows_the_papers_table_and_charts(browser, live_server
     phone = browser.new_context(**PHONE)
     mobile = phone.new_page()
     login(mobile, live_server, admin, "/results.html?task=push")
-    mobile.wait_for_selector("body[data-rows='4']")
+    mobile.wait_for_selector("body[data-rows='5']")
     wider = mobile.evaluate(
         "[...document.querySelectorAll('body *')].filter((e) => e.getBoundingClientRect().right > innerWidth + 1"
         " && !e.closest('.scroll')).map((e) => e.tagName + '.' + e.className)"

@@ -100,6 +100,11 @@ def test_an_ensemble_runs_through_the_controller_and_bad_ones_are_refused(folder
             ({"kind": "ensemble", "members": [members[0], {"path": str(folders["stack"])}]}, "stack"),
             ({"kind": "ensemble", "members": [members[0], {"path": str(folders["other-norm"])}]}, "median_step_norm"),
             ({"kind": "ensemble", "members": [members[0], {"path": "/nowhere"}]}, "does not exist"),
+            # counted before anything is fetched: these URLs would fail to download
+            (
+                {"kind": "ensemble", "members": [{"url": "http://127.0.0.1:9/p.tar", "sha256": "0" * 64}] * 9},
+                "at most 8",
+            ),
         ):
             with pytest.raises(Refusal) as refused:
                 ctl.start_episode({"policy": bad, "seed": 3, "max_steps": 3})

@@ -29,7 +29,10 @@ if (wanted === "push" || wanted === "stack") task.value = wanted;
 const success = (r: Row): Rate => ({ count: r.successes, n: r.judged, rate: r.success_rate, ci95: r.ci95 });
 const partial = (m: Milestone): Rate => ({ count: m.count, n: m.judged, rate: m.rate, ci95: m.ci95 });
 const augText = (p: PolicyRow) => (p.augmentations?.length ? p.augmentations.join(" + ") : "naive");
-const recipe = (r: Row) => `${r.policy.model ?? "?"} · ${augText(r.policy)} · ${r.robot?.driver ?? "robot gone"}`;
+const members = (r: Row) => 1 + (r.ensemble_with?.length ?? 0);
+const recipe = (r: Row) => `${r.policy.model ?? "?"} · ${augText(r.policy)} · ${r.robot?.driver ?? "robot gone"}` +
+  (members(r) > 1 ? ` · ensemble of ${members(r)}` : "");
+const versions = (r: Row) => [r.policy.version, ...(r.ensemble_with ?? [])].map((v) => `v${v}`).join(" + ");
 
 function rateCell(cls: string, rate: Rate | null, what: string): HTMLElement {
   if (!rate || !rate.n) return el("td", { class: cls }, rate ? "none judged yet" : "—");
@@ -40,14 +43,15 @@ function rateCell(cls: string, rate: Rate | null, what: string): HTMLElement {
 
 function row(r: Row, milestoneName: string): HTMLElement {
   const p = r.policy;
+  const alone = members(r) > 1 ? ` (v${p.version} alone)` : "";  // the ensemble itself was never scored offline
   const bc = p.bc_mse == null ? "—"
-    : `${fmt3(p.bc_mse)}${p.bc_mse_ci95 ? ` [${fmt3(p.bc_mse_ci95[0])}, ${fmt3(p.bc_mse_ci95[1])}]` : ""}`;
+    : `${fmt3(p.bc_mse)}${p.bc_mse_ci95 ? ` [${fmt3(p.bc_mse_ci95[0])}, ${fmt3(p.bc_mse_ci95[1])}]` : ""}${alone}`;
   const ends = Object.entries(r.outcomes).sort((a, b) => b[1] - a[1]).map(([k, n]) => `${k} ${n}`).join(", ");
   return el("tr", { "data-job": String(r.job_id), "data-version": String(p.version ?? "") },
     el("td", { class: "job" }, el("a", { href: `/jobs.html?id=${r.job_id}`, title: "the job: its logs and parameters" }, `#${r.job_id}`),
       el("div", { class: "small muted" }, `${r.status} · ${fmtDate(r.created_at)}`)),
-    el("td", { class: "version", title: r.ensemble_with?.length ? "an ensemble: the versions' mean action each step" : "" },
-      (p.deleted ? `v${p.version} (deleted)` : `v${p.version}`) + (r.ensemble_with ?? []).map((v) => ` + v${v}`).join("")),
+    el("td", { class: "version", title: members(r) > 1 ? "an ensemble: the versions' mean action each step" : "" },
+      versions(r) + (p.deleted ? " (deleted)" : "")),
     el("td", { class: "model" }, `${p.model ?? "—"}${p.chunk && p.chunk > 1 ? ` (chunk ${p.chunk})` : ""}`),
     el("td", { class: "augs" }, p.deleted ? "—" : augText(p)),
     el("td", { class: "fraction" }, p.fraction == null ? "—" : pct(p.fraction)),
@@ -57,7 +61,7 @@ function row(r: Row, milestoneName: string): HTMLElement {
     rateCell("milestone", r.milestone ? partial(r.milestone) : null, milestoneName),
     rateCell("success", success(r), "success rate"),
     el("td", { class: "bc-mse" }, bc),
-    el("td", { class: "ratio" }, p.random_ratio == null ? "—" : `${p.random_ratio.toFixed(1)}×`),
+    el("td", { class: "ratio" }, p.random_ratio == null ? "—" : `${p.random_ratio.toFixed(1)}×${alone}`),
     el("td", { class: "ends small" }, ends),
     el("td", { class: "modes small" }, ...Object.entries(r.failure_modes).filter(([m]) => m !== "success")
       .map(([m, n]) => el("div", { "data-mode": m, "data-count": String(n) }, `${m}: ${n}`))));
@@ -70,7 +74,7 @@ function byRecipe(rows: Row[], x: (r: Row) => number | null | undefined): RateSe
     const at = x(r);
     if (at == null) continue;
     const s = series.get(recipe(r)) ?? { name: recipe(r), points: [] };
-    s.points.push({ x: at, rate: success(r), label: `v${[r.policy.version, ...(r.ensemble_with ?? [])].join(" + v")} (deployment #${r.job_id})` });
+    s.points.push({ x: at, rate: success(r), label: `${versions(r)} (deployment #${r.job_id})` });
     series.set(recipe(r), s);
   }
   return [...series.values()];
@@ -80,7 +84,8 @@ function charts(rows: Row[]): void {
   const held = rows.filter((r) => r.split === "heldout" && r.judged);
   const fraction = rateChart(byRecipe(held, (r) => r.policy.fraction), { xLabel: "training data, % of the training split",
     xFormat: pct, log: true, lines: true, cls: "results-fraction-chart" });
-  const bc = rateChart(byRecipe(held, (r) => r.policy.bc_mse), { xLabel: "BC-MSE, held-out split (lower is better)",
+  // an ensemble has no offline error of its own: it stays off the BC-MSE chart
+  const bc = rateChart(byRecipe(held, (r) => (members(r) > 1 ? null : r.policy.bc_mse)), { xLabel: "BC-MSE, held-out split (lower is better)",
     xFormat: fmt3, log: true, cls: "results-offline-chart" });
   document.querySelector(".results-fraction .chart-box")!.replaceChildren(fraction.chart, fraction.legend);
   document.querySelector(".results-offline .chart-box")!.replaceChildren(bc.chart, bc.legend);

@@ -3,7 +3,8 @@ status, arming, the e-stop, the live camera; and the closed-loop episodes of dep
 
 Deploy with ``POST /api/jobs {"kind": "deploy_policy", "params": {"policy_version": 3, "robot_id": 1,
 "episodes": 50, "split": "heldout"}}``: refused at once when the robot is offline, disarmed,
-faulted, e-stopped or busy, or does another task than the policy.
+faulted, e-stopped or busy, or does another task than the policy. ``"ensemble_with": [4, 5]`` runs
+other versions trained on the same dataset with it as one policy (their mean action each step).
 """
 
 from __future__ import annotations
