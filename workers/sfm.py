@@ -67,7 +67,9 @@ class SfmOptions:
     # ``relocalise_turn_deg`` from both neighbours, which are within it of each other) is localised
     # again against the model's points that its matches to the ``relocalise_neighbours`` registered
     # frames on each side observe, and the new pose is kept when it holds at least twice the points
-    # the old one did (and 30). 0 turns it off.
+    # the old one did (and 30); then one global bundle adjustment, since the mapper's last ones ran
+    # while the frame was wrong and left the focal length 6–8 % off (1.3–1.7° of orientation error
+    # on that clip, 0.4° after). 0 turns it off.
     relocalise_turn_deg: float = 25.0
     relocalise_neighbours: int = 2
 
@@ -188,6 +190,7 @@ def reconstruct(
         seconds["relocalised_frames"] = len(moved)
         if moved:
             report(0.95, f"localised {len(moved)} frame(s) again that their neighbours contradicted")
+            adjust_after_relocalising(largest, opts.refine_intrinsics)
     report(0.95, "collecting the model")
     return _result(models, image_names, seconds)
 
@@ -309,6 +312,14 @@ def relocalise_contradicted(rec, db_path: Path, image_names: list[str], turn_deg
     finally:
         db.close()
     return moved
+
+
+def adjust_after_relocalising(rec, refine_intrinsics: bool) -> None:
+    """A global bundle adjustment of ``rec`` (poses, points and, with ``refine_intrinsics``, the
+    focal length and distortion): the mapper's last ones ran while a relocalised frame was wrong."""
+    ba = pycolmap.BundleAdjustmentOptions()
+    ba.refine_focal_length = ba.refine_extra_params = refine_intrinsics
+    pycolmap.bundle_adjustment(rec, ba)
 
 
 def loop_pairs(names: list[str], every: int, overlap: int, per_frame: float = 2.0) -> list[tuple[str, str]]:

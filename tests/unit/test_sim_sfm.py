@@ -147,7 +147,7 @@ def test_a_frame_left_in_a_wrong_pose_is_localised_again(tmp_path):
     import pycolmap
 
     from core.geometry import rot_x, rotation_angle
-    from workers.sfm import relocalise_contradicted
+    from workers.sfm import adjust_after_relocalising, relocalise_contradicted
 
     ep = tmp_path / "ep"
     record_episode(EpisodeConfig(task="push", seed=24, width=320, height=240), ep)
@@ -186,3 +186,13 @@ def test_a_frame_left_in_a_wrong_pose_is_localised_again(tmp_path):
     for n in before:
         if n != name:
             assert np.allclose(after[n].rotation.matrix(), before[n].rotation.matrix())
+
+    # the adjustment after relocalising: a focal length the mapping left 7 % off comes back (the
+    # mapper's last adjustments ran while the frame was wrong), and a calibration held fixed stays
+    camera = rec.cameras[image.camera_id]
+    focal = camera.params[0]
+    camera.params = [focal * 1.07, *camera.params[1:]]
+    adjust_after_relocalising(rec, refine_intrinsics=False)
+    assert rec.cameras[image.camera_id].params[0] == pytest.approx(focal * 1.07)
+    adjust_after_relocalising(rec, refine_intrinsics=True)
+    assert rec.cameras[image.camera_id].params[0] == pytest.approx(focal, rel=0.01)
