@@ -97,6 +97,17 @@ def arms(task: str) -> dict[str, dict]:
             **out["spatial-aug-100-home"],
             "ensemble_of": [f"spatial-aug-100-home-16k-seed{seed}{length}" for seed in (1, 2)],
         }
+    # a third seed at 8 000 steps, and the three 8 000-step trainings as one
+    out["spatial-aug-100-home-seed3"] = {**out["spatial-aug-100-home"], "seed": 3}
+    out["spatial-ens3-100-home-16k-at-8k"] = {
+        **out["spatial-aug-100-home"],
+        "ensemble_of": [*out["spatial-ens2-100-home-16k-at-8k"]["ensemble_of"], "spatial-aug-100-home-seed3"],
+    }
+    # all four of those checkpoints as one: two trainings, each at 8 000 and 16 000 steps
+    out["spatial-ens4-100-home-16k"] = {
+        **out["spatial-aug-100-home"],
+        "ensemble_of": [f"spatial-aug-100-home-16k-seed{seed}{length}" for seed in (1, 2) for length in ("", "-at-8k")],
+    }
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
     out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
     # the same seeing two steps' frames (t − 1, t): the tool slowing down, when the fingers close
