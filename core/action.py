@@ -29,6 +29,9 @@ from core.geometry import matrix_from_rot6d, relative_motion, rot6d_from_matrix
 # names of the action vector's entries, in order: the contract between datasets, policies and robots
 ACTION_LAYOUT: tuple[str, ...] = ("dx", "dy", "dz", "r11", "r21", "r31", "r12", "r22", "r32", "gripper")
 ACTION_DIM = len(ACTION_LAYOUT)
+# at most this many policies act as one (policy.ensemble): each runs its net every control step, and
+# more would not keep 10 Hz on a CPU; the server, the controller and the policy package check it
+MAX_ENSEMBLE_MEMBERS = 8
 TRANSLATION = slice(0, 3)
 ROTATION_6D = slice(3, 9)
 GRIPPER = 9

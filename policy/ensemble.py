@@ -28,14 +28,21 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from core.action import MAX_ENSEMBLE_MEMBERS
 from policy.runtime import LoadedPolicy, load_policy, orthonormal_6d
 
-MAX_MEMBERS = 8  # each member runs its net every control step: more would not keep 10 Hz on a CPU
 SHARED = ("median_step_norm", "median_metric_step_m")  # the translation's units: the members' must agree
 
 
 class EnsembleMismatch(ValueError):
     """Members that cannot act as one (another task, action layout or translation normalisation)."""
+
+
+def _check_count(n: int) -> None:
+    if not n:
+        raise EnsembleMismatch("an ensemble needs at least one member")
+    if n > MAX_ENSEMBLE_MEMBERS:
+        raise EnsembleMismatch(f"an ensemble has at most {MAX_ENSEMBLE_MEMBERS} members, not {n}")
 
 
 def combine_actions(actions: np.ndarray) -> np.ndarray:
@@ -51,10 +58,7 @@ class EnsemblePolicy:
     """Loaded policies acting as one (see the module doc); ``config`` as a single policy's."""
 
     def __init__(self, members: Sequence[LoadedPolicy]) -> None:
-        if not members:
-            raise EnsembleMismatch("an ensemble needs at least one member")
-        if len(members) > MAX_MEMBERS:
-            raise EnsembleMismatch(f"an ensemble has at most {MAX_MEMBERS} members, not {len(members)}")
+        _check_count(len(members))
         first = members[0].config
         for m in members[1:]:
             c = m.config
@@ -98,8 +102,5 @@ class EnsemblePolicy:
 
 def load_ensemble(paths: Sequence[str | os.PathLike], task: str | None = None, device: str = "cpu") -> EnsemblePolicy:
     """Checkpoint folders (each refused for another task or layout, as ``load_policy``) as one policy."""
-    if not paths:
-        raise EnsembleMismatch("an ensemble needs at least one checkpoint")
-    if len(paths) > MAX_MEMBERS:
-        raise EnsembleMismatch(f"an ensemble has at most {MAX_MEMBERS} members, not {len(paths)}")
+    _check_count(len(paths))  # before any checkpoint is loaded
     return EnsemblePolicy([load_policy(p, task=task, device=device) for p in paths])

@@ -28,10 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from core.action import MAX_ENSEMBLE_MEMBERS
 from robot.policies import ConstantPolicy, Policy, ReplayPolicy, load_checkpoint, load_ensemble
 
 KINDS = ("checkpoint", "replay", "constant", "ensemble")
-MAX_ENSEMBLE = 8  # policy.ensemble.MAX_MEMBERS (the controller starts without torch, so not imported)
 
 
 class PolicySourceError(ValueError):
@@ -140,8 +140,8 @@ def _ensemble(source: dict, cache: Path, task: str | None, threads: int | None) 
     members = source.get("members")
     if not isinstance(members, list) or not members:
         raise PolicySourceError("an ensemble policy needs 'members': a list of checkpoint sources (path or url)")
-    if len(members) > MAX_ENSEMBLE:  # before anything is downloaded
-        raise PolicySourceError(f"an ensemble has at most {MAX_ENSEMBLE} members, not {len(members)}")
+    if len(members) > MAX_ENSEMBLE_MEMBERS:  # before anything is downloaded
+        raise PolicySourceError(f"an ensemble has at most {MAX_ENSEMBLE_MEMBERS} members, not {len(members)}")
     for m in members:
         if not isinstance(m, dict) or (m.get("kind") or "checkpoint") != "checkpoint":
             raise PolicySourceError("an ensemble's members are checkpoints: {'path': …} or {'url': …, 'sha256': …}")

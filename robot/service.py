@@ -25,6 +25,7 @@ from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, Field
 
+from core.action import MAX_ENSEMBLE_MEMBERS
 from robot.controller import Controller, Refusal
 from robot.drivers import make_robot
 from robot.recording import FILES, VIDEO
@@ -51,7 +52,7 @@ class PolicySource(BaseModel):
     action: list[float] | None = Field(None, description="constant policies: the 10-vector")
     members: list[PolicySource] | None = Field(
         None,
-        max_length=8,
+        max_length=MAX_ENSEMBLE_MEMBERS,
         description="ensembles: checkpoint sources (path, or url and sha256) whose mean action is taken",
     )
     step_m: float | None = None

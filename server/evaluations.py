@@ -13,6 +13,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from core.action import MAX_ENSEMBLE_MEMBERS
 from core.evaluation import MILESTONE, failure_mode, wilson_interval
 from server.models import EvaluationEpisode, Job, JobKind, ModelStatus, Policy, Robot
 from server.storage import BlobNotFound
@@ -202,15 +203,22 @@ def check_deploy_params(params: dict) -> dict:
     out["ensemble_with"] = list(others)  # the job's own list, never DEFAULTS' one
     if len(set(others)) != len(others) or out["policy_version"] in others:
         raise DeploymentError("ensemble_with must name other policy versions, each once")
-    if len(others) > MAX_ENSEMBLE - 1:
-        raise DeploymentError(f"an ensemble has at most {MAX_ENSEMBLE} policies (the robot runs each every step)")
+    if len(others) > MAX_ENSEMBLE_MEMBERS - 1:
+        raise DeploymentError(
+            f"an ensemble has at most {MAX_ENSEMBLE_MEMBERS} policies (the robot runs each every step)"
+        )
     url = out["registry_url"]
     if url is not None and not (isinstance(url, str) and url.startswith(("http://", "https://")) and len(url) < 500):
         raise DeploymentError("registry_url must be the http(s) address at which the robot reaches this server")
     return out
 
 
-MAX_ENSEMBLE = 8  # policy.ensemble.MAX_MEMBERS (the server does not import the policy package)
+def ensemble_members(db: Session, versions: list[int]) -> list[Policy | None]:
+    """The policies ``ensemble_with`` names, in its order (None where a version does not exist)."""
+    if not versions:
+        return []
+    found = {p.version: p for p in db.scalars(select(Policy).where(Policy.version.in_(versions)))}
+    return [found.get(v) for v in versions]
 
 
 def check_ensemble(policy: Policy, members: list[Policy | None], versions: list[int]) -> None:

@@ -23,7 +23,14 @@ from pathlib import Path
 
 from core.evaluation import seed_list
 from server.db import session_scope
-from server.evaluations import DeploymentError, check_deploy_params, check_ensemble, evaluation_summary, preflight
+from server.evaluations import (
+    DeploymentError,
+    check_deploy_params,
+    check_ensemble,
+    ensemble_members,
+    evaluation_summary,
+    preflight,
+)
 from server.models import EvaluationEpisode, Policy, Robot, utcnow
 from server.registry import archive_url
 from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
@@ -44,9 +51,8 @@ def run(params: dict, reporter) -> dict:
         if policy is None or robot is None:
             preflight(policy, robot, {})
         client = RobotClient(robot.url, robot.token)
-        versions = params["ensemble_with"]
-        members = [db.query(Policy).filter_by(version=v).one_or_none() for v in versions]
-        check_ensemble(policy, members, versions)
+        members = ensemble_members(db, params["ensemble_with"])
+        check_ensemble(policy, members, params["ensemble_with"])
         refs = [
             {
                 "kind": "checkpoint",

@@ -117,7 +117,7 @@ def _train_policy_params(db, params: dict, check=None) -> dict:
 def _deploy_params(db, params: dict) -> dict:
     """Known fields, and a policy and robot that can run now: 422 for the request, 409 for the robot's
     state (offline, disarmed, faulted, e-stopped, busy, another task)."""
-    from server.evaluations import DeploymentError, check_deploy_params, check_ensemble, preflight
+    from server.evaluations import DeploymentError, check_deploy_params, check_ensemble, ensemble_members, preflight
     from server.models import Policy, Robot
     from server.robot_client import RobotClient, RobotRefused, RobotUnavailable
 
@@ -130,10 +130,8 @@ def _deploy_params(db, params: dict) -> dict:
     if policy is None or robot is None:
         what = f"policy version {params['policy_version']}" if policy is None else f"robot {params['robot_id']}"
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"No {what}")
-    versions = params["ensemble_with"]
-    members = {p.version: p for p in db.query(Policy).filter(Policy.version.in_(versions))} if versions else {}
     try:
-        check_ensemble(policy, [members.get(v) for v in versions], versions)
+        check_ensemble(policy, ensemble_members(db, params["ensemble_with"]), params["ensemble_with"])
     except DeploymentError as e:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(e)) from e
     try:
