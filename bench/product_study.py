@@ -39,6 +39,7 @@ import httpx  # noqa: E402
 import study  # noqa: E402  (bench/study.py: the recordings, the arms, the seed conventions)
 
 from robot.local_service import free_port, local_service  # noqa: E402
+from sim.scene import LOOKS  # noqa: E402
 
 DEVICE = "sim-grabber"
 ROBOT = "sim-study"
@@ -269,7 +270,7 @@ def train_arm(api: Api, name: str, arm: dict, dataset_id: int, steps: int, state
     """The arm's recipe as a ``train_policy`` job (on the gpu queue); the policy version it made."""
     if state["policies"].get(name):
         return state["policies"][name]["version"]
-    recipe = {k: v for k, v in arm.items() if k not in ("snapshot", "look")}
+    recipe = study.training_recipe(arm)
     params = {"dataset_id": dataset_id, "steps": steps, "label_source": "pipeline", **recipe}
     job = api.call("POST", "/api/jobs", json={"kind": "train_policy", "params": params})
     result = api.wait_job(job["id"], f"train {name}")["result"]
@@ -380,7 +381,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--max-steps", type=int, default=150)
     ap.add_argument("--driver", default="sim", choices=["sim", "sim-xarm7"])
-    ap.add_argument("--look", default="studio", choices=["studio", "home"])
+    ap.add_argument("--look", default="studio", choices=LOOKS)
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--url", help="a running server instead of starting one (admin password: --password)")
     ap.add_argument("--password", default=PASSWORD)

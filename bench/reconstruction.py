@@ -31,6 +31,7 @@ import sim  # noqa: E402,F401
 from core.geometry import relative_motion, rotation_angle  # noqa: E402
 from core.trajectory import Trajectory, ate_rmse, path_length, read_tum  # noqa: E402
 from sim.record import ABERRATIONS, EpisodeConfig, record_episode  # noqa: E402
+from sim.scene import LOOKS  # noqa: E402
 from workers.pipeline.offline import run_offline  # noqa: E402
 from workers.pipeline.options import PipelineOptions  # noqa: E402
 
@@ -254,9 +255,7 @@ def main() -> None:
     )
     ap.add_argument("--reassess", action="store_true", help="only recompute flags of the run in --out")
     ap.add_argument("--report", action="store_true", help="only print the tables of the episodes measured so far")
-    ap.add_argument(
-        "--look", choices=["studio", "home"], default="studio", help="the rooms' surfaces (sim.scene.LOOKS); own --out"
-    )
+    ap.add_argument("--look", choices=LOOKS, default="studio", help="the rooms' surfaces (sim.scene.LOOKS); own --out")
     args = ap.parse_args()
     sfm = {"mapper": args.mapper, "upsample": args.upsample}
     if args.report:

@@ -108,6 +108,17 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-aug-100-home"],
         "ensemble_of": [f"spatial-aug-100-home-16k-seed{seed}{length}" for seed in (1, 2) for length in ("", "-at-8k")],
     }
+    # the paper's count of demonstrations, 1 000 home-room ones, and 10 % and 50 % of them (the
+    # snapshot's nested ranks): success against the data, one recipe (``curve``) at every size
+    for pct in (10, 50, 100):
+        out[f"spatial-aug-{pct}-home1k-16k"] = {
+            **out["spatial-aug-100-home-16k"],
+            "demos": 1000,
+            "fraction": pct / 100,
+            "curve": "spatial, home, 16 000 steps",
+        }
+    for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
+        out[name]["curve"] = "spatial, home, 16 000 steps"
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
     out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
     # the same seeing two steps' frames (t − 1, t): the tool slowing down, when the fingers close
@@ -148,6 +159,15 @@ def arms(task: str) -> dict[str, dict]:
         "keep_every": 500,
     }
     return out
+
+
+# an arm's keys for this bench alone (where its data come from, what it is made of), not the training's
+STUDY_KEYS = ("snapshot", "look", "demos", "curve", "kept_of", "ensemble_of")
+
+
+def training_recipe(arm: dict) -> dict:
+    """The arm's training configuration: the arm without :data:`STUDY_KEYS`."""
+    return {k: v for k, v in arm.items() if k not in STUDY_KEYS}
 
 
 SLIPS = 0.3  # the slip arms' demonstrators: a move starts with a slip they correct this often
@@ -363,16 +383,17 @@ def stage_pipeline_snapshots(args, train_eps: list[Path], heldout_eps: list[Path
 
 
 def stage_look_check(task: str, out: Path, size: tuple[int, int], n: int) -> dict:
-    """Reconstruction in either look (issue 15: a plainer look must keep the reconstruction's
-    accuracy): the first ``n`` training demos in the studio and in the home rooms — the same seeds,
+    """Reconstruction in each look (issue 15: a plainer look must keep the reconstruction's
+    accuracy): the first ``n`` training demos in the studio, the home and the lived-in rooms — the same seeds,
     scenes and paths — through the offline pipeline (no finger detector: the camera's path is what
     is measured); per look, how many failed or were flagged, and the labels' direction and rotation
     error against the simulator's (scale-free; 95 % intervals over demos)."""
     from policy.metrics import step_terms, summarise
+    from sim.scene import LOOKS
     from workers.datasets.episodes import EpisodeError, from_sim_episode
 
     result = {}
-    for look in ("studio", "home"):
+    for look in LOOKS:
         demos = stage_record(task, n, "train", out, size, look=look)
         reports = stage_pipeline(demos, out, None)
         terms, failed, flags = [], 0, {}
@@ -863,6 +884,52 @@ def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: in
     return path
 
 
+def plot_data_curve(out: Path, task: str, driver: str, path: Path) -> Path | None:
+    """Success (and the partial success) against the number of training demonstrations, for each
+    recipe whose arms share a ``curve`` (Wilson 95 %); arms at one size (other seeds) side by side."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    partial = MILESTONE[task]
+    curves: dict[str, list[tuple[int, list[dict]]]] = {}
+    for name, arm in arms(task).items():
+        folder = arm_dir(out, task, name)
+        eps = [json.loads(p.read_text()) for p in sorted(episodes_dir(folder, driver).glob("*.json"))]
+        if "curve" not in arm or not eps or not (folder / "config.json").exists():
+            continue
+        demos = len(json.loads((folder / "config.json").read_text())["training"]["train_episodes"])
+        curves.setdefault(arm["curve"], []).append((demos, eps))
+    if not curves:
+        return None
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for c, (curve, points) in enumerate(sorted(curves.items())):
+        for key, style in ((partial, "--"), ("success", "-")):
+            xs, ys, lo, hi = [], [], [], []
+            for demos, eps in sorted(points, key=lambda p: p[0]):
+                k = sum(bool(e.get(key)) for e in eps)
+                low, high = wilson_interval(k, len(eps))
+                xs.append(demos)
+                ys.append(100 * k / len(eps))
+                lo.append(ys[-1] - 100 * low)
+                hi.append(100 * high - ys[-1])
+            ax.errorbar(
+                xs, ys, yerr=[lo, hi], fmt="o" + style, color=f"C{c}", capsize=3, label=f"{curve}: {key}", alpha=0.85
+            )
+    ax.set_xscale("log")
+    ax.set_xlabel("training demonstrations")
+    ax.set_ylabel("% of held-out episodes (Wilson 95 %)")
+    ax.set_ylim(0, 100)
+    ax.set_title(f"{task} on {driver}: success against the data")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--task", choices=["push", "stack"], required=True)
@@ -920,6 +987,9 @@ def main() -> None:
         picture = plot_report(args.out, args.task, label, args.out / f"report-{args.task}-{label}.png")
         if picture:
             print(f"\npicture: {picture}")
+        curve = plot_data_curve(args.out, args.task, label, args.out / f"report-{args.task}-{label}-data.png")
+        if curve:
+            print(f"success against the data: {curve}")
         return
     size = tuple(int(v) for v in args.resolution.split("x"))
     if args.look_check:
@@ -927,6 +997,9 @@ def main() -> None:
         return
     stamps: dict[str, float] = {}
     chosen = [a for a in args.arms.split(",") if a] or list(arms(args.task))
+    for name in chosen:  # an arm made for a number of demonstrations runs on that many
+        if arms(args.task)[name].get("demos", args.demos) != args.demos:
+            raise SystemExit(f"{name} is trained on {arms(args.task)[name]['demos']} demos: run it with that --demos")
     wanted = {arms(args.task)[a].get("snapshot", "ground_truth") for a in chosen}
     # the studio rooms' demonstrations: every snapshot but the home one starts from them
     studio = args.record_only or wanted - {"ground_truth-home", "ground_truth-home-slips"} or args.pipeline_demos
@@ -961,18 +1034,18 @@ def main() -> None:
     if args.pipeline_only:
         return
     for name in chosen:
-        arm = dict(arms(args.task)[name])
-        snapshot = snapshots[arm.pop("snapshot", "ground_truth")]
-        look = arm.pop("look", "studio")
+        arm = arms(args.task)[name]
+        snapshot = snapshots[arm.get("snapshot", "ground_truth")]
+        look = arm.get("look", "studio")
         t = time.perf_counter()
-        kept = arm.pop("kept_of", None)
-        members = arm.pop("ensemble_of", None)
+        kept, members = arm.get("kept_of"), arm.get("ensemble_of")
         if kept:
             folder = stage_kept(name, *kept, args.out, args.task)
         elif members:
             folder = stage_ensemble(name, members, args.out, args.task)
         else:
-            folder = stage_train(name, arm, snapshot, args.out, args.steps, args.task, 1000 if args.select else 0)
+            recipe = training_recipe(arm)
+            folder = stage_train(name, recipe, snapshot, args.out, args.steps, args.task, 1000 if args.select else 0)
         stage_offline(folder, snapshot)
         stage_offline(folder, snapshot, "train")
         length = metric_step(snapshots, snapshot)

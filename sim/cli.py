@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from sim.scene import LOOKS
+
 
 @click.group("sim")
 def cli() -> None:
@@ -46,10 +48,11 @@ def _resolution(_ctx, _param, value: str) -> tuple[int, int]:
 )
 @click.option(
     "--look",
-    type=click.Choice(["studio", "home"]),
+    type=click.Choice(LOOKS),
     default="studio",
     show_default=True,
-    help="The rooms' surfaces: random shapes for structure from motion, or wood, cloth, paper and paint.",
+    help="The rooms' surfaces: random shapes for structure from motion; wood, cloth, paper and paint;"
+    " or that with the table in use (printed cloth or worn wood under magazines, books and mats).",
 )
 def sim_record(task, episodes, seed, out, split, fps, resolution, aberrant_rate, look) -> None:
     """Record scripted demonstrations: video.mp4, groundtruth.txt and meta.json per episode."""

@@ -5,10 +5,13 @@ rooms 0–11 and held-out episodes rooms 12–15; within a room every episode mo
 the lights and the task objects. ``textureless`` makes every surface a flat colour (an aberrant
 recording for quality control to catch).
 
-Two looks (``LOOKS``): ``studio``, every surface covered in random coloured shapes over noise (made
-for structure from motion), and ``home``: wood, woven cloth, printed paper, painted walls with a few
-framed pictures, clutter of card, wood and cloth (``sim.textures``' home look). A look changes the
-surfaces only: the same seed gives the same room, layout, lights and objects in either.
+Three looks (``LOOKS``): ``studio``, every surface covered in random coloured shapes over noise (made
+for structure from motion); ``home``: wood, woven cloth, printed paper, painted walls with a few
+framed pictures, clutter of card, wood and cloth (``sim.textures``' home look); and ``lived-in``:
+the home look's walls, floor and clutter with a table in use, a printed cloth or worn wood under
+ten to eighteen magazines, letters, books and place mats (what real tables give structure from
+motion to hold on to, in muted colours). A look changes the surfaces only: the same seed gives the
+same room, layout, lights and objects in each.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ TABLE_HALF = (0.6, 0.4)
 ROOM_HALF = 2.0
 WALL_HEIGHT = 2.5
 TARGET_RADIUS = 0.05
-LOOKS = ("studio", "home")
+LOOKS = ("studio", "home", "lived-in")
 
 
 @dataclass
@@ -122,10 +125,11 @@ def _room_textures(room: int, look: str = "studio") -> dict[str, bytes]:
     """The room's surfaces; the same for every episode in the room, so they are cached."""
     rng = np.random.default_rng(10_000 + room)
     out = {"floor.png": textures.png_bytes(textures.wood(rng, 512))}
-    if look == "home":
+    if look != "studio":  # the home looks share walls and floor; the lived-in table is in use
         for i in range(4):
             out[f"wall{i}.png"] = textures.png_bytes(textures.painted(rng, 768))
-        out["table.png"] = textures.png_bytes(textures.home_table(rng, 1024))
+        table = textures.home_table if look == "home" else textures.lived_in_table
+        out["table.png"] = textures.png_bytes(table(rng, 1024))
         return out
     for i in range(4):
         out[f"wall{i}.png"] = textures.png_bytes(textures.textured(rng, 768, shapes=500))
@@ -228,7 +232,7 @@ def build_mjcf(
             fname = f"clutter{i}.png"
             crng = np.random.default_rng(c.texture_seed)
             surface = (
-                textures.home_object(crng, 128) if spec.look == "home" else textures.textured(crng, 128, shapes=25)
+                textures.home_object(crng, 128) if spec.look != "studio" else textures.textured(crng, 128, shapes=25)
             )
             assets[fname] = textures.png_bytes(surface)
             xml_assets.append(f'<texture name="{mat}" type="cube" file="{fname}"/>')

@@ -238,3 +238,126 @@ def home_object(rng: np.random.Generator, size: int = 128) -> np.ndarray:
         return paper(rng, size)
     card = natural(rng) * (0.9 + 0.2 * fractal_noise(rng, size, 3, 4))[..., None]
     return np.clip(card, 0, 255).astype(np.uint8)
+
+
+# --- the "lived-in" look: the home look's materials, and the print and things a used table has ---
+# Session 7's check found the home look's plain tartans and wood too smooth for structure from
+# motion at 320×240 (labels' direction error twice the studio's). Real tables carry printed
+# cloths, mats, magazines, books and letters: dense, muted, non-repeating detail at every scale.
+
+
+def _motif(rng: np.random.Generator, img: np.ndarray, cy: int, cx: int, r: int, ink: np.ndarray) -> None:
+    """One printed motif at (cy, cx), radius ``r``: a dot, a leaf or a five-petalled flower."""
+    size = img.shape[0]
+    y0, y1 = max(0, cy - 2 * r), min(size, cy + 2 * r + 1)
+    x0, x1 = max(0, cx - 2 * r), min(size, cx + 2 * r + 1)
+    yy, xx = np.mgrid[y0:y1, x0:x1].astype(float)
+    dy, dx = yy - cy, xx - cx
+    kind = rng.integers(3)
+    if kind == 0:  # a dot
+        mask = dy * dy + dx * dx < r * r
+    elif kind == 1:  # a leaf: a long ellipse at a random turn
+        a = rng.uniform(0, np.pi)
+        u, v = dx * np.cos(a) + dy * np.sin(a), -dx * np.sin(a) + dy * np.cos(a)
+        mask = (u / (1.8 * r)) ** 2 + (v / (0.5 * r + 0.5)) ** 2 < 1
+    else:  # a flower: five petals round a centre of another ink
+        mask = np.zeros(dy.shape, bool)
+        a0 = rng.uniform(0, 2 * np.pi)
+        for k in range(5):
+            a = a0 + 2 * np.pi * k / 5
+            px, py = dx - 0.9 * r * np.cos(a), dy - 0.9 * r * np.sin(a)
+            mask |= px * px + py * py < (0.55 * r) ** 2
+        centre = dy * dy + dx * dx < (0.35 * r) ** 2
+        img[y0:y1, x0:x1][centre] = 255 - ink
+    img[y0:y1, x0:x1][mask] = ink
+
+
+def printed_cloth(rng: np.random.Generator, size: int = 1024, motifs: int = 900) -> np.ndarray:
+    """A printed tablecloth: the woven ground, and dots, leaves and flowers printed all over it in
+    two or three muted inks, darker or lighter than the ground, at sizes over half a decade."""
+    img = cloth(rng, size).astype(float)
+    # each ink well apart from the ground in brightness: a dark one, or one mixed with white
+    inks = [
+        natural(rng) * rng.uniform(0.3, 0.5) if rng.random() < 0.6 else natural(rng) * 0.4 + 255 * 0.6 for _ in range(3)
+    ]
+    for _ in range(motifs):
+        r = int(size * np.exp(rng.uniform(np.log(0.004), np.log(0.018)))) + 1
+        cy, cx = rng.integers(0, size, 2)
+        _motif(rng, img, int(cy), int(cx), r, inks[rng.integers(len(inks))])
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def magazine(rng: np.random.Generator, size: int = 256) -> np.ndarray:
+    """An open magazine or a newspaper: a page of print with a large picture of its own."""
+    img = paper(rng, size).astype(float)
+    h, w = int(size * rng.uniform(0.35, 0.55)), int(size * rng.uniform(0.5, 0.8))
+    y0, x0 = int(rng.integers(0, size - h)), int(rng.integers(0, size - w))
+    if rng.random() < 0.5:
+        picture = printed_cloth(rng, 128, motifs=60)
+    else:  # a photograph in muted colours: no saturated shape that could pass for the task's objects
+        n = fractal_noise(rng, 128, 5, 2)[..., None]
+        picture = natural(rng) * (1 - n) * 1.2 + natural(rng) * n * 0.6
+    ys, xs = np.linspace(0, 127, h).astype(int), np.linspace(0, 127, w).astype(int)
+    img[y0 : y0 + h, x0 : x0 + w] = picture[np.ix_(ys, xs)] * 0.8 + natural(rng) * 0.2
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def book(rng: np.random.Generator, size: int = 160) -> np.ndarray:
+    """A book or a box lying flat: a cover of one colour with a picture and a title."""
+    img = np.tile(natural(rng) * rng.uniform(0.5, 1.0), (size, size, 1))
+    m = size // 8
+    inner = printed_cloth(rng, 96, motifs=25) if rng.random() < 0.5 else paper(rng, 96)
+    ys = np.linspace(0, 95, size - 4 * m).astype(int)
+    img[3 * m : size - m, m : size - m] = inner[np.ix_(ys, np.linspace(0, 95, size - 2 * m).astype(int))]
+    img[m : 2 * m, m : size - m] = 255 - img[0, 0]  # the title's band
+    for x in range(m + 2, size - m - 6, 9):
+        img[m + m // 3 : 2 * m - m // 3, x : x + 6] = img[0, 0]
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def place_mat(rng: np.random.Generator, size: int = 192) -> np.ndarray:
+    """A woven place mat: fine stripes of another cloth and a darker border."""
+    img = cloth(rng, size).astype(float)
+    b = max(2, size // 14)
+    edge = natural(rng) * 0.5
+    img[:b], img[-b:], img[:, :b], img[:, -b:] = edge, edge, edge, edge
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def worn_wood(rng: np.random.Generator, size: int = 1024) -> np.ndarray:
+    """A used wooden table top seen close: planks whose grain shows as sharp dark lines that wander
+    round knots, blotches of wear, and scratches."""
+    img = wood(rng, size, planks=int(rng.integers(4, 9)), grain=rng.uniform(150, 260)).astype(float)
+    yy, xx = np.mgrid[0:size, 0:size].astype(float)
+    bend = fractal_noise(rng, size, 4, 3) * rng.uniform(25, 45)
+    for _ in range(int(rng.integers(3, 8))):  # knots: the grain bends round them
+        ky, kx, kr = rng.uniform(0, size), rng.uniform(0, size), size * rng.uniform(0.01, 0.03)
+        d = np.hypot((yy - ky) / 0.6, xx - kx)
+        bend += 6 * np.exp(-((d / (3 * kr)) ** 2)) * np.cos(d / kr * 2)
+        img[d < kr] *= 0.55
+    lines = np.sin(yy / size * rng.uniform(60, 120) + bend)
+    img[lines > 0.9] *= 0.5  # the grain's dark lines
+    img *= (0.8 + 0.4 * fractal_noise(rng, size, 4, 12))[..., None]  # wear
+    for _ in range(int(rng.integers(20, 60))):  # scratches
+        cy, cx, a = rng.uniform(0, size), rng.uniform(0, size), rng.uniform(0, np.pi)
+        t = np.linspace(0, size * rng.uniform(0.02, 0.08), 64)
+        ys, xs = (cy + t * np.sin(a)).astype(int), (cx + t * np.cos(a)).astype(int)
+        ok = (ys >= 0) & (ys < size) & (xs >= 0) & (xs < size)
+        img[ys[ok], xs[ok]] = img[ys[ok], xs[ok]] * 0.6 + 255 * 0.3
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def lived_in_table(rng: np.random.Generator, size: int = 1024) -> np.ndarray:
+    """A table top in use: wood with the grain seen close, or a printed cloth, under magazines,
+    letters, books and place mats (ten to eighteen of them)."""
+    if rng.random() < 0.65:
+        img = printed_cloth(rng, size)
+    else:
+        img = worn_wood(rng, size)
+    things = (magazine, paper, book, place_mat)
+    for _ in range(int(rng.integers(10, 19))):
+        make = things[rng.integers(len(things))]
+        side = int(size * rng.uniform(0.1, 0.2))
+        cy, cx = rng.uniform(0.05, 0.95, 2) * size
+        _paste(img, make(rng, side), cy, cx, rng.uniform(0, np.pi))
+    return img

@@ -258,8 +258,32 @@ def test_the_home_look_changes_the_surfaces_not_the_scene(tmp_path):
         first.append(next(decoded)[2])
         decoded.close()  # closes the container
     assert np.abs(first[0].astype(int) - first[1].astype(int)).mean() > 10  # the camera sees other surfaces
-    with pytest.raises(ValueError, match="look must be one of studio, home, not 'disco'"):
+    with pytest.raises(ValueError, match="look must be one of studio, home, lived-in, not 'disco'"):
         GrabberEnv("push", look="disco")
+
+
+def _table_features(png: bytes) -> int:
+    """SIFT keypoints on a table texture at about the pixel size the camera sees it (512 px)."""
+    import cv2
+
+    grey = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
+    return len(cv2.SIFT_create().detect(cv2.resize(grey, (512, 512), interpolation=cv2.INTER_AREA), None))
+
+
+def test_the_lived_in_look_gives_structure_from_motion_more_to_hold_than_the_home_look(tmp_path):
+    """The lived-in look is the home look with a table in use (printed cloth or worn wood under
+    magazines, books and mats): the same room and walls, at least twice the home table's SIFT
+    keypoints in every room, and still muted (far below the studio's hues); a demonstrator
+    succeeds there."""
+    from sim.scene import _room_textures
+
+    for room in (*ROOMS["train"], *ROOMS["heldout"]):
+        home, lived = _room_textures(room, "home"), _room_textures(room, "lived-in")
+        assert lived["wall0.png"] == home["wall0.png"] and lived["floor.png"] == home["floor.png"]
+        assert _table_features(lived["table.png"]) > 2 * _table_features(home["table.png"]), room
+        assert _hue_bits(lived["table.png"]) < 3.2, room
+    cfg = {"task": "push", "seed": SEED, "width": 96, "height": 72}
+    assert record_episode(EpisodeConfig(**cfg, look="lived-in"), tmp_path / "lived").success
 
 
 def test_splits_do_not_overlap():
