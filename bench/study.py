@@ -42,6 +42,7 @@ import numpy as np  # noqa: E402
 
 from core.evaluation import FAILURE_MODES, MILESTONE, failure_mode, seed_list, wilson_interval  # noqa: E402
 from core.training import PAPER_BEST_AUGMENTATIONS  # noqa: E402
+from sim.scene import LOOKS  # noqa: E402
 
 RECORD_SEED = {"train": 600_000, "heldout": 650_000}  # demonstrations; evaluation seeds are 700 000+
 ABERRANT_SEED = 690_000  # aberrant demonstrations in the training rooms (the paper saw about 6 %)
@@ -119,6 +120,12 @@ def arms(task: str) -> dict[str, dict]:
         }
     for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
         out[name]["curve"] = "spatial, home, 16 000 steps"
+    # the home arm at 16 000 steps in the lived-in rooms (the table in use: sim.textures.lived_in_table)
+    out["spatial-aug-100-lived-16k"] = {
+        **out["spatial-aug-100-home-16k"],
+        "snapshot": "ground_truth-lived-in",
+        "look": "lived-in",
+    }
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
     out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
     # the same seeing two steps' frames (t − 1, t): the tool slowing down, when the fingers close
@@ -178,7 +185,7 @@ def stage_record(
 ) -> list[Path]:
     """``n`` scripted demonstrations (cached); ``slips`` > 0: the same seeds and scenes, recorded by
     demonstrators who sometimes slip off course and correct it (sim.demonstrators); ``look``
-    "home": the same again in rooms with home surfaces (sim.scene.LOOKS)."""
+    "home" or "lived-in": the same again in rooms with those surfaces (sim.scene.LOOKS)."""
     from tqdm import tqdm
 
     from sim.record import EpisodeConfig
@@ -319,13 +326,7 @@ def stage_snapshot(
     from policy.snapshot import assign_splits, write_snapshot
     from workers.datasets.episodes import EpisodeError, from_sim_episode
 
-    tags = {
-        "ground_truth": "gt",
-        "ground_truth-slips": "gt-slips",
-        "ground_truth-home": "gt-home",
-        "ground_truth-home-slips": "gt-home-slips",
-    }
-    tag = tags.get(labels, labels)
+    tag = "gt" + labels.removeprefix("ground_truth") if labels.startswith("ground_truth") else labels
     folder = out / "snapshots" / f"{task}-{tag}-{len(train)}-{len(heldout)}"
     if (folder / "manifest.json").exists():
         return folder
@@ -389,7 +390,6 @@ def stage_look_check(task: str, out: Path, size: tuple[int, int], n: int) -> dic
     is measured); per look, how many failed or were flagged, and the labels' direction and rotation
     error against the simulator's (scale-free; 95 % intervals over demos)."""
     from policy.metrics import step_terms, summarise
-    from sim.scene import LOOKS
     from workers.datasets.episodes import EpisodeError, from_sim_episode
 
     result = {}
@@ -1002,7 +1002,9 @@ def main() -> None:
             raise SystemExit(f"{name} is trained on {arms(args.task)[name]['demos']} demos: run it with that --demos")
     wanted = {arms(args.task)[a].get("snapshot", "ground_truth") for a in chosen}
     # the studio rooms' demonstrations: every snapshot but the home one starts from them
-    studio = args.record_only or wanted - {"ground_truth-home", "ground_truth-home-slips"} or args.pipeline_demos
+    # the other looks' ground-truth snapshots: "ground_truth-<look>", with "-slips" for slipping demonstrators
+    elsewhere = {f"ground_truth-{look}{slips}" for look in LOOKS if look != "studio" for slips in ("", "-slips")}
+    studio = args.record_only or wanted - elsewhere or args.pipeline_demos
     t = time.perf_counter()
     train_eps = stage_record(args.task, args.demos, "train", args.out, size) if studio else []
     heldout_eps = stage_record(args.task, args.offline_heldout, "heldout", args.out, size) if studio else []
@@ -1017,16 +1019,12 @@ def main() -> None:
         snapshots["ground_truth-slips"] = stage_snapshot(
             args.task, slipping, heldout_eps, args.out, "ground_truth-slips"
         )
-    if wanted & {"ground_truth-home", "ground_truth-home-slips"}:  # the offline metrics meet the same look
-        home_heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look="home")
-    if "ground_truth-home" in wanted:
-        home = stage_record(args.task, args.demos, "train", args.out, size, look="home")
-        snapshots["ground_truth-home"] = stage_snapshot(args.task, home, home_heldout, args.out, "ground_truth-home")
-    if "ground_truth-home-slips" in wanted:  # slipping demonstrators in home rooms
-        slipping = stage_record(args.task, args.demos, "train", args.out, size, slips=SLIPS, look="home")
-        snapshots["ground_truth-home-slips"] = stage_snapshot(
-            args.task, slipping, home_heldout, args.out, "ground_truth-home-slips"
-        )
+    for key in sorted(wanted & elsewhere):  # the offline metrics meet the same look
+        look = key.removeprefix("ground_truth-").removesuffix("-slips")
+        heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look)
+        slips = SLIPS if key.endswith("-slips") else 0.0
+        demos = stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look)
+        snapshots[key] = stage_snapshot(args.task, demos, heldout, args.out, key)
     if args.pipeline_demos or any(w.startswith("pipeline") for w in wanted):
         t = time.perf_counter()
         snapshots.update(stage_pipeline_snapshots(args, train_eps, heldout_eps, size))
