@@ -181,11 +181,19 @@ SLIPS = 0.3  # the slip arms' demonstrators: a move starts with a slip they corr
 
 
 def stage_record(
-    task: str, n: int, split: str, out: Path, size: tuple[int, int], slips: float = 0.0, look: str = "studio"
+    task: str,
+    n: int,
+    split: str,
+    out: Path,
+    size: tuple[int, int],
+    slips: float = 0.0,
+    look: str = "studio",
+    shard: tuple[int, int] = (0, 1),
 ) -> list[Path]:
     """``n`` scripted demonstrations (cached); ``slips`` > 0: the same seeds and scenes, recorded by
     demonstrators who sometimes slip off course and correct it (sim.demonstrators); ``look``
-    "home" or "lived-in": the same again in rooms with those surfaces (sim.scene.LOOKS)."""
+    "home" or "lived-in": the same again in rooms with those surfaces (sim.scene.LOOKS). ``shard``
+    (i, k): this process records every k-th from the i-th, and returns those already recorded."""
     from tqdm import tqdm
 
     from sim.record import EpisodeConfig
@@ -195,6 +203,8 @@ def stage_record(
     for i in tqdm(range(n), desc=f"record {where}", unit="demo"):
         seed = RECORD_SEED[split] + i
         folder = out / "episodes" / where / f"{task}_{seed:06d}"
+        if i % shard[1] != shard[0] and not (folder / "meta.json").exists():
+            continue  # another process's, not recorded yet
         config = EpisodeConfig(task=task, seed=seed, split=split, width=size[0], height=size[1], slips=slips, look=look)
         if recorded(config, folder)["success"]:  # a failed scripted demonstration is no demonstration
             folders.append(folder)
@@ -930,6 +940,12 @@ def plot_data_curve(out: Path, task: str, driver: str, path: Path) -> Path | Non
     return path
 
 
+def recording(snapshot: str) -> tuple[str, float]:
+    """A ground-truth snapshot's recordings, ``ground_truth[-<look>][-slips]``: their look and slips."""
+    rest = snapshot.removeprefix("ground_truth").removeprefix("-")
+    return rest.removesuffix("slips").removesuffix("-") or "studio", SLIPS if rest.endswith("slips") else 0.0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--task", choices=["push", "stack"], required=True)
@@ -972,7 +988,11 @@ def main() -> None:
     ap.add_argument(
         "--look-check", type=int, default=0, help="only: the first N demos of both looks through the pipeline, compared"
     )
-    ap.add_argument("--shard", default="0/1", help="i/n: this process runs every n-th pipeline demo from the i-th")
+    ap.add_argument(
+        "--shard",
+        default="0/1",
+        help="i/n: this process records (--record-only) or runs through the pipeline every n-th demo from the i-th",
+    )
     ap.add_argument(
         "--threads", type=int, default=0, help="torch threads for training (0: torch's default; 1 on a shared machine)"
     )
@@ -1004,13 +1024,18 @@ def main() -> None:
     # the studio rooms' demonstrations: every snapshot but the home one starts from them
     # the other looks' ground-truth snapshots: "ground_truth-<look>", with "-slips" for slipping demonstrators
     elsewhere = {f"ground_truth-{look}{slips}" for look in LOOKS if look != "studio" for slips in ("", "-slips")}
-    studio = args.record_only or wanted - elsewhere or args.pipeline_demos
+    studio = wanted - elsewhere or args.pipeline_demos
+    shard = tuple(int(v) for v in args.shard.split("/"))
+    if args.record_only:  # what the chosen arms need, in every look they need, this process's share
+        for key in sorted({k if k.startswith("ground_truth") else "ground_truth" for k in wanted}):
+            look, slips = recording(key)
+            stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look, shard=shard)
+            stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look, shard=shard)
+        return
     t = time.perf_counter()
     train_eps = stage_record(args.task, args.demos, "train", args.out, size) if studio else []
     heldout_eps = stage_record(args.task, args.offline_heldout, "heldout", args.out, size) if studio else []
     stamps["record_s"] = time.perf_counter() - t
-    if args.record_only:
-        return
     t = time.perf_counter()
     snapshots = {"ground_truth": stage_snapshot(args.task, train_eps, heldout_eps, args.out)} if studio else {}
     stamps["snapshot_s"] = time.perf_counter() - t
@@ -1020,9 +1045,8 @@ def main() -> None:
             args.task, slipping, heldout_eps, args.out, "ground_truth-slips"
         )
     for key in sorted(wanted & elsewhere):  # the offline metrics meet the same look
-        look = key.removeprefix("ground_truth-").removesuffix("-slips")
+        look, slips = recording(key)
         heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look)
-        slips = SLIPS if key.endswith("-slips") else 0.0
         demos = stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look)
         snapshots[key] = stage_snapshot(args.task, demos, heldout, args.out, key)
     if args.pipeline_demos or any(w.startswith("pipeline") for w in wanted):
