@@ -43,6 +43,7 @@ import numpy as np  # noqa: E402
 from core.evaluation import FAILURE_MODES, MILESTONE, failure_mode, seed_list, wilson_interval  # noqa: E402
 from core.training import PAPER_BEST_AUGMENTATIONS  # noqa: E402
 from sim.scene import LOOKS  # noqa: E402
+from workers.pipeline.options import MAPPERS  # noqa: E402
 
 RECORD_SEED = {"train": 600_000, "heldout": 650_000}  # demonstrations; evaluation seeds are 700 000+
 ABERRANT_SEED = 690_000  # aberrant demonstrations in the training rooms (the paper saw about 6 %)
@@ -269,17 +270,25 @@ def stage_detector(task: str, train: list[Path], out: Path, steps: int = 500) ->
     return path
 
 
-def stage_pipeline(folders: list[Path], out: Path, finger_model: Path | None, shard: tuple[int, int] = (0, 1)) -> dict:
+def stage_pipeline(
+    folders: list[Path],
+    out: Path,
+    finger_model: Path | None,
+    shard: tuple[int, int] = (0, 1),
+    mapper: str = "incremental",
+) -> dict:
     """Each demonstration through the offline pipeline (cached per demo): the device's calibration
     (the simulated camera's intrinsics, as a ChArUco calibration gives them), the tool mask and the
-    fingertip detector. ``shard`` (i, n): only every n-th demo from the i-th (parallel processes)."""
+    fingertip detector. ``shard`` (i, n): only every n-th demo from the i-th (parallel processes);
+    ``mapper``: COLMAP's mapper (workers.pipeline.options.MAPPERS), each cached apart."""
     from tqdm import tqdm
 
     from workers.pipeline.offline import run_offline
+    from workers.pipeline.options import PipelineOptions
 
     reports = {}
     for k, folder in enumerate(tqdm(folders, desc="pipeline", unit="demo")):
-        ws = pipeline_workspace(out, folder)
+        ws = pipeline_workspace(out, folder, mapper)
         cache = ws / "report.json"
         if k % shard[1] != shard[0]:
             continue  # another process's: read below, once this one's are done
@@ -290,6 +299,7 @@ def stage_pipeline(folders: list[Path], out: Path, finger_model: Path | None, sh
                 run_offline(
                     folder / "video.mp4",
                     ws,
+                    PipelineOptions(mapper=mapper),
                     mask=folder / "tool_mask.png",
                     intrinsics=intrinsics,
                     finger_model=finger_model,
@@ -299,14 +309,14 @@ def stage_pipeline(folders: list[Path], out: Path, finger_model: Path | None, sh
                 cache.write_text(json.dumps({"failed": str(exc), "flags": [{"flag": "failed"}]}))
         reports[folder.name] = json.loads(cache.read_text())
     for folder in folders:  # the other processes' demos finished so far
-        cache = pipeline_workspace(out, folder) / "report.json"
+        cache = pipeline_workspace(out, folder, mapper) / "report.json"
         if folder.name not in reports and cache.exists():
             reports[folder.name] = json.loads(cache.read_text())
     return reports
 
 
-def pipeline_workspace(out: Path, folder: Path) -> Path:
-    return out / "pipeline" / folder.parent.name / folder.name
+def pipeline_workspace(out: Path, folder: Path, mapper: str = "incremental") -> Path:
+    return out / ("pipeline" if mapper == "incremental" else f"pipeline-{mapper}") / folder.parent.name / folder.name
 
 
 def review(reports: dict[str, dict], folders: list[Path]) -> dict:
@@ -393,7 +403,7 @@ def stage_pipeline_snapshots(args, train_eps: list[Path], heldout_eps: list[Path
     return {"pipeline": reviewed, "pipeline-unreviewed": unreviewed}
 
 
-def stage_look_check(task: str, out: Path, size: tuple[int, int], n: int) -> dict:
+def stage_look_check(task: str, out: Path, size: tuple[int, int], n: int, mapper: str = "incremental") -> dict:
     """Reconstruction in each look (issue 15: a plainer look must keep the reconstruction's
     accuracy): the first ``n`` training demos in the studio, the home and the lived-in rooms — the same seeds,
     scenes and paths — through the offline pipeline (no finger detector: the camera's path is what
@@ -405,13 +415,13 @@ def stage_look_check(task: str, out: Path, size: tuple[int, int], n: int) -> dic
     result = {}
     for look in LOOKS:
         demos = stage_record(task, n, "train", out, size, look=look)
-        reports = stage_pipeline(demos, out, None)
+        reports = stage_pipeline(demos, out, None, mapper=mapper)
         terms, failed, flags = [], 0, {}
         for f in demos:
             for flag in reports[f.name].get("flags", []):
                 flags[flag["flag"]] = flags.get(flag["flag"], 0) + 1
             try:
-                ep = from_sim_episode(f, workspace=pipeline_workspace(out, f))
+                ep = from_sim_episode(f, workspace=pipeline_workspace(out, f, mapper))
             except (EpisodeError, FileNotFoundError, ValueError):
                 failed += 1
                 continue
@@ -423,15 +433,22 @@ def stage_look_check(task: str, out: Path, size: tuple[int, int], n: int) -> dic
             "flagged": sum(bool(reports[f.name].get("flags")) for f in demos),
             "flags": flags,
             **{k: metrics[k] for k in ("direction_error_deg", "rotation_error_deg") if k in metrics},
+            # each demo's own direction error, and the reconstruction's seconds
+            "per_demo_direction_deg": [summarise([t], bootstrap=2)["direction_error_deg"]["value"] for t in terms],
+            "reconstruct_s": [reports[f.name].get("seconds", {}).get("reconstruct") for f in demos],
         }
-    (out / f"look-check-{task}.json").write_text(json.dumps(result, indent=1))
-    print("| look | demos | failed | flagged | direction error ° [95 %] | rotation error ° |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    tag = "" if mapper == "incremental" else f"-{mapper}"
+    (out / f"look-check-{task}{tag}.json").write_text(json.dumps(result, indent=1))
+    print("| look | demos | failed | flagged | direction error ° [95 %] | median of the demos | rotation error ° |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for look, r in result.items():
         d, rot = r.get("direction_error_deg"), r.get("rotation_error_deg")
         flagged = f"{r['flagged']} ({', '.join(f'{k} {v}' for k, v in r['flags'].items()) or 'none'})"
+        median = float(np.median(r["per_demo_direction_deg"])) if r["per_demo_direction_deg"] else None
         errors = (
-            f"{d['value']:.1f} [{d['ci95'][0]:.1f}, {d['ci95'][1]:.1f}] | {rot['value']:.2f}" if d and rot else "— | —"
+            f"{d['value']:.1f} [{d['ci95'][0]:.1f}, {d['ci95'][1]:.1f}] | {median:.1f} | {rot['value']:.2f}"
+            if d and rot
+            else "— | — | —"
         )
         print(f"| {look} | {r['demos']} | {r['failed']} | {flagged} | {errors} |")
     return result
@@ -988,6 +1005,7 @@ def main() -> None:
     ap.add_argument(
         "--look-check", type=int, default=0, help="only: the first N demos of both looks through the pipeline, compared"
     )
+    ap.add_argument("--mapper", default="incremental", choices=MAPPERS, help="the look check's COLMAP mapper")
     ap.add_argument(
         "--shard",
         default="0/1",
@@ -1013,7 +1031,7 @@ def main() -> None:
         return
     size = tuple(int(v) for v in args.resolution.split("x"))
     if args.look_check:
-        stage_look_check(args.task, args.out, size, args.look_check)
+        stage_look_check(args.task, args.out, size, args.look_check, args.mapper)
         return
     stamps: dict[str, float] = {}
     chosen = [a for a in args.arms.split(",") if a] or list(arms(args.task))

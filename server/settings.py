@@ -10,7 +10,7 @@ import os
 import secrets
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -38,9 +38,10 @@ class Settings(BaseSettings):
     max_video_seconds: float = 600.0
     video_codecs: tuple[str, ...] = ("h264", "hevc", "vp9", "av1", "mpeg4", "vp8", "prores")
     # Pipeline options; unset: workers.pipeline.options.PipelineOptions's defaults (10 frames per
-    # second sampled; SIFT on frames at their own size)
+    # second sampled; SIFT on frames at their own size; COLMAP's incremental mapper)
     frames_fps: float | None = None
     sift_upsample: bool | None = None
+    sfm_mapper: Literal["incremental", "global"] | None = None
     # Fingertip detector for the fingers stage (``demoat fingers train``); none: the stage is skipped
     finger_model: Path | None = None
 

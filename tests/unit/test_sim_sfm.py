@@ -196,3 +196,34 @@ def test_a_frame_left_in_a_wrong_pose_is_localised_again(tmp_path):
     assert rec.cameras[image.camera_id].params[0] == pytest.approx(focal * 1.07)
     adjust_after_relocalising(rec, refine_intrinsics=True)
     assert rec.cameras[image.camera_id].params[0] == pytest.approx(focal, rel=0.01)
+
+
+@pytest.mark.slow
+def test_the_global_mapper_recovers_a_lived_in_demo_from_the_devices_calibration(tmp_path):
+    """The study's conditions (320×240, the device's intrinsics held fixed, the tool masked) in the
+    lived-in look, on a demo whose incremental reconstruction took sideways translation for turning
+    in session 13 (84° of direction error; docs/benchmarks.md): the global mapper, chosen through the
+    pipeline's options, registers every frame and its labels' directions stay within the studio's."""
+    from policy.metrics import step_terms, summarise
+    from workers.datasets.episodes import from_sim_episode
+    from workers.pipeline.offline import run_offline
+    from workers.pipeline.options import PipelineOptions
+
+    ep = tmp_path / "ep"
+    record_episode(EpisodeConfig("push", seed=600_011, width=320, height=240, look="lived-in"), ep)
+    cam = json.loads((ep / "meta.json").read_text())["intrinsics"]
+    ws = tmp_path / "ws"
+    run_offline(
+        ep / "video.mp4",
+        ws,
+        PipelineOptions(mapper="global"),
+        mask=ep / "tool_mask.png",
+        intrinsics=[cam["fx"], cam["fy"], cam["cx"], cam["cy"]],
+    )
+    quality = json.loads((ws / "quality.json").read_text())
+    assert quality["metrics"]["registered_ratio"] == 1.0
+    assert json.loads((ws / "reconstruction.json").read_text())["mapper"] == "global"
+    episode = from_sim_episode(ep, workspace=ws)
+    metrics = summarise([step_terms(episode.actions, episode.actions_gt)], bootstrap=2)
+    assert metrics["direction_error_deg"]["value"] < 20, metrics["direction_error_deg"]
+    assert metrics["rotation_error_deg"]["value"] < 0.2, metrics["rotation_error_deg"]

@@ -1,7 +1,8 @@
 """The pipeline's options: every default stated once, here.
 
-Built from the service's settings (``DEMOAT_FRAMES_FPS``, ``DEMOAT_SIFT_UPSAMPLE``; unset means
-this default) for stored demos, or from ``demoat reconstruct``'s flags offline.
+Built from the service's settings (``DEMOAT_FRAMES_FPS``, ``DEMOAT_SIFT_UPSAMPLE``,
+``DEMOAT_SFM_MAPPER``; unset means this default) for stored demos, or from ``demoat reconstruct``'s
+flags offline.
 
 Example::
 
@@ -35,5 +36,5 @@ class PipelineOptions:
     @classmethod
     def from_settings(cls, settings: Any) -> PipelineOptions:
         """The defaults, overridden by whichever pipeline settings are set."""
-        given = {"frames_fps": settings.frames_fps, "upsample": settings.sift_upsample}
+        given = {"frames_fps": settings.frames_fps, "upsample": settings.sift_upsample, "mapper": settings.sfm_mapper}
         return replace(cls(), **{k: v for k, v in given.items() if v is not None})
