@@ -182,6 +182,9 @@ def test_a_silent_client_stops_the_robot_and_keeps_the_record(service):
     run_id = client.post(
         "/api/episodes", json={"policy": CONSTANT, "seed": SEED, "max_steps": 100000, "client_timeout_s": 1.0}
     ).json()["id"]
+    # the lease starts with the first step, not the scene build (seconds on a loaded machine): seen
+    # stepping, then silent
+    wait_for(lambda: client.get(f"/api/episodes/{run_id}").json()["step"] > 0, timeout=60, what="the first step")
     time.sleep(2.5)  # the main server is gone: nobody polls
     result = finished(client, run_id)["result"]
     assert result["outcome"] == "lost_client" and result["steps"] > 0
