@@ -622,6 +622,11 @@ def episodes_dir(folder: Path, driver: str, split: str = "heldout") -> Path:
     return folder / (name if split == "heldout" else f"{name}-{split}")
 
 
+def episode_results(folder: Path, driver: str) -> list[dict]:
+    """An arm's held-out closed-loop episodes under ``driver`` (a condition), in seed order."""
+    return [json.loads(p.read_text()) for p in sorted(episodes_dir(folder, driver).glob("*.json"))]
+
+
 def stage_closed_loop(
     task: str,
     folder: Path,
@@ -724,7 +729,7 @@ def stage_select(
         config = json.loads((candidate / "config.json").read_text())
         step = int(config["training"].get("trained_steps", config["training"]["steps"]))
         rollouts = stage_closed_loop(task, candidate, n, max_steps, size, driver, split="train", look=look)
-        heldout = [json.loads(p.read_text()) for p in sorted(episodes_dir(candidate, driver).glob("*.json"))]
+        heldout = episode_results(candidate, driver)
         rows.append(
             {
                 "checkpoint": str(candidate.relative_to(folder)) if candidate != folder else "final",
@@ -767,7 +772,7 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
     for name in arms(task):
         folder = arm_dir(out, task, name)
         offline = json.loads((folder / "offline.json").read_text()) if (folder / "offline.json").exists() else None
-        episodes = [json.loads(p.read_text()) for p in sorted(episodes_dir(folder, driver).glob("*.json"))]
+        episodes = episode_results(folder, driver)
         if offline is None and not episodes:
             continue
         k = sum(e["success"] for e in episodes)
@@ -862,7 +867,7 @@ def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: in
     partial = MILESTONE[task]
     done = []
     for name in arms(task):
-        eps = [json.loads(p.read_text()) for p in sorted(episodes_dir(arm_dir(out, task, name), driver).glob("*.json"))]
+        eps = episode_results(arm_dir(out, task, name), driver)
         if eps:
             done.append((name, eps))
     if not done:
@@ -923,7 +928,7 @@ def plot_data_curve(out: Path, task: str, driver: str, path: Path) -> Path | Non
     curves: dict[str, list[tuple[int, list[dict]]]] = {}
     for name, arm in arms(task).items():
         folder = arm_dir(out, task, name)
-        eps = [json.loads(p.read_text()) for p in sorted(episodes_dir(folder, driver).glob("*.json"))]
+        eps = episode_results(folder, driver)
         if "curve" not in arm or not eps or not (folder / "config.json").exists():
             continue
         demos = len(json.loads((folder / "config.json").read_text())["training"]["train_episodes"])
