@@ -3,10 +3,13 @@ intrinsics (what a calibration gives: pinhole and, for the TUM Kinect, its disto
 and self-calibrated (SIMPLE_RADIAL refined in bundle adjustment), against the sets' ground truth.
 
     nice -n 10 .venv/bin/python bench/calibration.py --out /tmp/demoat-calibration-bench
+    nice -n 10 .venv/bin/python bench/calibration.py --mapper global --out /tmp/demoat-calibration-bench
 
 Sets: ../shared/data/video/tum-fr1-rpy (hand-held Kinect video, 300 frames, 100 sampled at the
 pipeline's 10 fps) and ../shared/data/sfm/{templeRing,fountain-P11} (posed photographs). Each
 finished run is one line of OUT/rows.jsonl, so an interrupted run resumes; --report only prints.
+--mapper picks COLMAP's mapper (workers.pipeline.options.MAPPERS; each cached apart, the table has
+every mapper run so far).
 Focal error is the self-calibrated focal length against the true fx (with known intrinsics it is
 held at the true value); trajectory errors are after a Sim(3) alignment of the camera centres.
 """
@@ -29,6 +32,7 @@ import numpy as np  # noqa: E402
 from core.geometry import rotation_angle  # noqa: E402
 from core.trajectory import Trajectory, ate_rmse, path_length, read_tum  # noqa: E402
 from workers.pipeline.offline import run_offline  # noqa: E402
+from workers.pipeline.options import MAPPERS, PipelineOptions  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data"
 
@@ -84,19 +88,24 @@ def pose_errors(est: Trajectory, gt: Trajectory) -> dict:
     }
 
 
-def run(s: dict, arm: str, out: Path) -> dict:
+def run(s: dict, arm: str, out: Path, mapper: str = "incremental") -> dict:
     known = arm == "known"
-    ws = out / f"{s['set']}-{arm}"
+    ws = out / (f"{s['set']}-{arm}" + ("" if mapper == "incremental" else f"-{mapper}"))
     t = time.perf_counter()
     try:
         report = run_offline(
-            s["source"], ws, intrinsics=s["K"] if known else None, distortion=s["distortion"] if known else None
+            s["source"],
+            ws,
+            PipelineOptions(mapper=mapper),
+            intrinsics=s["K"] if known else None,
+            distortion=s["distortion"] if known else None,
         )
     except ValueError as e:
-        return {"set": s["set"], "arm": arm, "error": str(e), "seconds": time.perf_counter() - t}
+        return {"set": s["set"], "arm": arm, "mapper": mapper, "error": str(e), "seconds": time.perf_counter() - t}
     row = {
         "set": s["set"],
         "arm": arm,
+        "mapper": mapper,
         "frames": report["frames"],
         "registered": report["registered"],
         "model": report["camera"]["model"],
@@ -114,17 +123,18 @@ def run(s: dict, arm: str, out: Path) -> dict:
 
 def table(rows: list[dict]) -> str:
     lines = [
-        "| set | intrinsics | camera | registered | focal (true fx) | focal error | ATE / path | "
+        "| set | intrinsics | mapper | camera | registered | focal (true fx) | focal error | ATE / path | "
         "median orientation error | flags | seconds (load) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         arm = "known, held fixed" if r["arm"] == "known" else "self-calibrated"
+        mapper = r.get("mapper", "incremental")  # rows from before the mapper was a choice
         if "error" in r:
-            lines.append(f"| {r['set']} | {arm} | — | failed: {r['error']} | | | | | | {r['seconds']:.0f} |")
+            lines.append(f"| {r['set']} | {arm} | {mapper} | — | failed: {r['error']} | | | | | | {r['seconds']:.0f} |")
             continue
         lines.append(
-            f"| {r['set']} | {arm} | {r['model']} | {r['registered']}/{r['frames']} | "
+            f"| {r['set']} | {arm} | {mapper} | {r['model']} | {r['registered']}/{r['frames']} | "
             f"{r['focal_px']:.1f} ({r['true_fx']:.1f}) | {100 * r['focal_err']:+.1f} % | "
             f"{100 * r['ate_frac']:.2f} % ({1000 * r['ate_m']:.1f} mm) | {r['rot_med_deg']:.2f}° | "
             f"{', '.join(r['flags']) or 'none'} | {r['seconds']:.0f} ({r['load']:.1f}) |"
@@ -136,6 +146,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("/tmp/demoat-calibration-bench"))
     ap.add_argument("--report", action="store_true", help="only print the table of the runs finished so far")
+    ap.add_argument("--mapper", choices=MAPPERS, default="incremental", help="COLMAP's mapper for the runs")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     cache = args.out / "rows.jsonl"
@@ -143,17 +154,17 @@ def main() -> None:
     if cache.exists():
         for line in cache.read_text().splitlines():
             r = json.loads(line)
-            done[(r["set"], r["arm"])] = r
+            done[(r["set"], r["arm"], r.get("mapper", "incremental"))] = r
     rows = []
     for s in sets():
         for arm in ("self", "known"):
-            if (s["set"], arm) not in done and not args.report:
-                print(f"  {s['set']} {arm}…", file=sys.stderr, flush=True)
-                done[(s["set"], arm)] = run(s, arm, args.out)
+            key = (s["set"], arm, args.mapper)
+            if key not in done and not args.report:
+                print(f"  {s['set']} {arm} ({args.mapper})…", file=sys.stderr, flush=True)
+                done[key] = run(s, arm, args.out, args.mapper)
                 with open(cache, "a") as f:
-                    f.write(json.dumps(done[(s["set"], arm)]) + "\n")
-            if (s["set"], arm) in done:
-                rows.append(done[(s["set"], arm)])
+                    f.write(json.dumps(done[key]) + "\n")
+        rows += [done[k] for k in done if k[0] == s["set"]]
     if not rows:
         print(f"(no real sets under {SHARED}: nothing to measure)")
         return
