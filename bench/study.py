@@ -127,6 +127,19 @@ def arms(task: str) -> dict[str, dict]:
         "snapshot": "ground_truth-lived-in",
         "look": "lived-in",
     }
+    # the home arm at 16 000 steps without the random crop (jitter alone): a crop moves the object
+    # in the image by up to 4 px of 72 (3.6° of bearing across, 2.8° up and down) under the same
+    # label, which may teach the net to aim loosely; the frame is then always the centre crop, as
+    # at inference
+    out["spatial-jitter-100-home-16k"] = {**out["spatial-aug-100-home-16k"], "augmentations": ["jitter"]}
+    del out["spatial-jitter-100-home-16k"]["curve"]  # another recipe: not a point of the data curve
+    # the other way: the crop's span doubled (8 px of 80 each way; the centre crop then sees 80 % of
+    # the frame's width, not 89 %, each pixel a little larger)
+    out["spatial-crop2x-100-home-16k"] = {
+        **out["spatial-aug-100-home-16k"],
+        "preprocess": {**out["spatial-aug-100-home-16k"]["preprocess"], "size": 80},
+    }
+    del out["spatial-crop2x-100-home-16k"]["curve"]
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
     out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
     # the same seeing two steps' frames (t − 1, t): the tool slowing down, when the fingers close
@@ -146,6 +159,12 @@ def arms(task: str) -> dict[str, dict]:
     }
     # the same trained twice as long (resumed from the 8000-step run when its folder is copied over)
     out["spatial-grip3-100-home-16k"] = {**out["spatial-grip3-100-home"], "steps": 16_000}
+    # stack's three-frame arm with push's random crop added to its rotation and jitter (on push the
+    # crop was what held the closed loop together: without it 9/50, with it 26–28)
+    out["spatial-grip3-crop-100-home"] = {
+        **out["spatial-grip3-100-home"],
+        "augmentations": ["crop", "rotate", "jitter"],
+    }
     # the home arm seeing two steps' frames (for push: the object's drift shows between them)
     out["spatial-aug2-100-home"] = {
         **out["spatial-aug-100-home"],
