@@ -119,8 +119,6 @@ def arms(task: str) -> dict[str, dict]:
             "fraction": pct / 100,
             "curve": "spatial, home, 16 000 steps",
         }
-    for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
-        out[name]["curve"] = "spatial, home, 16 000 steps"
     # the home arm at 16 000 steps in the lived-in rooms (the table in use: sim.textures.lived_in_table)
     out["spatial-aug-100-lived-16k"] = {
         **out["spatial-aug-100-home-16k"],
@@ -132,14 +130,16 @@ def arms(task: str) -> dict[str, dict]:
     # label, which may teach the net to aim loosely; the frame is then always the centre crop, as
     # at inference
     out["spatial-jitter-100-home-16k"] = {**out["spatial-aug-100-home-16k"], "augmentations": ["jitter"]}
-    del out["spatial-jitter-100-home-16k"]["curve"]  # another recipe: not a point of the data curve
     # the other way: the crop's span doubled (8 px of 80 each way; the centre crop then sees 80 % of
     # the frame's width, not 89 %, each pixel a little larger)
     out["spatial-crop2x-100-home-16k"] = {
         **out["spatial-aug-100-home-16k"],
         "preprocess": {**out["spatial-aug-100-home-16k"]["preprocess"], "size": 80},
     }
-    del out["spatial-crop2x-100-home-16k"]["curve"]
+    # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
+    # derived from them above (other looks, other recipes) are not points of it
+    for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
+        out[name]["curve"] = "spatial, home, 16 000 steps"
     # the home arm with its idle steps kept for the gripper head (a grasp's pause is when the fingers close)
     out["spatial-grip-100-home"] = {**out["spatial-aug-100-home"], "idle_steps": "gripper"}
     # the same seeing two steps' frames (t − 1, t): the tool slowing down, when the fingers close
