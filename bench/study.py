@@ -136,6 +136,12 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-aug-100-home-16k"],
         "preprocess": {**out["spatial-aug-100-home-16k"]["preprocess"], "size": 80},
     }
+    # DAgger's states (sim.takeover): the home arm's demonstrations and, in the same scenes, the
+    # demonstrator's corrections from wherever the home arm's own policy had taken the tool
+    out["spatial-dagger-100-home-16k"] = {
+        **out["spatial-aug-100-home-16k"],
+        "takeover_of": "spatial-aug-100-home-16k",
+    }
     # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
     # derived from them above (other looks, other recipes) are not points of it
     for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
@@ -159,6 +165,8 @@ def arms(task: str) -> dict[str, dict]:
     }
     # the same trained twice as long (resumed from the 8000-step run when its folder is copied over)
     out["spatial-grip3-100-home-16k"] = {**out["spatial-grip3-100-home"], "steps": 16_000}
+    # stack's three-frame arm on its demonstrations and the corrections from where it took the tool
+    out["spatial-grip3-dagger-100-home"] = {**out["spatial-grip3-100-home"], "takeover_of": "spatial-grip3-100-home"}
     # stack's three-frame arm with push's random crop added to its rotation and jitter (on push the
     # crop was what held the closed loop together: without it 9/50, with it 26–28)
     out["spatial-grip3-crop-100-home"] = {
@@ -189,7 +197,7 @@ def arms(task: str) -> dict[str, dict]:
 
 
 # an arm's keys for this bench alone (where its data come from, what it is made of), not the training's
-STUDY_KEYS = ("snapshot", "look", "demos", "curve", "kept_of", "ensemble_of")
+STUDY_KEYS = ("snapshot", "look", "demos", "curve", "kept_of", "ensemble_of", "takeover_of")
 
 
 def training_recipe(arm: dict) -> dict:
@@ -734,6 +742,92 @@ def stage_closed_loop(
     return [json.loads(cache[seed].read_text()) for seed in seeds]
 
 
+# the share of an episode's steps the policy drives before the demonstrator takes over is drawn from
+# the seed: at least TAKEOVER_FIRST steps, at most TAKEOVER_LAST of the closed loop's length
+TAKEOVER_FIRST, TAKEOVER_LAST = 5, 0.8
+
+
+def takeover_step(seed: int, max_steps: int) -> int:
+    """After how many of the policy's steps the demonstrator of ``seed`` takes over."""
+    return int(np.random.default_rng([seed, 17]).integers(TAKEOVER_FIRST, int(TAKEOVER_LAST * max_steps) + 1))
+
+
+def stage_takeover(
+    task: str,
+    base: Path,
+    n: int,
+    out: Path,
+    size: tuple[int, int],
+    max_steps: int,
+    look: str = "studio",
+    least_step: str = "none",
+    step_length_m: float | None = None,
+    shard: tuple[int, int] = (0, 1),
+) -> list[Path]:
+    """DAgger's states (``sim.takeover``), cached: in each of the first ``n`` training scenes the
+    policy in ``base`` drives the sim robot — in this process, through the safety layer and the
+    control loop the closed loop uses (``robot.control.run_episode``), with its step length and
+    least step — for :func:`takeover_step` steps, and then the scene's demonstrator takes over
+    from wherever the tool is and its correction is recorded as a demonstration. Scenes the policy
+    finished on its own before then, and corrections that failed, are left out (``skipped.json``
+    says why). ``shard`` as :func:`stage_record`'s."""
+    import tempfile
+    from functools import partial
+
+    from tqdm import tqdm
+
+    from robot.control import EpisodeSpec, run_episode
+    from robot.drivers.sim import SimConfig, SimRobot
+    from sim.record import EpisodeConfig
+    from sim.takeover import record_takeover
+
+    where = out / "episodes" / f"takeover-{base.name}"
+    folders = []
+    policy, least, robot = None, least_step_norm(base, least_step), None
+    try:
+        for i in tqdm(range(n), desc=f"takeover {base.name}", unit="demo"):
+            seed = RECORD_SEED["train"] + i
+            folder = where / f"{task}_{seed:06d}"
+            skipped = folder / "skipped.json"
+            if not (folder / "meta.json").exists() and not skipped.exists():
+                if i % shard[1] != shard[0]:
+                    continue  # another process's, not recorded yet
+                if robot is None:
+                    policy = load_arm_policy(base)
+                    robot = SimRobot(SimConfig(task=task, width=size[0], height=size[1], look=look))
+                    robot.connect()
+                robot.reset_fault("study")
+                robot.arm("study")
+                steps = takeover_step(seed, max_steps)
+                spec = EpisodeSpec(
+                    task=task,
+                    seed=seed,
+                    split="train",
+                    max_steps=steps,
+                    step_length_m=step_length_m,
+                    min_step_norm=least,
+                    record_video=False,
+                )
+                with tempfile.TemporaryDirectory(prefix="takeover-") as tmp:
+                    result = run_episode(robot, policy, spec, tmp)
+                if result.success:
+                    folder.mkdir(parents=True, exist_ok=True)
+                    skipped.write_text(json.dumps({"why": "the policy succeeded", "steps": result.steps}))
+                    continue
+                cfg = EpisodeConfig(task=task, seed=seed, split="train", width=size[0], height=size[1], look=look)
+                recorded_ = robot.on_sim_thread(
+                    partial(record_takeover, robot.env.world, cfg, folder, after_steps=result.steps, by=base.name)
+                )
+                if not recorded_.success:
+                    skipped.write_text(json.dumps({"why": "the correction failed", "steps": result.steps}))
+            if (folder / "meta.json").exists() and not skipped.exists():
+                folders.append(folder)
+    finally:
+        if robot is not None:
+            robot.disconnect()
+    return folders
+
+
 def stage_select(
     task: str, folder: Path, n: int, max_steps: int, size: tuple[int, int], driver: str = "sim", look: str = "studio"
 ) -> list[dict]:
@@ -1017,6 +1111,11 @@ def main() -> None:
     )
     ap.add_argument("--record-only", action="store_true", help="record (and cache) the demonstrations, then stop")
     ap.add_argument(
+        "--takeover-only",
+        action="store_true",
+        help="record (and cache) the chosen DAgger arms' corrections (this process's --shard), then stop",
+    )
+    ap.add_argument(
         "--pipeline-demos",
         type=int,
         default=0,
@@ -1086,10 +1185,12 @@ def main() -> None:
         snapshots["ground_truth-slips"] = stage_snapshot(
             args.task, slipping, heldout_eps, args.out, "ground_truth-slips"
         )
+    recordings = {"ground_truth": (train_eps, heldout_eps)}
     for key in sorted(wanted & elsewhere):  # the offline metrics meet the same look
         look, slips = recording(key)
         heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look)
         demos = stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look)
+        recordings[key] = (demos, heldout)
         snapshots[key] = stage_snapshot(args.task, demos, heldout, args.out, key)
     if args.pipeline_demos or any(w.startswith("pipeline") for w in wanted):
         t = time.perf_counter()
@@ -1101,6 +1202,22 @@ def main() -> None:
         arm = arms(args.task)[name]
         snapshot = snapshots[arm.get("snapshot", "ground_truth")]
         look = arm.get("look", "studio")
+        if arm.get("takeover_of"):  # the base arm's demonstrations and the corrections from its policy's states
+            key, base = arm.get("snapshot", "ground_truth"), arm_dir(args.out, args.task, arm["takeover_of"])
+            if not (base / "seconds.json").exists():
+                raise SystemExit(f"{name} needs {arm['takeover_of']} trained first: run that arm")
+            length = metric_step(snapshots, snapshot)
+            t = time.perf_counter()
+            takeovers = stage_takeover(
+                args.task, base, args.demos, args.out, size, args.max_steps, look, args.least_step, length, shard
+            )
+            stamps[f"{name}_takeover_s"] = time.perf_counter() - t
+            if args.takeover_only:
+                continue
+            demos, heldout = recordings[key]
+            snapshot = stage_snapshot(args.task, demos + takeovers, heldout, args.out, f"{key}-takeover")
+        elif args.takeover_only:
+            continue
         t = time.perf_counter()
         kept, members = arm.get("kept_of"), arm.get("ensemble_of")
         if kept:

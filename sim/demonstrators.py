@@ -149,18 +149,38 @@ class PushScript(Script):
     def _behind(self, o: np.ndarray, d: np.ndarray, gap: float) -> np.ndarray:
         return o - d * (self.radius + gap)
 
+    def _in_line(self) -> bool:
+        """The pusher is at pushing height behind the object, heading through it towards the target
+        (within the drift a push tolerates): carrying on pushing is the way from here."""
+        o = self._object_xy()
+        rem = self.target - o
+        dist = float(np.linalg.norm(rem))
+        p = self.hand.pose
+        if dist < 0.012 or abs(p.tcp[2] - self.height) > 0.012:
+            return False
+        heading = np.array([np.cos(p.yaw), np.sin(p.yaw)])
+        rel = o - p.tcp[:2]
+        off = abs(float(heading[0] * rel[1] - heading[1] * rel[0]))
+        ahead = float(heading @ rel)  # the object in front of the pusher, not beside or behind it
+        aimed = float(heading @ (rem / dist)) >= np.cos(np.radians(25))
+        return off <= 0.012 and aimed and 0 < ahead < self.radius + 0.06
+
     def task(self) -> Iterator[Frame]:
         yield from self.grip(True)  # people push with the jaws shut
-        for _approach in range(6):
+        for approach in range(6):
             o = self._object_xy()
             if np.linalg.norm(self.target - o) < 0.012:
                 return
-            d = _unit(self.target - o)
-            yaw = float(np.arctan2(d[1], d[0]))
-            xy = self._behind(o, d, 0.04)
-            yield from self.move(ToolPose(np.array([*xy, self.height + 0.09]), yaw, self.pitch, self.hand.pose.roll))
-            yield from self.human_pause()
-            yield from self.move(ToolPose(np.array([*xy, self.height]), yaw, self.pitch, 0.0), speed=0.12)
+            # taking over a push under way (sim.takeover): no lift and fresh approach while it is in line
+            if not (approach == 0 and self._in_line()):
+                d = _unit(self.target - o)
+                yaw = float(np.arctan2(d[1], d[0]))
+                xy = self._behind(o, d, 0.04)
+                yield from self.move(
+                    ToolPose(np.array([*xy, self.height + 0.09]), yaw, self.pitch, self.hand.pose.roll)
+                )
+                yield from self.human_pause()
+                yield from self.move(ToolPose(np.array([*xy, self.height]), yaw, self.pitch, 0.0), speed=0.12)
             for _leg in range(12):
                 o = self._object_xy()
                 rem = self.target - o
@@ -204,6 +224,9 @@ class StackScript(Script):
         self.base, self.top = objs[0], objs[1]
         self.pitch = np.radians(self.rng.uniform(55, 65))
 
+    def _lifted(self) -> bool:
+        return bool(self.world.object_position(1)[2] > TABLE_TOP + self.top.half_height + 0.03)
+
     def _grasp_yaw(self, index: int, spec) -> float:
         if spec.shape != "box":
             return np.pi / 2 + self.rng.uniform(-0.2, 0.2)
@@ -216,8 +239,10 @@ class StackScript(Script):
 
     def task(self) -> Iterator[Frame]:
         top_h = self.top.half_height
-        held = False
-        for attempt in range(4):
+        lift_z = TABLE_TOP + 2 * self.base.half_height + 2 * top_h + 0.07
+        # taking over with the object already in the fingers (sim.takeover): carry it from here
+        held = self.hand.gripper_closed and self._lifted()
+        for attempt in range(0 if held else 4):
             o = self.world.object_position(1)
             yaw = self._grasp_yaw(1, self.top)
             heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
@@ -226,13 +251,16 @@ class StackScript(Script):
             above = ToolPose(np.array([o[0], o[1], grasp_z + 0.1]) + miss, yaw, self.pitch, self.hand.pose.roll)
             if self.hand.gripper_closed:
                 yield from self.grip(False)
-            yield from self.move(above)
-            yield from self.human_pause()
+            # taking over beside the object at grasping height: close in on it from here, not from above
+            tcp = self.hand.pose.tcp
+            beside = np.linalg.norm(tcp[:2] - o[:2]) < 0.025 and abs(tcp[2] - grasp_z) < 0.03
+            if not (attempt == 0 and beside):
+                yield from self.move(above)
+                yield from self.human_pause()
             yield from self.move(above.moved(tcp=np.array([o[0], o[1], grasp_z]) + miss, roll=0.0), speed=0.1)
             yield from self.grip(True)
-            lift_z = TABLE_TOP + 2 * self.base.half_height + 2 * top_h + 0.07
             yield from self.move(self.hand.pose.moved(tcp=np.array([*self.hand.pose.tcp[:2], lift_z])), speed=0.15)
-            if self.world.object_position(1)[2] > TABLE_TOP + top_h + 0.03:
+            if self._lifted():
                 held = True
                 break
             yield from self.pause(self.rng.uniform(0.2, 0.5))  # "missed it"

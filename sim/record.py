@@ -117,6 +117,25 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
     script = SCRIPTS[cfg.task](world, hand, rs["script"], plan)
     first = hand.current()
     world.set_tool_pose(first.R_wc, first.c)
+    try:
+        return capture(world, script, cfg, out, covered=covered, dropped=dropped)
+    finally:
+        world.close()
+
+
+def capture(
+    world: World,
+    script,
+    cfg: EpisodeConfig,
+    out: Path,
+    *,
+    covered: range = range(0),
+    dropped: range = range(0),
+    extra: dict | None = None,
+) -> EpisodeResult:
+    """Film ``script`` acting in ``world`` from where the tool is now: the episode's files in ``out``
+    (``extra``: more fields for its meta). The world stays open (the caller's)."""
+    spec = world.spec
     (out / "tool_mask.png").write_bytes(
         png_bytes(np.where(world.tool_mask(), 0, 255).astype(np.uint8)[..., None].repeat(3, 2))
     )
@@ -189,6 +208,7 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
         "aberrant": cfg.aberrant,
         "slips": cfg.slips,
         "look": cfg.look,
+        **(extra or {}),
         "tool": {
             "tcp_camera_frame": TCP.tolist(),
             "fingertip_depth": TIP_Z,
@@ -198,7 +218,6 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
         "frames": per_frame,
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
-    world.close()
     return EpisodeResult(str(out), len(per_frame), success, cfg.aberrant, len(per_frame) / cfg.fps)
 
 

@@ -1,0 +1,122 @@
+"""The demonstrator taking over mid-episode (sim.takeover): from where a controller left the tool,
+it finishes the task, and its correction is filmed as a demonstration that starts there."""
+
+import json
+
+import numpy as np
+import pytest
+
+from core.trajectory import read_tum
+from robot.control import EpisodeSpec, run_episode
+from robot.drivers.sim import SimConfig, SimRobot
+from robot.policies import ConstantPolicy
+from sim.demonstrators import MIN_TCP_HEIGHT
+from sim.env import GrabberEnv
+from sim.record import EpisodeConfig
+from sim.scene import TABLE_TOP
+from sim.takeover import record_takeover, tool_pose_of
+from sim.tool import TCP, camera_centre_for_tcp, tool_orientation
+
+SIZE = (96, 72)
+SEED = 11
+
+
+def _tcp_path(folder):
+    tr = read_tum(folder / "groundtruth.txt")
+    return np.array([c + R @ TCP for R, c in zip(tr.R, tr.c, strict=True)])
+
+
+def test_tool_pose_of_inverts_the_hands_pose():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        yaw, pitch, roll = rng.uniform(-3, 3), rng.uniform(0.2, 1.3), rng.uniform(-0.4, 0.4)
+        tcp = rng.uniform(-0.3, 0.3, 3)
+        R = tool_orientation(yaw, pitch, roll)
+        p = tool_pose_of(R, camera_centre_for_tcp(R, tcp))
+        np.testing.assert_allclose(tool_orientation(p.yaw, p.pitch, p.roll), R, atol=1e-9)
+        np.testing.assert_allclose(p.tcp, tcp, atol=1e-9)
+
+
+def test_the_demonstrator_finishes_a_push_the_robot_took_off_course(tmp_path):
+    # the sim robot, through its safety layer, drives the tool sideways and down for eight steps
+    stray = np.array([0.6, 0.0, 0.5, 1, 0, 0, 0, 1, 0, 1.0])
+    robot = SimRobot(SimConfig(task="push", width=SIZE[0], height=SIZE[1]))
+    with robot:
+        robot.arm("test")
+        spec = EpisodeSpec(task="push", seed=SEED, split="train", max_steps=8, record_video=False)
+        result = run_episode(robot, ConstantPolicy(stray, task="push", step_m=0.01), spec, tmp_path / "robot")
+        assert result.steps == 8 and not result.success
+        R, c = robot.on_sim_thread(lambda: robot.env.world.tool_pose())
+        cfg = EpisodeConfig(task="push", seed=SEED, split="train", width=SIZE[0], height=SIZE[1])
+        out = tmp_path / "takeover"
+        rec = robot.on_sim_thread(lambda: record_takeover(robot.env.world, cfg, out, after_steps=8, by="constant"))
+    meta = json.loads((out / "meta.json").read_text())
+    assert rec.success and meta["success"]
+    assert meta["takeover"] == {"after_steps": 8, "by": "constant"}
+    tr = read_tum(out / "groundtruth.txt")
+    assert len(tr.c) == rec.frames == len(meta["frames"])
+    # the demonstration starts where the robot left the tool, not where the seed's demonstrator began
+    np.testing.assert_allclose(tr.c[0], c, atol=1e-6)
+    np.testing.assert_allclose(tr.R[0], R, atol=1e-6)
+    assert np.linalg.norm(tr.c[0] - GrabberEnv.default_start(SEED)[1]) > 0.03
+
+
+def _pose_at(tcp, yaw, pitch):
+    R = tool_orientation(yaw, pitch)
+    return R, camera_centre_for_tcp(R, tcp)
+
+
+def test_a_push_in_line_is_carried_on_not_lifted_and_begun_again(tmp_path):
+    env = GrabberEnv("push", width=SIZE[0], height=SIZE[1])
+    env.reset(seed=SEED, split="train")
+    w = env.world
+    o, target = w.object_position(0)[:2], np.array(w.spec.target)
+    d = (target - o) / np.linalg.norm(target - o)
+    z = TABLE_TOP + MIN_TCP_HEIGHT + 0.003
+    tcp = np.array([*(o - d * (w.spec.objects[0].footprint_radius + 0.03)), z])
+    env.reset(seed=SEED, split="train", start=_pose_at(tcp, float(np.arctan2(d[1], d[0])), np.radians(50)))
+    env.move_to(*env.commanded_pose(), gripper=1, duration_s=0.5)  # the jaws shut, as a push has them
+    cfg = EpisodeConfig(task="push", seed=SEED, split="train", width=SIZE[0], height=SIZE[1])
+    rec = record_takeover(env.world, cfg, tmp_path / "t", after_steps=1)
+    env.close()
+    path = _tcp_path(tmp_path / "t")
+    assert rec.success
+    # the first two seconds: pushing along the table, not up to the approach height 9 cm above it
+    assert path[:60, 2].max() < z + 0.01
+    assert np.linalg.norm(path[60, :2] - path[0, :2]) > 0.02
+
+
+def test_a_grasp_beside_the_object_closes_in_from_there(tmp_path):
+    env = GrabberEnv("stack", width=SIZE[0], height=SIZE[1])
+    env.reset(seed=SEED, split="train")
+    w = env.world
+    top = w.spec.objects[1]
+    o = w.object_position(1)
+    grasp_z = TABLE_TOP + max(top.half_height, MIN_TCP_HEIGHT)
+    yaw = np.pi / 2
+    tcp = np.array([o[0], o[1] - 0.015, grasp_z + 0.01])  # a little short of it, towards the demonstrator
+    env.reset(seed=SEED, split="train", start=_pose_at(tcp, yaw, np.radians(60)))
+    env.hold(0.3)
+    assert np.linalg.norm(w.object_position(1)[:2] - o[:2]) < 0.005  # the fingers did not knock it over
+    cfg = EpisodeConfig(task="stack", seed=SEED, split="train", width=SIZE[0], height=SIZE[1])
+    rec = record_takeover(env.world, cfg, tmp_path / "t", after_steps=1)
+    env.close()
+    meta = json.loads((tmp_path / "t" / "meta.json").read_text())
+    closed = next(f["index"] for f in meta["frames"] if f["gripper"])
+    path = _tcp_path(tmp_path / "t")
+    assert rec.success
+    # up to the grasp the tool stayed low: it did not go back 10 cm above the object first
+    assert path[: closed + 1, 2].max() < grasp_z + 0.03
+
+
+def test_the_world_must_match_the_config(tmp_path):
+    env = GrabberEnv("push", width=SIZE[0], height=SIZE[1])
+    env.reset(seed=SEED, split="train")
+    try:
+        with pytest.raises(ValueError, match="96×72"):
+            record_takeover(env.world, EpisodeConfig(task="push", seed=SEED), tmp_path / "t", after_steps=1)
+        with pytest.raises(ValueError, match="not a stack scene"):
+            cfg = EpisodeConfig(task="stack", seed=SEED, width=SIZE[0], height=SIZE[1])
+            record_takeover(env.world, cfg, tmp_path / "u", after_steps=1)
+    finally:
+        env.close()
