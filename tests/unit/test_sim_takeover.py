@@ -16,6 +16,7 @@ from sim.record import EpisodeConfig
 from sim.scene import TABLE_TOP
 from sim.takeover import record_takeover, tool_pose_of
 from sim.tool import TCP, camera_centre_for_tcp, tool_orientation
+from workers.datasets.episodes import from_sim_episode
 
 SIZE = (96, 72)
 SEED = 11
@@ -59,6 +60,9 @@ def test_the_demonstrator_finishes_a_push_the_robot_took_off_course(tmp_path):
     np.testing.assert_allclose(tr.c[0], c, atol=1e-6)
     np.testing.assert_allclose(tr.R[0], R, atol=1e-6)
     assert np.linalg.norm(tr.c[0] - GrabberEnv.default_start(SEED)[1]) > 0.03
+    # in a snapshot it stands beside the seed's own demonstration, under its own id
+    ep = from_sim_episode(out)
+    assert ep.id == "takeover-takeover" and ep.labels["takeover"]["after_steps"] == 8
 
 
 def _pose_at(tcp, yaw, pitch):

@@ -146,6 +146,9 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
     }
     truth = np.concatenate([acts.dx, acts.rot6d, grip[1:, None]], axis=1).astype(np.float32)
     objects = [o["kind"] for o in meta.get("objects", []) if o.get("role") in ("object", "top", "base")]
+    # a demonstrator's correction from where a policy had taken the tool (sim.takeover), beside the
+    # same seed's demonstration
+    name = folder.name + ("-takeover" if meta.get("takeover") else "")
     common = {
         "scene": f"room{meta['room']}",
         "objects": objects,
@@ -156,11 +159,12 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
             "sim_split": meta["split"],
             "success": meta["success"],
             "aberrant": meta["aberrant"],
+            **({"takeover": meta["takeover"]} if meta.get("takeover") else {}),
         },
     }
     if workspace is None:
         return EpisodeData(
-            id=folder.name,
+            id=name,
             frames=np.stack(imgs[:-1]),
             actions=truth,
             scale=acts.scale,
@@ -168,7 +172,7 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
             unimitated=sorted(slipped),
             **common,
         )
-    (pipe,) = from_workspace(workspace, episode_id=folder.name, missing_gripper="open")[:1]
+    (pipe,) = from_workspace(workspace, episode_id=name, missing_gripper="open")[:1]
     names = [Path(p).name for p in pipe.frames]
     sampled = {f"{i:06d}.jpg": k for k, i in enumerate(index)}
     keep = [sampled[n] for n in names if n in sampled and sampled[n] < len(truth)]
@@ -176,7 +180,7 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
     if pipe.labels["gripper"] != "fingers stage":  # no detector ran: the gripper is the simulator's
         actions[:, 9] = truth[keep][:, 9]
     return EpisodeData(
-        id=folder.name,
+        id=name,
         frames=[Path(p) for p in pipe.frames][: len(keep)],
         actions=actions,
         actions_gt=truth[keep],
