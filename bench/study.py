@@ -142,6 +142,11 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-aug-100-home-16k"],
         "takeover_of": "spatial-aug-100-home-16k",
     }
+    # the same at 8 000 steps, from the states of the 16 000-step run's 8 000-step weights
+    out["spatial-dagger-100-home"] = {
+        **out["spatial-aug-100-home"],
+        "takeover_of": "spatial-aug-100-home-16k-at-8k",
+    }
     # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
     # derived from them above (other looks, other recipes) are not points of it
     for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
@@ -555,6 +560,15 @@ def stage_kept(name: str, source: str, step: int, out: Path, task: str) -> Path:
 ENSEMBLE = "ensemble.json"  # an ensemble arm's folder: its members' folders, instead of a checkpoint
 
 
+def trained(out: Path, task: str, name: str) -> bool:
+    """Whether the arm ``name`` has a checkpoint trained to its arm's steps (a 16 000-step run's folder
+    may hold an 8 000-step result it resumes from)."""
+    config = arm_dir(out, task, name) / "config.json"
+    want = arms(task)[name].get("steps")
+    done = json.loads(config.read_text())["training"] if config.exists() else None
+    return done is not None and not (want and done.get("trained_steps", done.get("steps")) != want)
+
+
 def stage_ensemble(name: str, members: list[str], out: Path, task: str) -> Path:
     """The arm ``name``'s folder for the trained arms ``members`` acting as one (policy.ensemble):
     their names in ``ensemble.json`` (sibling folders), and the first one's normalisation (the
@@ -562,10 +576,7 @@ def stage_ensemble(name: str, members: list[str], out: Path, task: str) -> Path:
     arm's steps: a 16 000-step run's folder may hold an 8 000-step result it resumes from."""
     folder = arm_dir(out, task, name)
     for m in members:
-        config = arm_dir(out, task, m) / "config.json"
-        want = arms(task)[m].get("steps")
-        done = json.loads(config.read_text())["training"] if config.exists() else None
-        if done is None or (want and done.get("trained_steps", done.get("steps")) != want):
+        if not trained(out, task, m):
             raise SystemExit(f"{name} is the ensemble of {', '.join(members)}: train {m} first")
     folder.mkdir(parents=True, exist_ok=True)
     (folder / ENSEMBLE).write_text(json.dumps({"members": members}, indent=1))
@@ -1204,7 +1215,7 @@ def main() -> None:
         look = arm.get("look", "studio")
         if arm.get("takeover_of"):  # the base arm's demonstrations and the corrections from its policy's states
             key, base = arm.get("snapshot", "ground_truth"), arm_dir(args.out, args.task, arm["takeover_of"])
-            if not (base / "seconds.json").exists():
+            if not trained(args.out, args.task, arm["takeover_of"]):
                 raise SystemExit(f"{name} needs {arm['takeover_of']} trained first: run that arm")
             length = metric_step(snapshots, snapshot)
             t = time.perf_counter()
