@@ -147,6 +147,14 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-aug-100-home"],
         "takeover_of": "spatial-aug-100-home-16k-at-8k",
     }
+    # the same, with the demonstrator taking over only once the policy has reached the object (a
+    # random few steps after), so that the corrections start from the policy's own contact: session
+    # 15's corrections mostly started before it, and their frames taught the approach, not the push
+    out["spatial-dagger-reached-100-home"] = {
+        **out["spatial-aug-100-home"],
+        "takeover_of": "spatial-aug-100-home",
+        "takeover_when": "reached",
+    }
     # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
     # derived from them above (other looks, other recipes) are not points of it
     for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
@@ -202,7 +210,7 @@ def arms(task: str) -> dict[str, dict]:
 
 
 # an arm's keys for this bench alone (where its data come from, what it is made of), not the training's
-STUDY_KEYS = ("snapshot", "look", "demos", "curve", "kept_of", "ensemble_of", "takeover_of")
+STUDY_KEYS = ("snapshot", "look", "demos", "curve", "kept_of", "ensemble_of", "takeover_of", "takeover_when")
 
 
 def training_recipe(arm: dict) -> dict:
@@ -763,6 +771,39 @@ def takeover_step(seed: int, max_steps: int) -> int:
     return int(np.random.default_rng([seed, 17]).integers(TAKEOVER_FIRST, int(TAKEOVER_LAST * max_steps) + 1))
 
 
+# takeovers "reached": the demonstrator takes over up to TAKEOVER_DELAY steps (drawn from the seed)
+# after the policy met the task's milestone, or at TAKEOVER_LAST of the closed loop if it has not
+TAKEOVER_DELAY = 30
+TAKEOVER_WHEN = ("step", "reached")
+
+
+def takeover_folder_name(base: str, when: str) -> str:
+    """The folder of the corrections taken over from the policy of arm ``base``."""
+    return f"takeover-{base}" if when == "step" else f"takeover-{when}-{base}"
+
+
+def takeover_after_milestone(robot, task: str, seed: int, max_steps: int, stop):
+    """``run_episode``'s ``on_step`` for takeovers "reached": sets ``stop`` once the policy has met
+    ``task``'s milestone (push: reached the object; stack: grasped it) and then driven
+    ``TAKEOVER_DELAY``-at-most more steps, or after ``TAKEOVER_LAST · max_steps`` steps without it.
+    The milestone is judged from privileged state by a tracker of its own (the episode's is not
+    shared), first read after the policy's first step."""
+    from sim.demonstrators import Milestones
+
+    tracker = Milestones(task)
+    delay = int(np.random.default_rng([seed, 18]).integers(0, TAKEOVER_DELAY + 1))
+    deadline = [int(TAKEOVER_LAST * max_steps)]
+
+    def on_step(record: dict) -> None:
+        robot.on_sim_thread(lambda: tracker.update(robot.env.world))
+        if tracker.first_step is not None:
+            deadline[0] = min(deadline[0], tracker.first_step + 1 + delay)
+        if record["step"] + 1 >= deadline[0]:
+            stop.set()
+
+    return on_step
+
+
 def stage_takeover(
     task: str,
     base: Path,
@@ -774,15 +815,19 @@ def stage_takeover(
     least_step: str = "none",
     step_length_m: float | None = None,
     shard: tuple[int, int] = (0, 1),
+    when: str = "step",
 ) -> list[Path]:
     """DAgger's states (``sim.takeover``), cached: in each of the first ``n`` training scenes the
     policy in ``base`` drives the sim robot — in this process, through the safety layer and the
     control loop the closed loop uses (``robot.control.run_episode``), with its step length and
-    least step — for :func:`takeover_step` steps, and then the scene's demonstrator takes over
+    least step — for :func:`takeover_step` steps (``when`` "step") or until a few steps after it
+    met the task's milestone (``when`` "reached": :func:`takeover_after_milestone`; folder
+    ``takeover-reached-<base>``), and then the scene's demonstrator takes over
     from wherever the tool is and its correction is recorded as a demonstration. Scenes the policy
     finished on its own before then, and corrections that failed, are left out (``skipped.json``
     says why). ``shard`` as :func:`stage_record`'s."""
     import tempfile
+    import threading
     from functools import partial
 
     from tqdm import tqdm
@@ -792,7 +837,9 @@ def stage_takeover(
     from sim.record import EpisodeConfig
     from sim.takeover import record_takeover
 
-    where = out / "episodes" / f"takeover-{base.name}"
+    if when not in TAKEOVER_WHEN:
+        raise ValueError(f"takeover_when must be one of {', '.join(TAKEOVER_WHEN)}, not {when!r}")
+    where = out / "episodes" / takeover_folder_name(base.name, when)
     folders = []
     policy, least, robot = None, least_step_norm(base, least_step), None
     try:
@@ -809,7 +856,10 @@ def stage_takeover(
                     robot.connect()
                 robot.reset_fault("study")
                 robot.arm("study")
-                steps = takeover_step(seed, max_steps)
+                stop, on_step = threading.Event(), None
+                steps = takeover_step(seed, max_steps) if when == "step" else max_steps
+                if when == "reached":
+                    on_step = takeover_after_milestone(robot, task, seed, max_steps, stop)
                 spec = EpisodeSpec(
                     task=task,
                     seed=seed,
@@ -820,7 +870,7 @@ def stage_takeover(
                     record_video=False,
                 )
                 with tempfile.TemporaryDirectory(prefix="takeover-") as tmp:
-                    result = run_episode(robot, policy, spec, tmp)
+                    result = run_episode(robot, policy, spec, tmp, stop=stop, on_step=on_step)
                 if result.success:
                     folder.mkdir(parents=True, exist_ok=True)
                     skipped.write_text(json.dumps({"why": "the policy succeeded", "steps": result.steps}))
@@ -1219,14 +1269,16 @@ def main() -> None:
                 raise SystemExit(f"{name} needs {arm['takeover_of']} trained first: run that arm")
             length = metric_step(snapshots, snapshot)
             t = time.perf_counter()
+            when = arm.get("takeover_when", "step")
             takeovers = stage_takeover(
-                args.task, base, args.demos, args.out, size, args.max_steps, look, args.least_step, length, shard
+                args.task, base, args.demos, args.out, size, args.max_steps, look, args.least_step, length, shard, when
             )
             stamps[f"{name}_takeover_s"] = time.perf_counter() - t
             if args.takeover_only:
                 continue
             demos, heldout = recordings[key]
-            snapshot = stage_snapshot(args.task, demos + takeovers, heldout, args.out, f"{key}-takeover")
+            tag = takeover_folder_name(arm["takeover_of"], when)  # one snapshot per policy that drove
+            snapshot = stage_snapshot(args.task, demos + takeovers, heldout, args.out, f"{key}-{tag}")
         elif args.takeover_only:
             continue
         t = time.perf_counter()

@@ -124,3 +124,48 @@ def test_the_world_must_match_the_config(tmp_path):
             record_takeover(env.world, cfg, tmp_path / "u", after_steps=1)
     finally:
         env.close()
+
+
+def _stopped_after(robot, tmp_path, name, max_steps, bump_at=None):
+    """Steps a never-reaching policy drives under the study's "reached" trigger; ``bump_at``: the
+    object is shifted 3 cm across the table after that step, as if the tool had hit it."""
+    import threading
+
+    import mujoco
+
+    from bench.study import takeover_after_milestone
+
+    stop = threading.Event()
+    trigger = takeover_after_milestone(robot, "push", SEED, max_steps, stop)
+
+    def bump():
+        w = robot.env.world
+        adr = w.model.joint("obj0_free").qposadr[0]
+        w.data.qpos[adr] += 0.03
+        mujoco.mj_forward(w.model, w.data)
+
+    def on_step(record):
+        if record["step"] == bump_at:
+            robot.on_sim_thread(bump)
+        trigger(record)
+
+    robot.reset_fault("test")
+    robot.arm("test")
+    away = np.array([0.0, 0.0, -0.5, 1, 0, 0, 0, 1, 0, 1.0])  # backwards, away from the scene
+    spec = EpisodeSpec(task="push", seed=SEED, split="train", max_steps=max_steps, record_video=False)
+    policy = ConstantPolicy(away, task="push", step_m=0.005)
+    result = run_episode(robot, policy, spec, tmp_path / name, stop=stop, on_step=on_step)
+    return result
+
+
+def test_the_study_takes_over_a_few_steps_after_the_policy_reached_the_object(tmp_path):
+    from bench.study import TAKEOVER_DELAY, TAKEOVER_LAST
+
+    robot = SimRobot(SimConfig(task="push", width=SIZE[0], height=SIZE[1]))
+    with robot:
+        never = _stopped_after(robot, tmp_path, "never", 50)
+        bumped = _stopped_after(robot, tmp_path, "bumped", 50, bump_at=4)
+    # not reached: the demonstrator takes over at the closed loop's last share
+    assert never.outcome == "operator_stop" and never.steps == int(TAKEOVER_LAST * 50)
+    # reached (the object moved) after step 4: at most TAKEOVER_DELAY steps later
+    assert bumped.outcome == "operator_stop" and 5 <= bumped.steps <= 5 + TAKEOVER_DELAY < never.steps
