@@ -155,6 +155,12 @@ def arms(task: str) -> dict[str, dict]:
         "takeover_of": "spatial-aug-100-home",
         "takeover_when": "reached",
     }
+    # DAgger's second round: the demonstrator takes over from that arm's policy in the same way,
+    # and the arm trains on the demonstrations and both rounds' corrections
+    out["spatial-dagger-reached2-100-home"] = {
+        **out["spatial-dagger-reached-100-home"],
+        "takeover_of": "spatial-dagger-reached-100-home",
+    }
     # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
     # derived from them above (other looks, other recipes) are not points of it
     for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
@@ -180,6 +186,11 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-grip3-100-home-16k"] = {**out["spatial-grip3-100-home"], "steps": 16_000}
     # stack's three-frame arm on its demonstrations and the corrections from where it took the tool
     out["spatial-grip3-dagger-100-home"] = {**out["spatial-grip3-100-home"], "takeover_of": "spatial-grip3-100-home"}
+    # the same taken over a few steps after the grasp, or at 200 of 250 steps where it never grasped
+    out["spatial-grip3-dagger-reached-100-home"] = {
+        **out["spatial-grip3-dagger-100-home"],
+        "takeover_when": "reached",
+    }
     # stack's three-frame arm with push's random crop added to its rotation and jitter (on push the
     # crop was what held the closed loop together: without it 9/50, with it 26–28)
     out["spatial-grip3-crop-100-home"] = {
@@ -777,6 +788,17 @@ TAKEOVER_DELAY = 30
 TAKEOVER_WHEN = ("step", "reached")
 
 
+def takeover_rounds(task: str, name: str) -> list[tuple[str, str]]:
+    """The arms whose policies drove a DAgger arm's corrections, with when the demonstrator took
+    over, the first round first: the arm's ``takeover_of`` and, where that arm was itself trained
+    on corrections, its rounds before it (DAgger aggregates every round's corrections)."""
+    rounds, arm = [], arms(task)[name]
+    while arm.get("takeover_of"):
+        rounds.insert(0, (arm["takeover_of"], arm.get("takeover_when", "step")))
+        arm = arms(task)[arm["takeover_of"]]
+    return rounds
+
+
 def takeover_folder_name(base: str, when: str) -> str:
     """The folder of the corrections taken over from the policy of arm ``base``."""
     return f"takeover-{base}" if when == "step" else f"takeover-{when}-{base}"
@@ -1264,20 +1286,30 @@ def main() -> None:
         snapshot = snapshots[arm.get("snapshot", "ground_truth")]
         look = arm.get("look", "studio")
         if arm.get("takeover_of"):  # the base arm's demonstrations and the corrections from its policy's states
-            key, base = arm.get("snapshot", "ground_truth"), arm_dir(args.out, args.task, arm["takeover_of"])
-            if not trained(args.out, args.task, arm["takeover_of"]):
-                raise SystemExit(f"{name} needs {arm['takeover_of']} trained first: run that arm")
-            length = metric_step(snapshots, snapshot)
-            t = time.perf_counter()
-            when = arm.get("takeover_when", "step")
-            takeovers = stage_takeover(
-                args.task, base, args.demos, args.out, size, args.max_steps, look, args.least_step, length, shard, when
-            )
+            key, length, t = arm.get("snapshot", "ground_truth"), metric_step(snapshots, snapshot), time.perf_counter()
+            takeovers = []
+            for driver_arm, when in takeover_rounds(args.task, name):  # DAgger's rounds, the first first
+                if not trained(args.out, args.task, driver_arm):
+                    raise SystemExit(f"{name} needs {driver_arm} trained first: run that arm")
+                base = arm_dir(args.out, args.task, driver_arm)
+                takeovers += stage_takeover(
+                    args.task,
+                    base,
+                    args.demos,
+                    args.out,
+                    size,
+                    args.max_steps,
+                    look,
+                    args.least_step,
+                    length,
+                    shard,
+                    when,
+                )
             stamps[f"{name}_takeover_s"] = time.perf_counter() - t
             if args.takeover_only:
                 continue
             demos, heldout = recordings[key]
-            tag = takeover_folder_name(arm["takeover_of"], when)  # one snapshot per policy that drove
+            tag = takeover_folder_name(driver_arm, when)  # one snapshot per policy that drove the last round
             snapshot = stage_snapshot(args.task, demos + takeovers, heldout, args.out, f"{key}-{tag}")
         elif args.takeover_only:
             continue

@@ -169,3 +169,16 @@ def test_the_study_takes_over_a_few_steps_after_the_policy_reached_the_object(tm
     assert never.outcome == "operator_stop" and never.steps == int(TAKEOVER_LAST * 50)
     # reached (the object moved) after step 4: at most TAKEOVER_DELAY steps later
     assert bumped.outcome == "operator_stop" and 5 <= bumped.steps <= 5 + TAKEOVER_DELAY < never.steps
+
+
+def test_a_second_dagger_round_aggregates_the_first_rounds_corrections():
+    from bench.study import arms, takeover_folder_name, takeover_rounds
+
+    second = "spatial-dagger-reached2-100-home"
+    first = arms("push")[second]["takeover_of"]
+    rounds = takeover_rounds("push", second)
+    # every round's policy, the first first, ending with the policy the second round took over from
+    assert [r[0] for r in rounds] == [arms("push")[first]["takeover_of"], first]
+    assert takeover_rounds("push", first) == rounds[:1] and takeover_rounds("push", rounds[0][0]) == []
+    # each round's corrections have their own folder
+    assert len({takeover_folder_name(*r) for r in rounds}) == 2
