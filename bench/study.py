@@ -155,6 +155,8 @@ def arms(task: str) -> dict[str, dict]:
         "takeover_of": "spatial-aug-100-home",
         "takeover_when": "reached",
     }
+    # the same trained from another seed (how much of its success is the training's luck)
+    out["spatial-dagger-reached-100-home-seed1"] = {**out["spatial-dagger-reached-100-home"], "seed": 1}
     # DAgger's second round: the demonstrator takes over from that arm's policy in the same way,
     # and the arm trains on the demonstrations and both rounds' corrections
     out["spatial-dagger-reached2-100-home"] = {
