@@ -1289,8 +1289,8 @@ def main() -> None:
         look = arm.get("look", "studio")
         if arm.get("takeover_of"):  # the base arm's demonstrations and the corrections from its policy's states
             key, length, t = arm.get("snapshot", "ground_truth"), metric_step(snapshots, snapshot), time.perf_counter()
-            takeovers = []
-            for driver_arm, when in takeover_rounds(args.task, name):  # DAgger's rounds, the first first
+            takeovers, rounds = [], takeover_rounds(args.task, name)
+            for driver_arm, when in rounds:  # DAgger's rounds, the first first
                 if not trained(args.out, args.task, driver_arm):
                     raise SystemExit(f"{name} needs {driver_arm} trained first: run that arm")
                 base = arm_dir(args.out, args.task, driver_arm)
@@ -1311,7 +1311,7 @@ def main() -> None:
             if args.takeover_only:
                 continue
             demos, heldout = recordings[key]
-            tag = takeover_folder_name(driver_arm, when)  # one snapshot per policy that drove the last round
+            tag = takeover_folder_name(*rounds[-1])  # one snapshot per policy that drove the last round
             snapshot = stage_snapshot(args.task, demos + takeovers, heldout, args.out, f"{key}-{tag}")
         elif args.takeover_only:
             continue
