@@ -47,6 +47,7 @@ from workers.pipeline.options import MAPPERS  # noqa: E402
 
 RECORD_SEED = {"train": 600_000, "heldout": 650_000}  # demonstrations; evaluation seeds are 700 000+
 ABERRANT_SEED = 690_000  # aberrant demonstrations in the training rooms (the paper saw about 6 %)
+HOME_EMA = 0.999  # the home recipe's moving average of the weights: a horizon of about 1 000 of its 8 000 steps
 
 
 def arms(task: str) -> dict[str, dict]:
@@ -77,7 +78,18 @@ def arms(task: str) -> dict[str, dict]:
     # the spatial arm on demonstrations that slip off course and correct it (states off the planned path)
     out["spatial-aug-100-slips"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-slips"}
     # the spatial arm in rooms that look like homes (wood, cloth, paper, paint), trained and run there
-    out["spatial-aug-100-home"] = {**out["spatial-aug-100"], "snapshot": "ground_truth-home", "look": "home"}
+    # (from session 17 it also keeps the moving average of its weights, which changes nothing in them)
+    out["spatial-aug-100-home"] = {
+        **out["spatial-aug-100"],
+        "snapshot": "ground_truth-home",
+        "look": "home",
+        "ema": HOME_EMA,
+    }
+    # the same training's moving average of the weights (policy.train's ema), acting as the policy:
+    # Diffusion Policy and robomimic act on averaged weights; the last step's weights at a constant
+    # learning rate carry that step's noise, which may be part of the trainings' spread in the closed
+    # loop (12–25 of 50 from one recipe)
+    out["spatial-aug-100-home-ema"] = {**out["spatial-aug-100-home"], "kept_of": ("spatial-aug-100-home", "ema")}
     # the same, trained twice as long (resumed from the 8000-step run when its checkpoints are copied
     # over); the 8000-step checkpoint kept, so one run gives both lengths
     out["spatial-aug-100-home-16k"] = {**out["spatial-aug-100-home"], "steps": 16_000, "keep_every": 8000}
@@ -157,6 +169,10 @@ def arms(task: str) -> dict[str, dict]:
     }
     # the same trained from another seed (how much of its success is the training's luck)
     out["spatial-dagger-reached-100-home-seed1"] = {**out["spatial-dagger-reached-100-home"], "seed": 1}
+    # those two trainings' moving averages of the weights
+    for seed in ("", "-seed1"):
+        trained_arm = f"spatial-dagger-reached-100-home{seed}"
+        out[f"{trained_arm}-ema"] = {**out[trained_arm], "kept_of": (trained_arm, "ema")}
     # DAgger's second round: the demonstrator takes over from that arm's policy in the same way,
     # and the arm trains on the demonstrations and both rounds' corrections
     out["spatial-dagger-reached2-100-home"] = {
@@ -567,13 +583,17 @@ def stage_train(name: str, arm: dict, snapshot: Path, out: Path, steps: int, tas
     return folder
 
 
-def stage_kept(name: str, source: str, step: int, out: Path, task: str) -> Path:
-    """The arm ``name``'s folder: the checkpoint the arm ``source`` kept at ``step`` (copied once)."""
+def stage_kept(name: str, source: str, step: int | str, out: Path, task: str) -> Path:
+    """The arm ``name``'s folder: the checkpoint the arm ``source`` kept at ``step``, or with
+    ``step`` "ema" the moving average of its weights (``policy.train``'s ``ema``), copied once."""
+    from policy.train import EMA_DIR
+
     folder = arm_dir(out, task, name)
     if not folder.exists():
-        kept = arm_dir(out, task, source) / "checkpoints" / f"step-{step:06d}"
-        if not kept.exists():
-            raise SystemExit(f"{name} is {source}'s checkpoint at step {step}: train {source} first")
+        trained_dir = arm_dir(out, task, source)
+        kept = trained_dir / EMA_DIR if step == "ema" else trained_dir / "checkpoints" / f"step-{step:06d}"
+        if not (kept / "config.json").exists():
+            raise SystemExit(f"{name} is {source}'s checkpoint {kept.name}: train {source} first")
         shutil.copytree(kept, folder)
     return folder
 

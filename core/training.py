@@ -53,6 +53,7 @@ TRAIN_FIELDS = (
     "min_step_norm",
     "idle_steps",
     "preprocess",
+    "ema",
 )
 
 
@@ -90,6 +91,9 @@ def check_train_params(params: dict) -> dict:
         out["preprocess"] = check_preprocess(out["preprocess"])
     if out.get("idle_steps", "drop") not in IDLE_STEPS:
         raise TrainingParamsError('idle_steps must be "drop" (left out) or "gripper" (they teach the gripper alone)')
+    ema = out.get("ema", 0)
+    if not (isinstance(ema, int | float) and not isinstance(ema, bool) and 0 <= ema < 1):
+        raise TrainingParamsError("ema must be 0 (off) or a decay per step in (0, 1), e.g. 0.999")
     if "lr" in out and not (isinstance(out["lr"], int | float) and 0 < out["lr"] < 1):
         raise TrainingParamsError("lr must be a learning rate above 0 and below 1")
     if out.get("label_source", "pipeline") not in ("pipeline", "ground_truth"):

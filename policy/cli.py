@@ -81,6 +81,13 @@ def cli() -> None:
     show_default=True,
     help="idle steps left out, or teaching the gripper alone",
 )
+@click.option(
+    "--ema",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="also keep a moving average of the weights (this decay per step, e.g. 0.999) in OUT/ema",
+)
 @click.option("--device", default="auto", show_default=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="checkpoint folder")
 @click.option("--fresh", is_flag=True, help="start over instead of resuming the run in --out")
@@ -102,6 +109,7 @@ def train_command(
     chunk,
     min_step_norm,
     idle_steps,
+    ema,
     device,
     out_dir,
     fresh,
@@ -130,6 +138,7 @@ def train_command(
         chunk=chunk,
         min_step_norm=min_step_norm,
         idle_steps=idle_steps,
+        ema=ema,
         device=device,
     )
     with tqdm(total=steps, desc=f"train {model}", unit="step") as bar:

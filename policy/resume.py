@@ -26,6 +26,7 @@ from policy.checkpoint import CheckpointError, read_weights, state_bytes, write_
 
 STATE_DIR = "training"
 LATEST = "latest.json"
+AVERAGE = "average.safetensors"  # the moving average of the weights, when the run keeps one
 
 
 @dataclass
@@ -67,7 +68,9 @@ def save_state(
     generator: torch.Generator,
     curves: dict,
     config: dict,
+    average: nn.Module | None = None,
 ) -> None:
+    """``average``: the moving average of the weights (``policy.train``'s ``ema``), saved beside them."""
     root = Path(out_dir) / STATE_DIR
     root.mkdir(parents=True, exist_ok=True)
     name = f"step-{step:08d}"
@@ -77,6 +80,8 @@ def save_state(
     opt_tensors, opt_meta = _optimizer_split(optimizer)
     opt_tensors["rng.generator"] = generator.get_state()
     write_atomic(tmp / "model.safetensors", state_bytes(model.state_dict()))
+    if average is not None:
+        write_atomic(tmp / AVERAGE, state_bytes(average.state_dict()))
     write_atomic(tmp / "optimizer.safetensors", state_bytes(opt_tensors))
     write_atomic(
         tmp / "state.json",
@@ -102,8 +107,10 @@ def load_state(
     generator: torch.Generator,
     config: dict,
     defaults: dict | None = None,
+    average: nn.Module | None = None,
 ) -> ResumedState | None:
-    """Restore the latest saved state into ``model``, ``optimizer`` and ``generator``; None when there is none.
+    """Restore the latest saved state into ``model``, ``optimizer``, ``generator`` (and ``average``,
+    the weights' moving average); None when there is none.
 
     Refuses a state saved by a run of another configuration (all but the step count and
     ``keep_every`` must match). A
@@ -128,6 +135,10 @@ def load_state(
             "use another output folder, or resume=False to start over"
         )
     model.load_state_dict(read_weights(folder / "model.safetensors"))
+    if average is not None:
+        if not (folder / AVERAGE).exists():
+            raise CheckpointError(f"{folder} has no {AVERAGE}: the run kept no average of its weights to go on from")
+        average.load_state_dict(read_weights(folder / AVERAGE))
     opt_tensors = read_weights(folder / "optimizer.safetensors")
     generator.set_state(opt_tensors.pop("rng.generator"))
     optimizer.load_state_dict(_optimizer_join(opt_tensors, meta["optimizer"]))

@@ -6,6 +6,11 @@ its resumable state under ``out_dir/training`` every ``checkpoint_every`` steps.
 ``resume=True`` (a job redelivered after its worker died), it continues from that state and ends
 with the same number of steps; on the CPU the result is the same as an uninterrupted run's.
 
+With ``ema`` (a decay per step, e.g. 0.999), training also keeps an exponential moving average of
+the weights (``torch.optim.swa_utils.AveragedModel``; Diffusion Policy and robomimic act on such
+averaged weights) and writes it as a checkpoint folder of its own, ``out_dir/ema``; the folder
+itself keeps the last step's weights. The average changes nothing in the training itself.
+
 A ``progress`` callback receives a :class:`Progress` each step; returning False cancels: the state
 is saved and :class:`TrainingCancelled` raised (an exception from the callback saves and propagates).
 
@@ -28,6 +33,7 @@ from pathlib import Path
 
 import torch
 from torch import nn
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from core.training import AUGMENTATIONS
 from policy.augment import Augment, check_names, flip_actions
@@ -41,6 +47,7 @@ from policy.resume import STATE_DIR, latest_step, load_state, save_state
 from policy.snapshot import Snapshot, SnapshotError, load_snapshot
 
 KEPT_DIR = "checkpoints"  # the intermediate checkpoints keep_every asks for
+EMA_DIR = "ema"  # the moving average of the weights, a checkpoint folder of its own (``ema``)
 PAPER_AUGMENTATIONS = AUGMENTATIONS  # every augmentation of the paper (core.training)
 
 
@@ -68,6 +75,7 @@ class TrainConfig:
     keep_every: int = 0  # > 0: a loadable checkpoint every N steps in out/checkpoints/step-N (to choose by rollout)
     eval_every: int = 250
     val_batches: int = 4
+    ema: float = 0.0  # > 0: also an exponential moving average of the weights (this decay per step) in out/ema
     device: str = "auto"
 
     @classmethod
@@ -87,6 +95,8 @@ class TrainConfig:
             raise ValueError(f"keep_every ({self.keep_every}) must be 0 (off) or a number of steps")
         if not 0 <= self.min_step_norm < 1:
             raise ValueError(f"min_step_norm {self.min_step_norm} must lie in [0, 1) (normalised steps are at most 1)")
+        if not 0 <= self.ema < 1:
+            raise ValueError(f"ema {self.ema} must be 0 (off) or a decay per step in (0, 1), e.g. 0.999")
         if self.idle_steps not in IDLE_STEPS:
             raise ValueError(f"idle_steps {self.idle_steps!r}: use one of {list(IDLE_STEPS)}")
         if self.label_source not in ("pipeline", "ground_truth"):
@@ -175,30 +185,43 @@ def train(
         shutil.rmtree(out / STATE_DIR, ignore_errors=True)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     generator = torch.Generator().manual_seed(cfg.seed)
+    average = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema), use_buffers=True) if cfg.ema else None
     run_config = asdict(cfg)
-    state = load_state(out, model, optimizer, generator, run_config, asdict(TrainConfig())) if resume else None
+    state = load_state(out, model, optimizer, generator, run_config, asdict(TrainConfig()), average) if resume else None
     start, curves = (state.step, state.curves) if state else (0, {"train": [], "val": []})
+    if average is not None:
+        curves.setdefault("val_ema", [])
     augment = Augment(cfg.augmentations, crop=pre.crop)
     weights = LossWeights.from_config(cfg.loss)
     clock = time.monotonic()
     for step in range(start + 1, cfg.steps + 1):
         loss = train_step(model, optimizer, train_steps, augment, pre, weights, cfg.batch_size, generator, device)
+        if average is not None:
+            average.update_parameters(model)
         curves["train"].append([step, loss])
         val = None
         if val_steps is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
             val = validation_loss(model, val_steps, pre, weights, cfg.batch_size, cfg.val_batches, device)
             curves["val"].append([step, val])
+            if average is not None:
+                averaged = validation_loss(
+                    average.module, val_steps, pre, weights, cfg.batch_size, cfg.val_batches, device
+                )
+                curves["val_ema"].append([step, averaged])
         if step % cfg.checkpoint_every == 0 and step < cfg.steps:
-            save_state(out, step, model, optimizer, generator, curves, run_config)
+            save_state(out, step, model, optimizer, generator, curves, run_config, average)
         if cfg.keep_every and step % cfg.keep_every == 0 and step < cfg.steps:
             _write_result(out / KEPT_DIR / f"step-{step:06d}", model, cfg, snap, train_steps, curves, step)
         eta = (time.monotonic() - clock) / (step - start) * (cfg.steps - step)
         _report(
             progress,
             Progress(step, cfg.steps, loss, eta, val),
-            lambda s=step: save_state(out, s, model, optimizer, generator, curves, run_config),
+            lambda s=step: save_state(out, s, model, optimizer, generator, curves, run_config, average),
         )
-    save_state(out, cfg.steps, model, optimizer, generator, curves, run_config)
+    save_state(out, cfg.steps, model, optimizer, generator, curves, run_config, average)
+    if average is not None:  # before the folder's own result: a folder with a config.json is complete
+        own = {"train": curves["train"], "val": curves["val_ema"]}  # its validation curve is the average's
+        _write_result(out / EMA_DIR, average.module, cfg, snap, train_steps, own)
     _write_result(out, model, cfg, snap, train_steps, curves)
     return out
 

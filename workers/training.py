@@ -42,7 +42,7 @@ def run(params: dict, reporter) -> dict:
     from policy.metrics import evaluate
     from policy.runtime import load_policy
     from policy.snapshot import load_snapshot
-    from policy.train import TrainingCancelled, train
+    from policy.train import EMA_DIR, TrainingCancelled, train
 
     settings = get_settings()
     store = get_blob_store(settings.storage_dir)
@@ -87,7 +87,8 @@ def run(params: dict, reporter) -> dict:
     if (out / "curves.json").exists():  # the whole run's curves, resumed parts included
         _publish_curves(store, reporter.job_id, json.loads((out / "curves.json").read_text()))
     reporter.progress(0.92, "evaluating offline")
-    policy = load_policy(out, task=task)
+    deployed = out / EMA_DIR if config.get("ema") else out  # with ema, the policy is the weights' average
+    policy = load_policy(deployed, task=task)
     split = snap.evaluation_split()
     metrics = {"split": split, **evaluate(policy, snap, split=split, bootstrap=200)}
     if split != "train":
@@ -96,8 +97,11 @@ def run(params: dict, reporter) -> dict:
             for k, v in evaluate(policy, snap, split="train", bootstrap=50).items()
             if k in ("bc_mse", "episodes", "steps")
         }
-    _write_heldout_predictions(out, policy, snap.select(split)[0], dataset_id)
-    version_out = _register(store, out, params, metrics, dataset_id, task, reporter.job_id)
+    if deployed != out:  # the last step's weights, for comparison
+        last = evaluate(load_policy(out, task=task), snap, split=split, bootstrap=50)
+        metrics["last_step_weights"] = {"bc_mse": last["bc_mse"]}
+    _write_heldout_predictions(deployed, policy, snap.select(split)[0], dataset_id)
+    version_out = _register(store, deployed, params, metrics, dataset_id, task, reporter.job_id)
     reporter.log(
         f"policy v{version_out}: BC-MSE {metrics['bc_mse']['value']:.4f} on {split} "
         f"(random {metrics['random']['bc_mse']['value']:.4f})"

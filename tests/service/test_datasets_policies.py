@@ -71,6 +71,7 @@ def test_a_dataset_is_frozen_trained_on_and_its_policy_fetched_by_a_signed_link(
     for params, words in [
         ({"dataset_id": ds["id"], "augmentations": ["sepia"]}, "unknown augmentation 'sepia'"),
         ({"dataset_id": ds["id"], "model": "gpt"}, "unknown model 'gpt'"),
+        ({"dataset_id": ds["id"], "ema": 1.5}, "ema must be 0 (off) or a decay"),
         ({"dataset_id": 999}, "No dataset 999"),
         ({}, "needs dataset_id"),
     ]:
@@ -243,13 +244,16 @@ def deploy(client, admin, tmp_path, registry_url: str, dataset_id: int) -> list[
 
 
 def ensemble_deployment(client, admin, params: dict, dataset_id: int, store) -> None:
-    """A second training of the dataset deployed with v1 as one policy (policy.ensemble); bad
-    ensembles refused before anything runs."""
+    """A second training of the dataset, its policy the moving average of its weights (``ema``),
+    deployed with v1 as one policy (policy.ensemble); bad ensembles refused before anything runs."""
     train = {"dataset_id": dataset_id, "model": "paper", "steps": 2, "batch_size": 4, "seed": 1, "eval_every": 2}
-    r = client.post("/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": train})
+    r = client.post("/api/jobs", headers=admin.headers, json={"kind": "train_policy", "params": {**train, "ema": 0.5}})
     assert r.status_code == 201, r.text
     job = wait_job(client, admin, r.json()["id"], timeout=600)
     assert job["status"] == "succeeded" and job["result"]["version"] == 2, job["error"]
+    v2 = next(p for p in client.get("/api/policies", headers=admin.headers).json() if p["version"] == 2)
+    averaged, last = v2["metrics"]["bc_mse"]["value"], v2["metrics"]["last_step_weights"]["bc_mse"]["value"]
+    assert averaged > 0 and last > 0 and averaged != last  # the average of steps 1 and 2 is not step 2's weights
     for others, words in (([1], "other policy versions"), ([99], "no policy version 99"), ("2", "list of policy")):
         r = client.post(
             "/api/jobs",

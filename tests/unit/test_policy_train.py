@@ -159,3 +159,35 @@ def test_a_state_saved_before_a_setting_existed_resumes_with_that_setting_at_its
     assert seen[0] == 4 and seen[-1] == CONFIG.steps
     with pytest.raises(CheckpointError, match="min_step_norm"):  # not at its default: another configuration
         train(TrainConfig(**{**asdict(CONFIG), "steps": 20, "min_step_norm": 0.05}), snap_dir, out)
+
+
+def test_ema_writes_the_weights_moving_average_beside_the_unchanged_run_and_resumes_it(snap_dir, tmp_path):
+    from policy.runtime import load_policy
+
+    decay = 0.7
+    averaged = TrainConfig(**{**asdict(CONFIG), "ema": decay})
+    plain = train(TrainConfig(**{**asdict(CONFIG), "keep_every": 1}), snap_dir, tmp_path / "plain")
+    out = train(averaged, snap_dir, tmp_path / "ema")
+    # the average changes nothing in the training: the folder's weights are the plain run's
+    assert all(torch.equal(weights(out)[k], weights(plain)[k]) for k in weights(plain))
+    # out/ema holds e_1 = w_1, e_t = decay·e_(t-1) + (1 − decay)·w_t over the weights after each step
+    steps = [weights(plain / "checkpoints" / f"step-{t:06d}") for t in range(1, CONFIG.steps)] + [weights(plain)]
+    expected = dict(steps[0])
+    for w in steps[1:]:
+        expected = {k: decay * expected[k] + (1 - decay) * w[k] for k in expected}
+    ema = weights(out / "ema")
+    assert all(torch.allclose(ema[k], expected[k], atol=1e-6) for k in expected)
+    assert any(not torch.allclose(ema[k], weights(out)[k]) for k in ema)
+    curves = json.loads((out / "ema" / "curves.json").read_text())
+    assert [s for s, _ in curves["val"]] == [4, 8, 12]  # its own validation curve
+    assert curves["val"] != json.loads((out / "curves.json").read_text())["val"]
+    frame = torch.zeros(64, 64, 3, dtype=torch.uint8).numpy()
+    assert load_policy(out / "ema", task="stack").predict_batch([frame]).shape
+    # a cancelled run resumes its average too, and ends where the uninterrupted one did
+    resumed = tmp_path / "resumed"
+    with pytest.raises(TrainingCancelled):
+        train(averaged, snap_dir, resumed, progress=lambda p: p.step < 5)
+    train(averaged, snap_dir, resumed)
+    assert all(torch.equal(weights(resumed / "ema")[k], ema[k]) for k in ema)
+    with pytest.raises(ValueError, match="ema 1.0 must be 0"):
+        train(TrainConfig(**{**asdict(CONFIG), "ema": 1.0}), snap_dir, tmp_path / "x")

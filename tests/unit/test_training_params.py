@@ -1,4 +1,4 @@
-"""The training job's parameters as the API checks them (core.training, no torch): the input size."""
+"""The training job's parameters as the API checks them (core.training, no torch): the input size, the average."""
 
 from __future__ import annotations
 
@@ -34,3 +34,13 @@ def test_the_checked_input_size_trains_a_model_of_that_size(tmp_path):
     params = check_train_params({"dataset_id": 1, "model": "spatial", "preprocess": {"size": 72, "crop": 64}})
     cfg = TrainConfig(model=params["model"], preprocess=params["preprocess"]).checked()
     assert cfg.preprocess["size"] == 72 and cfg.model_params["input_size"] == 64
+
+
+def test_a_training_job_may_keep_a_moving_average_of_its_weights():
+    from policy.train import TrainConfig
+
+    assert check_train_params({"dataset_id": 1, "ema": 0.999})["ema"] == 0.999
+    assert TrainConfig(ema=check_train_params({"dataset_id": 1, "ema": 0})["ema"]).checked().ema == 0
+    for bad in (1, 1.0, -0.1, True, "0.9"):
+        with pytest.raises(TrainingParamsError, match="ema must be 0 .off. or a decay per step"):
+            check_train_params({"dataset_id": 1, "ema": bad})
