@@ -100,6 +100,10 @@ def arms(task: str) -> dict[str, dict]:
     }
     # the same recipe from another training seed: how far one training's success is from another's
     out["spatial-aug-100-home-seed1"] = {**out["spatial-aug-100-home"], "seed": 1}
+    out["spatial-aug-100-home-seed1-ema"] = {
+        **out["spatial-aug-100-home-seed1"],
+        "kept_of": ("spatial-aug-100-home-seed1", "ema"),
+    }
     # the 16 000-step run from other training seeds, each keeping its step-8000 weights as an arm too
     for seed in (1, 2):
         long = f"spatial-aug-100-home-16k-seed{seed}"
