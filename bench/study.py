@@ -1138,6 +1138,39 @@ def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: in
     return path
 
 
+def plot_average_curves(out: Path, task: str, path: Path) -> Path | None:
+    """Validation loss of the last step's weights and of their moving average (``ema``) over the
+    steps, for each trained arm that kept one."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = []
+    for name in arms(task):
+        curves_file = arm_dir(out, task, name) / "curves.json"
+        curves = json.loads(curves_file.read_text()) if curves_file.exists() else {}
+        if curves.get("val_ema"):
+            runs.append((name, curves))
+    if not runs:
+        return None
+    fig, ax = plt.subplots(figsize=(7.2, 4.4))
+    for c, (name, curves) in enumerate(runs):
+        for key, style, what in (("val", "-", "weights"), ("val_ema", "--", "average")):
+            steps, losses = zip(*curves[key], strict=True)
+            ax.plot(steps, losses, style, color=f"C{c}", lw=1.2, label=f"{name}: {what}")
+    ax.set_yscale("log")
+    ax.set_xlabel("training step")
+    ax.set_ylabel("validation loss (held-out demonstrations)")
+    ax.set_title(f"{task}: the last step's weights against their moving average")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def plot_data_curve(out: Path, task: str, driver: str, path: Path) -> Path | None:
     """Success (and the partial success) against the number of training demonstrations, for each
     recipe whose arms share a ``curve`` (Wilson 95 %); arms at one size (other seeds) side by side."""
@@ -1260,6 +1293,9 @@ def main() -> None:
         curve = plot_data_curve(args.out, args.task, label, args.out / f"report-{args.task}-{label}-data.png")
         if curve:
             print(f"success against the data: {curve}")
+        averages = plot_average_curves(args.out, args.task, args.out / f"report-{args.task}-average.png")
+        if averages:
+            print(f"validation loss of the weights and their average: {averages}")
         return
     size = tuple(int(v) for v in args.resolution.split("x"))
     if args.look_check:
