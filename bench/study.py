@@ -100,10 +100,6 @@ def arms(task: str) -> dict[str, dict]:
     }
     # the same recipe from another training seed: how far one training's success is from another's
     out["spatial-aug-100-home-seed1"] = {**out["spatial-aug-100-home"], "seed": 1}
-    out["spatial-aug-100-home-seed1-ema"] = {
-        **out["spatial-aug-100-home-seed1"],
-        "kept_of": ("spatial-aug-100-home-seed1", "ema"),
-    }
     # the 16 000-step run from other training seeds, each keeping its step-8000 weights as an arm too
     for seed in (1, 2):
         long = f"spatial-aug-100-home-16k-seed{seed}"
@@ -117,6 +113,10 @@ def arms(task: str) -> dict[str, dict]:
         }
     # a third seed at 8 000 steps, and the three 8 000-step trainings as one
     out["spatial-aug-100-home-seed3"] = {**out["spatial-aug-100-home"], "seed": 3}
+    # those trainings' moving averages of the weights
+    for seed in (1, 3):
+        trained_arm = f"spatial-aug-100-home-seed{seed}"
+        out[f"{trained_arm}-ema"] = {**out[trained_arm], "kept_of": (trained_arm, "ema")}
     out["spatial-ens3-100-home-16k-at-8k"] = {
         **out["spatial-aug-100-home"],
         "ensemble_of": [*out["spatial-ens2-100-home-16k-at-8k"]["ensemble_of"], "spatial-aug-100-home-seed3"],
