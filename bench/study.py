@@ -50,6 +50,11 @@ ABERRANT_SEED = 690_000  # aberrant demonstrations in the training rooms (the pa
 HOME_EMA = 0.999  # the home recipe's moving average of the weights: a horizon of about 1 000 of its 8 000 steps
 
 
+def averaged(defined: dict[str, dict], trained_arm: str) -> dict:
+    """An arm that is ``trained_arm``'s moving average of the weights (its ``ema`` folder)."""
+    return {**defined[trained_arm], "kept_of": (trained_arm, "ema")}
+
+
 def arms(task: str) -> dict[str, dict]:
     best = list(PAPER_BEST_AUGMENTATIONS[task])
     out = {}
@@ -89,7 +94,7 @@ def arms(task: str) -> dict[str, dict]:
     # Diffusion Policy and robomimic act on averaged weights; the last step's weights at a constant
     # learning rate carry that step's noise, which may be part of the trainings' spread in the closed
     # loop (12–25 of 50 from one recipe)
-    out["spatial-aug-100-home-ema"] = {**out["spatial-aug-100-home"], "kept_of": ("spatial-aug-100-home", "ema")}
+    out["spatial-aug-100-home-ema"] = averaged(out, "spatial-aug-100-home")
     # the same, trained twice as long (resumed from the 8000-step run when its checkpoints are copied
     # over); the 8000-step checkpoint kept, so one run gives both lengths
     out["spatial-aug-100-home-16k"] = {**out["spatial-aug-100-home"], "steps": 16_000, "keep_every": 8000}
@@ -115,8 +120,7 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-aug-100-home-seed3"] = {**out["spatial-aug-100-home"], "seed": 3}
     # those trainings' moving averages of the weights
     for seed in (1, 3):
-        trained_arm = f"spatial-aug-100-home-seed{seed}"
-        out[f"{trained_arm}-ema"] = {**out[trained_arm], "kept_of": (trained_arm, "ema")}
+        out[f"spatial-aug-100-home-seed{seed}-ema"] = averaged(out, f"spatial-aug-100-home-seed{seed}")
     out["spatial-ens3-100-home-16k-at-8k"] = {
         **out["spatial-aug-100-home"],
         "ensemble_of": [*out["spatial-ens2-100-home-16k-at-8k"]["ensemble_of"], "spatial-aug-100-home-seed3"],
@@ -175,8 +179,7 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-dagger-reached-100-home-seed1"] = {**out["spatial-dagger-reached-100-home"], "seed": 1}
     # those two trainings' moving averages of the weights
     for seed in ("", "-seed1"):
-        trained_arm = f"spatial-dagger-reached-100-home{seed}"
-        out[f"{trained_arm}-ema"] = {**out[trained_arm], "kept_of": (trained_arm, "ema")}
+        out[f"spatial-dagger-reached-100-home{seed}-ema"] = averaged(out, f"spatial-dagger-reached-100-home{seed}")
     # DAgger's second round: the demonstrator takes over from that arm's policy in the same way,
     # and the arm trains on the demonstrations and both rounds' corrections
     out["spatial-dagger-reached2-100-home"] = {
@@ -1072,6 +1075,17 @@ def pipeline_report(out: Path, task: str) -> None:
         print(f"\npipeline seconds per demo: median {np.median(secs):.1f}, total {sum(secs):.0f}")
 
 
+def save_figure(fig, path: Path) -> Path:
+    """Lay out, write (as PNG at 90 dpi, its folder made) and close a report's figure."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: int = 12) -> Path | None:
     """A picture of the study: success and the partial success per arm (Wilson 95 %), and, seen from
     above, the tool's path in each arm's first episodes with the object's start and the goal."""
@@ -1131,11 +1145,7 @@ def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: in
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
     fig.suptitle("green: success · orange: " + partial + " only · red: neither · square: object · dashed: goal")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_average_curves(out: Path, task: str, path: Path) -> Path | None:
@@ -1164,11 +1174,7 @@ def plot_average_curves(out: Path, task: str, path: Path) -> Path | None:
     ax.set_ylabel("validation loss (held-out demonstrations)")
     ax.set_title(f"{task}: the last step's weights against their moving average")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_data_curve(out: Path, task: str, driver: str, path: Path) -> Path | None:
@@ -1210,11 +1216,7 @@ def plot_data_curve(out: Path, task: str, driver: str, path: Path) -> Path | Non
     ax.set_ylim(0, 100)
     ax.set_title(f"{task} on {driver}: success against the data")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def recording(snapshot: str) -> tuple[str, float]:
