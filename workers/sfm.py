@@ -57,9 +57,12 @@ class SfmOptions:
     # a model grows: the same clean simulated clip registered 100 % of its frames in most runs and
     # 63 % in one. When the largest model holds fewer than this share of the frames, map again with
     # the next seed, up to ``mapping_attempts`` times in all, and keep the model with the most frames
-    # (not after a run stopped at its time limit: that limit is for runaways)
+    # (not after a run stopped at its time limit: that limit is for runaways). The features and
+    # matches differ from run to run too, and on some databases one seed falls short where the next
+    # maps whole (3 of 24 databases of that clip at seed 0; two seeds in a row once, in CI): three
+    # seeds in all (docs/pipeline.md)
     retry_below_ratio: float = 0.9
-    mapping_attempts: int = 2
+    mapping_attempts: int = 3
     # Incremental mapping now and then leaves one frame in a pose both its neighbours contradict:
     # on the suite's clean simulated clip, frame 11 turned 73–95° away from frames 10 and 12, which
     # agree with each other within 1.4°, in 2 of 8 pipeline runs and 6 of 7 seeds mapping its database
