@@ -116,11 +116,20 @@ def arms(task: str) -> dict[str, dict]:
             **out["spatial-aug-100-home"],
             "ensemble_of": [f"spatial-aug-100-home-16k-seed{seed}{length}" for seed in (1, 2)],
         }
-    # a third seed at 8 000 steps, and the three 8 000-step trainings as one
-    out["spatial-aug-100-home-seed3"] = {**out["spatial-aug-100-home"], "seed": 3}
+    # a third seed at 8 000 steps (and two more, for the moving average's pairs), and the three
+    # 8 000-step trainings as one
+    for seed in (3, 4, 5):
+        out[f"spatial-aug-100-home-seed{seed}"] = {**out["spatial-aug-100-home"], "seed": seed}
     # those trainings' moving averages of the weights
-    for seed in (1, 3):
+    for seed in (1, 3, 4, 5):
         out[f"spatial-aug-100-home-seed{seed}-ema"] = averaged(out, f"spatial-aug-100-home-seed{seed}")
+    # two trainings acting as one, as their last step's weights and as their averages: do the
+    # ensemble's gain (session 12) and the average's (session 17) add up?
+    for kind in ("", "-ema"):
+        out[f"spatial-ens2-100-home-seed45{kind}"] = {
+            **out["spatial-aug-100-home"],
+            "ensemble_of": [f"spatial-aug-100-home-seed{seed}{kind}" for seed in (4, 5)],
+        }
     out["spatial-ens3-100-home-16k-at-8k"] = {
         **out["spatial-aug-100-home"],
         "ensemble_of": [*out["spatial-ens2-100-home-16k-at-8k"]["ensemble_of"], "spatial-aug-100-home-seed3"],
