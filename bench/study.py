@@ -123,6 +123,10 @@ def arms(task: str) -> dict[str, dict]:
     # those trainings' moving averages of the weights
     for seed in (1, 3, 4, 5):
         out[f"spatial-aug-100-home-seed{seed}-ema"] = averaged(out, f"spatial-aug-100-home-seed{seed}")
+    # the averages acting on the mean action of five crops of each frame (the centre and the
+    # corners: the extremes of training's random crop), alone and as one
+    for name in ("spatial-aug-100-home-seed4-ema", "spatial-aug-100-home-seed5-ema"):
+        out[f"{name}-crops5"] = {**out[name], "test_crops": 5}
     # two trainings acting as one, as their last step's weights and as their averages: do the
     # ensemble's gain (session 12) and the average's (session 17) add up?
     for kind in ("", "-ema"):
@@ -130,6 +134,7 @@ def arms(task: str) -> dict[str, dict]:
             **out["spatial-aug-100-home"],
             "ensemble_of": [f"spatial-aug-100-home-seed{seed}{kind}" for seed in (4, 5)],
         }
+    out["spatial-ens2-100-home-seed45-ema-crops5"] = {**out["spatial-ens2-100-home-seed45-ema"], "test_crops": 5}
     out["spatial-ens3-100-home-16k-at-8k"] = {
         **out["spatial-aug-100-home"],
         "ensemble_of": [*out["spatial-ens2-100-home-16k-at-8k"]["ensemble_of"], "spatial-aug-100-home-seed3"],
@@ -255,7 +260,17 @@ def arms(task: str) -> dict[str, dict]:
 
 
 # an arm's keys for this bench alone (where its data come from, what it is made of), not the training's
-STUDY_KEYS = ("snapshot", "look", "demos", "curve", "kept_of", "ensemble_of", "takeover_of", "takeover_when")
+STUDY_KEYS = (
+    "snapshot",
+    "look",
+    "demos",
+    "curve",
+    "kept_of",
+    "ensemble_of",
+    "takeover_of",
+    "takeover_when",
+    "test_crops",
+)
 
 
 def training_recipe(arm: dict) -> dict:
@@ -648,20 +663,36 @@ def ensemble_members(folder: Path) -> list[Path] | None:
     return [(folder.parent / m).resolve() for m in json.loads((folder / ENSEMBLE).read_text())["members"]]
 
 
+TEST_CROPS = "test_crops.json"  # an arm's folder: the crops of each frame its policy acts on the mean of
+
+
+def stage_test_crops(folder: Path, crops: int) -> None:
+    """Mark the arm's folder as acting on the mean action of ``crops`` crops (policy.runtime)."""
+    if crops != 1:
+        (folder / TEST_CROPS).write_text(json.dumps({"test_crops": crops}))
+
+
+def test_crops_of(folder: Path) -> int:
+    file = folder / TEST_CROPS
+    return json.loads(file.read_text())["test_crops"] if file.exists() else 1
+
+
 def policy_source(folder: Path) -> dict:
-    """The controller service's ``policy`` field for an arm's folder: its checkpoint, or its ensemble."""
+    """The controller service's ``policy`` field for an arm's folder: its checkpoint, or its ensemble
+    (with its test-time crops)."""
     members = ensemble_members(folder)
+    crops = {"test_crops": test_crops_of(folder)}
     if members:
-        return {"kind": "ensemble", "members": [{"kind": "checkpoint", "path": str(m)} for m in members]}
-    return {"kind": "checkpoint", "path": str(folder.resolve())}
+        return {"kind": "ensemble", "members": [{"kind": "checkpoint", "path": str(m)} for m in members], **crops}
+    return {"kind": "checkpoint", "path": str(folder.resolve()), **crops}
 
 
 def load_arm_policy(folder: Path):
     from policy.ensemble import load_ensemble
     from policy.runtime import load_policy
 
-    members = ensemble_members(folder)
-    return load_ensemble(members) if members else load_policy(folder)
+    members, crops = ensemble_members(folder), test_crops_of(folder)
+    return load_ensemble(members, test_crops=crops) if members else load_policy(folder, test_crops=crops)
 
 
 def stage_offline(folder: Path, snapshot: Path, split: str = "test") -> dict:
@@ -1395,6 +1426,7 @@ def main() -> None:
         else:
             recipe = training_recipe(arm)
             folder = stage_train(name, recipe, snapshot, args.out, args.steps, args.task, 1000 if args.select else 0)
+        stage_test_crops(folder, arm.get("test_crops", 1))
         stage_offline(folder, snapshot)
         stage_offline(folder, snapshot, "train")
         length = metric_step(snapshots, snapshot)

@@ -32,6 +32,9 @@ ACTION_DIM = len(ACTION_LAYOUT)
 # at most this many policies act as one (policy.ensemble): each runs its net every control step, and
 # more would not keep 10 Hz on a CPU; the server, the controller and the policy package check it
 MAX_ENSEMBLE_MEMBERS = 8
+# a policy may act on the mean of its actions for several crops of each frame (policy.runtime's
+# test-time crops): 1 the centre alone (as trained), 5 the centre and the four corners, 9 a 3×3 grid
+TEST_CROPS = (1, 5, 9)
 TRANSLATION = slice(0, 3)
 ROTATION_6D = slice(3, 9)
 GRIPPER = 9

@@ -26,10 +26,9 @@ import os
 from collections.abc import Sequence
 
 import numpy as np
-import torch
 
 from core.action import MAX_ENSEMBLE_MEMBERS
-from policy.runtime import LoadedPolicy, load_policy, orthonormal_6d
+from policy.runtime import LoadedPolicy, combine_actions, load_policy
 
 SHARED = ("median_step_norm", "median_metric_step_m")  # the translation's units: the members' must agree
 
@@ -43,15 +42,6 @@ def _check_count(n: int) -> None:
         raise EnsembleMismatch("an ensemble needs at least one member")
     if n > MAX_ENSEMBLE_MEMBERS:
         raise EnsembleMismatch(f"an ensemble has at most {MAX_ENSEMBLE_MEMBERS} members, not {n}")
-
-
-def combine_actions(actions: np.ndarray) -> np.ndarray:
-    """``(K, B, 10)`` or ``(K, 10)`` members' actions → their combination ``(B, 10)`` or ``(10,)``."""
-    a = np.asarray(actions, dtype=np.float32)
-    mean = a.mean(axis=0)
-    flat = mean.reshape(-1, mean.shape[-1])
-    flat[:, 3:9] = orthonormal_6d(torch.from_numpy(flat[:, 3:9].copy())).numpy()
-    return flat.reshape(mean.shape)
 
 
 class EnsemblePolicy:
@@ -83,6 +73,7 @@ class EnsemblePolicy:
             "model": "ensemble of " + ", ".join(str(m.config.get("model")) for m in self.members),
             "members": [m.config.get("path") for m in self.members],
             "history": self.history,
+            "test_crops": first.get("test_crops", 1),
             "snapshot_id": first.get("snapshot_id"),
             "snapshot_hash": first.get("snapshot_hash"),
         }
@@ -100,7 +91,10 @@ class EnsemblePolicy:
             m.reset()
 
 
-def load_ensemble(paths: Sequence[str | os.PathLike], task: str | None = None, device: str = "cpu") -> EnsemblePolicy:
-    """Checkpoint folders (each refused for another task or layout, as ``load_policy``) as one policy."""
+def load_ensemble(
+    paths: Sequence[str | os.PathLike], task: str | None = None, device: str = "cpu", test_crops: int = 1
+) -> EnsemblePolicy:
+    """Checkpoint folders (each refused for another task or layout, as ``load_policy``) as one policy;
+    ``test_crops``: each member acts on its crops' mean action (``load_policy``)."""
     _check_count(len(paths))  # before any checkpoint is loaded
-    return EnsemblePolicy([load_policy(p, task=task, device=device) for p in paths])
+    return EnsemblePolicy([load_policy(p, task=task, device=device, test_crops=test_crops) for p in paths])

@@ -76,8 +76,12 @@ class Preprocess:
         t = torch.arange(x.shape[0], device=x.device)
         return torch.cat([x[(t - k).clamp_(min=0)] for k in range(self.history - 1, -1, -1)], 1)
 
-    def __call__(self, frames: np.ndarray | Sequence[np.ndarray]) -> torch.Tensor:
-        """RGB uint8 frame ``(H, W, 3)`` or a batch of them → normalised centre crops ``(B, 3, crop, crop)``.
+    def __call__(
+        self, frames: np.ndarray | Sequence[np.ndarray], offsets: Sequence[tuple[int, int]] | None = None
+    ) -> torch.Tensor:
+        """RGB uint8 frame ``(H, W, 3)`` or a batch of them → normalised centre crops ``(B, 3, crop, crop)``;
+        with ``offsets`` (``(y, x)`` of each crop's corner in the small frame, :func:`crop_offsets`)
+        those crops of each frame instead, frame by frame: ``(B · len(offsets), 3, crop, crop)``.
 
         Equal, bit for bit, to ``normalise(centre_crop(small_tensor(frames)))``, but done on the uint8
         crop: one table look-up per pixel (the 256 values each channel can take, normalised by
@@ -86,7 +90,12 @@ class Preprocess:
         if isinstance(frames, np.ndarray) and frames.ndim == 3:
             frames = [frames]
         o = (self.size - self.crop) // 2
-        crops = [np.ascontiguousarray(self.small(f)[o : o + self.crop, o : o + self.crop]) for f in frames]
+        c = self.crop
+        crops = [
+            np.ascontiguousarray(small[y : y + c, x : x + c])
+            for small in map(self.small, frames)
+            for y, x in offsets or [(o, o)]
+        ]
         batch = np.stack([cv2.LUT(c, self._table) for c in crops])  # (B, crop, crop, 3) float32
         return torch.from_numpy(batch).permute(0, 3, 1, 2)
 
@@ -130,6 +139,22 @@ class Preprocess:
         if self.history == 1:
             del d["history"]  # a one-frame policy's config as before history existed (same hash)
         return d
+
+
+def crop_offsets(span: int, count: int) -> list[tuple[int, int]]:
+    """``(y, x)`` corners of ``count`` (``core.action.TEST_CROPS``) crops with ``span`` = size − crop
+    pixels of room: 1 the centre (training's own, rounded down), 5 the centre and the four corners,
+    9 a 3×3 grid (corners, edges' middles and the centre) — the extremes of training's random crop."""
+    from core.action import TEST_CROPS
+
+    if count not in TEST_CROPS:
+        raise ValueError(f"test crops must be one of {TEST_CROPS}, not {count}")
+    o = span // 2
+    if count == 1:
+        return [(o, o)]
+    if count == 5:
+        return [(o, o), (0, 0), (0, span), (span, 0), (span, span)]
+    return [(y, x) for y in (0, o, span) for x in (0, o, span)]
 
 
 def from_config(config: dict | None) -> Preprocess:

@@ -34,7 +34,7 @@ import torch
 from core.action import ACTION_DIM
 from policy.checkpoint import load_checkpoint
 from policy.chunk import TemporalEnsemble
-from policy.preprocess import Preprocess, from_config
+from policy.preprocess import Preprocess, crop_offsets, from_config
 
 
 def orthonormal_6d(r6: torch.Tensor) -> torch.Tensor:
@@ -44,6 +44,17 @@ def orthonormal_6d(r6: torch.Tensor) -> torch.Tensor:
     a2 = a2 - (b1 * a2).sum(1, keepdim=True) * b1
     b2 = a2 / a2.norm(dim=1, keepdim=True).clamp_min(1e-8)
     return torch.cat([b1, b2], 1)
+
+
+def combine_actions(actions: np.ndarray) -> np.ndarray:
+    """``(K, B, 10)`` or ``(K, 10)`` actions (of K policies, or of one policy's K crops) → their
+    combination ``(B, 10)`` or ``(10,)``: the mean translation, the mean of the 6D rotations made
+    orthonormal again, the mean probability that the gripper is closed."""
+    a = np.asarray(actions, dtype=np.float32)
+    mean = a.mean(axis=0)
+    flat = mean.reshape(-1, mean.shape[-1])
+    flat[:, 3:9] = orthonormal_6d(torch.from_numpy(flat[:, 3:9].copy())).numpy()
+    return flat.reshape(mean.shape)
 
 
 def action_vectors(out: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -63,6 +74,7 @@ class LoadedPolicy:
         config: dict,
         device: str = "cpu",
         ensemble_decay: float = 0.5,
+        test_crops: int = 1,
     ) -> None:
         # channels-last lets oneDNN skip a layout conversion per convolution: ~15 % faster at batch 1 on the CPU
         self.model = model.to(device).eval().to(memory_format=torch.channels_last)
@@ -73,6 +85,9 @@ class LoadedPolicy:
         self.ensemble = TemporalEnsemble(chunk, ensemble_decay) if chunk > 1 else None
         self.history = preprocess.history
         self._past: deque[torch.Tensor] = deque(maxlen=self.history - 1)  # earlier steps' inputs, oldest first
+        # test-time crops: each step's action is the mean of the actions for these crops of its frame
+        self.offsets = crop_offsets(preprocess.size - preprocess.crop, test_crops)
+        self.config = {**config, "test_crops": test_crops}
 
     @torch.inference_mode()
     def _outputs(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -85,25 +100,32 @@ class LoadedPolicy:
 
     def predict_batch(self, images: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
         """RGB uint8 frames (any size, each squashed as the pipeline does) → ``(B, 10)`` float32; with
-        history, the frames are one episode's consecutive steps, the first with no past."""
-        return action_vectors(self.outputs(images)).float().cpu().numpy()
+        history, the frames are one episode's consecutive steps, the first with no past. With test
+        crops, each frame's action is the combination of its crops' (as :meth:`predict`)."""
+        if len(self.offsets) == 1:
+            return action_vectors(self.outputs(images)).float().cpu().numpy()
+        per_crop = [
+            action_vectors(self._outputs(self.preprocess.stack(self.preprocess(images, [o])))).float().cpu().numpy()
+            for o in self.offsets
+        ]
+        return combine_actions(np.stack(per_crop))
 
     def predict(self, image_rgb_uint8: np.ndarray) -> np.ndarray:
         """One RGB uint8 frame ``(H, W, 3)`` → the action ``(10,)`` float32 (the ensemble's, with chunks)."""
         image = np.asarray(image_rgb_uint8)
         if image.ndim != 3:
             raise ValueError(f"predict takes one frame (H, W, 3), got shape {image.shape}: use predict_batch")
-        x = self.preprocess([image])
+        x = self.preprocess([image], self.offsets)  # (crops, 3, crop, crop)
         if self.history > 1:
             past = list(self._past) or [x]  # an episode's first step: its own frame stands in for the past
             stacked = torch.cat([past[0]] * (self.history - 1 - len(past)) + past + [x], 1)
             self._past.append(x)
             x = stacked
         out = self._outputs(x)
-        action = action_vectors(out).float().cpu().numpy()[0]
+        action = combine_actions(action_vectors(out).float().cpu().numpy())
         if self.ensemble is None:
             return action
-        return self.ensemble(action, out["future"][0].float().cpu().numpy())
+        return self.ensemble(action, out["future"].float().mean(0).cpu().numpy())
 
     def reset(self) -> None:
         """A new episode: earlier frames and predictions no longer apply."""
@@ -112,8 +134,11 @@ class LoadedPolicy:
             self.ensemble.reset()
 
 
-def load_policy(path: str | os.PathLike, task: str | None = None, device: str = "cpu") -> LoadedPolicy:
-    """Load a checkpoint folder (refusing another task or action layout) for inference."""
+def load_policy(
+    path: str | os.PathLike, task: str | None = None, device: str = "cpu", test_crops: int = 1
+) -> LoadedPolicy:
+    """Load a checkpoint folder (refusing another task or action layout) for inference; with
+    ``test_crops`` (``core.action.TEST_CROPS``) it acts on the mean action of that many crops."""
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
     ckpt = load_checkpoint(path, task=task)
@@ -138,4 +163,4 @@ def load_policy(path: str | os.PathLike, task: str | None = None, device: str = 
         "steps": cfg.get("training", {}).get("steps"),
         "path": str(ckpt.folder),
     }
-    return LoadedPolicy(ckpt.model, pre, summary, device=device)
+    return LoadedPolicy(ckpt.model, pre, summary, device=device, test_crops=test_crops)

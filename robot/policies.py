@@ -148,21 +148,26 @@ def _set_torch_threads(threads: int | None) -> None:
         torch.set_num_threads(int(threads))
 
 
-def load_checkpoint(path: str | Path, task: str | None = None, threads: int | None = None) -> Policy:
+def load_checkpoint(
+    path: str | Path, task: str | None = None, threads: int | None = None, test_crops: int = 1
+) -> Policy:
     """A trained policy folder, through ``policy.runtime`` (torch is imported only here).
 
     ``threads``: torch's intra-op threads for inference (on two shared cores one thread was five
-    times faster than two: see docs/benchmarks.md, Robot).
+    times faster than two: see docs/benchmarks.md, Robot). ``test_crops``: the policy acts on the
+    mean action of that many crops of each frame (``core.action.TEST_CROPS``).
     """
     from policy.runtime import load_policy  # lazily: the controller must start without torch
 
     _set_torch_threads(threads)
-    return load_policy(path, task=task)
+    return load_policy(path, task=task, test_crops=test_crops)
 
 
-def load_ensemble(paths: list[str | Path], task: str | None = None, threads: int | None = None) -> Policy:
+def load_ensemble(
+    paths: list[str | Path], task: str | None = None, threads: int | None = None, test_crops: int = 1
+) -> Policy:
     """Trained policy folders acting as one (``policy.ensemble``: their mean action each step)."""
     from policy.ensemble import load_ensemble as load  # lazily, as load_checkpoint
 
     _set_torch_threads(threads)
-    return load(paths, task=task)
+    return load(paths, task=task, test_crops=test_crops)

@@ -8,6 +8,10 @@ A policy source is a small dict (the HTTP API's ``policy`` field)::
     {"kind": "constant", "action": [0, 0, 1, 1, 0, 0, 0, 1, 0, 0], "step_m": 0.01}
     {"kind": "ensemble", "members": [{"path": "/models/push-v3"}, {"url": "…", "sha256": "…"}]}
                                                     # policy.ensemble: the members' mean action
+    {"kind": "checkpoint", "path": "/models/push-v3", "test_crops": 5}   # the mean over 5 crops
+
+``test_crops`` (checkpoints and ensembles; ``core.action.TEST_CROPS``, 1 by default): each step's
+action is the mean of the policy's actions for that many crops of the frame (policy.runtime).
 
 A URL's download must match its sha256 before anything is unpacked; archives (``.tar``, ``.tar.gz``,
 ``.tgz``, ``.zip``) unpack into ``cache/<sha256>/``, where the next request for that hash finds
@@ -28,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from core.action import MAX_ENSEMBLE_MEMBERS
+from core.action import MAX_ENSEMBLE_MEMBERS, TEST_CROPS
 from robot.policies import ConstantPolicy, Policy, ReplayPolicy, load_checkpoint, load_ensemble
 
 KINDS = ("checkpoint", "replay", "constant", "ensemble")
@@ -136,6 +140,13 @@ def local_path(source: dict, cache: Path) -> Path:
     return path
 
 
+def _test_crops(source: dict) -> int:
+    crops = source.get("test_crops") or 1
+    if crops not in TEST_CROPS:
+        raise PolicySourceError(f"test_crops must be one of {TEST_CROPS}, not {crops!r}")
+    return int(crops)
+
+
 def _ensemble(source: dict, cache: Path, task: str | None, threads: int | None) -> Resolved:
     members = source.get("members")
     if not isinstance(members, list) or not members:
@@ -145,14 +156,16 @@ def _ensemble(source: dict, cache: Path, task: str | None, threads: int | None) 
     for m in members:
         if not isinstance(m, dict) or (m.get("kind") or "checkpoint") != "checkpoint":
             raise PolicySourceError("an ensemble's members are checkpoints: {'path': …} or {'url': …, 'sha256': …}")
+    crops = _test_crops(source)
     paths = [local_path(m, cache) for m in members]
     info = {
         "kind": "ensemble",
         "members": [{k: v for k, v in m.items() if k in ("path", "url", "sha256") and v is not None} for m in members],
         "resolved_paths": [str(p) for p in paths],
+        "test_crops": crops,
     }
     try:
-        return Resolved(load_ensemble(paths, task=task, threads=threads), info)
+        return Resolved(load_ensemble(paths, task=task, threads=threads, test_crops=crops), info)
     except (OSError, KeyError, ValueError) as e:
         raise PolicySourceError(f"could not load the ensemble policy: {e}") from e
 
@@ -180,11 +193,13 @@ def resolve_policy(
         except ValueError as e:
             raise PolicySourceError(str(e)) from e
         return Resolved(p, info)
+    crops = _test_crops(source) if kind == "checkpoint" else 1
     path = local_path(source, cache)
     info["resolved_path"] = str(path)
     try:
         if kind == "replay":
             return Resolved(ReplayPolicy.from_episode(path, rate_hz), info)
-        return Resolved(load_checkpoint(path, task=task, threads=threads), info)
+        info["test_crops"] = crops
+        return Resolved(load_checkpoint(path, task=task, threads=threads, test_crops=crops), info)
     except (OSError, KeyError, ValueError) as e:
         raise PolicySourceError(f"could not load the {kind} policy at {path}: {e}") from e

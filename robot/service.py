@@ -25,7 +25,7 @@ from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, Field
 
-from core.action import MAX_ENSEMBLE_MEMBERS
+from core.action import MAX_ENSEMBLE_MEMBERS, TEST_CROPS
 from robot.controller import Controller, Refusal
 from robot.drivers import make_robot
 from robot.recording import FILES, VIDEO
@@ -54,6 +54,11 @@ class PolicySource(BaseModel):
         None,
         max_length=MAX_ENSEMBLE_MEMBERS,
         description="ensembles: checkpoint sources (path, or url and sha256) whose mean action is taken",
+    )
+    test_crops: Literal[TEST_CROPS] = Field(  # type: ignore[valid-type]
+        1,
+        description="checkpoints and ensembles: act on the mean action of this many crops of each frame "
+        "(1 the centre, as trained; 5 the centre and the corners; 9 a 3×3 grid)",
     )
     step_m: float | None = None
     task: str | None = None
