@@ -13,7 +13,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from core.action import MAX_ENSEMBLE_MEMBERS
+from core.action import MAX_ENSEMBLE_MEMBERS, TEST_CROPS
 from core.evaluation import MILESTONE, failure_mode, wilson_interval
 from server.models import EvaluationEpisode, Job, JobKind, ModelStatus, Policy, Robot
 from server.storage import BlobNotFound
@@ -30,6 +30,7 @@ DEFAULTS = {
     "seed_offset": 0,
     "registry_url": None,
     "ensemble_with": [],  # other policy versions acting with it as one (policy.ensemble: the mean action)
+    "test_crops": 1,  # the robot acts on the mean action of this many crops of each frame (policy.runtime)
 }  # where the robot fetches the policy; None: DEMOAT_PUBLIC_BASE_URL
 
 
@@ -106,6 +107,7 @@ def results_table(db: Session, task: str | None = None) -> list[dict]:
                 "split": job.params.get("split", DEFAULTS["split"]),
                 "policy": _policy_row(policy, job.params.get("policy_version")),
                 "ensemble_with": job.params.get("ensemble_with") or [],
+                "test_crops": job.params.get("test_crops", DEFAULTS["test_crops"]),
                 "robot": {"id": robot.id, "name": robot.name, "driver": robot.driver} if robot else None,
                 **summarise_episodes(eps),
                 "failure_modes": failure_modes(eps, deployed_max_steps(job)),
@@ -206,6 +208,11 @@ def check_deploy_params(params: dict) -> dict:
     if len(others) > MAX_ENSEMBLE_MEMBERS - 1:
         raise DeploymentError(
             f"an ensemble has at most {MAX_ENSEMBLE_MEMBERS} policies (the robot runs each every step)"
+        )
+    if out["test_crops"] not in TEST_CROPS or isinstance(out["test_crops"], bool):
+        raise DeploymentError(
+            f"test_crops must be one of {', '.join(map(str, TEST_CROPS))} (1: the centre crop, as trained; "
+            "5: the centre and the corners; 9: a 3×3 grid)"
         )
     url = out["registry_url"]
     if url is not None and not (isinstance(url, str) and url.startswith(("http://", "https://")) and len(url) < 500):

@@ -297,6 +297,7 @@ def record_deployment(
     task: str = "push",
     split: str = "heldout",
     ensemble_with: tuple[int, ...] = (),
+    test_crops: int = 1,
 ) -> int:
     """A finished deployment as the worker leaves it in the database: the policy it ran (registered
     with its recipe and offline metrics when that version is new; an existing version keeps its
@@ -342,6 +343,7 @@ def record_deployment(
                 "split": split,
                 "episodes": len(successes),
                 **({"ensemble_with": list(ensemble_with)} if ensemble_with else {}),
+                **({"test_crops": test_crops} if test_crops != 1 else {}),
             },
         )
         s.add(job)

@@ -62,6 +62,7 @@ def run(params: dict, reporter) -> dict:
             for p in [policy, *members]
         ]
         policy_ref = refs[0] if len(refs) == 1 else {"kind": "ensemble", "members": refs}
+        policy_ref = {**policy_ref, "test_crops": params["test_crops"]}
         policy_id, robot_id, task, robot_name = policy.id, robot.id, policy.task.value, robot.name
         try:
             status = client.status()

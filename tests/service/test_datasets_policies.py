@@ -261,10 +261,14 @@ def ensemble_deployment(client, admin, params: dict, dataset_id: int, store) -> 
             json={"kind": "deploy_policy", "params": {**params, "ensemble_with": others}},
         )
         assert r.status_code == 422 and words in r.json()["detail"], (others, r.text)
+    for crops in (3, "5", True):
+        deploy = {"kind": "deploy_policy", "params": {**params, "test_crops": crops}}
+        r = client.post("/api/jobs", headers=admin.headers, json=deploy)
+        assert r.status_code == 422 and "test_crops must be one of" in r.json()["detail"], (crops, r.text)
     r = client.post(
         "/api/jobs",
         headers=admin.headers,
-        json={"kind": "deploy_policy", "params": {**params, "episodes": 1, "ensemble_with": [2]}},
+        json={"kind": "deploy_policy", "params": {**params, "episodes": 1, "ensemble_with": [2], "test_crops": 5}},
     )
     assert r.status_code == 201, r.text
     job = wait_job(client, admin, r.json()["id"], timeout=300)
@@ -272,5 +276,6 @@ def ensemble_deployment(client, admin, params: dict, dataset_id: int, store) -> 
     assert any("policy v1 + v2 on sim-1" in x["message"] for x in job["logs"])
     summary = json.loads(store.read_bytes(f"evaluations/job{job['id']}/0000/summary.json"))
     assert summary["policy"]["kind"] == "ensemble" and len(summary["policy"]["resolved_paths"]) == 2
+    assert summary["policy"]["test_crops"] == 5  # the robot acted on the mean over five crops
     results = client.get("/api/evaluations?task=push", headers=admin.headers).json()["items"]
-    assert [r["ensemble_with"] for r in results if r["job_id"] == job["id"]] == [[2]]
+    assert [(r["ensemble_with"], r["test_crops"]) for r in results if r["job_id"] == job["id"]] == [([2], 5)]

@@ -36,9 +36,14 @@ def test_the_results_page_shows_the_papers_table_and_charts(browser, live_server
             successes=[k < wins for k in range(10)],
             milestones=[k < reached for k in range(10)],
         )
-    # v4 and v3 as one policy (an ensemble): its own recipe line, no offline error of its own
+    # v4 and v3 as one policy (an ensemble) on five crops of each frame: its own recipe line, no
+    # offline error of its own
     ensemble = record_deployment(
-        version=4, successes=[k < 8 for k in range(10)], milestones=[k < 9 for k in range(10)], ensemble_with=(3,)
+        version=4,
+        successes=[k < 8 for k in range(10)],
+        milestones=[k < 9 for k in range(10)],
+        ensemble_with=(3,),
+        test_crops=5,
     )
     stack = record_deployment(
         version=5,
@@ -89,7 +94,7 @@ def test_the_results_page_shows_the_papers_table_and_charts(browser, live_server
     fraction = page.locator("svg.results-fraction-chart")
     assert sorted(fraction.locator("g.series").evaluate_all("(gs) => gs.map((g) => g.dataset.series)")) == [
         "paper · crop + jitter · sim",
-        "paper · crop + jitter · sim · ensemble of 2",
+        "paper · crop + jitter · sim · ensemble of 2 · 5 test crops",
         "paper · naive · sim",
     ]
     points = fraction.locator("g.point").evaluate_all(

@@ -238,6 +238,7 @@ def test_a_deployment_launched_from_the_page_runs_and_its_episode_is_marked(
         page.fill("#deploy input[name=max_steps]", "4")
         page.fill("#deploy input[name=step_length_m]", "0.01")
         page.fill("#deploy input[name=min_step_norm]", "0.05")
+        page.select_option("#deploy select[name=test_crops]", "5")
         page.click("#deploy summary")
         page.fill("#deploy input[name=registry_url]", live_server)  # where the robot fetches the policy
         # an ensemble: the page checks the versions, the API that they are others of the same dataset
@@ -256,6 +257,7 @@ def test_a_deployment_launched_from_the_page_runs_and_its_episode_is_marked(
         assert job["params"]["episodes"] == 1 and job["params"]["max_steps"] == 4
         assert job["params"]["step_length_m"] == 0.01 and job["params"]["split"] == "heldout"
         assert job["params"]["min_step_norm"] == 0.05 and job["params"]["ensemble_with"] == []
+        assert job["params"]["test_crops"] == 5
         card = f".deploy-job[data-job='{job_id}']"
         page.wait_for_selector(f"{card}[data-status=succeeded]", timeout=300_000)
         row = page.locator(f"{card} tr[data-episode]")

@@ -15,7 +15,7 @@ interface PolicyRow {
 }
 interface Row {
   job_id: number; status: string; created_at: string; task: string; split: string; policy: PolicyRow;
-  ensemble_with?: number[];
+  ensemble_with?: number[]; test_crops?: number;
   robot: { id: number; name: string; driver: string } | null;
   episodes: number; judged: number; successes: number; success_rate: number; ci95: [number, number];
   outcomes: Record<string, number>; milestone: Milestone | null; failure_modes: Record<string, number>;
@@ -31,7 +31,7 @@ const partial = (m: Milestone): Rate => ({ count: m.count, n: m.judged, rate: m.
 const augText = (p: PolicyRow) => (p.augmentations?.length ? p.augmentations.join(" + ") : "naive");
 const members = (r: Row) => 1 + (r.ensemble_with?.length ?? 0);
 const recipe = (r: Row) => `${r.policy.model ?? "?"} · ${augText(r.policy)} · ${r.robot?.driver ?? "robot gone"}` +
-  (members(r) > 1 ? ` · ensemble of ${members(r)}` : "");
+  (members(r) > 1 ? ` · ensemble of ${members(r)}` : "") + ((r.test_crops ?? 1) > 1 ? ` · ${r.test_crops} test crops` : "");
 const versions = (r: Row) => [r.policy.version, ...(r.ensemble_with ?? [])].map((v) => `v${v}`).join(" + ");
 
 function rateCell(cls: string, rate: Rate | null, what: string): HTMLElement {

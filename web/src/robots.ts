@@ -287,7 +287,7 @@ async function deploy(ev: Event): Promise<void> {
   const params: Record<string, unknown> = {
     policy_version: Number(v("policy_version")), robot_id: Number(v("robot_id")), episodes: num("episodes"),
     split: v("split"), max_steps: num("max_steps"), mode: v("mode"), rate_hz: num("rate_hz"),
-    step_length_m: num("step_length_m"), min_step_norm: num("min_step_norm"),
+    step_length_m: num("step_length_m"), min_step_norm: num("min_step_norm"), test_crops: num("test_crops"),
   };
   if (v("registry_url")) params.registry_url = v("registry_url");
   if (others.length) params.ensemble_with = others;
