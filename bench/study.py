@@ -1148,8 +1148,13 @@ def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: in
             done.append((name, eps))
     if not done:
         return None
-    fig, axes = plt.subplots(1, 1 + len(done), figsize=(4.2 * (1 + len(done)), 4.2), squeeze=False)
-    ax = axes[0, 0]
+    cols = min(1 + len(done), 5)  # a grid of at most five panels a row: many arms stay readable
+    rows = -(-(1 + len(done)) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
+    axes = axes.ravel()
+    for unused in axes[1 + len(done) :]:
+        unused.set_visible(False)
+    ax = axes[0]
     for i, (_name, eps) in enumerate(done):
         for j, (key, colour) in enumerate(((partial, "tab:orange"), ("success", "tab:green"))):
             k = sum(bool(e.get(key)) for e in eps)
@@ -1164,7 +1169,7 @@ def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: in
     ax.set_ylim(0, 100)
     ax.set_title(f"{task} on {driver}")
     ax.legend(fontsize=8)
-    for ax, (name, eps) in zip(axes[0, 1:], done, strict=True):
+    for ax, (name, eps) in zip(axes[1 : 1 + len(done)], done, strict=True):
         for e in eps[:paths_per_arm]:
             folder = (
                 arm_dir(out, task, name) / ("episodes" if driver == "sim" else f"episodes-{driver}") / str(e["seed"])
