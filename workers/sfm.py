@@ -53,14 +53,13 @@ class SfmOptions:
     # real video"). COLMAP checks it between steps: an initial-pair search under way finishes first.
     mapping_seconds_per_frame: float = 1.5
     mapping_min_seconds: int = 60
-    # Incremental mapping is not deterministic on several threads, and its initial pair decides how far
+    # Reconstruction is not repeatable (the features and matches vary), and the initial pair decides how far
     # a model grows: the same clean simulated clip registered 100 % of its frames in most runs and
     # 63 % in one. When the largest model holds fewer than this share of the frames, map again with
     # the next seed, up to ``mapping_attempts`` times in all, and keep the model with the most frames
-    # (not after a run stopped at its time limit: that limit is for runaways). The features and
-    # matches differ from run to run too, and on some databases one seed falls short where the next
-    # maps whole (3 of 24 databases of that clip at seed 0; two seeds in a row once, in CI): three
-    # seeds in all (docs/pipeline.md)
+    # (not after a run stopped at its time limit: that limit is for runaways). On some databases one
+    # seed falls short where the next maps whole (3 of 24 databases of that clip at seed 0; two
+    # seeds in a row once, in CI): three seeds in all (docs/pipeline.md)
     retry_below_ratio: float = 0.9
     mapping_attempts: int = 3
     # Incremental mapping now and then leaves one frame in a pose both its neighbours contradict:
