@@ -13,6 +13,7 @@ import os
 import secrets
 import shutil
 import time
+from contextlib import contextmanager
 from fractions import Fraction
 from pathlib import Path
 
@@ -368,3 +369,26 @@ def record_deployment(
                 )
             )
         return job.id
+
+
+@contextmanager
+def armed_sim_controller(tmp_path, task: str = "push"):
+    """The robot controller over a simulated robot (64×48 frames), opened and armed; closed after."""
+    from robot.controller import Controller
+    from robot.drivers import make_robot
+
+    robot = make_robot("sim", {"task": task, "width": 64, "height": 48})
+    ctl = Controller(robot, tmp_path / "episodes", tmp_path / "cache")
+    ctl.open()
+    try:
+        ctl.arm("tester")
+        yield ctl
+    finally:
+        ctl.close()
+
+
+def run_to_end(ctl, request: dict) -> dict:
+    """Start an episode on the controller ``ctl``, wait for it to end, and return its view."""
+    view = ctl.start_episode(request)
+    ctl.runs[view["id"]].thread.join(timeout=60)
+    return ctl.episode(view["id"])

@@ -6,8 +6,8 @@ import pytest
 from policy.ensemble import EnsembleMismatch, EnsemblePolicy, combine_actions, load_ensemble
 from policy.metrics import predict_episode
 from policy.runtime import load_policy
-from robot.controller import Controller, Refusal
-from robot.drivers import make_robot
+from robot.controller import Refusal
+from tests.helpers import armed_sim_controller, run_to_end
 from tests.helpers import untrained_checkpoint as checkpoint
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
@@ -88,12 +88,8 @@ def test_members_that_cannot_act_as_one_are_refused(folders):
 
 
 def test_an_ensemble_runs_through_the_controller_and_bad_ones_are_refused(folders, tmp_path):
-    robot = make_robot("sim", {"task": "push", "width": 64, "height": 48})
-    ctl = Controller(robot, tmp_path / "episodes", tmp_path / "cache")
-    ctl.open()
     members = [{"kind": "checkpoint", "path": str(folders[k])} for k in ("a", "b")]
-    try:
-        ctl.arm("tester")
+    with armed_sim_controller(tmp_path) as ctl:
         for bad, why in (
             ({"kind": "ensemble", "members": []}, "members"),
             ({"kind": "ensemble", "members": [members[0], {"kind": "replay", "path": "x"}]}, "checkpoints"),
@@ -109,11 +105,8 @@ def test_an_ensemble_runs_through_the_controller_and_bad_ones_are_refused(folder
             with pytest.raises(Refusal) as refused:
                 ctl.start_episode({"policy": bad, "seed": 3, "max_steps": 3})
             assert refused.value.status == 422 and why in refused.value.message, refused.value.message
-        view = ctl.start_episode({"policy": {"kind": "ensemble", "members": members}, "seed": 3, "max_steps": 4})
-        ctl.runs[view["id"]].thread.join(timeout=60)
-        result = ctl.episode(view["id"])["result"]
+        request = {"policy": {"kind": "ensemble", "members": members}, "seed": 3, "max_steps": 4}
+        result = run_to_end(ctl, request)["result"]
         assert result["outcome"] == "max_steps" and result["steps"] == 4
         # the members' shared normalisation sets the step: 0.006 m per 0.5 normalised
         assert result["step_length_m"] == pytest.approx(0.012)
-    finally:
-        ctl.close()

@@ -6,8 +6,8 @@ import pytest
 from policy.ensemble import load_ensemble
 from policy.preprocess import crop_offsets
 from policy.runtime import action_vectors, combine_actions, load_policy
-from robot.controller import Controller, Refusal
-from robot.drivers import make_robot
+from robot.controller import Refusal
+from tests.helpers import armed_sim_controller, run_to_end
 from tests.helpers import untrained_checkpoint as checkpoint
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
@@ -78,12 +78,8 @@ def test_the_policy_acts_on_its_crops_mean_step_by_step_as_offline(folders):
 
 
 def test_the_controller_takes_test_crops_and_refuses_other_counts(folders, tmp_path):
-    robot = make_robot("sim", {"task": "push", "width": 64, "height": 48})
-    ctl = Controller(robot, tmp_path / "episodes", tmp_path / "cache")
-    ctl.open()
-    try:
-        ctl.arm("tester")
-        for bad in (3, 0.5, "five"):
+    with armed_sim_controller(tmp_path) as ctl:
+        for bad in (3, 0, True, 0.5, "five"):
             with pytest.raises(Refusal) as refused:
                 ctl.start_episode({"policy": {"path": str(folders["a"]), "test_crops": bad}, "seed": 3, "max_steps": 3})
             assert refused.value.status == 422 and "test_crops" in refused.value.message, refused.value.message
@@ -95,10 +91,6 @@ def test_the_controller_takes_test_crops_and_refuses_other_counts(folders, tmp_p
                 "test_crops": 9,
             },
         ):
-            view = ctl.start_episode({"policy": source, "seed": 3, "max_steps": 3})
-            ctl.runs[view["id"]].thread.join(timeout=60)
-            episode = ctl.episode(view["id"])
+            episode = run_to_end(ctl, {"policy": source, "seed": 3, "max_steps": 3})
             assert episode["result"]["outcome"] == "max_steps", episode
             assert episode["result"]["policy"]["test_crops"] == source["test_crops"], episode["result"]["policy"]
-    finally:
-        ctl.close()
