@@ -104,11 +104,13 @@ class LoadedPolicy:
         crops, each frame's action is the combination of its crops' (as :meth:`predict`)."""
         if len(self.offsets) == 1:
             return action_vectors(self.outputs(images)).float().cpu().numpy()
-        per_crop = [
-            action_vectors(self._outputs(self.preprocess.stack(self.preprocess(images, [o])))).float().cpu().numpy()
-            for o in self.offsets
-        ]
-        return combine_actions(np.stack(per_crop))
+        k = len(self.offsets)
+        crops = self.preprocess(images, self.offsets)  # each frame squashed once, its crops in a row
+        crops = crops.view(-1, k, *crops.shape[1:])
+        # each crop position through the net as one batch, with its history stacked: (k · B, …)
+        x = torch.cat([self.preprocess.stack(crops[:, j]) for j in range(k)])
+        actions = action_vectors(self._outputs(x)).float().cpu().numpy()
+        return combine_actions(actions.reshape(k, -1, actions.shape[-1]))
 
     def predict(self, image_rgb_uint8: np.ndarray) -> np.ndarray:
         """One RGB uint8 frame ``(H, W, 3)`` → the action ``(10,)`` float32 (the ensemble's, with chunks)."""

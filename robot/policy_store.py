@@ -141,8 +141,10 @@ def local_path(source: dict, cache: Path) -> Path:
 
 
 def _test_crops(source: dict) -> int:
-    crops = source.get("test_crops") or 1
-    if crops not in TEST_CROPS:
+    crops = source.get("test_crops")
+    if crops is None:
+        return 1
+    if isinstance(crops, bool) or crops not in TEST_CROPS:
         raise PolicySourceError(f"test_crops must be one of {TEST_CROPS}, not {crops!r}")
     return int(crops)
 
