@@ -225,6 +225,9 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-grip3-100-home-16k"] = {**out["spatial-grip3-100-home"], "steps": 16_000}
     # stack's three-frame arm on its demonstrations and the corrections from where it took the tool
     out["spatial-grip3-dagger-100-home"] = {**out["spatial-grip3-100-home"], "takeover_of": "spatial-grip3-100-home"}
+    # both stack arms' moving averages of the weights (on push the average never lost a pair)
+    for name in ("spatial-grip3-100-home", "spatial-grip3-dagger-100-home"):
+        out[f"{name}-ema"] = averaged(out, name)
     # the same taken over a few steps after the grasp, or at 200 of 250 steps where it never grasped
     out["spatial-grip3-dagger-reached-100-home"] = {
         **out["spatial-grip3-dagger-100-home"],
