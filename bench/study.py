@@ -225,8 +225,11 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-grip3-100-home-16k"] = {**out["spatial-grip3-100-home"], "steps": 16_000}
     # stack's three-frame arm on its demonstrations and the corrections from where it took the tool
     out["spatial-grip3-dagger-100-home"] = {**out["spatial-grip3-100-home"], "takeover_of": "spatial-grip3-100-home"}
-    # both stack arms' moving averages of the weights (on push the average never lost a pair)
-    for name in ("spatial-grip3-100-home", "spatial-grip3-dagger-100-home"):
+    # the same with corrections from the first 150 scenes only (half the time: stack's takeovers took
+    # 30 s a scene in each of two processes)
+    out["spatial-grip3-dagger150-100-home"] = {**out["spatial-grip3-dagger-100-home"], "takeover_scenes": 150}
+    # the stack arms' moving averages of the weights (on push the average never lost a pair)
+    for name in ("spatial-grip3-100-home", "spatial-grip3-dagger-100-home", "spatial-grip3-dagger150-100-home"):
         out[f"{name}-ema"] = averaged(out, name)
     # the same taken over a few steps after the grasp, or at 200 of 250 steps where it never grasped
     out["spatial-grip3-dagger-reached-100-home"] = {
@@ -272,6 +275,7 @@ STUDY_KEYS = (
     "ensemble_of",
     "takeover_of",
     "takeover_when",
+    "takeover_scenes",
     "test_crops",
 )
 
@@ -1400,6 +1404,7 @@ def main() -> None:
         if arm.get("takeover_of"):  # the base arm's demonstrations and the corrections from its policy's states
             key, length, t = arm.get("snapshot", "ground_truth"), metric_step(snapshots, snapshot), time.perf_counter()
             takeovers, rounds = [], takeover_rounds(args.task, name)
+            scenes = arm.get("takeover_scenes", args.demos)  # the first this many training scenes
             for driver_arm, when in rounds:  # DAgger's rounds, the first first
                 if not trained(args.out, args.task, driver_arm):
                     raise SystemExit(f"{name} needs {driver_arm} trained first: run that arm")
@@ -1407,7 +1412,7 @@ def main() -> None:
                 takeovers += stage_takeover(
                     args.task,
                     base,
-                    args.demos,
+                    scenes,
                     args.out,
                     size,
                     args.max_steps,
@@ -1422,6 +1427,7 @@ def main() -> None:
                 continue
             demos, heldout = recordings[key]
             tag = takeover_folder_name(*rounds[-1])  # one snapshot per policy that drove the last round
+            tag += "" if scenes == args.demos else f"-{scenes}-scenes"
             snapshot = stage_snapshot(args.task, demos + takeovers, heldout, args.out, f"{key}-{tag}")
         elif args.takeover_only:
             continue
