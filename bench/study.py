@@ -880,6 +880,15 @@ def takeover_folder_name(base: str, when: str) -> str:
     return f"takeover-{base}" if when == "step" else f"takeover-{when}-{base}"
 
 
+def takeover_snapshot_tag(task: str, name: str, demos: int) -> str:
+    """The snapshot name's suffix of DAgger arm ``name`` trained beside ``demos`` demonstrations:
+    one snapshot per policy that drove the last round, and per count of scenes taken over where
+    the arm's ``takeover_scenes`` takes fewer than ``demos`` (their corrections' folder is shared)."""
+    tag = takeover_folder_name(*takeover_rounds(task, name)[-1])
+    scenes = arms(task)[name].get("takeover_scenes", demos)
+    return tag if scenes == demos else f"{tag}-{scenes}-scenes"
+
+
 def takeover_after_milestone(robot, task: str, seed: int, max_steps: int, stop):
     """``run_episode``'s ``on_step`` for takeovers "reached": sets ``stop`` once the policy has met
     ``task``'s milestone (push: reached the object; stack: grasped it) and then driven
@@ -1426,8 +1435,7 @@ def main() -> None:
             if args.takeover_only:
                 continue
             demos, heldout = recordings[key]
-            tag = takeover_folder_name(*rounds[-1])  # one snapshot per policy that drove the last round
-            tag += "" if scenes == args.demos else f"-{scenes}-scenes"
+            tag = takeover_snapshot_tag(args.task, name, args.demos)
             snapshot = stage_snapshot(args.task, demos + takeovers, heldout, args.out, f"{key}-{tag}")
         elif args.takeover_only:
             continue

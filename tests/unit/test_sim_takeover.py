@@ -182,3 +182,16 @@ def test_a_second_dagger_round_aggregates_the_first_rounds_corrections():
     assert takeover_rounds("push", first) == rounds[:1] and takeover_rounds("push", rounds[0][0]) == []
     # each round's corrections have their own folder
     assert len({takeover_folder_name(*r) for r in rounds}) == 2
+
+
+def test_corrections_from_fewer_scenes_share_the_folder_and_get_their_own_snapshot():
+    from bench.study import arms, takeover_rounds, takeover_snapshot_tag, training_recipe
+
+    whole, half = "spatial-grip3-dagger-100-home", "spatial-grip3-dagger150-100-home"
+    # the same policy drove both, so the corrections' folder is one
+    assert takeover_rounds("stack", half) == takeover_rounds("stack", whole)
+    # but the snapshots differ: 150 of 300 scenes is other data than all 300
+    assert takeover_snapshot_tag("stack", half, 300) != takeover_snapshot_tag("stack", whole, 300)
+    assert takeover_snapshot_tag("stack", half, 150) == takeover_snapshot_tag("stack", whole, 150)
+    # the count is the study's, not the training's
+    assert "takeover_scenes" in arms("stack")[half] and "takeover_scenes" not in training_recipe(arms("stack")[half])
