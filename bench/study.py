@@ -880,12 +880,17 @@ def takeover_folder_name(base: str, when: str) -> str:
     return f"takeover-{base}" if when == "step" else f"takeover-{when}-{base}"
 
 
+def takeover_scenes(arm: dict, demos: int) -> int:
+    """How many training scenes DAgger ``arm`` takes over in: its ``takeover_scenes``, else all ``demos``."""
+    return arm.get("takeover_scenes", demos)
+
+
 def takeover_snapshot_tag(task: str, name: str, demos: int) -> str:
     """The snapshot name's suffix of DAgger arm ``name`` trained beside ``demos`` demonstrations:
     one snapshot per policy that drove the last round, and per count of scenes taken over where
     the arm's ``takeover_scenes`` takes fewer than ``demos`` (their corrections' folder is shared)."""
     tag = takeover_folder_name(*takeover_rounds(task, name)[-1])
-    scenes = arms(task)[name].get("takeover_scenes", demos)
+    scenes = takeover_scenes(arms(task)[name], demos)
     return tag if scenes == demos else f"{tag}-{scenes}-scenes"
 
 
@@ -1413,7 +1418,7 @@ def main() -> None:
         if arm.get("takeover_of"):  # the base arm's demonstrations and the corrections from its policy's states
             key, length, t = arm.get("snapshot", "ground_truth"), metric_step(snapshots, snapshot), time.perf_counter()
             takeovers, rounds = [], takeover_rounds(args.task, name)
-            scenes = arm.get("takeover_scenes", args.demos)  # the first this many training scenes
+            scenes = takeover_scenes(arm, args.demos)  # the first this many training scenes
             for driver_arm, when in rounds:  # DAgger's rounds, the first first
                 if not trained(args.out, args.task, driver_arm):
                     raise SystemExit(f"{name} needs {driver_arm} trained first: run that arm")
