@@ -6,6 +6,8 @@ up on). A demo whose chain could not be sent stays ``processing`` with ``pipelin
 and :func:`sweep` (run by the API every few seconds) sends it when the broker is back. The same
 sweeper re-queues a running stage whose task stopped beating: its worker died, and neither broker
 would redeliver it in time (the SQL broker never does; Redis only after the visibility timeout).
+It also sends a stage whose predecessor's worker died between finishing and sending it (the
+hand-off beat the predecessor left was never cleared).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from datetime import timedelta
 
 import structlog
 from celery import chain
-from sqlalchemy import select, update
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from server.models import Demo, DemoStage, DemoStatus, Job, JobKind, JobStatus, StageStatus, User, utcnow
@@ -158,7 +160,13 @@ def retry_pipeline(db: Session, demo: Demo) -> list[str]:
 
 
 def _send_queued(db: Session, limit: int = 50) -> int:
-    q = select(Demo).where(Demo.pipeline_queued_at.is_not(None), Demo.status == DemoStatus.processing)
+    # queued a publish's time ago at least: one another API process is sending now is left to it
+    settled = utcnow() - timedelta(seconds=get_settings().broker_timeout_s)
+    q = select(Demo).where(
+        Demo.pipeline_queued_at.is_not(None),
+        Demo.pipeline_queued_at < settled,
+        Demo.status == DemoStatus.processing,
+    )
     sent = 0
     for demo in db.execute(q.order_by(Demo.pipeline_queued_at).limit(limit)).scalars():
         if demo.id in _inflight:
@@ -171,40 +179,53 @@ def _send_queued(db: Session, limit: int = 50) -> int:
     return sent
 
 
-def _requeue_stale_stages(db: Session, stale_s: float) -> int:
-    """Running stages whose task has not beaten for ``stale_s``: back to pending, chain sent again."""
+def claim_stale_stages(db: Session, stale_s: float) -> list[int]:
+    """Stages whose beat stopped ``stale_s`` ago: a running one (its worker died mid-stage) or a
+    pending one still holding the hand-off beat its predecessor left (the worker died before
+    Celery sent it: ``workers.pipeline.service``). Each goes back to pending, its demo queued
+    (``pipeline_queued_at``) in the same transaction, so the chain goes out even if this process
+    stops before :func:`_requeue_stale_stages` sends it. Returns the demos claimed."""
     cutoff = utcnow() - timedelta(seconds=stale_s)
+    beating = (StageStatus.running, StageStatus.pending)
     stale = db.execute(
-        select(DemoStage.id, DemoStage.demo_id).where(
-            DemoStage.status == StageStatus.running, DemoStage.beat_at.is_not(None), DemoStage.beat_at < cutoff
+        select(DemoStage.id, DemoStage.demo_id, DemoStage.status)
+        .join(Demo, Demo.id == DemoStage.demo_id)
+        .where(
+            DemoStage.status.in_(beating),
+            DemoStage.beat_at.is_not(None),
+            DemoStage.beat_at < cutoff,
+            Demo.status == DemoStatus.processing,
         )
     ).all()
     demo_ids = set()
-    for stage_id, demo_id in stale:
+    for stage_id, demo_id, status in stale:
+        why = "its worker stopped" if status == StageStatus.running else "its worker stopped before sending it"
         # a claim: only one sweeper (of several API processes) resets each stage
         claimed = db.execute(
             update(DemoStage)
-            .where(
-                DemoStage.id == stage_id,
-                DemoStage.status == StageStatus.running,
-                DemoStage.beat_at < cutoff,
-            )
-            .values(status=StageStatus.pending, progress=0.0, beat_at=None, error="its worker stopped; sent again")
+            .where(DemoStage.id == stage_id, DemoStage.status == status, DemoStage.beat_at < cutoff)
+            .values(status=StageStatus.pending, progress=0.0, beat_at=None, error=f"{why}; sent again")
         ).rowcount
-        db.commit()
         if claimed:
+            queued = func.coalesce(Demo.pipeline_queued_at, utcnow())
+            db.execute(update(Demo).where(Demo.id == demo_id).values(pipeline_queued_at=queued))
             demo_ids.add(demo_id)
-    for demo_id in sorted(demo_ids):
+        db.commit()
+    return sorted(demo_ids)
+
+
+def _requeue_stale_stages(db: Session, stale_s: float) -> int:
+    """Claim the stale stages (:func:`claim_stale_stages`) and send their demos' chains again."""
+    demo_ids = claim_stale_stages(db, stale_s)
+    for demo_id in demo_ids:
         demo = db.get(Demo, demo_id)
         if demo is None:
             continue
         log.warning("pipeline.stage_requeued", demo_id=demo_id)
-        demo.status = DemoStatus.processing
-        db.commit()
         try:
             start_pipeline(db, demo)
         except BrokerUnavailable:
-            pass  # queued: sent by a later sweep
+            pass  # still queued: sent by a later sweep
     return len(demo_ids)
 
 

@@ -63,7 +63,15 @@ def selftest(self: Task, job_id: int) -> dict[str, Any] | None:
     return run_job(self, job_id, selftest_stage.run)
 
 
-@app.task(name="demoat.stage", bind=True, base=JobTask)
+class StageTask(JobTask):
+    def on_success(self, retval, task_id, args, kwargs) -> None:
+        """Celery calls this after it sent the chain's next stage: the hand-off is done."""
+        from workers.pipeline.service import handed_off
+
+        handed_off(args[0] if args else kwargs["demo_id"])
+
+
+@app.task(name="demoat.stage", bind=True, base=StageTask)
 def stage(self: Task, demo_id: int, name: str) -> str:
     """One pipeline stage of one demo (chained by the API as immutable signatures)."""
     from workers.pipeline.service import run_stage

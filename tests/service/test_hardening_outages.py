@@ -335,6 +335,81 @@ def test_storage_health_has_no_false_failures_under_concurrency(tmp_path):
     assert list(store.list("")) == []  # no probe left behind
 
 
+def test_a_claimed_stale_stage_is_queued_in_the_claims_transaction(db, people):
+    """The sweeper's claim and the demo's queued mark commit together: were the process to stop
+    between the claim and the send, the next sweep (any API process) still sends the chain."""
+    from datetime import timedelta
+
+    from server.models import Demo, DemoStage, DemoStatus, StageStatus, Task, utcnow
+    from server.queue import _send_queued, claim_stale_stages
+
+    def demo_with(beat_s_ago: float, status: DemoStatus = DemoStatus.processing) -> Demo:
+        demo = Demo(owner_id=people["demonstrator"].id, task=Task.push, status=status)
+        db.add(demo)
+        db.flush()
+        for pos, name in enumerate(("probe", "reconstruct")):
+            running = name == "probe"
+            beat = utcnow() - timedelta(seconds=beat_s_ago) if running else None
+            status = StageStatus.running if running else StageStatus.pending
+            db.add(DemoStage(demo_id=demo.id, name=name, position=pos, status=status, beat_at=beat))
+        db.commit()
+        return demo
+
+    dead, alive, rejected = demo_with(60), demo_with(1), demo_with(60, DemoStatus.rejected)
+    assert claim_stale_stages(db, 30) == [dead.id]
+    assert claim_stale_stages(db, 30) == []  # claimed once, by one sweeper
+    db.expire_all()
+    probe = {d.id: next(s for s in d.stages if s.name == "probe") for d in (dead, alive, rejected)}
+    assert probe[dead.id].status == StageStatus.pending and "sent again" in probe[dead.id].error
+    assert dead.pipeline_queued_at is not None and dead.status == DemoStatus.processing
+    assert probe[alive.id].status == StageStatus.running and alive.pipeline_queued_at is None
+    assert rejected.pipeline_queued_at is None  # a reviewer's verdict is not undone by a sweep
+    # queued this instant: a sweep leaves it to the process that claimed it for a publish's time
+    assert _send_queued(db) == 0
+    db.expire_all()
+    assert dead.pipeline_queued_at is not None
+
+
+def test_a_worker_that_dies_between_two_stages_leaves_a_beat_the_sweeper_answers(db, people, sim_videos, tmp_path):
+    """Celery sends a chain's next stage after the task returns; a worker killed in between used to
+    leave the demo processing for ever. The finished stage leaves a hand-off beat on the next one,
+    which the stage task clears once the next is sent, and which the sweeper answers if it goes stale."""
+    from server.models import Demo, StageStatus, Task, User
+    from server.queue import claim_stale_stages
+    from server.settings import get_settings
+    from server.uploads import DemoFields, complete
+    from workers.pipeline.service import run_stage
+    from workers.tasks import stage as stage_task
+
+    data = tmp_path / "v.mp4"
+    data.write_bytes((sim_videos["push"] / "video.mp4").read_bytes())
+    owner = db.get(User, people["demonstrator"].id)
+    demo, _ = complete(db, get_settings(), owner, data, DemoFields(task=Task.push, filename="video.mp4"))
+    demo_id = demo.id
+
+    def pending() -> list:
+        db.expire_all()
+        return sorted(
+            (s for s in db.get(Demo, demo_id).stages if s.status == StageStatus.pending), key=lambda s: s.position
+        )
+
+    assert pending()[0].beat_at is None
+    assert run_stage(demo_id, "probe") == "done"  # ... and the worker dies before Celery sends the next
+    nxt = pending()[0]
+    assert nxt.beat_at is not None and all(s.beat_at is None for s in pending()[1:])
+    assert claim_stale_stages(db, 30) == []  # not stale yet: the worker may be sending it now
+    assert claim_stale_stages(db, 0) == [demo_id]
+    nxt = next(s for s in pending() if s.name == nxt.name)
+    assert nxt.beat_at is None and "before sending it" in nxt.error
+    assert db.get(Demo, demo_id).pipeline_queued_at is not None  # the next sweep sends the chain
+    # the other ending: the next stage ran, Celery sent the one after it, the task's hook clears the beat
+    assert run_stage(demo_id, nxt.name) in ("done", "skipped")
+    assert pending()[0].beat_at is not None
+    stage_task.on_success("done", "task-id", (demo_id, nxt.name), {})
+    assert all(s.beat_at is None for s in pending())
+    assert claim_stale_stages(db, 0) == []
+
+
 # --- a worker that dies mid-stage --------------------------------------------------------------
 
 RECOVERY = {"DEMOAT_SWEEP_INTERVAL_S": "1", "DEMOAT_STAGE_STALE_SECONDS": "6", "DEMOAT_WORKER_HEARTBEAT_SECONDS": "1"}
@@ -440,7 +515,11 @@ def test_worker_killed_mid_stage_embedded_up_restarts_it_and_recovers(tmp_path, 
             d = c.get(f"/api/demos/{demo_id}").json()
             return d if d["status"] not in ("processing", "uploaded") else None
 
-        d = wait_for(finished, timeout=240, interval=0.5, what=f"the demo to finish after {killed} was killed")
+        try:
+            d = wait_for(finished, timeout=240, interval=0.5, what=f"the demo to finish after {killed} was killed")
+        except AssertionError as e:  # say what the supervisor, the sweeper and the worker saw
+            stuck = c.get(f"/api/demos/{demo_id}").json()
+            raise AssertionError(f"{e}\nstages: {stuck['stages']}\nup.log:\n{log_path.read_text()[-6000:]}") from e
         stage = next(s for s in d["stages"] if s["name"] == killed)
         assert stage["status"] in ("done", "skipped") and stage["attempts"] >= 2, d
         wait_for(healthy, timeout=30, what="health to be ok again")

@@ -3,7 +3,8 @@
 The stage works in a local workspace (``<data>/work/demos/<id>``); inputs missing there (a fresh
 worker machine) come from the blob store, and the stage's outputs go back under the demo's
 derived prefix. A stage already done is skipped, so a redelivered or retried message finishes
-the work without duplicating it.
+the work without duplicating it. A worker that dies mid-stage, or between a stage and the sending
+of the next, leaves a beat that stops (``beat_at``), which the API's sweeper answers.
 """
 
 from __future__ import annotations
@@ -157,6 +158,28 @@ def _record_success(demo_id: int, name: str, summary: dict, keys: list[str], sec
         if all(s.status in TERMINAL for s in demo.stages):
             demo.status = DemoStatus.needs_review
             demo.failed_stage = demo.failure_reason = None
+        else:
+            # The hand-off beat: Celery sends the chain's next stage only after this task returns.
+            # Should the worker die in between, the next stage would wait for ever; with a beat and
+            # no task beating it, the API's sweeper sends it again (server/queue.py). The stage
+            # task clears it once the next link is sent (:func:`handed_off`).
+            nxt = min(
+                (s for s in demo.stages if s.status == StageStatus.pending), key=lambda s: s.position, default=None
+            )
+            if nxt is not None:
+                nxt.beat_at = utcnow()
+
+
+def handed_off(demo_id: int) -> None:
+    """The next stage's message is with the broker: its hand-off beat (see ``_record_success``) goes."""
+    from sqlalchemy import update
+
+    with session_scope() as db:
+        db.execute(
+            update(DemoStage)
+            .where(DemoStage.demo_id == demo_id, DemoStage.status == StageStatus.pending)
+            .values(beat_at=None)
+        )
 
 
 def _record_failure(demo_id: int, name: str, exc: BaseException) -> None:
