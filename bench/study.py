@@ -946,8 +946,8 @@ def stage_takeover(
 
     from robot.control import EpisodeSpec, run_episode
     from robot.drivers.sim import SimConfig, SimRobot
-    from sim.record import EpisodeConfig
-    from sim.takeover import record_takeover
+    from sim.record import MAX_SECONDS, EpisodeConfig
+    from sim.takeover import record_takeover, scene_state, why_correction_failed
 
     if when not in TAKEOVER_WHEN:
         raise ValueError(f"takeover_when must be one of {', '.join(TAKEOVER_WHEN)}, not {when!r}")
@@ -988,17 +988,40 @@ def stage_takeover(
                     skipped.write_text(json.dumps({"why": "the policy succeeded", "steps": result.steps}))
                     continue
                 cfg = EpisodeConfig(task=task, seed=seed, split="train", width=size[0], height=size[1], look=look)
+                at_takeover = robot.on_sim_thread(partial(scene_state, robot.env.world))
                 recorded_ = robot.on_sim_thread(
                     partial(record_takeover, robot.env.world, cfg, folder, after_steps=result.steps, by=base.name)
                 )
                 if not recorded_.success:
-                    skipped.write_text(json.dumps({"why": "the correction failed", "steps": result.steps}))
+                    at_end = robot.on_sim_thread(partial(scene_state, robot.env.world))
+                    timed_out = recorded_.frames >= int(MAX_SECONDS * cfg.fps)
+                    why = {"why": "the correction failed", "steps": result.steps, "frames": recorded_.frames}
+                    why["cause"] = why_correction_failed(task, at_takeover, at_end, timed_out)
+                    skipped.write_text(json.dumps({**why, "at_takeover": at_takeover, "at_end": at_end}))
             if (folder / "meta.json").exists() and not skipped.exists():
                 folders.append(folder)
     finally:
         if robot is not None:
             robot.disconnect()
+    causes = correction_causes(where)
+    if causes:
+        listed = "; ".join(f"{c}: {k}" for c, k in causes.items())
+        print(f"{where.name}: {sum(causes.values())} corrections failed ({listed})")
     return folders
+
+
+def correction_causes(where: Path) -> dict[str, int]:
+    """How the failed corrections in a takeover folder failed (``skipped.json``'s cause, from
+    ``sim.takeover.why_correction_failed``; "not recorded" for those cached before it was kept),
+    most frequent first."""
+    from collections import Counter
+
+    causes = Counter()
+    for skipped in sorted(where.glob("*/skipped.json")):
+        why = json.loads(skipped.read_text())
+        if why.get("why") == "the correction failed":
+            causes[why.get("cause", "not recorded")] += 1
+    return dict(causes.most_common())
 
 
 def stage_select(

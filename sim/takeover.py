@@ -46,6 +46,54 @@ def tool_pose_of(R_wc: np.ndarray, c: np.ndarray) -> ToolPose:
     return ToolPose(tcp=np.asarray(c, dtype=float) + R @ TCP, yaw=yaw, pitch=pitch, roll=roll)
 
 
+def scene_state(world: World) -> dict:
+    """The scene as it stands, for reading why a correction failed: each object's centre, how far
+    it leans from upright (degrees; a box or cylinder on its side reads about 90) and how high it
+    sits above the table top; the tool's centre point and whether the gripper is closed."""
+    from sim.scene import TABLE_TOP
+
+    objects = []
+    for i, spec in enumerate(world.spec.objects):
+        p, R = world.object_position(i), world.object_rotation(i)
+        objects.append(
+            {
+                "shape": spec.shape,
+                "xyz": [round(float(v), 4) for v in p],
+                "tilt_deg": round(float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))), 1),
+                "above_table_m": round(float(p[2] - TABLE_TOP - spec.half_height), 4),
+            }
+        )
+    tcp = world.tcp()
+    return {"objects": objects, "tcp": [round(float(v), 4) for v in tcp], "gripper_closed": bool(world.gripper_closed)}
+
+
+TIPPED_DEG = 30.0  # leaning this far from upright, an object has been knocked over
+OFF_TABLE_M = -0.05  # its centre this far below where it would stand: it fell off the table
+
+
+def why_correction_failed(task: str, at_takeover: dict, at_end: dict, timed_out: bool = False) -> str:
+    """A failed correction's likely cause, from :func:`scene_state` at its start and end: an object
+    knocked over or off the table, before the takeover (by the policy) or during it; else the
+    recording's time ran out (``sim.record.MAX_SECONDS``), or "upright, not finished" (a missed
+    grasp or push that ran out of tries).
+
+    >>> up = {"objects": [{"tilt_deg": 0.0, "above_table_m": 0.0}] * 2}
+    >>> down = {"objects": [{"tilt_deg": 0.0, "above_table_m": 0.0}, {"tilt_deg": 88.0, "above_table_m": -0.01}]}
+    >>> why_correction_failed("stack", down, down), why_correction_failed("stack", up, down)
+    ('the object knocked over before the takeover', 'the object knocked over during the correction')
+    """
+    moved = 0 if task == "push" else 1  # the pushed object; the small object stacked on top
+    names = {moved: "the object", 0: "the large object"} if task == "stack" else {0: "the object"}
+    for state, when in ((at_takeover, "before the takeover"), (at_end, "during the correction")):
+        for i in sorted(names, key=lambda i: i != moved):
+            o = state["objects"][i]
+            if o["above_table_m"] < OFF_TABLE_M:
+                return f"{names[i]} off the table {when}"
+            if o["tilt_deg"] > TIPPED_DEG:
+                return f"{names[i]} knocked over {when}"
+    return "out of time" if timed_out else "upright, not finished"
+
+
 def record_takeover(
     world: World, cfg: EpisodeConfig, out: Path | str, *, after_steps: int, by: str = ""
 ) -> EpisodeResult:

@@ -412,6 +412,7 @@ def test_a_worker_that_dies_between_two_stages_leaves_a_beat_the_sweeper_answers
 
 # --- a worker that dies mid-stage --------------------------------------------------------------
 
+MID = "reconstruct"  # the stage a worker is killed in
 RECOVERY = {"DEMOAT_SWEEP_INTERVAL_S": "1", "DEMOAT_STAGE_STALE_SECONDS": "6", "DEMOAT_WORKER_HEARTBEAT_SECONDS": "1"}
 
 
@@ -421,13 +422,16 @@ def stages(base: str, headers: dict, demo_id: int) -> dict:
 
 
 def kill_mid_stage(base: str, headers: dict, demo_id: int, worker_pid) -> str:
-    """Wait for a stage to run, then SIGKILL the whole worker (its process group)."""
+    """Wait for the reconstruction to run, then SIGKILL the whole worker (its process group).
+
+    The longest stage: the kill lands mid-work, not in the hand-off between two stages (a test of
+    its own above)."""
 
     def running():
         d = stages(base, headers, demo_id)
-        return next((s["name"] for s in d["stages"] if s["status"] == "running"), None)
+        return next((s["name"] for s in d["stages"] if s["status"] == "running" and s["name"] == MID), None)
 
-    name = wait_for(running, timeout=90, interval=0.1, what="a stage to start")
+    name = wait_for(running, timeout=120, interval=0.1, what=f"the {MID} stage to start")
     os.killpg(worker_pid(), signal.SIGKILL)
     return name
 
@@ -501,11 +505,11 @@ def test_worker_killed_mid_stage_embedded_up_restarts_it_and_recovers(tmp_path, 
 
         old = wait_for(worker_pid, timeout=10, what=f"the worker process: {log_path.read_text()[-3000:]}")
 
-        def running():  # through the admin's session cookie
+        def running():  # through the admin's session cookie (the longest stage: see kill_mid_stage)
             d = c.get(f"/api/demos/{demo_id}").json()
-            return next((s["name"] for s in d["stages"] if s["status"] == "running"), None)
+            return next((s["name"] for s in d["stages"] if s["status"] == "running" and s["name"] == MID), None)
 
-        killed = wait_for(running, timeout=90, interval=0.1, what="a stage to start")
+        killed = wait_for(running, timeout=120, interval=0.1, what=f"the {MID} stage to start")
         os.killpg(old, signal.SIGKILL)
         wait_for(lambda: "starting it again" in log_path.read_text(), timeout=10, what="the supervisor to notice")
         wait_for(lambda: worker_pid() not in (None, old), timeout=30, what="a new worker")

@@ -195,3 +195,41 @@ def test_corrections_from_fewer_scenes_share_the_folder_and_get_their_own_snapsh
     assert takeover_snapshot_tag("stack", half, 150) == takeover_snapshot_tag("stack", whole, 150)
     # the count is the study's, not the training's
     assert "takeover_scenes" in arms("stack")[half] and "takeover_scenes" not in training_recipe(arms("stack")[half])
+
+
+def test_a_failed_corrections_cause_is_read_from_the_scene(tmp_path):
+    import mujoco
+
+    from bench.study import correction_causes
+    from sim.takeover import scene_state, why_correction_failed
+
+    env = GrabberEnv("stack", width=SIZE[0], height=SIZE[1])
+    env.reset(seed=SEED, split="train")
+    w = env.world
+    upright = scene_state(w)
+    # the policy knocks the small object over: a quarter turn about the table's x axis
+    adr = w.model.joint("obj1_free").qposadr[0]
+    turned = np.zeros(4)
+    mujoco.mju_mulQuat(turned, np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0]), w.data.qpos[adr + 3 : adr + 7])
+    w.data.qpos[adr + 3 : adr + 7] = turned
+    w.data.qpos[adr + 2] += 0.02
+    mujoco.mj_forward(w.model, w.data)
+    env.hold(0.5)
+    knocked = scene_state(w)
+    env.close()
+    small = [s["objects"][1] for s in (upright, knocked)]
+    assert small[0]["tilt_deg"] < 5 and abs(small[0]["above_table_m"]) < 0.005
+    assert small[1]["tilt_deg"] > 60 and not upright["gripper_closed"]
+    assert knocked["objects"][0] == upright["objects"][0]  # the large object stood still
+    assert why_correction_failed("stack", knocked, knocked) == "the object knocked over before the takeover"
+    assert why_correction_failed("stack", upright, knocked) == "the object knocked over during the correction"
+    assert why_correction_failed("stack", upright, upright, timed_out=True) == "out of time"
+    assert why_correction_failed("stack", upright, upright) == "upright, not finished"
+    # the study's count, over a takeover folder
+    for i, why in enumerate(
+        [{"why": "the policy succeeded"}, {"why": "the correction failed"}]
+        + [{"why": "the correction failed", "cause": "out of time"}] * 2
+    ):
+        (tmp_path / f"stack_{i}").mkdir()
+        (tmp_path / f"stack_{i}" / "skipped.json").write_text(json.dumps(why))
+    assert correction_causes(tmp_path) == {"out of time": 2, "not recorded": 1}
