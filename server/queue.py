@@ -152,6 +152,8 @@ def retry_pipeline(db: Session, demo: Demo) -> list[str]:
         if s.status in (StageStatus.failed, StageStatus.running):
             s.status, s.progress, s.error, s.beat_at = StageStatus.pending, 0.0, None, None
             names.append(s.name)
+        elif s.status == StageStatus.pending:
+            s.beat_at = None  # an old hand-off beat: this start sends the chain itself
     demo.status = DemoStatus.processing
     demo.failed_stage = demo.failure_reason = None
     db.commit()
