@@ -248,6 +248,8 @@ class StackScript(Script):
             heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
             miss = heading * 0.035 if (attempt == 0 and self.plan.regrasp) else np.zeros(3)
             grasp_z = TABLE_TOP + max(top_h, MIN_TCP_HEIGHT)
+            if o[2] > TABLE_TOP + top_h + 0.01:  # taken over with it resting on something (the large object)
+                grasp_z = max(float(o[2]), grasp_z)
             above = ToolPose(np.array([o[0], o[1], grasp_z + 0.1]) + miss, yaw, self.pitch, self.hand.pose.roll)
             if self.hand.gripper_closed:
                 yield from self.grip(False)

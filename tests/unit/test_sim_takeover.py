@@ -233,3 +233,29 @@ def test_a_failed_corrections_cause_is_read_from_the_scene(tmp_path):
         (tmp_path / f"stack_{i}").mkdir()
         (tmp_path / f"stack_{i}" / "skipped.json").write_text(json.dumps(why))
     assert correction_causes(tmp_path) == {"out of time": 2, "not recorded": 1}
+
+
+@pytest.mark.parametrize("seed", [600_001, 600_003])
+def test_a_small_object_left_on_the_large_one_is_grasped_where_it_rests(seed, tmp_path):
+    """The policy set the small object down on the large one, off its centre, and let go: the
+    demonstrator grasps it up there (it used to close at table height, into the large object,
+    and knock both over) and stacks it."""
+    import mujoco
+
+    env = GrabberEnv("stack", width=SIZE[0], height=SIZE[1])
+    env.reset(seed=seed, split="train")
+    w = env.world
+    base, top = w.spec.objects
+    b = w.object_position(0)
+    adr = w.model.joint("obj1_free").qposadr[0]
+    w.data.qpos[adr : adr + 3] = [b[0] + 0.015, b[1], TABLE_TOP + 2 * base.half_height + top.half_height + 0.005]
+    mujoco.mj_forward(w.model, w.data)
+    env.hold(0.5)
+    resting = w.object_position(1)
+    assert resting[2] > TABLE_TOP + 2 * base.half_height  # up on the large object, not stacked yet
+    cfg = EpisodeConfig(task="stack", seed=seed, split="train", width=SIZE[0], height=SIZE[1])
+    rec = record_takeover(w, cfg, tmp_path / "t", after_steps=100)
+    env.close()
+    path = _tcp_path(tmp_path / "t")
+    assert rec.success
+    assert path[:, 2].min() > TABLE_TOP + 2 * base.half_height - 0.01  # never down into the large object
