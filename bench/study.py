@@ -1007,7 +1007,29 @@ def stage_takeover(
     if causes:
         listed = "; ".join(f"{c}: {k}" for c, k in causes.items())
         print(f"{where.name}: {sum(causes.values())} corrections failed ({listed})")
+    by_state = corrections_by_state(where, task)
+    if by_state:
+        print("| what the demonstrator found | recorded | failed |\n| --- | --- | --- |")
+        for state, (ok, failed) in by_state.items():
+            print(f"| {state} | {ok} | {failed} |")
     return folders
+
+
+def corrections_by_state(where: Path, task: str) -> dict[str, tuple[int, int]]:
+    """Per state the demonstrator found at the takeover (``sim.takeover.takeover_state``, from the
+    meta's ``at_start``): corrections recorded, corrections failed. Scenes the policy finished, and
+    those cached before ``at_start`` was kept, are not counted."""
+    from sim.takeover import takeover_state
+
+    counts: dict[str, list[int]] = {}
+    for meta_path in sorted(where.glob("*/meta.json")):
+        at_start = json.loads(meta_path.read_text()).get("takeover", {}).get("at_start")
+        if at_start is None:
+            continue
+        skipped = meta_path.parent / "skipped.json"
+        failed = skipped.exists() and json.loads(skipped.read_text()).get("why") == "the correction failed"
+        counts.setdefault(takeover_state(task, at_start), [0, 0])[int(failed)] += 1
+    return {k: (v[0], v[1]) for k, v in sorted(counts.items(), key=lambda kv: -sum(kv[1]))}
 
 
 def correction_causes(where: Path) -> dict[str, int]:

@@ -94,14 +94,30 @@ def why_correction_failed(task: str, at_takeover: dict, at_end: dict, timed_out:
     return "out of time" if timed_out else "upright, not finished"
 
 
+def takeover_state(task: str, state: dict) -> str:
+    """What the demonstrator found when it took over (from :func:`scene_state`): stack — the small
+    object "held" (gripper closed, lifted 2 cm or more), "on the large object" (resting up there),
+    "knocked over", or "upright on the table"; push — "knocked over" or "upright on the table".
+
+    >>> takeover_state("push", {"objects": [{"tilt_deg": 3.0, "above_table_m": 0.0}], "gripper_closed": False})
+    'upright on the table'
+    """
+    o = state["objects"][0 if task == "push" else 1]
+    if task == "stack" and o["above_table_m"] >= 0.02 and state["gripper_closed"]:
+        return "held"
+    if task == "stack" and o["above_table_m"] >= 0.01:
+        return "on the large object"
+    return "knocked over" if o["tilt_deg"] > TIPPED_DEG else "upright on the table"
+
+
 def record_takeover(
     world: World, cfg: EpisodeConfig, out: Path | str, *, after_steps: int, by: str = ""
 ) -> EpisodeResult:
     """Film the demonstrator of ``cfg.seed`` finishing the task from the world's present state.
 
     ``world`` must be the scene of ``cfg`` (task, seed, split, look) at ``cfg``'s frame rate and
-    size; it stays open. ``after_steps`` and ``by`` (who had been driving) go into the meta's
-    ``takeover``.
+    size; it stays open. ``after_steps``, ``by`` (who had been driving) and the scene as the
+    demonstrator found it (:func:`scene_state`, ``at_start``) go into the meta's ``takeover``.
     """
     if len(world.spec.objects) != (1 if cfg.task == "push" else 2):
         raise ValueError(f"the world is not a {cfg.task} scene")
@@ -118,4 +134,5 @@ def record_takeover(
     hand = Hand(rs["hand"], cfg.fps, tool_pose_of(*world.tool_pose()))
     hand.gripper_closed = bool(world.gripper_closed)
     script = SCRIPTS[cfg.task](world, hand, rs["script"], Plan())
-    return capture(world, script, cfg, out, extra={"takeover": {"after_steps": int(after_steps), "by": by}})
+    takeover = {"after_steps": int(after_steps), "by": by, "at_start": scene_state(world)}
+    return capture(world, script, cfg, out, extra={"takeover": takeover})

@@ -53,7 +53,8 @@ def test_the_demonstrator_finishes_a_push_the_robot_took_off_course(tmp_path):
         rec = robot.on_sim_thread(lambda: record_takeover(robot.env.world, cfg, out, after_steps=8, by="constant"))
     meta = json.loads((out / "meta.json").read_text())
     assert rec.success and meta["success"]
-    assert meta["takeover"] == {"after_steps": 8, "by": "constant"}
+    assert {k: meta["takeover"][k] for k in ("after_steps", "by")} == {"after_steps": 8, "by": "constant"}
+    assert meta["takeover"]["at_start"]["tcp"] == pytest.approx(list(c + R @ TCP), abs=0.002)
     tr = read_tum(out / "groundtruth.txt")
     assert len(tr.c) == rec.frames == len(meta["frames"])
     # the demonstration starts where the robot left the tool, not where the seed's demonstrator began
@@ -200,8 +201,8 @@ def test_corrections_from_fewer_scenes_share_the_folder_and_get_their_own_snapsh
 def test_a_failed_corrections_cause_is_read_from_the_scene(tmp_path):
     import mujoco
 
-    from bench.study import correction_causes
-    from sim.takeover import scene_state, why_correction_failed
+    from bench.study import correction_causes, corrections_by_state
+    from sim.takeover import scene_state, takeover_state, why_correction_failed
 
     env = GrabberEnv("stack", width=SIZE[0], height=SIZE[1])
     env.reset(seed=SEED, split="train")
@@ -233,6 +234,13 @@ def test_a_failed_corrections_cause_is_read_from_the_scene(tmp_path):
         (tmp_path / f"stack_{i}").mkdir()
         (tmp_path / f"stack_{i}" / "skipped.json").write_text(json.dumps(why))
     assert correction_causes(tmp_path) == {"out of time": 2, "not recorded": 1}
+    # what the demonstrator found, against how its corrections went
+    assert takeover_state("stack", upright) == "upright on the table"
+    assert takeover_state("stack", knocked) == "knocked over"
+    for i, state in enumerate([upright, knocked, knocked, upright]):
+        (tmp_path / f"stack_{i}" / "meta.json").write_text(json.dumps({"takeover": {"at_start": state}}))
+    (tmp_path / "stack_0" / "skipped.json").unlink()  # 0 recorded; 1, 2 and 3 failed
+    assert corrections_by_state(tmp_path, "stack") == {"knocked over": (0, 2), "upright on the table": (1, 1)}
 
 
 @pytest.mark.parametrize("seed", [600_001, 600_003])
