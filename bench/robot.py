@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import sys
@@ -28,22 +27,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 
 from core.action import ACTION_LAYOUT  # noqa: E402
+from core.evaluation import wilson_interval  # noqa: E402
 from robot.control import EpisodeSpec, run_episode  # noqa: E402
 from robot.drivers import make_robot  # noqa: E402
 from robot.policies import ConstantPolicy, ReplayPolicy  # noqa: E402
 from robot.recording import read_steps  # noqa: E402
 
 DRIVERS = ("sim", "sim-xarm7")
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    d = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / d
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def paper_policy(threads: int):
@@ -375,7 +365,7 @@ def oracle_table(rows: list[dict]) -> None:
             sel = [r for r in rows if r["driver"] == driver and (task == "all" or r["task"] == task)]
             good = [r for r in sel if r["demo_success"]]
             k = sum(r["success"] for r in good)
-            lo, hi = wilson(k, len(good))
+            lo, hi = wilson_interval(k, len(good))
             clipped = sum(r.get("clipped_steps") or 0 for r in good)
             rate = f"{100 * k / len(good):.1f} %" if good else "-"
             print(

@@ -224,8 +224,8 @@ class StackScript(Script):
         self.base, self.top = objs[0], objs[1]
         self.pitch = np.radians(self.rng.uniform(55, 65))
 
-    def _lifted(self) -> bool:
-        return bool(self.world.object_position(1)[2] > TABLE_TOP + self.top.half_height + 0.03)
+    def _lifted(self) -> bool:  # its underside 3 cm off the table, upright or not
+        return bool(self.world.object_position(1)[2] - self.world.object_half_height(1) > TABLE_TOP + 0.03)
 
     def _grasp_yaw(self, index: int, spec) -> float:
         if spec.shape != "box":
@@ -237,13 +237,17 @@ class StackScript(Script):
         candidates = [across + np.pi / 2 + k * np.pi for k in range(-2, 3)]
         return min(candidates, key=lambda a: abs((a - np.pi / 2 + np.pi) % (2 * np.pi) - np.pi))
 
+    def _base_top(self) -> float:
+        return float(self.world.object_position(0)[2] + self.world.object_half_height(0))
+
     def task(self) -> Iterator[Frame]:
-        top_h = self.top.half_height
-        lift_z = TABLE_TOP + 2 * self.base.half_height + 2 * top_h + 0.07
+        # heights as the objects stand now: the policy may have knocked the small one onto a side
+        top_h = self.world.object_half_height(1)
+        lift_z = self._base_top() + 2 * top_h + 0.07
         # taking over with the object already in the fingers (sim.takeover): carry it from here
         held = self.hand.gripper_closed and self._lifted()
         for attempt in range(0 if held else 4):
-            o = self.world.object_position(1)
+            o, top_h = self.world.object_position(1), self.world.object_half_height(1)
             yaw = self._grasp_yaw(1, self.top)
             heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
             miss = heading * 0.035 if (attempt == 0 and self.plan.regrasp) else np.zeros(3)
@@ -269,14 +273,14 @@ class StackScript(Script):
         if not held:
             return
         b = self.world.object_position(0)
-        base_top = TABLE_TOP + 2 * self.base.half_height
+        base_top = self._base_top()
         # where the object hangs relative to the hand, so it lands centred on the base
         offset = self.world.object_position(1) - self.hand.pose.tcp
         carry = self.hand.pose.moved(tcp=np.array([b[0], b[1], lift_z]) - np.array([offset[0], offset[1], 0.0]))
         yield from self.move(carry, speed=0.18)
         yield from self.human_pause()
         offset = self.world.object_position(1) - self.hand.pose.tcp
-        place_z = base_top + top_h + 0.006 - offset[2]
+        place_z = base_top + self.world.object_half_height(1) + 0.006 - offset[2]
         yield from self.move(carry.moved(tcp=np.array([b[0] - offset[0], b[1] - offset[1], place_z])), speed=0.08)
         yield from self.grip(False)
         yield from self.move(self.hand.pose.moved(tcp=self.hand.pose.tcp + np.array([0, 0, 0.06])), speed=0.12)
@@ -288,9 +292,10 @@ def push_success(world: World) -> bool:
 
 
 def stack_success(world: World) -> bool:
-    base, top = world.spec.objects[0], world.spec.objects[1]
+    base = world.spec.objects[0]
     b, t = world.object_position(0), world.object_position(1)
-    on_top = abs(t[2] - (TABLE_TOP + 2 * base.half_height + top.half_height)) < 0.012
+    # the small object's underside on the large one's top, whichever face each stands on
+    on_top = abs((t[2] - world.object_half_height(1)) - (b[2] + world.object_half_height(0))) < 0.012
     inside = np.linalg.norm(t[:2] - b[:2]) < max(base.size[0], base.size[1]) * 0.95
     released = not world.gripper_closed
     return bool(on_top and inside and released and world.object_speed(1) < 0.02)
@@ -340,9 +345,9 @@ class Milestones:
         self.moved = max(self.moved, float(np.linalg.norm(p[:2] - self.start[:2])))
         self.lifted = max(self.lifted, float(p[2] - self.start[2]))
         if self.task == "stack":
-            base, top = world.spec.objects[0], world.spec.objects[1]
-            base_top = TABLE_TOP + 2 * base.half_height
-            bottom = float(p[2] - top.half_height)  # the small object's underside
+            base = world.spec.objects[0]
+            base_top = float(world.object_position(0)[2] + world.object_half_height(0))
+            bottom = float(p[2] - world.object_half_height(1))  # the small object's underside
             self.last["clearance_m"] = round(max(self.last.get("clearance_m", -1.0), bottom - base_top), 4)
             self.last["to_base_m"] = round(float(np.linalg.norm(p[:2] - world.object_position(0)[:2])), 4)
             self.last["base_radius_m"] = round(float(max(base.size[0], base.size[1])), 4)

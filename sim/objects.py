@@ -41,6 +41,20 @@ class ObjectSpec:
     def half_height(self) -> float:
         return self.size[2]
 
+    def vertical_half_extent(self, R: np.ndarray) -> float:
+        """Half the object's height as it stands now (``R``: its body-to-world rotation): its
+        ``half_height`` upright; lying on a side, another half-extent (a box) or its radius (a
+        cylinder or mug, whose handle is left out).
+
+        >>> spec = ObjectSpec("can", "cylinder", [0.02, 0.02, 0.03], [1, 1, 1, 1], 0.1, 0.8)
+        >>> round(spec.vertical_half_extent(np.eye(3)), 3), round(spec.vertical_half_extent(np.eye(3)[[0, 2, 1]]), 3)
+        (0.03, 0.02)
+        """
+        up = np.abs(np.asarray(R, dtype=float)[2])  # the world's up axis in the body's frame
+        if self.shape == "box":
+            return float(up @ np.asarray(self.size, dtype=float))
+        return float(up[2] * self.size[2] + np.sqrt(max(0.0, 1.0 - up[2] ** 2)) * self.size[0])
+
     @property
     def footprint_radius(self) -> float:
         if self.shape == "box":

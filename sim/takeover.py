@@ -48,8 +48,9 @@ def tool_pose_of(R_wc: np.ndarray, c: np.ndarray) -> ToolPose:
 
 def scene_state(world: World) -> dict:
     """The scene as it stands, for reading why a correction failed: each object's centre, how far
-    it leans from upright (degrees; a box or cylinder on its side reads about 90) and how high it
-    sits above the table top; the tool's centre point and whether the gripper is closed."""
+    it leans from upright (degrees; a box or cylinder on its side reads about 90) and how high its
+    underside sits above the table top (about 0 resting there, on whichever face); the tool's
+    centre point and whether the gripper is closed."""
     from sim.scene import TABLE_TOP
 
     objects = []
@@ -60,7 +61,7 @@ def scene_state(world: World) -> dict:
                 "shape": spec.shape,
                 "xyz": [round(float(v), 4) for v in p],
                 "tilt_deg": round(float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))), 1),
-                "above_table_m": round(float(p[2] - TABLE_TOP - spec.half_height), 4),
+                "above_table_m": round(float(p[2] - TABLE_TOP - world.object_half_height(i)), 4),
             }
         )
     tcp = world.tcp()

@@ -237,6 +237,10 @@ class World:
     def object_rotation(self, index: int) -> np.ndarray:
         return self.data.xmat[self.model.body(f"obj{index}").id].reshape(3, 3).copy()
 
+    def object_half_height(self, index: int) -> float:
+        """Half the object's height as it stands now: upright or knocked onto a side."""
+        return self.spec.objects[index].vertical_half_extent(self.object_rotation(index))
+
     def object_speed(self, index: int) -> float:
         adr = self.model.joint(f"obj{index}_free").dofadr[0]
         return float(np.linalg.norm(self.data.qvel[adr : adr + 3]))

@@ -267,3 +267,47 @@ def test_a_small_object_left_on_the_large_one_is_grasped_where_it_rests(seed, tm
     path = _tcp_path(tmp_path / "t")
     assert rec.success
     assert path[:, 2].min() > TABLE_TOP + 2 * base.half_height - 0.01  # never down into the large object
+
+
+def test_a_small_box_stacked_lying_on_a_side_is_stacked_and_knocked_over_one_is_corrected(tmp_path):
+    """Heights as the objects stand now: a box set on the large object on another face is stacked
+    (the check used its upright height and said no), and the demonstrator carries and places a
+    knocked-over box at the height it has lying down."""
+    import mujoco
+
+    from sim.demonstrators import stack_success
+
+    env = GrabberEnv("stack", width=SIZE[0], height=SIZE[1])
+    # a brick whose length beats its height by more than the check's 12 mm: upright height would say no
+    seed = next(s for s in range(600_000, 600_300) if _long(_stack_spec(env, s)[1]))
+    env.reset(seed=seed, split="train")
+    w = env.world
+    base, top = w.spec.objects
+    adr = w.model.joint("obj1_free").qposadr[0]
+    on_side = np.zeros(4)
+    mujoco.mju_mulQuat(on_side, np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0]), w.data.qpos[adr + 3 : adr + 7])
+    b = w.object_position(0)
+    lying_half = top.size[1]  # a quarter turn about x: its y extent is its height now
+    w.data.qpos[adr : adr + 7] = [b[0], b[1], TABLE_TOP + 2 * base.half_height + lying_half + 0.002, *on_side]
+    mujoco.mj_forward(w.model, w.data)
+    env.hold(0.6)
+    assert w.object_half_height(1) == pytest.approx(lying_half, abs=1e-3)
+    assert stack_success(w)
+    # knocked over beside the large object instead: the demonstrator stacks it as it lies
+    w.data.qpos[adr : adr + 3] = [b[0] - 0.1, b[1] - 0.05, TABLE_TOP + lying_half + 0.002]
+    mujoco.mj_forward(w.model, w.data)
+    env.hold(0.6)
+    assert not stack_success(w) and w.object_half_height(1) > top.half_height + 0.005
+    cfg = EpisodeConfig(task="stack", seed=seed, split="train", width=SIZE[0], height=SIZE[1])
+    rec = record_takeover(w, cfg, tmp_path / "t", after_steps=50)
+    env.close()
+    assert rec.success
+
+
+def _long(spec) -> bool:
+    return spec.kind == "brick" and spec.size[1] - spec.size[2] > 0.013
+
+
+def _stack_spec(env, seed):
+    env.reset(seed=seed, split="train")
+    return env.world.spec.objects
