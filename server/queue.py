@@ -19,7 +19,7 @@ from datetime import timedelta
 
 import structlog
 from celery import chain
-from sqlalchemy import func, select, update
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from server.models import Demo, DemoStage, DemoStatus, Job, JobKind, JobStatus, StageStatus, User, utcnow
@@ -173,6 +173,16 @@ def _send_queued(db: Session, limit: int = 50) -> int:
     for demo in db.execute(q.order_by(Demo.pipeline_queued_at).limit(limit)).scalars():
         if demo.id in _inflight:
             continue
+        # a claim (several API processes sweep): the stamp moves on, so the others wait again
+        claimed = db.execute(
+            update(Demo)
+            .where(Demo.id == demo.id, Demo.pipeline_queued_at == demo.pipeline_queued_at)
+            .values(pipeline_queued_at=utcnow())
+        ).rowcount
+        db.commit()
+        if not claimed:
+            continue
+        db.refresh(demo)
         try:
             start_pipeline(db, demo)
         except BrokerUnavailable:
@@ -208,9 +218,8 @@ def claim_stale_stages(db: Session, stale_s: float) -> list[int]:
             .where(DemoStage.id == stage_id, DemoStage.status == status, DemoStage.beat_at < cutoff)
             .values(status=StageStatus.pending, progress=0.0, beat_at=None, error=f"{why}; sent again")
         ).rowcount
-        if claimed:
-            queued = func.coalesce(Demo.pipeline_queued_at, utcnow())
-            db.execute(update(Demo).where(Demo.id == demo_id).values(pipeline_queued_at=queued))
+        if claimed:  # queued now: other sweepers leave it to this one for a publish's time
+            db.execute(update(Demo).where(Demo.id == demo_id).values(pipeline_queued_at=utcnow()))
             demo_ids.add(demo_id)
         db.commit()
     return sorted(demo_ids)

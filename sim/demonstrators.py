@@ -224,8 +224,13 @@ class StackScript(Script):
         self.base, self.top = objs[0], objs[1]
         self.pitch = np.radians(self.rng.uniform(55, 65))
 
-    def _lifted(self) -> bool:  # its underside 3 cm off the table, upright or not
-        return bool(self.world.object_position(1)[2] - self.world.object_half_height(1) > TABLE_TOP + 0.03)
+    def _underside(self) -> float:
+        return float(self.world.object_position(1)[2] - self.world.object_half_height(1))
+
+    def _held(self, rested_at: float) -> bool:
+        """In both fingers, and its underside 2 cm or more above where it rested (the table, or the
+        large object it was left on), upright or not."""
+        return self.world.object_in_fingers(1) and self._underside() >= rested_at + 0.02
 
     def _grasp_yaw(self, index: int, spec) -> float:
         if spec.shape != "box":
@@ -244,16 +249,17 @@ class StackScript(Script):
         # heights as the objects stand now: the policy may have knocked the small one onto a side
         top_h = self.world.object_half_height(1)
         lift_z = self._base_top() + 2 * top_h + 0.07
-        # taking over with the object already in the fingers (sim.takeover): carry it from here
-        held = self.hand.gripper_closed and self._lifted()
+        # taking over with the object already in the fingers, off the table (sim.takeover): carry it
+        held = self.hand.gripper_closed and self._held(TABLE_TOP + 0.01)
         for attempt in range(0 if held else 4):
             o, top_h = self.world.object_position(1), self.world.object_half_height(1)
             yaw = self._grasp_yaw(1, self.top)
             heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
             miss = heading * 0.035 if (attempt == 0 and self.plan.regrasp) else np.zeros(3)
-            grasp_z = TABLE_TOP + max(top_h, MIN_TCP_HEIGHT)
-            if o[2] > TABLE_TOP + top_h + 0.01:  # taken over with it resting on something (the large object)
-                grasp_z = max(float(o[2]), grasp_z)
+            rested_at = self._underside()
+            # the grasp height above what it rests on: the table, or the large object a policy left it on
+            support = rested_at if rested_at > TABLE_TOP + 0.01 else TABLE_TOP
+            grasp_z = support + max(top_h, MIN_TCP_HEIGHT)
             above = ToolPose(np.array([o[0], o[1], grasp_z + 0.1]) + miss, yaw, self.pitch, self.hand.pose.roll)
             if self.hand.gripper_closed:
                 yield from self.grip(False)
@@ -266,7 +272,7 @@ class StackScript(Script):
             yield from self.move(above.moved(tcp=np.array([o[0], o[1], grasp_z]) + miss, roll=0.0), speed=0.1)
             yield from self.grip(True)
             yield from self.move(self.hand.pose.moved(tcp=np.array([*self.hand.pose.tcp[:2], lift_z])), speed=0.15)
-            if self._lifted():
+            if self._held(rested_at):
                 held = True
                 break
             yield from self.pause(self.rng.uniform(0.2, 0.5))  # "missed it"

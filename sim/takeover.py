@@ -50,7 +50,8 @@ def scene_state(world: World) -> dict:
     """The scene as it stands, for reading why a correction failed: each object's centre, how far
     it leans from upright (degrees; a box or cylinder on its side reads about 90) and how high its
     underside sits above the table top (about 0 resting there, on whichever face); the tool's
-    centre point and whether the gripper is closed."""
+    centre point, whether the gripper is closed and whether both fingers touch the object moved
+    (push's object, stack's small one)."""
     from sim.scene import TABLE_TOP
 
     objects = []
@@ -65,7 +66,13 @@ def scene_state(world: World) -> dict:
             }
         )
     tcp = world.tcp()
-    return {"objects": objects, "tcp": [round(float(v), 4) for v in tcp], "gripper_closed": bool(world.gripper_closed)}
+    moved = 0 if len(objects) == 1 else 1  # the pushed object; the small object stacked on top
+    return {
+        "objects": objects,
+        "tcp": [round(float(v), 4) for v in tcp],
+        "gripper_closed": bool(world.gripper_closed),
+        "in_fingers": world.object_in_fingers(moved),
+    }
 
 
 TIPPED_DEG = 30.0  # leaning this far from upright, an object has been knocked over
@@ -97,14 +104,15 @@ def why_correction_failed(task: str, at_takeover: dict, at_end: dict, timed_out:
 
 def takeover_state(task: str, state: dict) -> str:
     """What the demonstrator found when it took over (from :func:`scene_state`): stack — the small
-    object "held" (gripper closed, lifted 2 cm or more), "on the large object" (resting up there),
-    "knocked over", or "upright on the table"; push — "knocked over" or "upright on the table".
+    object "held" (in both fingers, 2 cm or more off the table), "on the large object" (resting up
+    there), "knocked over", or "upright on the table"; push — "knocked over" or "upright on the
+    table".
 
     >>> takeover_state("push", {"objects": [{"tilt_deg": 3.0, "above_table_m": 0.0}], "gripper_closed": False})
     'upright on the table'
     """
     o = state["objects"][0 if task == "push" else 1]
-    if task == "stack" and o["above_table_m"] >= 0.02 and state["gripper_closed"]:
+    if task == "stack" and o["above_table_m"] >= 0.02 and state.get("in_fingers", state["gripper_closed"]):
         return "held"
     if task == "stack" and o["above_table_m"] >= 0.01:
         return "on the large object"

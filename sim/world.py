@@ -241,6 +241,18 @@ class World:
         """Half the object's height as it stands now: upright or knocked onto a side."""
         return self.spec.objects[index].vertical_half_extent(self.object_rotation(index))
 
+    def object_in_fingers(self, index: int) -> bool:
+        """Both fingers touch the object: it is held (or pinched), not merely near the tool."""
+        obj = self.model.body(f"obj{index}").id
+        fingers = {self.model.body(f"finger_{side}").id for side in ("left", "right")}
+        touching = set()
+        for k in range(self.data.ncon):
+            c = self.data.contact[k]
+            b1, b2 = int(self.model.geom_bodyid[c.geom1]), int(self.model.geom_bodyid[c.geom2])
+            if obj in (b1, b2):
+                touching.add(b2 if b1 == obj else b1)
+        return fingers <= touching
+
     def object_speed(self, index: int) -> float:
         adr = self.model.joint(f"obj{index}_free").dofadr[0]
         return float(np.linalg.norm(self.data.qvel[adr : adr + 3]))

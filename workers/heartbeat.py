@@ -59,7 +59,8 @@ def _on_shutdown(sender=None, **_kw) -> None:
 
 
 class StageBeat:
-    """While a stage task runs, write its ``beat_at`` every few seconds (the first beat at once).
+    """While a stage task runs, write its ``beat_at`` every few seconds (``run_stage`` writes the
+    first when it marks the stage running).
 
     A running stage whose beats stop had its worker die under it; the API's sweeper re-queues it
     (server/queue.py), on any broker and long before a visibility timeout.
@@ -74,12 +75,16 @@ class StageBeat:
     def _beat(self) -> None:
         from sqlalchemy import update
 
-        from server.models import DemoStage
+        from server.models import DemoStage, StageStatus
 
-        with session_scope() as s:
+        with session_scope() as s:  # a running stage only: a pending one's beat means a hand-off
             s.execute(
                 update(DemoStage)
-                .where(DemoStage.demo_id == self.demo_id, DemoStage.name == self.name)
+                .where(
+                    DemoStage.demo_id == self.demo_id,
+                    DemoStage.name == self.name,
+                    DemoStage.status == StageStatus.running,
+                )
                 .values(beat_at=utcnow())
             )
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import redis.exceptions
@@ -65,17 +66,30 @@ def selftest(self: Task, job_id: int) -> dict[str, Any] | None:
 
 class StageTask(JobTask):
     def on_success(self, retval, task_id, args, kwargs) -> None:
-        """Celery calls this after it sent the chain's next stage: the hand-off is done."""
+        """Celery calls this after it sent the chain's next stage: the hand-off is done. (Should
+        it fail, the beat stays and the sweeper sends the next stage again; the copy that finds
+        it running stops there.)"""
         from workers.pipeline.service import handed_off
 
-        handed_off(args[0] if args else kwargs["demo_id"])
+        demo_id, name = (args[0], args[1]) if len(args) >= 2 else (kwargs["demo_id"], kwargs["name"])
+        for attempt in range(3):
+            try:
+                handed_off(demo_id, name)
+                return
+            except TRANSIENT_ERRORS:
+                if attempt == 2:
+                    raise
+                time.sleep(0.5 * (attempt + 1))
 
 
 @app.task(name="demoat.stage", bind=True, base=StageTask)
 def stage(self: Task, demo_id: int, name: str) -> str:
     """One pipeline stage of one demo (chained by the API as immutable signatures)."""
-    from workers.pipeline.service import run_stage
+    from workers.pipeline.service import RUNNING_ELSEWHERE, beating_elsewhere, run_stage
 
+    if beating_elsewhere(demo_id, name):  # before this task beats: a duplicate chain's copy
+        self.request.chain = None  # the live chain carries on from that stage
+        return RUNNING_ELSEWHERE
     with heartbeat.StageBeat(demo_id, name):  # a stage whose beats stop is re-queued by the API
         return run_stage(demo_id, name)
 

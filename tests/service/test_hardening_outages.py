@@ -356,7 +356,12 @@ def test_a_claimed_stale_stage_is_queued_in_the_claims_transaction(db, people):
         return demo
 
     dead, alive, rejected = demo_with(60), demo_with(1), demo_with(60, DemoStatus.rejected)
-    assert claim_stale_stages(db, 30) == [dead.id]
+    # a hand-off that never happened: probe done, its worker gone before Celery sent the next
+    dropped = demo_with(60)
+    first, second = sorted(dropped.stages, key=lambda s: s.position)
+    first.status, second.beat_at, first.beat_at = StageStatus.done, first.beat_at, None
+    db.commit()
+    assert claim_stale_stages(db, 30) == sorted([dead.id, dropped.id])
     assert claim_stale_stages(db, 30) == []  # claimed once, by one sweeper
     db.expire_all()
     probe = {d.id: next(s for s in d.stages if s.name == "probe") for d in (dead, alive, rejected)}
@@ -364,6 +369,9 @@ def test_a_claimed_stale_stage_is_queued_in_the_claims_transaction(db, people):
     assert dead.pipeline_queued_at is not None and dead.status == DemoStatus.processing
     assert probe[alive.id].status == StageStatus.running and alive.pipeline_queued_at is None
     assert rejected.pipeline_queued_at is None  # a reviewer's verdict is not undone by a sweep
+    handed = next(s for s in dropped.stages if s.name == "reconstruct")
+    assert handed.status == StageStatus.pending and handed.beat_at is None and "before sending it" in handed.error
+    assert dropped.pipeline_queued_at is not None
     # queued this instant: a sweep leaves it to the process that claimed it for a publish's time
     assert _send_queued(db) == 0
     db.expire_all()
@@ -405,9 +413,38 @@ def test_a_worker_that_dies_between_two_stages_leaves_a_beat_the_sweeper_answers
     # the other ending: the next stage ran, Celery sent the one after it, the task's hook clears the beat
     assert run_stage(demo_id, nxt.name) in ("done", "skipped")
     assert pending()[0].beat_at is not None
+    later = pending()[1]  # a hand-off of a later stage's own, which this one must leave alone
+    later.beat_at = pending()[0].beat_at
+    db.commit()
     stage_task.on_success("done", "task-id", (demo_id, nxt.name), {})
-    assert all(s.beat_at is None for s in pending())
+    assert pending()[0].beat_at is None and pending()[1].beat_at is not None
+    pending()[1].beat_at = None
+    db.commit()
     assert claim_stale_stages(db, 0) == []
+
+
+def test_a_copy_of_a_stage_beating_elsewhere_stands_down_and_a_silent_one_is_taken_over(db, people, monkeypatch):
+    """A second chain's copy of a stage (the sweeper resent it) must not run it beside the live
+    worker: it watches the beat for three periods. A beat that does not move is taken over."""
+    from server.models import Demo, DemoStage, DemoStatus, StageStatus, Task, utcnow
+    from server.settings import get_settings
+    from workers.heartbeat import StageBeat
+    from workers.pipeline.service import beating_elsewhere
+
+    monkeypatch.setattr(get_settings(), "worker_heartbeat_seconds", 0.2)
+    demo = Demo(owner_id=people["demonstrator"].id, task=Task.push, status=DemoStatus.processing)
+    db.add(demo)
+    db.flush()
+    db.add(DemoStage(demo_id=demo.id, name="probe", position=0, status=StageStatus.running, beat_at=utcnow()))
+    db.add(DemoStage(demo_id=demo.id, name="frames", position=1))
+    db.commit()
+    with StageBeat(demo.id, "probe", every=0.2):  # the live worker's beat
+        assert beating_elsewhere(demo.id, "probe")
+    assert not beating_elsewhere(demo.id, "probe")  # its beats stopped: this copy takes it over
+    assert not beating_elsewhere(demo.id, "frames")  # pending: nothing runs it
+    with StageBeat(demo.id, "frames", every=0.2):
+        db.expire_all()
+        assert db.get(Demo, demo.id).stages[1].beat_at is None  # a pending stage is not beaten
 
 
 # --- a worker that dies mid-stage --------------------------------------------------------------

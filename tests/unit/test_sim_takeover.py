@@ -243,30 +243,51 @@ def test_a_failed_corrections_cause_is_read_from_the_scene(tmp_path):
     assert corrections_by_state(tmp_path, "stack") == {"knocked over": (0, 2), "upright on the table": (1, 1)}
 
 
-@pytest.mark.parametrize("seed", [600_001, 600_003])
-def test_a_small_object_left_on_the_large_one_is_grasped_where_it_rests(seed, tmp_path):
-    """The policy set the small object down on the large one, off its centre, and let go: the
-    demonstrator grasps it up there (it used to close at table height, into the large object,
-    and knock both over) and stacks it."""
+def _corner_seed(env) -> int:
+    """A scene whose large object is a box with corners far enough out that the small object
+    resting near one is on it but not stacked (the check wants it within 95 % of the longer side)."""
+
+    def far(base) -> bool:
+        return base.shape == "box" and 0.85 * np.hypot(*base.size[:2]) > 0.95 * max(base.size[:2]) + 0.003
+
+    return next(s for s in range(600_000, 600_300) if far(_stack_spec(env, s)[0]))
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_a_small_object_left_on_the_large_one_is_grasped_where_it_rests(closed, tmp_path):
+    """The policy set the small object down near a corner of the large one and let go (and, the
+    second time, closed the gripper on nothing above it): the demonstrator grasps it up there, at
+    its height above the large object, and stacks it. It used to close at table height, into the
+    large object, and with the gripper closed it took the object for held and carried nothing."""
     import mujoco
 
+    from sim.demonstrators import stack_success
+
     env = GrabberEnv("stack", width=SIZE[0], height=SIZE[1])
+    seed = _corner_seed(env)
     env.reset(seed=seed, split="train")
     w = env.world
     base, top = w.spec.objects
     b = w.object_position(0)
+    corner = w.object_rotation(0)[:2, :2] @ (0.85 * np.array(base.size[:2]))
     adr = w.model.joint("obj1_free").qposadr[0]
-    w.data.qpos[adr : adr + 3] = [b[0] + 0.015, b[1], TABLE_TOP + 2 * base.half_height + top.half_height + 0.005]
+    w.data.qpos[adr : adr + 3] = [*(b[:2] + corner), TABLE_TOP + 2 * base.half_height + top.half_height + 0.003]
     mujoco.mj_forward(w.model, w.data)
     env.hold(0.5)
-    resting = w.object_position(1)
-    assert resting[2] > TABLE_TOP + 2 * base.half_height  # up on the large object, not stacked yet
+    if closed:
+        R = tool_orientation(np.pi / 2, np.radians(60))
+        env.move_to(R, camera_centre_for_tcp(R, w.object_position(1) + [0, 0, 0.1]), 1, 0.6)
+        env.hold(0.3)
+        assert w.gripper_closed and not w.object_in_fingers(1)
+    top_of_base = b[2] + w.object_half_height(0)
+    assert w.object_position(1)[2] - w.object_half_height(1) == pytest.approx(top_of_base, abs=0.003)
+    assert not stack_success(w)  # up there, but not stacked
     cfg = EpisodeConfig(task="stack", seed=seed, split="train", width=SIZE[0], height=SIZE[1])
     rec = record_takeover(w, cfg, tmp_path / "t", after_steps=100)
     env.close()
     path = _tcp_path(tmp_path / "t")
     assert rec.success
-    assert path[:, 2].min() > TABLE_TOP + 2 * base.half_height - 0.01  # never down into the large object
+    assert path[:, 2].min() > top_of_base  # never down into the large object
 
 
 def test_a_small_box_stacked_lying_on_a_side_is_stacked_and_knocked_over_one_is_corrected(tmp_path):

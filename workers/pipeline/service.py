@@ -10,6 +10,7 @@ of the next, leaves a beat that stops (``beat_at``), which the API's sweeper ans
 from __future__ import annotations
 
 import time
+from datetime import timedelta
 from pathlib import Path
 
 import structlog
@@ -24,6 +25,7 @@ from workers.pipeline.stages import OUTPUTS, STAGES, StageContext, StageInputs
 
 log = structlog.get_logger(__name__)
 TERMINAL = (StageStatus.done, StageStatus.skipped)
+RUNNING_ELSEWHERE = "running elsewhere"  # a duplicate stage task's answer: its chain stops there
 
 
 class StageFailed(Exception):
@@ -65,6 +67,34 @@ def publish_outputs(store, demo_id: int, ws: Path, stage: str) -> list[str]:
     return keys
 
 
+def beating_elsewhere(demo_id: int, name: str) -> bool:
+    """Stage ``name`` is running on a worker that is alive: its beat moves on within three beat
+    periods. Asked by a stage task before it starts beating itself; a copy that finds the stage so
+    is a second chain's (the sweeper sent it again after a hand-off beat went stale), and stops.
+    A beat that does not move (a pool process killed, its message delivered again) is taken over."""
+    settings = get_settings()
+
+    def beat() -> tuple[StageStatus, object] | None:
+        with session_scope() as db:
+            s = db.query(DemoStage).filter_by(demo_id=demo_id, name=name).one_or_none()
+            return (s.status, s.beat_at) if s is not None else None
+
+    first = beat()
+    if first is None or first[0] != StageStatus.running or first[1] is None:
+        return False
+    if first[1] < utcnow() - timedelta(seconds=settings.stage_stale_seconds):
+        return False  # stale: its worker is gone (the sweeper would say the same)
+    deadline = time.monotonic() + 3 * settings.worker_heartbeat_seconds
+    while time.monotonic() < deadline:
+        time.sleep(min(1.0, settings.worker_heartbeat_seconds / 2))
+        now = beat()
+        if now is None or now[0] != StageStatus.running:
+            return False
+        if now[1] is not None and now[1] > first[1]:
+            return True
+    return False
+
+
 def run_stage(demo_id: int, name: str) -> str:
     """Run stage ``name`` of demo ``demo_id``; returns what happened (done, skipped, ...)."""
     settings = get_settings()
@@ -78,6 +108,7 @@ def run_stage(demo_id: int, name: str) -> str:
         if demo.status in (DemoStatus.rejected,):
             return "rejected"
         stage.status, stage.progress, stage.error = StageStatus.running, 0.0, None
+        stage.beat_at = utcnow()  # beating from the start (workers.heartbeat.StageBeat goes on)
         stage.attempts += 1
         stage.started_at = utcnow()
         demo.status = DemoStatus.processing
@@ -170,16 +201,18 @@ def _record_success(demo_id: int, name: str, summary: dict, keys: list[str], sec
                 nxt.beat_at = utcnow()
 
 
-def handed_off(demo_id: int) -> None:
-    """The next stage's message is with the broker: its hand-off beat (see ``_record_success``) goes."""
-    from sqlalchemy import update
-
+def handed_off(demo_id: int, name: str) -> None:
+    """Stage ``name`` is done and Celery has sent the next: that one's hand-off beat (see
+    ``_record_success``) goes. Only that one: a later stage may hold a hand-off of its own."""
     with session_scope() as db:
-        db.execute(
-            update(DemoStage)
-            .where(DemoStage.demo_id == demo_id, DemoStage.status == StageStatus.pending)
-            .values(beat_at=None)
-        )
+        demo = db.get(Demo, demo_id)
+        done = next((s for s in demo.stages if s.name == name), None) if demo is not None else None
+        if done is None:
+            return
+        later = [s for s in demo.stages if s.position > done.position]
+        nxt = min(later, key=lambda s: s.position, default=None)
+        if nxt is not None and nxt.status == StageStatus.pending:
+            nxt.beat_at = None
 
 
 def _record_failure(demo_id: int, name: str, exc: BaseException) -> None:
