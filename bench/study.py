@@ -236,6 +236,14 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-grip3-dagger-100-home"],
         "takeover_when": "reached",
     }
+    # the same taken over a few steps after the tool first came to the small object, or at 200 of
+    # 250 steps where it never did (the policy hovers there unsure, or presses beside it: the grasp
+    # is decided there), from the first 150 scenes as the arm above
+    out["spatial-grip3-dagger-near150-100-home"] = {
+        **out["spatial-grip3-dagger150-100-home"],
+        "takeover_when": "near",
+    }
+    out["spatial-grip3-dagger-near150-100-home-ema"] = averaged(out, "spatial-grip3-dagger-near150-100-home")
     # stack's three-frame arm with push's random crop added to its rotation and jitter (on push the
     # crop was what held the closed loop together: without it 9/50, with it 26–28)
     out["spatial-grip3-crop-100-home"] = {
@@ -859,9 +867,11 @@ def takeover_step(seed: int, max_steps: int) -> int:
 
 
 # takeovers "reached": the demonstrator takes over up to TAKEOVER_DELAY steps (drawn from the seed)
-# after the policy met the task's milestone, or at TAKEOVER_LAST of the closed loop if it has not
+# after the policy met the task's milestone, or at TAKEOVER_LAST of the closed loop if it has not;
+# "near": the same from the first step the tool was at the object (sim.takeover.tool_at_object),
+# where stack's grasp is decided, whether or not the fingers then closed on it
 TAKEOVER_DELAY = 30
-TAKEOVER_WHEN = ("step", "reached")
+TAKEOVER_WHEN = ("step", "reached", "near")
 
 
 def takeover_rounds(task: str, name: str) -> list[tuple[str, str]]:
@@ -894,22 +904,29 @@ def takeover_snapshot_tag(task: str, name: str, demos: int) -> str:
     return tag if scenes == demos else f"{tag}-{scenes}-scenes"
 
 
-def takeover_after_milestone(robot, task: str, seed: int, max_steps: int, stop):
-    """``run_episode``'s ``on_step`` for takeovers "reached": sets ``stop`` once the policy has met
-    ``task``'s milestone (push: reached the object; stack: grasped it) and then driven
-    ``TAKEOVER_DELAY``-at-most more steps, or after ``TAKEOVER_LAST · max_steps`` steps without it.
-    The milestone is judged from privileged state by a tracker of its own (the episode's is not
-    shared), first read after the policy's first step."""
+def takeover_after_milestone(robot, task: str, seed: int, max_steps: int, stop, when: str = "reached"):
+    """``run_episode``'s ``on_step`` for takeovers "reached" and "near": sets ``stop`` once the
+    policy has met ``task``'s milestone (push: reached the object; stack: grasped it), or with
+    ``when`` "near" once the tool was at the object (``sim.takeover.tool_at_object``), and then
+    driven ``TAKEOVER_DELAY``-at-most more steps, or after ``TAKEOVER_LAST · max_steps`` steps
+    without it. Judged from privileged state by a tracker of its own (the episode's is not shared),
+    first read after the policy's first step."""
     from sim.demonstrators import Milestones
+    from sim.takeover import tool_at_object
 
+    if when not in ("reached", "near"):
+        raise ValueError(f"when must be reached or near, not {when!r}")
     tracker = Milestones(task)
     delay = int(np.random.default_rng([seed, 18]).integers(0, TAKEOVER_DELAY + 1))
     deadline = [int(TAKEOVER_LAST * max_steps)]
 
+    def met(world) -> bool:
+        tracker.update(world)
+        return tracker.first_step is not None if when == "reached" else tool_at_object(world, task)
+
     def on_step(record: dict) -> None:
-        robot.on_sim_thread(lambda: tracker.update(robot.env.world))
-        if tracker.first_step is not None:
-            deadline[0] = min(deadline[0], tracker.first_step + 1 + delay)
+        if robot.on_sim_thread(lambda: met(robot.env.world)):
+            deadline[0] = min(deadline[0], record["step"] + 1 + delay)
         if record["step"] + 1 >= deadline[0]:
             stop.set()
 
@@ -933,8 +950,8 @@ def stage_takeover(
     policy in ``base`` drives the sim robot — in this process, through the safety layer and the
     control loop the closed loop uses (``robot.control.run_episode``), with its step length and
     least step — for :func:`takeover_step` steps (``when`` "step") or until a few steps after it
-    met the task's milestone (``when`` "reached": :func:`takeover_after_milestone`; folder
-    ``takeover-reached-<base>``), and then the scene's demonstrator takes over
+    met the task's milestone or came to the object (``when`` "reached" or "near":
+    :func:`takeover_after_milestone`; folder ``takeover-<when>-<base>``), and then the scene's demonstrator takes over
     from wherever the tool is and its correction is recorded as a demonstration. Scenes the policy
     finished on its own before then, and corrections that failed, are left out (``skipped.json``
     says why). ``shard`` as :func:`stage_record`'s."""
@@ -970,8 +987,8 @@ def stage_takeover(
                 robot.arm("study")
                 stop, on_step = threading.Event(), None
                 steps = takeover_step(seed, max_steps) if when == "step" else max_steps
-                if when == "reached":
-                    on_step = takeover_after_milestone(robot, task, seed, max_steps, stop)
+                if when != "step":
+                    on_step = takeover_after_milestone(robot, task, seed, max_steps, stop, when)
                 spec = EpisodeSpec(
                     task=task,
                     seed=seed,
@@ -1203,7 +1220,7 @@ def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: in
     from core.trajectory import read_tum
     from sim.env import random_streams
     from sim.scene import TARGET_RADIUS
-    from sim.tasks import task_scene
+    from sim.tasks import MOVED_OBJECT, task_scene
     from sim.tool import TCP
 
     partial = MILESTONE[task]
@@ -1247,7 +1264,7 @@ def plot_report(out: Path, task: str, driver: str, path: Path, paths_per_arm: in
             colour = "tab:green" if e["success"] else ("tab:orange" if e.get(partial) else "tab:red")
             ax.plot(tcp[:, 0], tcp[:, 1], color=colour, lw=1)
             spec = task_scene(random_streams(e["seed"])["scene"], task, "heldout")
-            moved = spec.objects[0 if task == "push" else 1].xy
+            moved = spec.objects[MOVED_OBJECT[task]].xy
             ax.plot(*moved, "s", color=colour, ms=5)
             goal = spec.target if task == "push" else spec.objects[0].xy
             ax.add_patch(plt.Circle(goal, TARGET_RADIUS, fill=False, color=colour, lw=0.8, ls="--"))

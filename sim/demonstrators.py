@@ -23,6 +23,7 @@ import numpy as np
 from core.evaluation import MILESTONE
 from sim.hand import Frame, Hand, ToolPose
 from sim.scene import TABLE_TOP, TARGET_RADIUS
+from sim.tasks import MOVED_OBJECT
 from sim.world import World
 
 # Below this TCP height the finger ends would scrape the table.
@@ -326,7 +327,7 @@ class Milestones:
 
     def __init__(self, task: str) -> None:
         self.task = task
-        self.index = 0 if task == "push" else 1  # the pushed object; the small object stacked on top
+        self.index = MOVED_OBJECT[task]
         self.start: np.ndarray | None = None
         self.moved = 0.0
         self.lifted = 0.0

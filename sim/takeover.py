@@ -26,6 +26,7 @@ import numpy as np
 from sim.demonstrators import SCRIPTS, Plan, start_pose
 from sim.hand import Hand, ToolPose
 from sim.record import EpisodeConfig, EpisodeResult, capture, random_streams
+from sim.tasks import MOVED_OBJECT
 from sim.tool import TCP, tool_orientation
 from sim.world import World
 
@@ -66,13 +67,27 @@ def scene_state(world: World) -> dict:
             }
         )
     tcp = world.tcp()
-    moved = 0 if len(objects) == 1 else 1  # the pushed object; the small object stacked on top
+    moved = MOVED_OBJECT["push" if len(objects) == 1 else "stack"]
     return {
         "objects": objects,
         "tcp": [round(float(v), 4) for v in tcp],
         "gripper_closed": bool(world.gripper_closed),
         "in_fingers": world.object_in_fingers(moved),
     }
+
+
+NEAR_M = 0.02  # the tool's centre point this near the object's side across the table ...
+NEAR_ABOVE_M = 0.03  # ... and no higher than this above its top: the tool is at the object
+
+
+def tool_at_object(world: World, task: str) -> bool:
+    """Whether the tool is at the object the task moves (push's object, stack's small one), where a
+    push starts or a grasp closes: its centre point within ``NEAR_M`` of the object's side across
+    the table, and no more than ``NEAR_ABOVE_M`` above its top."""
+    i = MOVED_OBJECT[task]
+    p, tcp = world.object_position(i), world.tcp()
+    gap = float(np.linalg.norm(tcp[:2] - p[:2])) - world.spec.objects[i].footprint_radius
+    return gap <= NEAR_M and float(tcp[2]) <= float(p[2]) + world.object_half_height(i) + NEAR_ABOVE_M
 
 
 TIPPED_DEG = 30.0  # leaning this far from upright, an object has been knocked over
@@ -90,7 +105,7 @@ def why_correction_failed(task: str, at_takeover: dict, at_end: dict, timed_out:
     >>> why_correction_failed("stack", down, down), why_correction_failed("stack", up, down)
     ('the object knocked over before the takeover', 'the object knocked over during the correction')
     """
-    moved = 0 if task == "push" else 1  # the pushed object; the small object stacked on top
+    moved = MOVED_OBJECT[task]
     names = {moved: "the object", 0: "the large object"} if task == "stack" else {0: "the object"}
     for state, when in ((at_takeover, "before the takeover"), (at_end, "during the correction")):
         for i in sorted(names, key=lambda i: i != moved):
@@ -111,7 +126,7 @@ def takeover_state(task: str, state: dict) -> str:
     >>> takeover_state("push", {"objects": [{"tilt_deg": 3.0, "above_table_m": 0.0}], "gripper_closed": False})
     'upright on the table'
     """
-    o = state["objects"][0 if task == "push" else 1]
+    o = state["objects"][MOVED_OBJECT[task]]
     if task == "stack" and o["above_table_m"] >= 0.02 and state.get("in_fingers", state["gripper_closed"]):
         return "held"
     if task == "stack" and o["above_table_m"] >= 0.01:

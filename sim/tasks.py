@@ -8,6 +8,8 @@ from sim.objects import draw, kinds
 from sim.scene import SceneSpec, random_scene
 
 TASKS = ("push", "stack")
+# the object a task moves: push's only object; stack's small one, stacked on the large one (0)
+MOVED_OBJECT = {"push": 0, "stack": 1}
 
 
 def task_scene(

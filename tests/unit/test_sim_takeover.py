@@ -127,9 +127,10 @@ def test_the_world_must_match_the_config(tmp_path):
         env.close()
 
 
-def _stopped_after(robot, tmp_path, name, max_steps, bump_at=None):
-    """Steps a never-reaching policy drives under the study's "reached" trigger; ``bump_at``: the
-    object is shifted 3 cm across the table after that step, as if the tool had hit it."""
+def _stopped_after(robot, tmp_path, name, max_steps, bump_at=None, task="push", when="reached"):
+    """Steps a policy that drives away from the scene runs under the study's takeover trigger
+    ``when``; ``bump_at``: after that step push's object is shifted 3 cm across the table, as if the
+    tool had hit it, or on stack the tool is taken to the small object's side at grasping height."""
     import threading
 
     import mujoco
@@ -137,13 +138,18 @@ def _stopped_after(robot, tmp_path, name, max_steps, bump_at=None):
     from bench.study import takeover_after_milestone
 
     stop = threading.Event()
-    trigger = takeover_after_milestone(robot, "push", SEED, max_steps, stop)
+    trigger = takeover_after_milestone(robot, task, SEED, max_steps, stop, when)
 
     def bump():
         w = robot.env.world
-        adr = w.model.joint("obj0_free").qposadr[0]
-        w.data.qpos[adr] += 0.03
-        mujoco.mj_forward(w.model, w.data)
+        if task == "push":
+            adr = w.model.joint("obj0_free").qposadr[0]
+            w.data.qpos[adr] += 0.03
+            mujoco.mj_forward(w.model, w.data)
+            return
+        o, top = w.object_position(1), w.spec.objects[1]
+        tcp = np.array([o[0], o[1] - top.footprint_radius - 0.01, TABLE_TOP + max(top.half_height, MIN_TCP_HEIGHT)])
+        robot.env.move_to(*_pose_at(tcp, np.pi / 2, np.radians(60)), 0, 1.0)
 
     def on_step(record):
         if record["step"] == bump_at:
@@ -152,9 +158,9 @@ def _stopped_after(robot, tmp_path, name, max_steps, bump_at=None):
 
     robot.reset_fault("test")
     robot.arm("test")
-    away = np.array([0.0, 0.0, -0.5, 1, 0, 0, 0, 1, 0, 1.0])  # backwards, away from the scene
-    spec = EpisodeSpec(task="push", seed=SEED, split="train", max_steps=max_steps, record_video=False)
-    policy = ConstantPolicy(away, task="push", step_m=0.005)
+    away = np.array([0.0, 0.0, -0.5, 1, 0, 0, 0, 1, 0, 0.0])  # backwards, away from the scene
+    spec = EpisodeSpec(task=task, seed=SEED, split="train", max_steps=max_steps, record_video=False)
+    policy = ConstantPolicy(away, task=task, step_m=0.005)
     result = run_episode(robot, policy, spec, tmp_path / name, stop=stop, on_step=on_step)
     return result
 
@@ -170,6 +176,42 @@ def test_the_study_takes_over_a_few_steps_after_the_policy_reached_the_object(tm
     assert never.outcome == "operator_stop" and never.steps == int(TAKEOVER_LAST * 50)
     # reached (the object moved) after step 4: at most TAKEOVER_DELAY steps later
     assert bumped.outcome == "operator_stop" and 5 <= bumped.steps <= 5 + TAKEOVER_DELAY < never.steps
+
+
+def test_the_study_takes_over_a_few_steps_after_the_tool_came_to_the_small_object(tmp_path):
+    from bench.study import TAKEOVER_DELAY, TAKEOVER_LAST
+
+    robot = SimRobot(SimConfig(task="stack", width=SIZE[0], height=SIZE[1]))
+    with robot:
+        never = _stopped_after(robot, tmp_path, "never", 50, task="stack", when="near")
+        came = _stopped_after(robot, tmp_path, "came", 50, bump_at=4, task="stack", when="near")
+        # at the object, but the milestone (grasped) never met: "reached" waits to the end
+        grasp_only = _stopped_after(robot, tmp_path, "grasp", 50, bump_at=4, task="stack", when="reached")
+    assert never.steps == grasp_only.steps == int(TAKEOVER_LAST * 50)
+    assert came.outcome == "operator_stop" and 5 <= came.steps <= 5 + TAKEOVER_DELAY < never.steps
+
+
+def test_the_tool_is_at_the_object_beside_it_at_grasping_height_not_above_or_away():
+    from sim.takeover import NEAR_ABOVE_M, NEAR_M, tool_at_object
+
+    env = GrabberEnv("stack", width=SIZE[0], height=SIZE[1])
+    try:
+        env.reset(seed=SEED, split="train")
+        w = env.world
+        o, top = w.object_position(1), w.spec.objects[1]
+        grasp_z = TABLE_TOP + max(top.half_height, MIN_TCP_HEIGHT)
+        side = o[1] - top.footprint_radius
+        top_z = o[2] + w.object_half_height(1)
+        cases = {
+            (side - NEAR_M / 2, grasp_z): True,  # just short of it, at grasping height
+            (side - NEAR_M * 2, grasp_z): False,  # 4 cm short
+            (side - NEAR_M / 2, top_z + NEAR_ABOVE_M + 0.03): False,  # over it, too high
+        }
+        for (y, z), at in cases.items():
+            env.reset(seed=SEED, split="train", start=_pose_at(np.array([o[0], y, z]), np.pi / 2, np.radians(60)))
+            assert tool_at_object(env.world, "stack") is at, (y, z)
+    finally:
+        env.close()
 
 
 def test_a_second_dagger_round_aggregates_the_first_rounds_corrections():
