@@ -42,6 +42,7 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
 
 
 NEAR_M = 0.05  # the tool's centre point came this close to the object's side: it got there
+DOWN_M = 0.03  # ... no higher than this above the small object's top: it came down to it (stack)
 LATE = 0.7  # a grasp after this share of the episode's steps came too late to finish the stack
 FAILURE_MODES = {
     "push": (
@@ -52,6 +53,7 @@ FAILURE_MODES = {
     ),
     "stack": (
         "never near the object",
+        "over the object, never down to it",
         "fingers did not hold it",
         "grasped too late",
         "not lifted high enough",
@@ -71,17 +73,26 @@ def failure_mode(task: str, success: bool | None, milestones: dict | None, max_s
     m = milestones or {}
     if success is None or MILESTONE[task] not in m:
         return "unjudged"
-    modes = FAILURE_MODES[task]
     closest = m.get("closest_gap_m")
     if not m[MILESTONE[task]]:
-        return modes[0] if closest is None or closest > NEAR_M else modes[1]
+        if closest is None or closest > NEAR_M:
+            return "never near the object"
+        if task == "push":
+            return "passed beside the object"
+        # older records keep no closest_low_gap_m: whether the tool came down is unknown there
+        low = m.get("closest_low_gap_m", 0.0)
+        return "over the object, never down to it" if low is None or low > NEAR_M else "fingers did not hold it"
     need = ("to_target_m", "start_to_target_m") if task == "push" else ("clearance_m", "to_base_m", "base_radius_m")
     if any(m.get(k) is None for k in need):  # an older record, with the milestone only
         return "unjudged"
     if task == "push":
-        return modes[2] if m["to_target_m"] > m["start_to_target_m"] else modes[3]
+        if m["to_target_m"] > m["start_to_target_m"]:
+            return "pushed it away from the target"
+        return "pushed it short of the target or off line"
     if m.get("grasped_at_step") is not None and m["grasped_at_step"] > LATE * max_steps:
-        return modes[2]
+        return "grasped too late"
     if m["clearance_m"] < 0:
-        return modes[3]
-    return modes[4] if m["to_base_m"] > m["base_radius_m"] else modes[5]
+        return "not lifted high enough"
+    if m["to_base_m"] > m["base_radius_m"]:
+        return "put down beside the large object"
+    return "on the large object, not stacked"

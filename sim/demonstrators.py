@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.evaluation import MILESTONE
+from core.evaluation import DOWN_M, MILESTONE
 from sim.hand import Frame, Hand, ToolPose
 from sim.scene import TABLE_TOP, TARGET_RADIUS
 from sim.tasks import MOVED_OBJECT
@@ -320,7 +320,8 @@ class Milestones:
     at least ``MOVED_M`` across the table from where it stood); stack — *grasped* (the small object
     rose at least ``LIFTED_M``). :meth:`update` after every control step keeps the most so far, and
     what tells one failure from another (``core.evaluation.failure_mode``): how near the tool's
-    centre point came to the object's side (across the table), when the milestone was first met,
+    centre point came to the object's side (across the table; on stack also while it was down at
+    the small object, no higher than ``core.evaluation.DOWN_M`` above its top), when the milestone was first met,
     and where the object ended — push: its distance to the target at the start and now; stack: how
     high above the large object's top it was carried and how far it ends from the large object's
     centre."""
@@ -332,6 +333,7 @@ class Milestones:
         self.moved = 0.0
         self.lifted = 0.0
         self.closest = float("inf")
+        self.closest_low = float("inf")  # stack: the same while down at the small object (core.evaluation.DOWN_M)
         self.first_step: int | None = None
         self.steps = 0
         self.last: dict = {}
@@ -349,6 +351,8 @@ class Milestones:
             # from the tool's centre point (between the finger pads) to the object's side
             gap = float(np.linalg.norm(world.tcp()[:2] - p[:2])) - world.spec.objects[self.index].footprint_radius
             self.closest = min(self.closest, gap)
+            if self.task == "stack" and world.tcp()[2] <= p[2] + world.object_half_height(self.index) + DOWN_M:
+                self.closest_low = min(self.closest_low, gap)
         self.moved = max(self.moved, float(np.linalg.norm(p[:2] - self.start[:2])))
         self.lifted = max(self.lifted, float(p[2] - self.start[2]))
         if self.task == "stack":
@@ -375,4 +379,5 @@ class Milestones:
         }
         if self.task == "push":
             return {"object_moved_m": round(self.moved, 4), **out}
-        return {"object_lifted_m": round(self.lifted, 4), **out}
+        low = round(self.closest_low, 4) if np.isfinite(self.closest_low) else None
+        return {"object_lifted_m": round(self.lifted, 4), **out, "closest_low_gap_m": low}

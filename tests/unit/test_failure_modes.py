@@ -7,6 +7,7 @@ import pytest
 from core.evaluation import FAILURE_MODES, LATE, NEAR_M, failure_mode
 
 PUSH = {"reached": True, "reached_at_step": 20, "closest_gap_m": 0.01, "start_to_target_m": 0.15}
+OVER = "over the object, never down to it"
 STACK = {
     "grasped": True,
     "grasped_at_step": 40,
@@ -36,7 +37,11 @@ def test_push_failures(change, mode):
     "change,mode",
     [
         ({"grasped": False, "closest_gap_m": 0.2}, "never near the object"),
-        ({"grasped": False, "closest_gap_m": 0.02}, "fingers did not hold it"),
+        ({"grasped": False, "closest_gap_m": 0.02}, "fingers did not hold it"),  # an older record
+        ({"grasped": False, "closest_gap_m": 0.02, "closest_low_gap_m": 0.03}, "fingers did not hold it"),
+        # over it (across the table), but never down at its height there, nor anywhere
+        ({"grasped": False, "closest_gap_m": 0.02, "closest_low_gap_m": NEAR_M + 0.01}, OVER),
+        ({"grasped": False, "closest_gap_m": 0.02, "closest_low_gap_m": None}, OVER),
         ({"grasped_at_step": int(LATE * 250) + 1}, "grasped too late"),
         ({"clearance_m": -0.01}, "not lifted high enough"),
         ({"to_base_m": 0.06}, "put down beside the large object"),

@@ -61,7 +61,8 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
     assert m["closest_gap_m"] < NEAR_M  # the tool's centre came to the object
     if task == "push":  # the object ended nearer the target than it started, inside the circle
         assert m["to_target_m"] < TARGET_RADIUS < m["start_to_target_m"]
-    else:  # carried above the large object's top and put down on it
+    else:  # came down to the small object, carried it above the large object's top and put it down on it
+        assert m["closest_low_gap_m"] < NEAR_M
         assert m["clearance_m"] > 0 and m["to_base_m"] < m["base_radius_m"]
     assert robot.frames == 3 * result.steps  # each 10 Hz step lasted its period: three 30 Hz frames
     assert result.summary["clipped_steps"] == 0

@@ -192,7 +192,8 @@ def test_the_study_takes_over_a_few_steps_after_the_tool_came_to_the_small_objec
 
 
 def test_the_tool_is_at_the_object_beside_it_at_grasping_height_not_above_or_away():
-    from sim.takeover import NEAR_ABOVE_M, NEAR_M, tool_at_object
+    from core.evaluation import DOWN_M
+    from sim.takeover import NEAR_M, tool_at_object
 
     env = GrabberEnv("stack", width=SIZE[0], height=SIZE[1])
     try:
@@ -205,7 +206,7 @@ def test_the_tool_is_at_the_object_beside_it_at_grasping_height_not_above_or_awa
         cases = {
             (side - NEAR_M / 2, grasp_z): True,  # just short of it, at grasping height
             (side - NEAR_M * 2, grasp_z): False,  # 4 cm short
-            (side - NEAR_M / 2, top_z + NEAR_ABOVE_M + 0.03): False,  # over it, too high
+            (side - NEAR_M / 2, top_z + DOWN_M + 0.03): False,  # over it, too high
         }
         for (y, z), at in cases.items():
             env.reset(seed=SEED, split="train", start=_pose_at(np.array([o[0], y, z]), np.pi / 2, np.radians(60)))
@@ -374,3 +375,31 @@ def _long(spec) -> bool:
 def _stack_spec(env, seed):
     env.reset(seed=seed, split="train")
     return env.world.spec.objects
+
+
+def test_the_milestones_tell_a_tool_over_the_object_from_one_down_at_it():
+    from core.evaluation import DOWN_M, failure_mode
+    from sim.demonstrators import Milestones
+
+    env = GrabberEnv("stack", width=SIZE[0], height=SIZE[1])
+    try:
+        env.reset(seed=SEED, split="train")
+        o, top = env.world.object_position(1), env.world.spec.objects[1]
+        top_z = o[2] + env.world.object_half_height(1)
+        grasp_z = TABLE_TOP + max(top.half_height, MIN_TCP_HEIGHT)
+        found = {}
+        for name, z in (("over", top_z + DOWN_M + 0.05), ("down", grasp_z)):
+            side = np.array([o[0], o[1] - top.footprint_radius - 0.01, z])
+            env.reset(seed=SEED, split="train", start=_pose_at(side, np.pi / 2, np.radians(60)))
+            tracker = Milestones("stack")
+            for _ in range(3):  # the first reading is the episode's start
+                env.hold(0.1)
+                found[name] = tracker.update(env.world)
+    finally:
+        env.close()
+    over, down = found["over"], found["down"]
+    # both came within a centimetre of its side across the table; only one came down to it
+    assert over["closest_gap_m"] < 0.015 and down["closest_gap_m"] < 0.015
+    assert over["closest_low_gap_m"] is None and down["closest_low_gap_m"] < 0.015
+    assert failure_mode("stack", False, over, 250) == "over the object, never down to it"
+    assert failure_mode("stack", False, down, 250) == "fingers did not hold it"
