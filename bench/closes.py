@@ -1,0 +1,86 @@
+"""Where a stack policy closed its gripper, against where the small object stood (issue 15).
+
+Reads a study arm's closed-loop episodes (``arms/stack/<arm>/episodes/<seed>/steps.jsonl``: the
+tool's pose and the gripper command sent at each step) and, for every close (the command going
+from open to closed), prints how high the tool's centre point was above the small object's top
+and how far across the table from its side, with the object where the scene put it
+(``sim.tasks.task_scene`` from the seed: an object the tool knocked before the close is read where
+it stood). Then a summary: closes at the object (within ``NEAR_M`` across, no higher than
+``DOWN_M`` above its top), beside it at its height, and high above.
+
+    .venv/bin/python bench/closes.py bench-results/study/arms/stack/spatial-grip3-100-home/episodes
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+
+from core.action import GRIPPER  # noqa: E402
+from core.evaluation import DOWN_M  # noqa: E402
+from sim.env import random_streams  # noqa: E402
+from sim.scene import TABLE_TOP  # noqa: E402
+from sim.takeover import NEAR_M  # noqa: E402
+from sim.tasks import task_scene  # noqa: E402
+from sim.tool import TCP  # noqa: E402
+
+
+def closes(episode: Path, split: str = "heldout", seed: int | None = None) -> list[dict]:
+    """Each close in one episode (of scene ``seed``, else the folder's name): its step, the tool's
+    height above the small object's top and its gap to the object's side across the table (metres)."""
+    spec = task_scene(random_streams(int(episode.name) if seed is None else seed)["scene"], "stack", split)
+    top = spec.objects[1]
+    xy, top_z = np.array(top.xy), TABLE_TOP + 2 * top.half_height
+    out, was_closed = [], False
+    for line in (episode / "steps.jsonl").read_text().splitlines():
+        step = json.loads(line)
+        closed = step["sent"][GRIPPER] > 0.5
+        if closed and not was_closed:
+            R, c = np.array(step["pose"]["R"]), np.array(step["pose"]["c"])
+            tcp = c + R @ TCP
+            gap = float(np.linalg.norm(tcp[:2] - xy)) - top.footprint_radius
+            out.append({"step": step["step"], "above_top_m": float(tcp[2] - top_z), "gap_m": gap})
+        was_closed = closed
+    return out
+
+
+WHERE = ("at the object", "beside it, at its height", "high above it")
+
+
+def where(close: dict) -> str:
+    """One of ``WHERE``: within ``NEAR_M`` of its side and no higher than ``DOWN_M`` above its top;
+    farther across at that height; or higher."""
+    if close["above_top_m"] > DOWN_M:
+        return WHERE[2]
+    return WHERE[0] if close["gap_m"] <= NEAR_M else WHERE[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("episodes", type=Path, nargs="+", help="arms/stack/<arm>/episodes folders")
+    ap.add_argument("--split", default="heldout", help="the scenes' split (the closed loop's: heldout)")
+    args = ap.parse_args()
+    print(f"| episodes | closing episodes | closes | {' | '.join(WHERE)} | gap at its height (median) |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for folder in args.episodes:
+        eps = sorted(p for p in folder.iterdir() if (p / "steps.jsonl").exists())
+        found = {p.name: closes(p, args.split) for p in eps}
+        every = [c for cs in found.values() for c in cs]
+        kinds = [where(c) for c in every]
+        low = [c["gap_m"] for c in every if c["above_top_m"] <= DOWN_M]
+        median = f"{np.median(low) * 100:.1f} cm" if low else "—"
+        print(
+            f"| {folder.parent.name} ({len(eps)}) | {sum(bool(cs) for cs in found.values())} | {len(every)} | "
+            + " | ".join(str(kinds.count(w)) for w in WHERE)
+            + f" | {median} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
