@@ -244,6 +244,11 @@ def arms(task: str) -> dict[str, dict]:
         "takeover_when": "near",
     }
     out["spatial-grip3-dagger-near150-100-home-ema"] = averaged(out, "spatial-grip3-dagger-near150-100-home")
+    # stack's three-frame arm on demonstrations whose moves sometimes slip 2–5 cm sideways and are
+    # corrected, the slips not imitated (DART): its closes beside the small object miss it by a
+    # median 5 cm at its height (bench/closes.py, session 21), and no demonstration's straight
+    # descent onto the object shows a sideways correction
+    out["spatial-grip3-dart-100-home"] = {**out["spatial-grip3-100-home"], "snapshot": "ground_truth-home-slips"}
     # stack's three-frame arm with push's random crop added to its rotation and jitter (on push the
     # crop was what held the closed loop together: without it 9/50, with it 26–28)
     out["spatial-grip3-crop-100-home"] = {
