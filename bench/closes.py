@@ -9,6 +9,8 @@ it stood). Then a summary: closes at the object (within ``NEAR_M`` across, no hi
 ``DOWN_M`` above its top), beside it at its height, and high above.
 
     .venv/bin/python bench/closes.py bench-results/study/arms/stack/spatial-grip3-100-home/episodes
+
+``--plot PATH`` draws each arm's closes, gap across against height above the object's top.
 """
 
 from __future__ import annotations
@@ -61,17 +63,43 @@ def where(close: dict) -> str:
     return WHERE[0] if close["gap_m"] <= NEAR_M else WHERE[1]
 
 
+def plot(found: dict[str, list[dict]], path: Path) -> None:
+    """Every close of each arm: its gap to the object's side across the table against its height
+    above the object's top (cm), the region "at the object" shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.add_patch(plt.Rectangle((-5, -5), 5 + NEAR_M * 100, 5 + DOWN_M * 100, color="tab:green", alpha=0.15))
+    for (name, every), marker in zip(found.items(), "os^vD", strict=False):
+        gap = [c["gap_m"] * 100 for c in every]
+        height = [c["above_top_m"] * 100 for c in every]
+        ax.scatter(gap, height, s=14, marker=marker, alpha=0.7, label=f"{name} ({len(every)})")
+    ax.set_xlabel("gap to the small object's side across the table (cm)")
+    ax.set_ylabel("height above its top (cm)")
+    ax.set_title("where the gripper closed (shaded: at the object)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("episodes", type=Path, nargs="+", help="arms/stack/<arm>/episodes folders")
     ap.add_argument("--split", default="heldout", help="the scenes' split (the closed loop's: heldout)")
+    ap.add_argument("--plot", type=Path, help="a PNG of every close, gap against height")
     args = ap.parse_args()
+    drawn = {}
     print(f"| episodes | closing episodes | closes | {' | '.join(WHERE)} | gap at its height (median) |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for folder in args.episodes:
         eps = sorted(p for p in folder.iterdir() if (p / "steps.jsonl").exists())
         found = {p.name: closes(p, args.split) for p in eps}
         every = [c for cs in found.values() for c in cs]
+        drawn[folder.parent.name] = every
         kinds = [where(c) for c in every]
         low = [c["gap_m"] for c in every if c["above_top_m"] <= DOWN_M]
         median = f"{np.median(low) * 100:.1f} cm" if low else "—"
@@ -80,6 +108,9 @@ def main() -> None:
             + " | ".join(str(kinds.count(w)) for w in WHERE)
             + f" | {median} |"
         )
+    if args.plot:
+        plot(drawn, args.plot)
+        print(f"picture: {args.plot}")
 
 
 if __name__ == "__main__":

@@ -63,11 +63,13 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
         assert m["to_target_m"] < TARGET_RADIUS < m["start_to_target_m"]
     else:  # came down to the small object, carried it above the large object's top and put it down on it
         assert m["closest_low_gap_m"] < NEAR_M
-        from bench.closes import closes, where
+        from bench.closes import closes, plot, where
 
         # the demonstration's one grasp, read back from the steps as where the gripper closed
         found = closes(tmp_path / "ep", split="train", seed=seed)
         assert [where(c) for c in found] == ["at the object"], found
+        plot({"oracle": found}, tmp_path / "closes.png")
+        assert (tmp_path / "closes.png").read_bytes()[:4] == b"\x89PNG"
         assert m["clearance_m"] > 0 and m["to_base_m"] < m["base_radius_m"]
     assert robot.frames == 3 * result.steps  # each 10 Hz step lasted its period: three 30 Hz frames
     assert result.summary["clipped_steps"] == 0
