@@ -227,7 +227,7 @@ def test_leaving_the_demo_page_releases_the_claim(webgl_browser, live_server, pe
     assert httpx.post(f"{live_server}/api/review/{d.id}/claim", headers=admin.headers).status_code == 409
     page.click("header a[href='/review.html']")
     page.wait_for_url(lambda u: u.endswith("/review.html"))
-    # (30 s: the release is a keepalive fetch on pagehide, slow on a loaded 2-core CI machine; CI once missed 10 s)
+    # (30 s: the release is a keepalive fetch on beforeunload and pagehide, slow on a loaded 2-core CI machine)
     wait_for(lambda: claimed_by(live_server, a, d.id) is None, timeout=30, what="the claim to be released")
     # so another reviewer is not locked out
     assert httpx.post(f"{live_server}/api/review/{d.id}/claim", headers=admin.headers).status_code == 200

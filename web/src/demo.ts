@@ -378,13 +378,18 @@ function keys(e: KeyboardEvent): void {
 function mine(): boolean { return !!demo && !!me && demo.status === "needs_review" && demo.claimed_by_id === me.id; }
 
 function releaseOnLeave(): void {
-  window.addEventListener("pagehide", () => {
+  const release = () => {
     if (!mine()) return;
     // sendBeacon cannot send the CSRF header the API asks of cookie requests: fetch keepalive can
     fetch(`/api/review/${demoId}/release`, { method: "POST", keepalive: true, credentials: "same-origin", headers: { ...CSRF } })
       .catch(() => undefined);
     demo.claimed_by_id = null;
-  });
+  };
+  // beforeunload too, and first: a tab closed on a loaded machine may be torn down before its
+  // pagehide runs (the page shows no prompt, so the unload always goes on; once released, the
+  // second call sends nothing)
+  window.addEventListener("beforeunload", release);
+  window.addEventListener("pagehide", release);
   window.addEventListener("pageshow", (e) => {
     if (!e.persisted || !demo) return;
     openedAt = performance.now();
