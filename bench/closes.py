@@ -16,7 +16,6 @@ it stood). Then a summary: closes at the object (within ``NEAR_M`` across, no hi
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import numpy as np  # noqa: E402
 
 from core.action import GRIPPER  # noqa: E402
 from core.evaluation import DOWN_M  # noqa: E402
+from robot.recording import STEPS, read_steps  # noqa: E402
 from sim.env import random_streams  # noqa: E402
 from sim.scene import TABLE_TOP  # noqa: E402
 from sim.takeover import NEAR_M  # noqa: E402
@@ -40,8 +40,7 @@ def closes(episode: Path, split: str = "heldout", seed: int | None = None) -> li
     top = spec.objects[1]
     xy, top_z = np.array(top.xy), TABLE_TOP + 2 * top.half_height
     out, was_closed = [], False
-    for line in (episode / "steps.jsonl").read_text().splitlines():
-        step = json.loads(line)
+    for step in read_steps(episode):
         closed = step["sent"][GRIPPER] > 0.5
         if closed and not was_closed:
             R, c = np.array(step["pose"]["R"]), np.array(step["pose"]["c"])
@@ -96,7 +95,7 @@ def main() -> None:
     print(f"| episodes | closing episodes | closes | {' | '.join(WHERE)} | gap at its height (median) |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for folder in args.episodes:
-        eps = sorted(p for p in folder.iterdir() if (p / "steps.jsonl").exists())
+        eps = sorted(p for p in folder.iterdir() if (p / STEPS).exists())
         found = {p.name: closes(p, args.split) for p in eps}
         every = [c for cs in found.values() for c in cs]
         drawn[folder.parent.name] = every

@@ -921,13 +921,15 @@ def takeover_after_milestone(robot, task: str, seed: int, max_steps: int, stop, 
 
     if when not in ("reached", "near"):
         raise ValueError(f"when must be reached or near, not {when!r}")
-    tracker = Milestones(task)
+    tracker = Milestones(task) if when == "reached" else None
     delay = int(np.random.default_rng([seed, 18]).integers(0, TAKEOVER_DELAY + 1))
     deadline = [int(TAKEOVER_LAST * max_steps)]
 
     def met(world) -> bool:
+        if tracker is None:
+            return tool_at_object(world, task)
         tracker.update(world)
-        return tracker.first_step is not None if when == "reached" else tool_at_object(world, task)
+        return tracker.first_step is not None
 
     def on_step(record: dict) -> None:
         if robot.on_sim_thread(lambda: met(robot.env.world)):

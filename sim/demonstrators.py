@@ -315,6 +315,15 @@ MOVED_M = 0.01  # push: the object moved this far from where it stood, so the to
 LIFTED_M = 0.02  # stack: the small object rose this far off the table, so the grasp held
 
 
+def tool_beside(world: World, index: int) -> tuple[float, bool]:
+    """The tool's centre point (between the finger pads) against object ``index``: its gap to the
+    object's side across the table (m; negative over it), and whether it is down at the object, no
+    higher than ``core.evaluation.DOWN_M`` above its top."""
+    p, tcp = world.object_position(index), world.tcp()
+    gap = float(np.linalg.norm(tcp[:2] - p[:2])) - world.spec.objects[index].footprint_radius
+    return gap, bool(tcp[2] <= p[2] + world.object_half_height(index) + DOWN_M)
+
+
 class Milestones:
     """The paper's partial successes, from privileged state: push — *reached* the object (it moved
     at least ``MOVED_M`` across the table from where it stood); stack — *grasped* (the small object
@@ -348,10 +357,9 @@ class Milestones:
                 self.last["start_to_target_m"] = self.last["to_target_m"]
         else:
             self.steps += 1
-            # from the tool's centre point (between the finger pads) to the object's side
-            gap = float(np.linalg.norm(world.tcp()[:2] - p[:2])) - world.spec.objects[self.index].footprint_radius
+            gap, down = tool_beside(world, self.index)
             self.closest = min(self.closest, gap)
-            if self.task == "stack" and world.tcp()[2] <= p[2] + world.object_half_height(self.index) + DOWN_M:
+            if self.task == "stack" and down:
                 self.closest_low = min(self.closest_low, gap)
         self.moved = max(self.moved, float(np.linalg.norm(p[:2] - self.start[:2])))
         self.lifted = max(self.lifted, float(p[2] - self.start[2]))

@@ -23,8 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.evaluation import DOWN_M
-from sim.demonstrators import SCRIPTS, Plan, start_pose
+from sim.demonstrators import SCRIPTS, Plan, start_pose, tool_beside
 from sim.hand import Hand, ToolPose
 from sim.record import EpisodeConfig, EpisodeResult, capture, random_streams
 from sim.tasks import MOVED_OBJECT
@@ -84,10 +83,8 @@ def tool_at_object(world: World, task: str) -> bool:
     """Whether the tool is at the object the task moves (push's object, stack's small one), where a
     push starts or a grasp closes: its centre point within ``NEAR_M`` of the object's side across
     the table, and no more than ``core.evaluation.DOWN_M`` above its top."""
-    i = MOVED_OBJECT[task]
-    p, tcp = world.object_position(i), world.tcp()
-    gap = float(np.linalg.norm(tcp[:2] - p[:2])) - world.spec.objects[i].footprint_radius
-    return gap <= NEAR_M and float(tcp[2]) <= float(p[2]) + world.object_half_height(i) + DOWN_M
+    gap, down = tool_beside(world, MOVED_OBJECT[task])
+    return gap <= NEAR_M and down
 
 
 TIPPED_DEG = 30.0  # leaning this far from upright, an object has been knocked over
