@@ -46,9 +46,31 @@ def closes(episode: Path, split: str = "heldout", seed: int | None = None) -> li
             R, c = np.array(step["pose"]["R"]), np.array(step["pose"]["c"])
             tcp = c + R @ TCP
             gap = float(np.linalg.norm(tcp[:2] - xy)) - top.footprint_radius
-            out.append({"step": step["step"], "above_top_m": float(tcp[2] - top_z), "gap_m": gap})
+            ahead, aside = heading_split(R, xy - tcp[:2])
+            out.append(
+                {
+                    "step": step["step"],
+                    "above_top_m": float(tcp[2] - top_z),
+                    "gap_m": gap,
+                    "ahead_m": ahead,
+                    "aside_m": aside,
+                }
+            )
         was_closed = closed
     return out
+
+
+def heading_split(R: np.ndarray, miss_xy: np.ndarray) -> tuple[float, float]:
+    """The tool-to-object offset across the table (``miss_xy``, m) split along the camera's heading
+    (its optical axis, OpenCV z, laid flat on the table): how far the object is *ahead* of the tool
+    centre point (negative: behind it, the tool went too far) and how far to the camera's right
+    (negative: left). Depth along the view is what one wrist camera sees worst."""
+    forward = np.array(R)[:2, 2]
+    forward = forward / max(float(np.linalg.norm(forward)), 1e-9)
+    right = np.array([-forward[1], forward[0]])  # z laid flat, turned a quarter towards image x
+    if float(np.dot(right, np.array(R)[:2, 0])) < 0:
+        right = -right
+    return float(np.dot(miss_xy, forward)), float(np.dot(miss_xy, right))
 
 
 WHERE = ("at the object", "beside it, at its height", "high above it")
@@ -60,6 +82,13 @@ def where(close: dict) -> str:
     if close["above_top_m"] > DOWN_M:
         return WHERE[2]
     return WHERE[0] if close["gap_m"] <= NEAR_M else WHERE[1]
+
+
+def median_signed_and_size(values: list[float]) -> str:
+    """``+1.2 (3.4) cm``: the median of the signed values and of their sizes; ``—`` for none."""
+    if not values:
+        return "—"
+    return f"{np.median(values) * 100:+.1f} ({np.median(np.abs(values)) * 100:.1f}) cm"
 
 
 def plot(found: dict[str, list[dict]], path: Path) -> None:
@@ -92,20 +121,25 @@ def main() -> None:
     ap.add_argument("--plot", type=Path, help="a PNG of every close, gap against height")
     args = ap.parse_args()
     drawn = {}
-    print(f"| episodes | closing episodes | closes | {' | '.join(WHERE)} | gap at its height (median) |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print(
+        f"| episodes | closing episodes | closes | {' | '.join(WHERE)} | gap at its height (median) "
+        "| object ahead / to the right, at its height (median, median of absolute) |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for folder in args.episodes:
         eps = sorted(p for p in folder.iterdir() if (p / STEPS).exists())
         found = {p.name: closes(p, args.split) for p in eps}
         every = [c for cs in found.values() for c in cs]
         drawn[folder.parent.name] = every
         kinds = [where(c) for c in every]
-        low = [c["gap_m"] for c in every if c["above_top_m"] <= DOWN_M]
+        at_height = [c for c in every if c["above_top_m"] <= DOWN_M]
+        low = [c["gap_m"] for c in at_height]
         median = f"{np.median(low) * 100:.1f} cm" if low else "—"
+        split = " / ".join(median_signed_and_size([c[k] for c in at_height]) for k in ("ahead_m", "aside_m"))
         print(
             f"| {folder.parent.name} ({len(eps)}) | {sum(bool(cs) for cs in found.values())} | {len(every)} | "
             + " | ".join(str(kinds.count(w)) for w in WHERE)
-            + f" | {median} |"
+            + f" | {median} | {split} |"
         )
     if args.plot:
         plot(drawn, args.plot)

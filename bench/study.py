@@ -492,6 +492,17 @@ def stage_snapshot(
     return folder
 
 
+def shard_arg(text: str) -> tuple[int, int]:
+    """``--shard i/n``: the i-th of n processes, counted from 0."""
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--shard wants i/n, two whole numbers, not {text!r}") from None
+    if not 0 <= i < n:
+        raise argparse.ArgumentTypeError(f"--shard {text}: i counts from 0 to n - 1 (0/{n} … {n - 1}/{n})")
+    return i, n
+
+
 def stage_pipeline_snapshots(args, train_eps: list[Path], heldout_eps: list[Path], size) -> dict[str, Path]:
     """The pipeline's labels for the first ``--pipeline-demos`` demos and the aberrant ones beside
     them: reviewed and unreviewed snapshots, and what the review let through and lost."""
@@ -500,8 +511,7 @@ def stage_pipeline_snapshots(args, train_eps: list[Path], heldout_eps: list[Path
     n_bad = args.aberrant if args.aberrant >= 0 else round(0.06 * n / 0.94)
     demos = good + stage_aberrant(args.task, n_bad, args.out, size)
     detector = stage_detector(args.task, train_eps, args.out)
-    shard = tuple(int(v) for v in args.shard.split("/"))
-    reports = stage_pipeline(demos, args.out, detector, (shard[0], shard[1]))
+    reports = stage_pipeline(demos, args.out, detector, args.shard)
     if len(reports) < len(demos):  # other shards still running: their process builds the snapshots
         return {}
     verdict = review(reports, demos)
@@ -1410,6 +1420,7 @@ def main() -> None:
     ap.add_argument("--mapper", default="incremental", choices=MAPPERS, help="the look check's COLMAP mapper")
     ap.add_argument(
         "--shard",
+        type=shard_arg,
         default="0/1",
         help="i/n: this process records (--record-only) or runs through the pipeline every n-th demo from the i-th",
     )
@@ -1448,7 +1459,7 @@ def main() -> None:
     # the other looks' ground-truth snapshots: "ground_truth-<look>", with "-slips" for slipping demonstrators
     elsewhere = {f"ground_truth-{look}{slips}" for look in LOOKS if look != "studio" for slips in ("", "-slips")}
     studio = wanted - elsewhere or args.pipeline_demos
-    shard = tuple(int(v) for v in args.shard.split("/"))
+    shard = args.shard
     if args.record_only:  # what the chosen arms need, in every look they need, this process's share
         for key in sorted({k if k.startswith("ground_truth") else "ground_truth" for k in wanted}):
             look, slips = recording(key)

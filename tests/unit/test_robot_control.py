@@ -68,6 +68,7 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
         # the demonstration's one grasp, read back from the steps as where the gripper closed
         found = closes(tmp_path / "ep", split="train", seed=seed)
         assert [where(c) for c in found] == ["at the object"], found
+        assert max(abs(found[0]["ahead_m"]), abs(found[0]["aside_m"])) < NEAR_M
         plot({"oracle": found}, tmp_path / "closes.png")
         assert (tmp_path / "closes.png").read_bytes()[:4] == b"\x89PNG"
         assert m["clearance_m"] > 0 and m["to_base_m"] < m["base_radius_m"]
@@ -75,6 +76,21 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
     assert result.summary["clipped_steps"] == 0
     steps = read_steps(tmp_path / "ep")
     assert np.allclose(steps[0]["sent"][:3], np.array(steps[0]["predicted"][:3]) * policy.scale)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 1.1, -2.5])
+def test_a_close_is_split_along_the_cameras_heading(yaw):
+    from bench.closes import heading_split
+
+    # a camera heading along world +y, pitched 60 degrees down (OpenCV: x right, y down, z forward), turned by yaw
+    p = np.radians(60)
+    x, z = np.array([1.0, 0, 0]), np.array([0, np.cos(p), -np.sin(p)])
+    turn = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    R = turn @ np.column_stack([x, np.cross(z, x), z])
+    # the object 3 cm ahead of the tool and 1 cm to its right, as seen from the tool
+    miss = (turn @ np.array([0.01, 0.03, 0]))[:2]
+    assert heading_split(R, miss) == pytest.approx((0.03, 0.01))
+    assert heading_split(R, -miss) == pytest.approx((-0.03, -0.01))
 
 
 def test_the_oracle_succeeds_through_the_simulated_arm(demos, robots, tmp_path):
