@@ -159,6 +159,19 @@ def arms(task: str) -> dict[str, dict]:
         "snapshot": "ground_truth-lived-in",
         "look": "lived-in",
     }
+    # the home arm's recipe in the lived-in rooms, on the simulator's labels and on the pipeline's
+    # (reviewed and not; reconstructed with the global mapper, which keeps the look's accuracy): what
+    # structure from motion and the finger detector cost in success, where both can be had
+    out["spatial-aug-100-lived"] = {
+        **out["spatial-aug-100-home"],
+        "snapshot": "ground_truth-lived-in",
+        "look": "lived-in",
+    }
+    out["spatial-aug-100-lived-pipeline"] = {**out["spatial-aug-100-lived"], "snapshot": "pipeline-lived-in"}
+    out["spatial-aug-100-lived-pipeline-unreviewed"] = {
+        **out["spatial-aug-100-lived"],
+        "snapshot": "pipeline-lived-in-unreviewed",
+    }
     # the home arm at 16 000 steps without the random crop (jitter alone): a crop moves the object
     # in the image by up to 4 px of 72 (3.6° of bearing across, 2.8° up and down) under the same
     # label, which may teach the net to aim loosely; the frame is then always the centre crop, as
@@ -341,18 +354,26 @@ def recorded(config, folder: Path) -> dict:
     return json.loads((folder / "meta.json").read_text())
 
 
-def stage_aberrant(task: str, n: int, out: Path, size: tuple[int, int]) -> list[Path]:
-    """``n`` aberrant demonstrations in the training rooms, one kind after another (sim.record)."""
+def stage_aberrant(
+    task: str, n: int, out: Path, size: tuple[int, int], look: str = "studio", shard: tuple[int, int] = (0, 1)
+) -> list[Path]:
+    """``n`` aberrant demonstrations in the training rooms (in ``look``), one kind after another
+    (sim.record); ``shard`` as :func:`stage_record`'s (the others' are left out)."""
     from tqdm import tqdm
 
     from sim.record import ABERRATIONS, EpisodeConfig
 
     folders = []
+    where = "aberrant" + ("" if look == "studio" else f"-{look}")
     for i in tqdm(range(n), desc="record aberrant", unit="demo"):
         seed = ABERRANT_SEED + i
-        folder = out / "episodes" / "aberrant" / f"{task}_{seed:06d}"
+        folder = out / "episodes" / where / f"{task}_{seed:06d}"
         kind = ABERRATIONS[i % len(ABERRATIONS)]
-        config = EpisodeConfig(task=task, seed=seed, split="train", width=size[0], height=size[1], aberrant=kind)
+        if i % shard[1] != shard[0] and not (folder / "meta.json").exists():
+            continue
+        config = EpisodeConfig(
+            task=task, seed=seed, split="train", width=size[0], height=size[1], aberrant=kind, look=look
+        )
         recorded(config, folder)
         folders.append(folder)
     return folders
@@ -362,10 +383,13 @@ FINGER_LABELS = 155  # the issue's budget of labelled frames for the detector
 FINGER_EPISODES = 8  # the first training demos the labelled frames come from
 
 
-def stage_detector(task: str, train: list[Path], out: Path, steps: int = 500) -> Path:
+def stage_detector(
+    task: str, train: list[Path], out: Path, steps: int = 500, look: str = "studio", wait: bool = False
+) -> Path:
     """The fingertip detector the pipeline labels the gripper with, trained from ``FINGER_LABELS``
     frames of the first demonstrations (the simulator's fingertips standing in for an annotator's
-    clicks, spread over the pool as the labelling queue spreads them)."""
+    clicks, spread over the pool as the labelling queue spreads them). ``wait``: another process
+    (the first shard) trains it; wait until it is written."""
     import torch
 
     from core import coco
@@ -373,10 +397,14 @@ def stage_detector(task: str, train: list[Path], out: Path, steps: int = 500) ->
     from workers.fingers.detector import save
     from workers.fingers.sim_labels import from_sim_episodes
 
-    path = out / "fingers" / f"{task}.pt"
-    if path.exists():
+    name = task if look == "studio" else f"{task}-{look}"
+    path = out / "fingers" / f"{name}.pt"
+    summary = out / "fingers" / f"{name}.json"  # written last: the detector is whole
+    while wait and not summary.exists():
+        time.sleep(10)
+    if summary.exists() or (path.exists() and not wait):
         return path
-    pool = out / "fingers" / f"{task}-labels"
+    pool = out / "fingers" / f"{name}-labels"
     labels = coco.read(from_sim_episodes(train[:FINGER_EPISODES], pool, every=9))
     idx = np.linspace(0, len(labels) - 1, min(FINGER_LABELS, len(labels))).round().astype(int)
     chosen = [labels[i] for i in idx]
@@ -384,7 +412,7 @@ def stage_detector(task: str, train: list[Path], out: Path, steps: int = 500) ->
     ckpt = fingers.train(chosen, pool, steps=steps, batch=16, seed=0, threads=torch.get_num_threads())
     ckpt["train_metrics"] = fingers.evaluate(ckpt, chosen, pool)
     save(ckpt, path)
-    (out / "fingers" / f"{task}.json").write_text(
+    (out / "fingers" / f"{name}.json").write_text(
         json.dumps({"labels": len(chosen), "steps": steps, "seconds": time.perf_counter() - t, **ckpt["train_metrics"]})
     )
     return path
@@ -503,21 +531,54 @@ def shard_arg(text: str) -> tuple[int, int]:
     return i, n
 
 
-def stage_pipeline_snapshots(args, train_eps: list[Path], heldout_eps: list[Path], size) -> dict[str, Path]:
-    """The pipeline's labels for the first ``--pipeline-demos`` demos and the aberrant ones beside
-    them: reviewed and unreviewed snapshots, and what the review let through and lost."""
-    n = args.pipeline_demos or len(train_eps)
-    good = train_eps[:n]
-    n_bad = args.aberrant if args.aberrant >= 0 else round(0.06 * n / 0.94)
-    demos = good + stage_aberrant(args.task, n_bad, args.out, size)
-    detector = stage_detector(args.task, train_eps, args.out)
-    reports = stage_pipeline(demos, args.out, detector, args.shard)
+def aberrant_count(args, good: int | None = None) -> int:
+    """``--aberrant``, or the paper's share: about 6 % of all the demos are aberrant, beside
+    ``good`` good ones (``--pipeline-demos``, else ``--demos``)."""
+    n = good if good is not None else (args.pipeline_demos or args.demos)
+    return args.aberrant if args.aberrant >= 0 else round(0.06 * n / 0.94)
+
+
+def pipeline_key(look: str) -> str:
+    """The reviewed pipeline snapshot's key for recordings in ``look`` ("pipeline" in the studio,
+    "pipeline-<look>" elsewhere); the unreviewed one's adds "-unreviewed"."""
+    return "pipeline" if look == "studio" else f"pipeline-{look}"
+
+
+def pipeline_look(key: str) -> str:
+    """The look of a pipeline snapshot's key: the inverse of :func:`pipeline_key`."""
+    return key.removeprefix("pipeline").removesuffix("-unreviewed").removeprefix("-") or "studio"
+
+
+def pipeline_summary(out: Path, task: str, look: str) -> Path:
+    """Where :func:`stage_pipeline_snapshots` writes what the pipeline and the review did in ``look``."""
+    return out / (f"pipeline-{task}.json" if look == "studio" else f"pipeline-{task}-{look}.json")
+
+
+def pipeline_mapper(look: str) -> str:
+    """COLMAP's mapper for the study's pipeline runs: the incremental one in the studio rooms (the
+    runs of session 6), the global one in the others (session 13: it keeps the lived-in look as
+    accurate as the studio, where the incremental one lost two demos in twelve)."""
+    return "incremental" if look == "studio" else "global"
+
+
+def stage_pipeline_snapshots(
+    args, train_eps: list[Path], heldout_eps: list[Path], size, look: str = "studio"
+) -> dict[str, Path]:
+    """The pipeline's labels for the first ``--pipeline-demos`` demos (recorded in ``look``) and
+    the aberrant ones beside them: reviewed and unreviewed snapshots, and what the review let
+    through and lost."""
+    good = train_eps[: args.pipeline_demos or len(train_eps)]
+    n_bad = aberrant_count(args, len(good))
+    demos = good + stage_aberrant(args.task, n_bad, args.out, size, look)
+    detector = stage_detector(args.task, train_eps, args.out, look=look, wait=args.shard[0] != 0)
+    mapper, key = pipeline_mapper(look), pipeline_key(look)
+    reports = stage_pipeline(demos, args.out, detector, args.shard, mapper)
     if len(reports) < len(demos):  # other shards still running: their process builds the snapshots
         return {}
     verdict = review(reports, demos)
-    workspaces = {f.name: pipeline_workspace(args.out, f) for f in demos}
-    reviewed = stage_snapshot(args.task, verdict["kept"], heldout_eps, args.out, "pipeline", workspaces)
-    unreviewed = stage_snapshot(args.task, demos, heldout_eps, args.out, "pipeline-unreviewed", workspaces)
+    workspaces = {f.name: pipeline_workspace(args.out, f, mapper) for f in demos}
+    reviewed = stage_snapshot(args.task, verdict["kept"], heldout_eps, args.out, key, workspaces)
+    unreviewed = stage_snapshot(args.task, demos, heldout_eps, args.out, f"{key}-unreviewed", workspaces)
     summary = {
         "demos": len(demos),
         "aberrant": n_bad,
@@ -529,8 +590,9 @@ def stage_pipeline_snapshots(args, train_eps: list[Path], heldout_eps: list[Path
         "labels": label_accuracy(reviewed),
         "labels_unreviewed": label_accuracy(unreviewed),
     }
-    (args.out / f"pipeline-{args.task}.json").write_text(json.dumps(summary, indent=1))
-    return {"pipeline": reviewed, "pipeline-unreviewed": unreviewed}
+    summary["mapper"] = mapper
+    pipeline_summary(args.out, args.task, look).write_text(json.dumps(summary, indent=1))
+    return {key: reviewed, f"{key}-unreviewed": unreviewed}
 
 
 def stage_look_check(task: str, out: Path, size: tuple[int, int], n: int, mapper: str = "incremental") -> dict:
@@ -584,17 +646,19 @@ def stage_look_check(task: str, out: Path, size: tuple[int, int], n: int, mapper
     return result
 
 
-def metric_step(snapshots: dict[str, Path], snapshot: Path) -> float | None:
-    """The step length for a policy trained on ``snapshot``: its own (None) when the snapshot knows
-    the metric scale; for the pipeline's (SfM knows no scale) the operator's setting that a metric
-    scale would give — the demonstrations' median metric step (the ground-truth snapshot's) per
-    median normalised step of the pipeline's labels, the rule ``robot.control.step_length`` applies."""
+def metric_step(snapshots: dict[str, Path], snapshot: Path, key: str = "ground_truth") -> float | None:
+    """The step length for a policy trained on ``snapshot`` (``snapshots[key]``): its own (None)
+    when the snapshot knows the metric scale; for the pipeline's (SfM knows no scale) the operator's
+    setting that a metric scale would give — the demonstrations' median metric step (the same
+    look's ground-truth snapshot's) per median normalised step of the pipeline's labels, the rule
+    ``robot.control.step_length`` applies."""
     from policy.snapshot import load_snapshot
 
     own = load_snapshot(snapshot).normalisation
     if own.get("median_metric_step_m"):
         return None
-    truth = load_snapshot(snapshots["ground_truth"]).normalisation
+    look = pipeline_look(key) if key.startswith("pipeline") else "studio"
+    truth = load_snapshot(snapshots["ground_truth" if look == "studio" else f"ground_truth-{look}"]).normalisation
     return float(truth["median_metric_step_m"]) / float(own["median_step_norm"])
 
 
@@ -1187,12 +1251,16 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
 
 
 def pipeline_report(out: Path, task: str) -> None:
-    """What the pipeline and the review did to the demonstrations (``stage_pipeline_snapshots``)."""
-    path = out / f"pipeline-{task}.json"
-    if not path.exists():
-        return
-    p = json.loads(path.read_text())
-    print(f"\n### {task}: the pipeline's labels and the review\n")
+    """What the pipeline and the review did to the demonstrations (``stage_pipeline_snapshots``), each look."""
+    for look in LOOKS:
+        path = pipeline_summary(out, task, look)
+        if path.exists():
+            pipeline_look_report(json.loads(path.read_text()), task, look)
+
+
+def pipeline_look_report(p: dict, task: str, look: str) -> None:
+    mapper = p.get("mapper", "incremental")
+    print(f"\n### {task}, {look} rooms ({mapper} mapper): the pipeline's labels and the review\n")
     print(
         f"{p['demos']} demos through the pipeline ({p['aberrant']} aberrant); the review kept {p['kept']}: "
         f"{len(p['slipped'])} aberrant slipped through ({', '.join(p['slipped']) or 'none'}), "
@@ -1458,13 +1526,22 @@ def main() -> None:
     # the studio rooms' demonstrations: every snapshot but the home one starts from them
     # the other looks' ground-truth snapshots: "ground_truth-<look>", with "-slips" for slipping demonstrators
     elsewhere = {f"ground_truth-{look}{slips}" for look in LOOKS if look != "studio" for slips in ("", "-slips")}
-    studio = wanted - elsewhere or args.pipeline_demos
+    # the pipeline's snapshots in other looks: their labels come from that look's recordings
+    # (--pipeline-demos alone: the studio's)
+    piped = {pipeline_look(w) for w in wanted if w.startswith("pipeline")} or (
+        {"studio"} if args.pipeline_demos else set()
+    )
+    elsewhere_piped = {w for w in wanted if w.startswith("pipeline") and pipeline_look(w) != "studio"}
+    studio = wanted - elsewhere - elsewhere_piped or "studio" in piped
+    wanted |= {f"ground_truth-{look}" for look in piped if look != "studio"}  # the truth beside their labels
     shard = args.shard
     if args.record_only:  # what the chosen arms need, in every look they need, this process's share
-        for key in sorted({k if k.startswith("ground_truth") else "ground_truth" for k in wanted}):
+        for key in sorted({k if k.startswith("ground_truth") else "ground_truth" for k in wanted - elsewhere_piped}):
             look, slips = recording(key)
             stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look, shard=shard)
             stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look, shard=shard)
+        for look in sorted(piped):  # and the aberrant demonstrations the review must catch
+            stage_aberrant(args.task, aberrant_count(args), args.out, size, look, shard)
         return
     t = time.perf_counter()
     train_eps = stage_record(args.task, args.demos, "train", args.out, size) if studio else []
@@ -1485,10 +1562,11 @@ def main() -> None:
         demos = stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look)
         recordings[key] = (demos, heldout)
         snapshots[key] = stage_snapshot(args.task, demos, heldout, args.out, key)
-    if args.pipeline_demos or any(w.startswith("pipeline") for w in wanted):
+    for look in sorted(piped):
         t = time.perf_counter()
-        snapshots.update(stage_pipeline_snapshots(args, train_eps, heldout_eps, size))
-        stamps["pipeline_s"] = time.perf_counter() - t
+        demos, heldout = recordings["ground_truth" if look == "studio" else f"ground_truth-{look}"]
+        snapshots.update(stage_pipeline_snapshots(args, demos, heldout, size, look))
+        stamps[f"{pipeline_key(look)}_s"] = time.perf_counter() - t
     if args.pipeline_only:
         return
     for name in chosen:
@@ -1496,7 +1574,8 @@ def main() -> None:
         snapshot = snapshots[arm.get("snapshot", "ground_truth")]
         look = arm.get("look", "studio")
         if arm.get("takeover_of"):  # the base arm's demonstrations and the corrections from its policy's states
-            key, length, t = arm.get("snapshot", "ground_truth"), metric_step(snapshots, snapshot), time.perf_counter()
+            key, t = arm.get("snapshot", "ground_truth"), time.perf_counter()
+            length = metric_step(snapshots, snapshot, key)
             takeovers, rounds = [], takeover_rounds(args.task, name)
             scenes = takeover_scenes(arm, args.demos)  # the first this many training scenes
             for driver_arm, when in rounds:  # DAgger's rounds, the first first
@@ -1536,7 +1615,7 @@ def main() -> None:
         stage_test_crops(folder, arm.get("test_crops", 1))
         stage_offline(folder, snapshot)
         stage_offline(folder, snapshot, "train")
-        length = metric_step(snapshots, snapshot)
+        length = metric_step(snapshots, snapshot, arm.get("snapshot", "ground_truth"))
         stage_closed_loop(
             args.task,
             folder,

@@ -1,5 +1,7 @@
 """bench/study.py's command line refuses what it cannot run, before any work starts."""
 
+import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -28,3 +30,50 @@ def test_the_shards_of_n_processes_are_0_to_n_minus_1():
     from bench.study import shard_arg
 
     assert [shard_arg(f"{i}/3") for i in range(3)] == [(0, 3), (1, 3), (2, 3)]
+
+
+def test_a_pipeline_arm_in_the_lived_in_rooms_records_that_look_and_its_aberrant_demos(tmp_path):
+    # the pipeline's labels in another look come from that look's recordings, beside aberrant ones
+    # recorded there too; nothing of the studio rooms is needed
+    run = subprocess.run(
+        [
+            sys.executable,
+            str(STUDY),
+            "--task",
+            "push",
+            "--record-only",
+            "--arms",
+            "spatial-aug-100-lived-pipeline",
+            "--demos",
+            "1",
+            "--offline-heldout",
+            "1",
+            "--aberrant",
+            "1",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    recorded = sorted(p.parent.parent.name for p in (tmp_path / "episodes").glob("*/*/meta.json"))
+    assert recorded == ["aberrant-lived-in", "heldout-lived-in", "train-lived-in"]
+    aberrant = json.loads(next((tmp_path / "episodes" / "aberrant-lived-in").glob("*/meta.json")).read_text())
+    assert aberrant["look"] == "lived-in" and aberrant["aberrant"]
+
+
+def test_the_pipeline_snapshots_keys_name_their_look_and_mapper():
+    sys.path.insert(0, str(STUDY.parent.parent))
+    from bench.study import arms, pipeline_key, pipeline_look, pipeline_mapper
+    from sim.scene import LOOKS
+
+    for look in LOOKS:
+        assert pipeline_look(pipeline_key(look)) == look == pipeline_look(pipeline_key(look) + "-unreviewed")
+    # every pipeline arm's snapshot is of the look it runs in
+    for arm in arms("push").values():
+        if arm.get("snapshot", "").startswith("pipeline"):
+            assert pipeline_look(arm["snapshot"]) == arm.get("look", "studio")
+    assert pipeline_mapper("studio") == "incremental" and pipeline_mapper("lived-in") == "global"
