@@ -40,6 +40,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
+from core.action import GRIPPER  # noqa: E402
 from core.evaluation import FAILURE_MODES, MILESTONE, failure_mode, seed_list, wilson_interval  # noqa: E402
 from core.training import PAPER_BEST_AUGMENTATIONS  # noqa: E402
 from sim.scene import LOOKS  # noqa: E402
@@ -262,6 +263,10 @@ def arms(task: str) -> dict[str, dict]:
     # median 5 cm at its height (bench/closes.py, session 21), and no demonstration's straight
     # descent onto the object shows a sideways correction
     out["spatial-grip3-dart-100-home"] = {**out["spatial-grip3-100-home"], "snapshot": "ground_truth-home-slips"}
+    # the same, the demonstrations' retreat after the release not imitated: the only open-fingered
+    # climb a stack demonstration shows, where session 21's policy ended 22 of 50 episodes over 35 cm
+    # high, 16 of them never having closed
+    out["spatial-grip3-dart-noretreat-100-home"] = {**out["spatial-grip3-dart-100-home"], "retreat": "unimitated"}
     # stack's three-frame arm with push's random crop added to its rotation and jitter (on push the
     # crop was what held the closed loop together: without it 9/50, with it 26–28)
     out["spatial-grip3-crop-100-home"] = {
@@ -303,6 +308,7 @@ STUDY_KEYS = (
     "takeover_when",
     "takeover_scenes",
     "test_crops",
+    "retreat",
 )
 
 
@@ -484,17 +490,35 @@ def review(reports: dict[str, dict], folders: list[Path]) -> dict:
     return {"kept": kept, "slipped": slipped, "lost": lost}
 
 
+def after_release(gripper: np.ndarray) -> list[int]:
+    """The steps after a demonstration's last release (the gripper's command going from closed to
+    open, ``gripper`` per step): the retreat once the object is put down. Empty when it never let go."""
+    closed = np.asarray(gripper) > 0.5
+    released = np.flatnonzero(closed[:-1] & ~closed[1:])
+    return list(range(int(released[-1]) + 2, len(closed))) if len(released) else []
+
+
 def stage_snapshot(
-    task: str, train: list[Path], heldout: list[Path], out: Path, labels: str = "ground_truth", workspaces=None
+    task: str,
+    train: list[Path],
+    heldout: list[Path],
+    out: Path,
+    labels: str = "ground_truth",
+    workspaces=None,
+    retreat: bool = True,
 ) -> Path:
     """A snapshot of ``train`` (held-out demos as "test"); ``labels`` "pipeline…": the pipeline's
-    labels from ``workspaces`` (demo name → workspace), the ground truth beside them."""
+    labels from ``workspaces`` (demo name → workspace), the ground truth beside them. ``retreat``
+    False: the training demos' steps after their last release are not imitated (their frames seen,
+    the gripper's state learnt, the motion not: a closed loop ends at the stack's success, so no
+    policy needs to climb away from it)."""
     from tqdm import tqdm
 
     from policy.snapshot import assign_splits, write_snapshot
     from workers.datasets.episodes import EpisodeError, from_sim_episode
 
     tag = "gt" + labels.removeprefix("ground_truth") if labels.startswith("ground_truth") else labels
+    tag += "" if retreat else "-noretreat"
     folder = out / "snapshots" / f"{task}-{tag}-{len(train)}-{len(heldout)}"
     if (folder / "manifest.json").exists():
         return folder
@@ -510,6 +534,8 @@ def stage_snapshot(
             ep.actions_gt = ep.actions.copy()
         if labels == "ground_truth-slips":  # session 7's arm: the slips imitated as recorded
             ep.unimitated = []
+        if not retreat and f not in heldout:
+            ep.unimitated = sorted(set(ep.unimitated) | set(after_release(ep.actions[:, GRIPPER])))
         eps.append(ep)
     assign_splits(eps, val_fraction=0.1, seed=0)
     for ep in eps:
@@ -1573,6 +1599,9 @@ def main() -> None:
         arm = arms(args.task)[name]
         snapshot = snapshots[arm.get("snapshot", "ground_truth")]
         look = arm.get("look", "studio")
+        if arm.get("retreat") == "unimitated":  # the same demonstrations, their retreat not imitated
+            key = arm.get("snapshot", "ground_truth")
+            snapshot = stage_snapshot(args.task, *recordings[key], args.out, key, retreat=False)
         if arm.get("takeover_of"):  # the base arm's demonstrations and the corrections from its policy's states
             key, t = arm.get("snapshot", "ground_truth"), time.perf_counter()
             length = metric_step(snapshots, snapshot, key)

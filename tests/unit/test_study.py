@@ -1,4 +1,5 @@
-"""bench/study.py's command line refuses what it cannot run, before any work starts."""
+"""bench/study.py: its command line refuses what it cannot run, before any work starts; its stages
+build what its arms name."""
 
 import json
 import os
@@ -77,3 +78,34 @@ def test_the_pipeline_snapshots_keys_name_their_look_and_mapper():
         if arm.get("snapshot", "").startswith("pipeline"):
             assert pipeline_look(arm["snapshot"]) == arm.get("look", "studio")
     assert pipeline_mapper("studio") == "incremental" and pipeline_mapper("lived-in") == "global"
+
+
+def test_the_steps_after_the_last_release_are_the_retreat():
+    sys.path.insert(0, str(STUDY.parent.parent))
+    from bench.study import after_release
+
+    #             0  1  2  3  4  5  6  7  8  9   (g(t+1): the label of step 5 is the release)
+    gripper = [0, 0, 1, 1, 1, 0, 0, 1, 0, 0]
+    assert after_release(gripper) == [9]  # the last release is step 8's; the first (5) is a missed grasp
+    assert after_release([0, 0, 1, 1, 0, 0, 0]) == [5, 6]
+    assert after_release([0, 0, 1, 1]) == [] == after_release([0, 0, 0])
+
+
+def test_a_stack_snapshot_without_the_retreat_leaves_its_climb_unimitated(tmp_path):
+    sys.path.insert(0, str(STUDY.parent.parent))
+    from bench.study import after_release, stage_record, stage_snapshot
+    from core.action import GRIPPER
+    from policy.snapshot import load_snapshot
+
+    (demo,) = stage_record("stack", 1, "train", tmp_path, (96, 72))
+    (held,) = stage_record("stack", 1, "heldout", tmp_path, (96, 72))
+    whole = load_snapshot(stage_snapshot("stack", [demo], [held], tmp_path))
+    cut = load_snapshot(stage_snapshot("stack", [demo], [held], tmp_path, retreat=False))
+    train = {e.split != "test": e for e in cut.episodes}[True]
+    test = {e.split != "test": e for e in cut.episodes}[False]
+    retreat = after_release(train.actions()[:, GRIPPER])
+    assert len(retreat) >= 5 and set(train.unimitated) == set(retreat)
+    # what it leaves out is the climb away, fingers open
+    a = train.actions()[retreat]
+    assert (a[:, GRIPPER] < 0.5).all()
+    assert all(not e.unimitated for e in whole.episodes) and not test.unimitated  # held out: scored as recorded
