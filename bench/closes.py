@@ -6,7 +6,9 @@ from open to closed), prints how high the tool's centre point was above the smal
 and how far across the table from its side, with the object where the scene put it
 (``sim.tasks.task_scene`` from the seed: an object the tool knocked before the close is read where
 it stood). Then a summary: closes at the object (within ``NEAR_M`` across, no higher than
-``DOWN_M`` above its top), beside it at its height, and high above.
+``DOWN_M`` above its top), beside it at its height, and high above; the misses at its height split
+along the camera's heading; and the episodes that end with the tool climbed away, over
+``CLIMBED_M`` above the table.
 
     .venv/bin/python bench/closes.py bench-results/study/arms/stack/spatial-grip3-100-home/episodes
 
@@ -73,6 +75,17 @@ def heading_split(R: np.ndarray, miss_xy: np.ndarray) -> tuple[float, float]:
     return float(np.dot(miss_xy, forward)), float(np.dot(miss_xy, right))
 
 
+CLIMBED_M = 0.35  # an episode that ends with the tool's centre this high above the table climbed away
+
+
+def end_height(episode: Path) -> tuple[float, bool]:
+    """The tool centre point's height above the table at the episode's last step (m), and whether
+    the gripper was ever closed in it."""
+    steps = read_steps(episode)
+    R, c = np.array(steps[-1]["pose"]["R"]), np.array(steps[-1]["pose"]["c"])
+    return float((c + R @ TCP)[2] - TABLE_TOP), any(s["sent"][GRIPPER] > 0.5 for s in steps)
+
+
 WHERE = ("at the object", "beside it, at its height", "high above it")
 
 
@@ -123,9 +136,10 @@ def main() -> None:
     drawn = {}
     print(
         f"| episodes | closing episodes | closes | {' | '.join(WHERE)} | gap at its height (median) "
-        "| object ahead / to the right, at its height (median, median of absolute) |"
+        "| object ahead / to the right, at its height (median, median of absolute) "
+        f"| ended > {CLIMBED_M * 100:.0f} cm up (never closed) |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for folder in args.episodes:
         eps = sorted(p for p in folder.iterdir() if (p / STEPS).exists())
         found = {p.name: closes(p, args.split) for p in eps}
@@ -135,11 +149,13 @@ def main() -> None:
         at_height = [c for c in every if c["above_top_m"] <= DOWN_M]
         low = [c["gap_m"] for c in at_height]
         median = f"{np.median(low) * 100:.1f} cm" if low else "—"
+        high = [e for e in map(end_height, eps) if e[0] > CLIMBED_M]
+        climbed = len(high)
         split = " / ".join(median_signed_and_size([c[k] for c in at_height]) for k in ("ahead_m", "aside_m"))
         print(
             f"| {folder.parent.name} ({len(eps)}) | {sum(bool(cs) for cs in found.values())} | {len(every)} | "
             + " | ".join(str(kinds.count(w)) for w in WHERE)
-            + f" | {median} | {split} |"
+            + f" | {median} | {split} | {climbed} ({sum(not ever for _, ever in high)}) |"
         )
     if args.plot:
         plot(drawn, args.plot)

@@ -63,12 +63,15 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
         assert m["to_target_m"] < TARGET_RADIUS < m["start_to_target_m"]
     else:  # came down to the small object, carried it above the large object's top and put it down on it
         assert m["closest_low_gap_m"] < NEAR_M
-        from bench.closes import closes, plot, where
+        from bench.closes import CLIMBED_M, closes, end_height, plot, where
 
         # the demonstration's one grasp, read back from the steps as where the gripper closed
         found = closes(tmp_path / "ep", split="train", seed=seed)
         assert [where(c) for c in found] == ["at the object"], found
         assert max(abs(found[0]["ahead_m"]), abs(found[0]["aside_m"])) < NEAR_M
+        # it ended at the stack's success, the tool's centre low over the large object, not climbed away
+        height, ever_closed = end_height(tmp_path / "ep")
+        assert ever_closed and 0 < height < CLIMBED_M / 2
         plot({"oracle": found}, tmp_path / "closes.png")
         assert (tmp_path / "closes.png").read_bytes()[:4] == b"\x89PNG"
         assert m["clearance_m"] > 0 and m["to_base_m"] < m["base_radius_m"]
