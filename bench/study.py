@@ -237,6 +237,13 @@ def arms(task: str) -> dict[str, dict]:
     }
     # the same trained twice as long (resumed from the 8000-step run when its folder is copied over)
     out["spatial-grip3-100-home-16k"] = {**out["spatial-grip3-100-home"], "steps": 16_000}
+    # the same seeing 96-pixel frames, not 64 (the crop's span scaled with them): at 64 the 4.3 cm
+    # spool between the fingers is about 6 pixels wide, and stack's grasps miss by about that much
+    # (sessions 21-22); 2.25 times the pixels, so about that many times the training time
+    out["spatial-grip3-96-100-home"] = {
+        **out["spatial-grip3-100-home"],
+        "preprocess": {**out["spatial-grip3-100-home"]["preprocess"], "size": 108, "crop": 96},
+    }
     # stack's three-frame arm on its demonstrations and the corrections from where it took the tool
     out["spatial-grip3-dagger-100-home"] = {**out["spatial-grip3-100-home"], "takeover_of": "spatial-grip3-100-home"}
     # the same with corrections from the first 150 scenes only (half the time: stack's takeovers took
