@@ -150,12 +150,11 @@ def main() -> None:
         low = [c["gap_m"] for c in at_height]
         median = f"{np.median(low) * 100:.1f} cm" if low else "—"
         high = [e for e in map(end_height, eps) if e[0] > CLIMBED_M]
-        climbed = len(high)
         split = " / ".join(median_signed_and_size([c[k] for c in at_height]) for k in ("ahead_m", "aside_m"))
         print(
             f"| {folder.parent.name} ({len(eps)}) | {sum(bool(cs) for cs in found.values())} | {len(every)} | "
             + " | ".join(str(kinds.count(w)) for w in WHERE)
-            + f" | {median} | {split} | {climbed} ({sum(not ever for _, ever in high)}) |"
+            + f" | {median} | {split} | {len(high)} ({sum(not ever for _, ever in high)}) |"
         )
     if args.plot:
         plot(drawn, args.plot)

@@ -577,6 +577,12 @@ def pipeline_key(look: str) -> str:
     return "pipeline" if look == "studio" else f"pipeline-{look}"
 
 
+def truth_key(look: str) -> str:
+    """The ground-truth snapshot's key for recordings in ``look``: the inverse of :func:`recording`
+    for demonstrators who do not slip."""
+    return "ground_truth" if look == "studio" else f"ground_truth-{look}"
+
+
 def pipeline_look(key: str) -> str:
     """The look of a pipeline snapshot's key: the inverse of :func:`pipeline_key`."""
     return key.removeprefix("pipeline").removesuffix("-unreviewed").removeprefix("-") or "studio"
@@ -622,8 +628,8 @@ def stage_pipeline_snapshots(
         "seconds": {f.name: reports[f.name].get("seconds", {}) for f in demos},
         "labels": label_accuracy(reviewed),
         "labels_unreviewed": label_accuracy(unreviewed),
+        "mapper": mapper,
     }
-    summary["mapper"] = mapper
     pipeline_summary(args.out, args.task, look).write_text(json.dumps(summary, indent=1))
     return {key: reviewed, f"{key}-unreviewed": unreviewed}
 
@@ -691,7 +697,7 @@ def metric_step(snapshots: dict[str, Path], snapshot: Path, key: str = "ground_t
     if own.get("median_metric_step_m"):
         return None
     look = pipeline_look(key) if key.startswith("pipeline") else "studio"
-    truth = load_snapshot(snapshots["ground_truth" if look == "studio" else f"ground_truth-{look}"]).normalisation
+    truth = load_snapshot(snapshots[truth_key(look)]).normalisation
     return float(truth["median_metric_step_m"]) / float(own["median_step_norm"])
 
 
@@ -1566,7 +1572,7 @@ def main() -> None:
     )
     elsewhere_piped = {w for w in wanted if w.startswith("pipeline") and pipeline_look(w) != "studio"}
     studio = wanted - elsewhere - elsewhere_piped or "studio" in piped
-    wanted |= {f"ground_truth-{look}" for look in piped if look != "studio"}  # the truth beside their labels
+    wanted |= {truth_key(look) for look in piped if look != "studio"}  # the truth beside their labels
     shard = args.shard
     if args.record_only:  # what the chosen arms need, in every look they need, this process's share
         for key in sorted({k if k.startswith("ground_truth") else "ground_truth" for k in wanted - elsewhere_piped}):
@@ -1597,7 +1603,7 @@ def main() -> None:
         snapshots[key] = stage_snapshot(args.task, demos, heldout, args.out, key)
     for look in sorted(piped):
         t = time.perf_counter()
-        demos, heldout = recordings["ground_truth" if look == "studio" else f"ground_truth-{look}"]
+        demos, heldout = recordings[truth_key(look)]
         snapshots.update(stage_pipeline_snapshots(args, demos, heldout, size, look))
         stamps[f"{pipeline_key(look)}_s"] = time.perf_counter() - t
     if args.pipeline_only:
