@@ -394,15 +394,23 @@ def stage_aberrant(
 
 FINGER_LABELS = 155  # the issue's budget of labelled frames for the detector
 FINGER_EPISODES = 8  # the first training demos the labelled frames come from
+DETECTOR_WAIT_S = 3600.0  # how long a later shard waits for the first shard's detector (500 steps: ~7 min)
 
 
 def stage_detector(
-    task: str, train: list[Path], out: Path, steps: int = 500, look: str = "studio", wait: bool = False
+    task: str,
+    train: list[Path],
+    out: Path,
+    steps: int = 500,
+    look: str = "studio",
+    wait: bool = False,
+    wait_limit_s: float = DETECTOR_WAIT_S,
 ) -> Path:
     """The fingertip detector the pipeline labels the gripper with, trained from ``FINGER_LABELS``
     frames of the first demonstrations (the simulator's fingertips standing in for an annotator's
     clicks, spread over the pool as the labelling queue spreads them). ``wait``: another process
-    (the first shard) trains it; wait until it is written."""
+    (the first shard) trains it; wait until it is written, and stop with a clear message after
+    ``wait_limit_s`` (the first shard died) rather than wait for ever."""
     import torch
 
     from core import coco
@@ -413,8 +421,14 @@ def stage_detector(
     name = task if look == "studio" else f"{task}-{look}"
     path = out / "fingers" / f"{name}.pt"
     summary = out / "fingers" / f"{name}.json"  # written last: the detector is whole
+    waited_since = time.monotonic()
     while wait and not summary.exists():
-        time.sleep(10)
+        if time.monotonic() - waited_since > wait_limit_s:
+            raise SystemExit(
+                f"the finger detector {summary} did not appear in {wait_limit_s:.0f} s: "
+                "is the first shard (--shard 0/n) still running? Start it, then run this shard again"
+            )
+        time.sleep(min(10.0, wait_limit_s))
     if summary.exists() or (path.exists() and not wait):
         return path
     pool = out / "fingers" / f"{name}-labels"

@@ -109,3 +109,13 @@ def test_a_stack_snapshot_without_the_retreat_leaves_its_climb_unimitated(tmp_pa
     a = train.actions()[retreat]
     assert (a[:, GRIPPER] < 0.5).all()
     assert all(not e.unimitated for e in whole.episodes) and not test.unimitated  # held out: scored as recorded
+
+
+def test_a_later_shard_stops_with_a_clear_message_when_the_first_shard_never_writes_the_detector(tmp_path):
+    # shard 0 trains the finger detector and the others wait for it; if shard 0 died they must not wait for ever
+    sys.path.insert(0, str(STUDY.parent.parent))
+    from bench.study import stage_detector
+
+    with pytest.raises(SystemExit, match=r"--shard 0/n"):
+        stage_detector("push", [], tmp_path, look="lived-in", wait=True, wait_limit_s=0.2)
+    assert not (tmp_path / "fingers").exists()  # waiting wrote nothing
