@@ -642,6 +642,7 @@ def stage_pipeline_snapshots(
         "seconds": {f.name: reports[f.name].get("seconds", {}) for f in demos},
         "labels": label_accuracy(reviewed),
         "labels_unreviewed": label_accuracy(unreviewed),
+        "per_demo": labels_per_demo(unreviewed),
         "mapper": mapper,
     }
     pipeline_summary(args.out, args.task, look).write_text(json.dumps(summary, indent=1))
@@ -723,6 +724,39 @@ def label_accuracy(snapshot: Path) -> dict:
 
     episodes = [e for e in load_snapshot(snapshot).episodes if e.split != "test"]
     return summarise([step_terms(e.actions(), e.actions(True)) for e in episodes], bootstrap=500)
+
+
+def labels_per_demo(snapshot: Path) -> dict[str, dict[str, float]]:
+    """Each training demo's pipeline labels against the simulator's: BC-MSE and direction error
+    (the offline metrics' code, one demo at a time), by the demo's id."""
+    from policy.metrics import step_terms
+    from policy.snapshot import load_snapshot
+
+    result = {}
+    for e in load_snapshot(snapshot).episodes:
+        if e.split == "test":
+            continue
+        terms = step_terms(e.actions(), e.actions(True))
+        direction = terms["direction_error_deg"]
+        result[e.id] = {
+            "bc_mse": float(np.mean(terms["bc_mse"])),
+            "direction_error_deg": float(np.nanmean(direction)) if np.any(~np.isnan(direction)) else None,
+        }
+    return result
+
+
+def review_groups(summary: dict) -> dict[str, list[str]]:
+    """The pipeline's demos as the review sorted them: the good ones kept and lost, the aberrant
+    ones caught and slipped through (aberrant demos are those the summary names as slipped or whose
+    names carry the aberrant seeds)."""
+    aberrant = {n for n in summary["flags"] if int(n.rsplit("_", 1)[-1]) >= ABERRANT_SEED}
+    lost, slipped = set(summary["lost"]), set(summary["slipped"])
+    return {
+        "kept": sorted(n for n in summary["flags"] if n not in aberrant | lost | slipped),
+        "lost": sorted(lost),
+        "caught": sorted(aberrant - slipped),
+        "slipped": sorted(slipped),
+    }
 
 
 def arm_dir(out: Path, task: str, name: str) -> Path:
@@ -1334,6 +1368,71 @@ def pipeline_look_report(p: dict, task: str, look: str) -> None:
     secs = [sum(v.values()) for v in p["seconds"].values() if v]
     if secs:
         print(f"\npipeline seconds per demo: median {np.median(secs):.1f}, total {sum(secs):.0f}")
+    if p.get("per_demo"):
+        print("\n" + "\n".join(review_group_table(p)))
+
+
+WRONG_LABELS = 5.0  # a demo's labels are "wrong" at this many times the kept demos' median BC-MSE
+
+
+def review_group_table(p: dict) -> list[str]:
+    """Each of the review's groups (the good demos kept and lost, the aberrant ones caught and
+    slipped through) with its labels' BC-MSE and direction error against the truth, per demo: were
+    the discarded good demos' labels wrong?"""
+    per, groups = p["per_demo"], review_groups(p)
+    kept = [per[n]["bc_mse"] for n in groups["kept"] if n in per]
+    bar = WRONG_LABELS * float(np.median(kept)) if kept else float("inf")
+    lines = [
+        "| review group | demos | with labels | median BC-MSE | median direction ° "
+        f"| BC-MSE > {WRONG_LABELS:g}× the kept median |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for group, names in groups.items():
+        scored = [per[n] for n in names if n in per]
+        bc = [d["bc_mse"] for d in scored]
+        dirs = [d["direction_error_deg"] for d in scored if d["direction_error_deg"] is not None]
+        lines.append(
+            f"| {group} | {len(names)} | {len(scored)} | {np.median(bc) if bc else float('nan'):.5f} "
+            f"| {np.median(dirs) if dirs else float('nan'):.1f} | {sum(b > bar for b in bc)} |"
+        )
+    return lines
+
+
+def plot_pipeline_labels(out: Path, task: str, path: Path) -> Path | None:
+    """Each demo's pipeline labels against the truth (BC-MSE, log scale, and direction error), by
+    what the review did with it, one row per look that went through the pipeline."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = [(look, pipeline_summary(out, task, look)) for look in LOOKS]
+    summaries = [(look, json.loads(path.read_text())) for look, path in paths if path.exists()]
+    summaries = [(look, p) for look, p in summaries if p.get("per_demo")]
+    if not summaries:
+        return None
+    colours = {"kept": "tab:green", "lost": "tab:orange", "caught": "tab:grey", "slipped": "tab:red"}
+    fig, axes = plt.subplots(len(summaries), 2, figsize=(11, 3.6 * len(summaries)), squeeze=False)
+    for (look, p), (ax_bc, ax_dir) in zip(summaries, axes, strict=True):
+        per = p["per_demo"]
+        for group, names in review_groups(p).items():
+            scored = [per[n] for n in names if n in per]
+            if not scored:
+                continue
+            bc = np.maximum([d["bc_mse"] for d in scored], 1e-7)
+            dirs = [d["direction_error_deg"] for d in scored if d["direction_error_deg"] is not None]
+            label = f"{group} ({len(scored)})"
+            ax_bc.hist(bc, bins=np.logspace(-7, 0, 36), color=colours[group], alpha=0.6, label=label)
+            ax_dir.hist(dirs, bins=np.linspace(0, 90, 37), color=colours[group], alpha=0.6, label=label)
+        ax_bc.set_xscale("log")
+        ax_bc.set_xlabel("the demo's labels: BC-MSE against the simulator's")
+        ax_dir.set_xlabel("the demo's labels: mean direction error (°)")
+        for ax in (ax_bc, ax_dir):
+            ax.set_ylabel("demos")
+            ax.set_title(f"{task}, {look} rooms ({p.get('mapper', 'incremental')} mapper)", fontsize=9)
+            ax.legend(fontsize=8)
+    fig.suptitle("the pipeline's labels per demo, by the review: good demos kept / lost, aberrant caught / slipped")
+    return save_figure(fig, path)
 
 
 def save_figure(fig, path: Path) -> Path:
@@ -1562,6 +1661,9 @@ def main() -> None:
         curve = plot_data_curve(args.out, args.task, label, args.out / f"report-{args.task}-{label}-data.png")
         if curve:
             print(f"success against the data: {curve}")
+        labels = plot_pipeline_labels(args.out, args.task, args.out / f"report-{args.task}-pipeline-labels.png")
+        if labels:
+            print(f"the pipeline's labels per demo, by the review: {labels}")
         averages = plot_average_curves(args.out, args.task, args.out / f"report-{args.task}-average.png")
         if averages:
             print(f"validation loss of the weights and their average: {averages}")

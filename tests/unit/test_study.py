@@ -119,3 +119,48 @@ def test_a_later_shard_stops_with_a_clear_message_when_the_first_shard_never_wri
     with pytest.raises(SystemExit, match=r"--shard 0/n"):
         stage_detector("push", [], tmp_path, look="lived-in", wait=True, wait_limit_s=0.2)
     assert not (tmp_path / "fingers").exists()  # waiting wrote nothing
+
+
+def _review_summary(tmp_path=None):
+    # two good demos kept (labels near the truth), one good demo lost and one aberrant demo slipped
+    # through (labels far off), one aberrant demo caught with no labels at all (it failed)
+    per = {
+        "push_600000": {"bc_mse": 1e-5, "direction_error_deg": 8.0},
+        "push_600001": {"bc_mse": 3e-5, "direction_error_deg": 10.0},
+        "push_600002": {"bc_mse": 2e-2, "direction_error_deg": 14.0},
+        "push_690001": {"bc_mse": 1e-2, "direction_error_deg": 55.0},
+    }
+    flags = {"push_600000": [], "push_600001": [], "push_600002": ["rotation_outliers"]}
+    flags |= {"push_690000": ["failed"], "push_690001": []}
+    return {"flags": flags, "lost": ["push_600002"], "slipped": ["push_690001"], "per_demo": per}
+
+
+def test_the_review_groups_split_good_from_aberrant_and_kept_from_discarded():
+    sys.path.insert(0, str(STUDY.parent.parent))
+    from bench.study import review_group_table, review_groups
+
+    groups = review_groups(_review_summary())
+    assert groups == {
+        "kept": ["push_600000", "push_600001"],
+        "lost": ["push_600002"],
+        "caught": ["push_690000"],
+        "slipped": ["push_690001"],
+    }
+    rows = {line.split(" | ")[0].strip("| "): line.split(" | ") for line in review_group_table(_review_summary())[2:]}
+    # the kept demos' median BC-MSE is 2e-5: the lost and the slipped demo are over 5x it, the kept ones not
+    assert rows["kept"][-1].strip(" |") == "0" and rows["lost"][-1].strip(" |") == "1"
+    assert rows["slipped"][-1].strip(" |") == "1"
+    assert rows["caught"][2] == "0"  # the failed aberrant demo left no labels to score
+
+
+def test_the_labels_per_demo_picture_is_drawn_from_the_pipeline_summary(tmp_path):
+    sys.path.insert(0, str(STUDY.parent.parent))
+    from bench.study import pipeline_summary, plot_pipeline_labels
+
+    out = tmp_path / "study"
+    assert plot_pipeline_labels(out, "push", out / "labels.png") is None  # no pipeline run yet
+    path = pipeline_summary(out, "push", "lived-in")
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps({**_review_summary(), "mapper": "global"}))
+    picture = plot_pipeline_labels(out, "push", out / "labels.png")
+    assert picture is not None and picture.stat().st_size > 10_000
