@@ -747,8 +747,8 @@ def labels_per_demo(snapshot: Path) -> dict[str, dict[str, float]]:
 
 def review_groups(summary: dict) -> dict[str, list[str]]:
     """The pipeline's demos as the review sorted them: the good ones kept and lost, the aberrant
-    ones caught and slipped through (aberrant demos are those the summary names as slipped or whose
-    names carry the aberrant seeds)."""
+    ones (those of the aberrant seeds) caught, and what slipped through (:func:`review`'s: aberrant
+    or failed demos kept)."""
     aberrant = {n for n in summary["flags"] if int(n.rsplit("_", 1)[-1]) >= ABERRANT_SEED}
     lost, slipped = set(summary["lost"]), set(summary["slipped"])
     return {
