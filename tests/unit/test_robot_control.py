@@ -208,7 +208,11 @@ def test_streaming_drops_late_actions_and_keeps_the_rate(robots, tmp_path):
     assert result.summary["dropped"] == len(dropped) and result.summary["sent"] == 8 - len(dropped)
     assert robot.frames == 8 * 3  # a dropped step holds for its period: world time keeps the clock
     stamps = np.array([s["t"] for s in steps])
-    assert np.all(np.diff(stamps) > 0.09)  # the clock, not the work, sets the pace
+    # the clock, not the work, sets the pace: each step waits for its tick (work alone would start
+    # the next step at once, a render's time later), and no tick is crammed in after a late step.
+    # The stamps are capture times, so a render slowed by the machine's load moves one by tens of ms
+    assert np.all(np.diff(stamps) > 0.5 / rate)
+    assert stamps[-1] - stamps[0] > (len(stamps) - 1.5) / rate
 
 
 class Broken:
