@@ -54,6 +54,7 @@ REASON = {
     "rotation_outliers": "trajectory_jumps",
     "high_reprojection": "trajectory_jumps",
     "short_tracks": "trajectory_jumps",
+    "few_points": "bad_video",
     "scale_inconsistent": "wrong_scale",
     "dark_frames": "bad_video",
     "motion_blur": "bad_video",

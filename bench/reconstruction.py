@@ -113,6 +113,7 @@ def sim_rows(
             "frames": report["frames"],
             "registered": report["registered"],
             "flags": [f["flag"] for f in report["flags"]],
+            "points_seen": report.get("metrics", {}).get("median_points_seen"),
             "seconds": secs,
             "video_frames": len(meta["frames"]),
         }
@@ -158,6 +159,8 @@ def real_rows(sfm: dict, out: Path) -> list[dict]:
                     "intrinsics": "given" if known else "self-calibrated",
                     "frames": report["frames"],
                     "registered": report["registered"],
+                    "flags": [f["flag"] for f in report["flags"]],
+                    "points_seen": report["metrics"].get("median_points_seen"),
                     "seconds": secs,
                     **evaluate(est, g),
                 }
@@ -206,6 +209,7 @@ def video_rows(sfm: dict, out: Path, repeats: int, fps_list: list[float]) -> lis
                         "ate_frac": errors["ate_frac"],
                         "orient_med_deg": errors["rot_med_deg"],
                         "flags": [f["flag"] for f in report["flags"]],
+                        "points_seen": report["metrics"].get("median_points_seen"),
                         "seconds": secs,
                         "video_frames": int(len(gt.stamps)),
                         "sfm": rec["seconds"],
@@ -219,17 +223,19 @@ def video_rows(sfm: dict, out: Path, repeats: int, fps_list: list[float]) -> lis
 
 def print_video(rows: list[dict]) -> None:
     print(
-        "\n| video | sampled fps | run | registered | ATE / path | median orientation error | flags | "
+        "\n| video | sampled fps | run | registered | ATE / path | median orientation error | "
+        "3D points per frame (median) | flags | "
         "features s | matching s | loop matching s | mapping s (models started) | whole pipeline s | "
         "s per video frame | load |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         s = r["sfm"]
         stopped = " stopped at its limit" if s.get("mapping_stopped_at_limit") else ""
         print(
             f"| {r['set']} | {r['fps']:g} | {r['repeat'] + 1} | {r['registered']}/{r['frames']} | "
-            f"{100 * r['ate_frac']:.2f} % | {r['orient_med_deg']:.1f}° | {', '.join(r['flags']) or 'none'} | "
+            f"{100 * r['ate_frac']:.2f} % | {r['orient_med_deg']:.1f}° | {seen(r)} | "
+            f"{', '.join(r['flags']) or 'none'} | "
             f"{s['features']:.1f} | {s['matching']:.1f} | {s.get('loop_matching', 0):.1f} | "
             f"{s['mapping']:.1f} ({s.get('mapping_models_started', '?')}){stopped} | {r['seconds']:.0f} | "
             f"{r['seconds'] / r['video_frames']:.3f} | {r['load']:.1f} |"
@@ -274,13 +280,14 @@ def main() -> None:
     if real:
         print(
             "| set | intrinsics | registered | ATE | ATE / path | median rel. rotation error | "
-            "median action direction error | seconds |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
+            "median action direction error | 3D points per frame (median) | flags | seconds |\n"
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
         )
         for r in real:
             print(
                 f"| {r['set']} | {r['intrinsics']} | {r['registered']}/{r['frames']} | {1000 * r['ate_m']:.1f} mm | "
                 f"{100 * r['ate_frac']:.2f} % | {r['rot_med_deg']:.3f}° | {r['dir_med_deg']:.2f}° | "
-                f"{r['seconds']:.0f} |"
+                f"{seen(r)} | {', '.join(r['flags']) or 'none'} | {r['seconds']:.0f} |"
             )
     if not args.skip_real:
         print_video(video_rows(sfm, args.out, args.video_repeats, [float(v) for v in args.video_fps.split(",")]))
@@ -323,19 +330,35 @@ def report(out: Path, sfm: dict) -> None:
     print_sim([r for r in rows if not r["aberrant"]], [r for r in rows if r["aberrant"]])
 
 
+def seen(r: dict) -> str:
+    """A row's median 3D points per registered frame (rows measured before it was kept: –)."""
+    return "–" if r.get("points_seen") is None else f"{r['points_seen']:.0f}"
+
+
+def seen_range(rows: list[dict]) -> str:
+    """The least and the most of the rows' median 3D points per frame."""
+    v = [r["points_seen"] for r in rows if r.get("points_seen") is not None]
+    return f"{min(v):.0f}–{max(v):.0f}" if v else "–"
+
+
 def print_flags(good: list[dict], bad: list[dict]) -> None:
     flagged_good = [r for r in good if r["flags"]]
     print(
         f"\ngood episodes flagged: {len(flagged_good)}/{len(good)} "
-        f"({', '.join(sorted({f for r in flagged_good for f in r['flags']})) or 'none'})"
+        f"({', '.join(sorted({f for r in flagged_good for f in r['flags']})) or 'none'}); "
+        f"3D points per frame (median of each): {seen_range(good)}"
     )
-    print("\n| aberration | episodes | flagged | flags raised |\n| --- | --- | --- | --- |")
+    print(
+        "\n| aberration | episodes | flagged | flags raised | 3D points per frame (median of each) |\n"
+        "| --- | --- | --- | --- | --- |"
+    )
     for ab in ABERRATIONS:
         rows = [r for r in bad if r["aberrant"] == ab]
         if rows:
             n = sum(bool(r["flags"]) for r in rows)
             print(
-                f"| {ab} | {len(rows)} | {n}/{len(rows)} | {', '.join(sorted({f for r in rows for f in r['flags']}))} |"
+                f"| {ab} | {len(rows)} | {n}/{len(rows)} | "
+                f"{', '.join(sorted({f for r in rows for f in r['flags']}))} | {seen_range(rows)} |"
             )
     if bad:
         n = sum(bool(r["flags"]) for r in bad)

@@ -22,6 +22,10 @@ class Thresholds:
     min_registered: float = 0.9  # share of sampled frames that must reconstruct
     max_reprojection_px: float = 1.5
     min_track_length: float = 3.0  # frames a 3D point is seen in, on average
+    # 3D points the median registered frame observes: COLMAP's incremental mapper registers no
+    # frame on fewer inliers than this (its abs_pose_min_num_inliers), but the global mapper
+    # places frames from their pairwise rotations and keeps those that see almost nothing
+    min_points_seen: int = 30
     step_outlier_factor: float = 4.0  # a step this many times both neighbouring steps (a jump)
     max_rotation_step_deg: float = 25.0
     scale_ratio: float = 3.0  # segments whose median steps differ this much
@@ -83,6 +87,14 @@ _FLAGS = (
         "how many frames each 3D point is seen in, on average",
         "points seen briefly constrain the poses weakly: drift and wrong scale",
         ("min_track_length",),
+    ),
+    QualityFlag(
+        "few_points",
+        "Poses on few points",
+        "how many 3D points the median reconstructed frame observes",
+        "a pose held by a handful of points is barely constrained: flat or empty surroundings "
+        "give frames that register yet sit in the wrong place",
+        ("min_points_seen",),
     ),
     QualityFlag(
         "step_outliers",

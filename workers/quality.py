@@ -28,9 +28,12 @@ def assess(
     source_fps: float,
     segments: list,
     low_confidence: list[bool] | None = None,
+    points_seen: list[int | None] | None = None,
     t: Thresholds | None = None,
 ) -> dict:
-    """Metrics and flags (``[{"flag", "reason", "frames"}]``) for one demo."""
+    """Metrics and flags (``[{"flag", "reason", "frames"}]``) for one demo. ``points_seen``: the 3D
+    points each frame observes (None where it is not registered; absent for reconstructions made
+    before it was recorded)."""
     t = t or Thresholds()
     n = len(stamps)
     flags: list[dict] = []
@@ -52,6 +55,14 @@ def assess(
         flag("high_reprojection", f"mean reprojection error {reprojection_px:.2f} px")
     if track_length < t.min_track_length:
         flag("short_tracks", f"points are seen in {track_length:.1f} frames on average")
+    seen = [(i, k) for i, k in enumerate(points_seen or []) if k is not None and registered[i]]
+    seen_median = float(np.median([k for _, k in seen])) if seen else None
+    if seen_median is not None and seen_median < t.min_points_seen:
+        flag(
+            "few_points",
+            f"the median frame sees {seen_median:.0f} 3D points",
+            [i for i, k in seen if k < t.min_points_seen],
+        )
 
     steps, rots, step_frames = [], [], []
     for seg in segments:
@@ -129,6 +140,7 @@ def assess(
         "segments": len(segments),
         "reprojection_px": reprojection_px,
         "track_length": track_length,
+        "median_points_seen": seen_median,
         "median_step": float(np.median(steps_a)) if len(steps_a) else None,
         "max_rotation_step_deg": float(rots_a.max()) if len(rots_a) else None,
         "duration_s": duration,

@@ -86,6 +86,7 @@ class SfmResult:
     mean_reprojection_error: float
     mean_track_length: float
     seconds: dict[str, float] = field(default_factory=dict)
+    points_seen: dict[str, int] = field(default_factory=dict)  # name -> 3D points a registered image observes
 
     @property
     def registered_ratio(self) -> float:
@@ -342,10 +343,11 @@ def _result(models: dict, image_names: list[str], seconds: dict[str, float]) -> 
     if not models:
         return SfmResult(image_names, {}, {}, np.zeros((0, 3)), np.zeros((0, 3), np.uint8), float("nan"), 0.0, seconds)
     rec = max(models.values(), key=lambda r: r.num_reg_images())
-    poses = {}
+    poses, seen = {}, {}
     for image in rec.images.values():
         if not image.has_pose:
             continue
+        seen[image.name] = int(image.num_points3D)
         cfw = image.cam_from_world()
         q_xyzw = np.asarray(cfw.rotation.quat)  # Eigen order: x, y, z, w
         q_wxyz = q_xyzw[[3, 0, 1, 2]]
@@ -369,4 +371,5 @@ def _result(models: dict, image_names: list[str], seconds: dict[str, float]) -> 
         mean_reprojection_error=float(rec.compute_mean_reprojection_error()),
         mean_track_length=float(np.mean(tracks)) if tracks else 0.0,
         seconds=seconds,
+        points_seen=seen,
     )

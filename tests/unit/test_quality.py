@@ -20,6 +20,7 @@ def run(
     reprojection_px=0.5,
     track_length=12.0,
     low_confidence=None,
+    points_seen=None,
     t=None,
 ):
     n = len(c)
@@ -41,6 +42,7 @@ def run(
         source_fps=30,
         segments=segs,
         low_confidence=low_confidence,
+        points_seen=points_seen,
         t=t,
     )
     return {f["flag"] for f in report["flags"]}
@@ -85,6 +87,8 @@ CASES = {
     "split_trajectory": ({"c": steady_path(), "registered": [i != 40 for i in range(80)]}, set()),
     "high_reprojection": ({"c": human_path(), "reprojection_px": 3.0}, set()),
     "short_tracks": ({"c": human_path(), "track_length": 2.2}, set()),
+    # every frame registered, each on a dozen points (what the global mapper makes of flat colours)
+    "few_points": ({"c": human_path(), "points_seen": [12 + i % 5 for i in range(80)]}, set()),
     "step_outliers": (_jump(), set()),
     "rotation_outliers": (_spin(), set()),
     "scale_inconsistent": (_scales(), {"split_trajectory"}),
@@ -100,6 +104,32 @@ CASES = {
 def test_smooth_human_motion_raises_no_flag():
     assert run(human_path()) == set()
     assert run(human_path(), low_confidence=[i in (10, 30) for i in range(80)]) == set()  # lone doubts
+    # a few frames on few points (a glance at a blank wall) among well-seen ones
+    assert run(human_path(), points_seen=[8 if 30 <= i < 45 else 400 for i in range(80)]) == set()
+
+
+def test_few_points_names_the_thin_frames_and_ignores_unregistered_ones():
+    seen = [None if i < 5 else (10 if i < 60 else 300) for i in range(80)]
+    reg = [i >= 5 for i in range(80)]
+    report = assess(
+        stamps=[i / 10 for i in range(80)],
+        registered=reg,
+        R=[np.eye(3) if ok else None for ok in reg],
+        c=[p if ok else None for p, ok in zip(human_path(), reg, strict=True)],
+        frame_stats=[{"brightness": 120.0, "sharpness": 10.0}] * 80,
+        reprojection_px=0.5,
+        track_length=12.0,
+        source_fps=30,
+        segments=segments(
+            reg,
+            [np.eye(3) if ok else None for ok in reg],
+            [p if ok else None for p, ok in zip(human_path(), reg, strict=True)],
+        ),
+        points_seen=seen,
+    )
+    (few,) = [f for f in report["flags"] if f["flag"] == "few_points"]
+    assert few["frames"] == list(range(5, 60))
+    assert report["metrics"]["median_points_seen"] == 10
 
 
 def test_every_flag_of_the_registry_has_a_case():
@@ -117,6 +147,7 @@ def test_each_flag_is_raised_by_its_defect_only(name):
     [
         ("high_reprojection", "max_reprojection_px", 5.0),
         ("short_tracks", "min_track_length", 2.0),
+        ("few_points", "min_points_seen", 10),
         ("textureless", "min_sharpness", 1.0),
         ("fingers_uncertain", "min_uncertain_run", 10),
     ],

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from core.flags import Thresholds
 from core.trajectory import ate_rmse, path_length, read_tum
 from sim.record import EpisodeConfig, record_episode
 from workers.sfm import SfmOptions, reconstruct
@@ -222,8 +223,41 @@ def test_the_global_mapper_recovers_a_lived_in_demo_from_the_devices_calibration
     )
     quality = json.loads((ws / "quality.json").read_text())
     assert quality["metrics"]["registered_ratio"] == 1.0
+    assert quality["metrics"]["median_points_seen"] >= Thresholds().min_points_seen
     assert json.loads((ws / "reconstruction.json").read_text())["mapper"] == "global"
     episode = from_sim_episode(ep, workspace=ws)
     metrics = summarise([step_terms(episode.actions, episode.actions_gt)], bootstrap=2)
     assert metrics["direction_error_deg"]["value"] < 20, metrics["direction_error_deg"]
     assert metrics["rotation_error_deg"]["value"] < 0.2, metrics["rotation_error_deg"]
+
+
+@pytest.mark.slow
+def test_a_flat_coloured_demo_the_global_mapper_registers_whole_is_flagged_for_its_few_points(tmp_path):
+    """The study's aberrant demo that slipped through the review in session 23 (push, seed
+    690 010, textureless, lived-in): the global mapper registers every frame at a low reprojection
+    error and its images are sharp enough to pass the texture flag, but each pose rests on a few
+    dozen points, and its labels' directions were 55° off."""
+    from workers.pipeline.offline import run_offline
+    from workers.pipeline.options import PipelineOptions
+
+    ep = tmp_path / "ep"
+    record_episode(
+        EpisodeConfig(
+            "push", seed=690_010, split="train", width=320, height=240, aberrant="textureless", look="lived-in"
+        ),
+        ep,
+    )
+    cam = json.loads((ep / "meta.json").read_text())["intrinsics"]
+    ws = tmp_path / "ws"
+    report = run_offline(
+        ep / "video.mp4",
+        ws,
+        PipelineOptions(mapper="global"),
+        mask=ep / "tool_mask.png",
+        intrinsics=[cam["fx"], cam["fy"], cam["cx"], cam["cy"]],
+    )
+    seen = json.loads((ws / "reconstruction.json").read_text())["points_seen"]
+    assert len(seen) == report["registered"]
+    (few,) = [f for f in report["flags"] if f["flag"] == "few_points"]
+    names = [r["name"] for r in json.loads((ws / "frames.json").read_text())["frames"]]
+    assert few["frames"] and all(seen[names[i]] < Thresholds().min_points_seen for i in few["frames"])
