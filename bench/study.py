@@ -244,6 +244,13 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-grip3-100-home"],
         "preprocess": {**out["spatial-grip3-100-home"]["preprocess"], "size": 108, "crop": 96},
     }
+    # its weights part way (kept every 1000 steps): at 1.0–1.6 steps/s on two cores, the 8000-step
+    # run and its closed loop outlast a session, the part-way checkpoints' closed loops do not
+    for k in (5, 6):
+        out[f"spatial-grip3-96-100-home-at-{k}k"] = {
+            **out["spatial-grip3-96-100-home"],
+            "kept_of": ("spatial-grip3-96-100-home", 1000 * k),
+        }
     # stack's three-frame arm on its demonstrations and the corrections from where it took the tool
     out["spatial-grip3-dagger-100-home"] = {**out["spatial-grip3-100-home"], "takeover_of": "spatial-grip3-100-home"}
     # the same with corrections from the first 150 scenes only (half the time: stack's takeovers took
