@@ -111,20 +111,18 @@ def test_smooth_human_motion_raises_no_flag():
 def test_few_points_names_the_thin_frames_and_ignores_unregistered_ones():
     seen = [None if i < 5 else (10 if i < 60 else 300) for i in range(80)]
     reg = [i >= 5 for i in range(80)]
+    R = [np.eye(3) if ok else None for ok in reg]
+    c = [p if ok else None for p, ok in zip(human_path(), reg, strict=True)]
     report = assess(
         stamps=[i / 10 for i in range(80)],
         registered=reg,
-        R=[np.eye(3) if ok else None for ok in reg],
-        c=[p if ok else None for p, ok in zip(human_path(), reg, strict=True)],
+        R=R,
+        c=c,
         frame_stats=[{"brightness": 120.0, "sharpness": 10.0}] * 80,
         reprojection_px=0.5,
         track_length=12.0,
         source_fps=30,
-        segments=segments(
-            reg,
-            [np.eye(3) if ok else None for ok in reg],
-            [p if ok else None for p, ok in zip(human_path(), reg, strict=True)],
-        ),
+        segments=segments(reg, R, c),
         points_seen=seen,
     )
     (few,) = [f for f in report["flags"] if f["flag"] == "few_points"]
