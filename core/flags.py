@@ -22,10 +22,10 @@ class Thresholds:
     min_registered: float = 0.9  # share of sampled frames that must reconstruct
     max_reprojection_px: float = 1.5
     min_track_length: float = 3.0  # frames a 3D point is seen in, on average
-    # 3D points the median registered frame observes: COLMAP's incremental mapper registers no
-    # frame on fewer inliers than this (its abs_pose_min_num_inliers), but the global mapper
+    # 3D points the median registered frame observes: COLMAP starts no model from a pair of frames
+    # that share fewer inlier matches than this (its init_min_num_inliers); the global mapper
     # places frames from their pairwise rotations and keeps those that see almost nothing
-    min_points_seen: int = 30
+    min_points_seen: int = 100
     step_outlier_factor: float = 4.0  # a step this many times both neighbouring steps (a jump)
     max_rotation_step_deg: float = 25.0
     scale_ratio: float = 3.0  # segments whose median steps differ this much
