@@ -43,6 +43,7 @@ import numpy as np
 
 from core.action import ACTION_DIM, ACTION_LAYOUT, TRANSLATION
 from core.frames import SMALL
+from core.staging import publish, staging_folder
 
 FORMAT = "demoat-snapshot/1"
 TASKS = ("push", "stack")
@@ -213,29 +214,27 @@ def write_snapshot(folder: str | os.PathLike, episodes: Sequence[EpisodeData], m
     if folder.exists() and any(folder.iterdir()):
         raise SnapshotError(f"{folder} is not empty: snapshots are immutable, write a new folder")
     seed = int(meta.pop("seed", 0))
-    tmp = folder.with_name(folder.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    entries = [_write_episode(tmp / "episodes" / ep.id, ep, episode_rank(seed, ep.id)) for ep in episodes]
-    manifest = {
-        "format": FORMAT,
-        "id": meta.pop("id", None),
-        "hash": "",
-        "task": meta.pop("task"),
-        "action_layout": list(ACTION_LAYOUT),
-        "frame_size": SMALL,
-        "stride": int(meta.pop("stride", 1)),
-        "label_source": meta.pop("label_source", "pipeline"),
-        "seed": seed,
-        "normalisation": normalisation_stats(episodes),
-        **meta,
-        "episodes": entries,
-    }
-    manifest["hash"] = content_hash(tmp, manifest)
-    manifest["id"] = manifest["id"] or f"{manifest['task']}-{manifest['hash'][:12]}"
-    (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
-    if folder.exists():
-        folder.rmdir()
-    os.replace(tmp, folder)  # a reader never sees half a snapshot
+    with staging_folder(folder) as tmp:
+        entries = [_write_episode(tmp / "episodes" / ep.id, ep, episode_rank(seed, ep.id)) for ep in episodes]
+        manifest = {
+            "format": FORMAT,
+            "id": meta.pop("id", None),
+            "hash": "",
+            "task": meta.pop("task"),
+            "action_layout": list(ACTION_LAYOUT),
+            "frame_size": SMALL,
+            "stride": int(meta.pop("stride", 1)),
+            "label_source": meta.pop("label_source", "pipeline"),
+            "seed": seed,
+            "normalisation": normalisation_stats(episodes),
+            **meta,
+            "episodes": entries,
+        }
+        manifest["hash"] = content_hash(tmp, manifest)
+        manifest["id"] = manifest["id"] or f"{manifest['task']}-{manifest['hash'][:12]}"
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
+        if not publish(tmp, folder):  # a reader never sees half a snapshot
+            raise SnapshotError(f"{folder} was written by another writer meanwhile: snapshots are immutable")
     return manifest
 
 

@@ -25,14 +25,17 @@ Example::
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 import tarfile
+import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from core.action import MAX_ENSEMBLE_MEMBERS, TEST_CROPS
+from core.staging import publish, staging_folder
 from robot.policies import ConstantPolicy, Policy, ReplayPolicy, load_checkpoint, load_ensemble
 
 KINDS = ("checkpoint", "replay", "constant", "ensemble")
@@ -57,26 +60,27 @@ def sha256_of(path: Path) -> str:
 
 
 def _unpack(archive: Path, dest: Path, name: str) -> Path:
-    tmp = dest.with_name(dest.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    lower = name.lower()
-    if lower.endswith((".tar", ".tar.gz", ".tgz")):
-        with tarfile.open(archive) as t:
-            t.extractall(tmp, filter="data")  # the data filter refuses absolute paths and links out
-    elif lower.endswith(".zip"):
-        with zipfile.ZipFile(archive) as z:
-            for member in z.namelist():
-                if member.startswith("/") or ".." in Path(member).parts:
-                    raise PolicySourceError(f"unsafe path {member!r} in the archive")
-            z.extractall(tmp)
-    else:
-        shutil.copy2(archive, tmp / name)
-    entries = list(tmp.iterdir())
-    single = entries[0].name if len(entries) == 1 and entries[0].is_dir() else None
-    tmp.rename(dest)
-    # an archive of one folder: the policy is that folder
-    return dest / single if single else dest
+    with staging_folder(dest) as tmp:
+        lower = name.lower()
+        if lower.endswith((".tar", ".tar.gz", ".tgz")):
+            with tarfile.open(archive) as t:
+                t.extractall(tmp, filter="data")  # the data filter refuses absolute paths and links out
+        elif lower.endswith(".zip"):
+            with zipfile.ZipFile(archive) as z:
+                for member in z.namelist():
+                    if member.startswith("/") or ".." in Path(member).parts:
+                        raise PolicySourceError(f"unsafe path {member!r} in the archive")
+                z.extractall(tmp)
+        else:
+            shutil.copy2(archive, tmp / name)
+        publish(tmp, dest)  # or another episode unpacked the same hash first: the same bytes
+    return _policy_folder(dest)
+
+
+def _policy_folder(dest: Path) -> Path:
+    """The unpacked policy: ``dest``, or the one folder in it (an archive of one folder)."""
+    entries = list(dest.iterdir())
+    return dest / entries[0].name if len(entries) == 1 and entries[0].is_dir() else dest
 
 
 MAX_DOWNLOAD_BYTES = 4 << 30  # a policy is tens of megabytes; anything near this is not one
@@ -91,11 +95,12 @@ def fetch(url: str, sha256: str, cache: Path, timeout_s: float = 60.0, max_bytes
         raise PolicySourceError("sha256 must be 64 hex digits")
     dest = cache / sha256
     if dest.is_dir():
-        entries = list(dest.iterdir())
-        return dest / entries[0].name if len(entries) == 1 and entries[0].is_dir() else dest
+        return _policy_folder(dest)
     cache.mkdir(parents=True, exist_ok=True)
     name = Path(httpx.URL(url).path).name or "policy"
-    download = cache / f"{sha256}.download-{name}"
+    fd, download_name = tempfile.mkstemp(prefix=f".{sha256}.", suffix=f".download-{name}", dir=cache)
+    os.close(fd)  # each fetch downloads into a file of its own
+    download = Path(download_name)
     try:
         with httpx.stream("GET", url, timeout=timeout_s, follow_redirects=True) as r:
             if r.status_code != 200:

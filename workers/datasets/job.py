@@ -17,6 +17,7 @@ import tarfile
 from collections import Counter
 from pathlib import Path
 
+from core.staging import publish, staging_folder
 from policy.snapshot import assign_splits, load_snapshot, write_snapshot
 from server.db import session_scope
 from server.demo_selection import Selection, SplitProtocol, accepted_demos
@@ -185,15 +186,13 @@ def fetch_snapshot(store, version: int, content_hash: str, cache: Path) -> Path:
     folder = cache / f"v{version}-{content_hash[:12]}"
     if (folder / "manifest.json").exists():
         return folder
-    tmp = folder.with_name(folder.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    with tarfile.open(fileobj=io.BytesIO(store.read_bytes(f"{dataset_prefix(version)}.tar"))) as tar:
-        tar.extractall(tmp, filter="data")
-    inner = tmp / f"v{version}"
-    snap = load_snapshot(inner, verify=True)
-    if snap.hash != content_hash:
-        raise DatasetBuildError(f"dataset v{version} in storage has hash {snap.hash[:12]}, not {content_hash[:12]}")
-    inner.rename(folder)
-    shutil.rmtree(tmp, ignore_errors=True)
-    return folder
+    with staging_folder(folder) as tmp:
+        with tarfile.open(fileobj=io.BytesIO(store.read_bytes(f"{dataset_prefix(version)}.tar"))) as tar:
+            tar.extractall(tmp, filter="data")
+        inner = tmp / f"v{version}"
+        snap = load_snapshot(inner, verify=True)
+        if snap.hash != content_hash:
+            raise DatasetBuildError(f"dataset v{version} in storage has hash {snap.hash[:12]}, not {content_hash[:12]}")
+        if not publish(inner, folder) and not (folder / "manifest.json").exists():
+            raise DatasetBuildError(f"{folder} holds something that is not dataset v{version}: remove it")
+    return folder  # this writer's copy, or an identical one another job cached meanwhile

@@ -28,8 +28,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
-import tempfile
 from collections.abc import Callable
 from fractions import Fraction
 from pathlib import Path
@@ -41,6 +39,7 @@ import pyarrow.parquet as pq
 
 from core.action import ACTION_DIM, ACTION_LAYOUT
 from core.frames import SMALL
+from core.staging import publish, staging_folder
 from core.video import frames as decode_frames
 from policy.snapshot import Episode, Snapshot, load_snapshot
 
@@ -120,9 +119,7 @@ def export_lerobot(
         unknown = sorted(set(success) - {e.id for e in snap.episodes})
         if unknown:
             raise LeRobotExportError(f"success names episodes that the snapshot lacks: {unknown[:5]}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    try:
+    with staging_folder(out) as tmp:
         _write(
             snap,
             tmp,
@@ -132,12 +129,8 @@ def export_lerobot(
             data_files_size_in_mb,
             video_files_size_in_mb,
         )
-        if out.exists():
-            out.rmdir()
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        if not publish(tmp, out):
+            raise LeRobotExportError(f"{out} was written by another export meanwhile (this one was discarded)")
     return out
 
 
