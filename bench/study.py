@@ -542,7 +542,7 @@ def stage_snapshot(
     policy needs to climb away from it)."""
     from tqdm import tqdm
 
-    from policy.snapshot import assign_splits, write_snapshot
+    from policy.snapshot import SnapshotError, assign_splits, write_snapshot
     from workers.datasets.episodes import EpisodeError, from_sim_episode
 
     tag = "gt" + labels.removeprefix("ground_truth") if labels.startswith("ground_truth") else labels
@@ -570,7 +570,12 @@ def stage_snapshot(
         if ep.labels.get("sim_split") == "heldout":
             ep.split = "test"
     source = "pipeline" if labels.startswith("pipeline") else "ground_truth"
-    write_snapshot(folder, eps, {"task": task, "label_source": source, "seed": 0})
+    try:
+        write_snapshot(folder, eps, {"task": task, "label_source": source, "seed": 0})
+    except SnapshotError:
+        if not (folder / "manifest.json").exists():
+            raise
+        print(f"snapshot {tag}: another of the study's processes wrote it meanwhile, from the same recordings")
     return folder
 
 
