@@ -44,6 +44,21 @@ def test_gripper_threshold_and_hysteresis():
         calibrate(d[:4], g[:4])
 
 
+def test_a_grasp_as_wide_as_the_widest_labelled_one_reads_closed():
+    """The fingers stopped wide by a wide object (stack's bricks: 36 of 150 lived-in demos read open
+    all through their grasp in session 25): the hysteresis band may not push the closing point
+    under the widest labelled closed frame, nor the opening point over the narrowest open one."""
+    d = np.array([25, 26, 27, 30, 31, 38, 44, 52, 52, 52, 52, 52], dtype=float)  # 44: fingers opening
+    g = np.array([1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0, 0])
+    cal = calibrate(d, g)
+    assert 38 < cal["threshold_px"] < 44
+    assert cal["threshold_px"] - cal["hysteresis_px"] > 38 and cal["threshold_px"] + cal["hysteresis_px"] < 44
+    for grasp, opening in ((38.0, 44.0), (25.0, 52.0)):
+        seq = np.array([52.0] * 5 + [grasp] * 10 + [opening] + [52.0] * 4)
+        s, _ = states(seq, np.ones(len(seq)), cal, window=1)
+        assert s.tolist() == [0] * 5 + [1] * 10 + [0] * 5, (grasp, s.tolist())
+
+
 @pytest.fixture(scope="module")
 def detector(tmp_path_factory, sim_videos):
     root = tmp_path_factory.mktemp("fingers")

@@ -19,7 +19,15 @@ def calibrate(distances: np.ndarray, closed: np.ndarray) -> dict:
     acc = [np.mean((d < t).astype(int) == g) for t in mids]
     best = float(mids[int(np.argmax(acc))])
     gap = abs(float(np.median(d[g == 0])) - float(np.median(d[g == 1])))
-    return {"threshold_px": best, "hysteresis_px": 0.15 * gap, "train_accuracy": float(max(acc))}
+    # a closed frame must fall under threshold − hysteresis to switch the state, an open one over
+    # threshold + hysteresis: the band stays within half the margin to the widest labelled closed
+    # frame and the narrowest open one, or a grasp as wide as the widest labelled one (a wide
+    # object between the fingers) would never read as closed (session 25: 36 of 150 stack demos)
+    closed_below, open_above = d[(g == 1) & (d < best)], d[(g == 0) & (d >= best)]
+    margins = [best - closed_below.max()] if len(closed_below) else []
+    margins += [open_above.min() - best] if len(open_above) else []
+    hysteresis = min([0.15 * gap, *(m / 2 for m in margins)])
+    return {"threshold_px": best, "hysteresis_px": float(hysteresis), "train_accuracy": float(max(acc))}
 
 
 def states(
