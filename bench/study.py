@@ -400,8 +400,29 @@ def stage_aberrant(
 
 
 FINGER_LABELS = 155  # the issue's budget of labelled frames for the detector
-FINGER_EPISODES = 8  # the first training demos the labelled frames come from
+# the labelled frames come one from each of the first 155 training demos, as the product's labelling
+# queue spreads them (server.labels.next_frames: round robin over demos); until session 25 they came
+# from the first 8 demos, and no brick's grasp among them left 36 of 150 stack demos reading open
+FINGER_EPISODES = FINGER_LABELS
+GOLDEN = (5**0.5 - 1) / 2  # each demo's frame at another point of its demonstration: k · 0.618… mod 1
 DETECTOR_WAIT_S = 3600.0  # how long a later shard waits for the first shard's detector (500 steps: ~7 min)
+
+
+def spread_labels(labels: list, budget: int = FINGER_LABELS) -> list:
+    """``budget`` of the labelled frames, one per demonstration while demonstrations last (the
+    labelling queue's round robin), demo k's taken at the fraction k · 0.618… mod 1 of its frames."""
+    by_demo: dict[str, list] = {}
+    for lab in labels:  # file names are <demo>_<frame>.jpg (workers.fingers.sim_labels)
+        by_demo.setdefault(lab.file_name.rsplit("_", 1)[0], []).append(lab)
+    orders = []  # each demo's frames, its own first, the rest spread by the same rule
+    for k, frames in enumerate(by_demo.values()):
+        first = int((k * GOLDEN % 1) * len(frames))
+        orders.append(
+            [frames[i] for i in sorted(range(len(frames)), key=lambda i: (i - first) % len(frames) * GOLDEN % 1)]
+        )
+    rounds = max(map(len, orders), default=0)
+    chosen = [order[r] for r in range(rounds) for order in orders if r < len(order)]
+    return chosen[:budget]
 
 
 def stage_detector(
@@ -439,9 +460,7 @@ def stage_detector(
     if summary.exists() or (path.exists() and not wait):
         return path
     pool = out / "fingers" / f"{name}-labels"
-    labels = coco.read(from_sim_episodes(train[:FINGER_EPISODES], pool, every=9))
-    idx = np.linspace(0, len(labels) - 1, min(FINGER_LABELS, len(labels))).round().astype(int)
-    chosen = [labels[i] for i in idx]
+    chosen = spread_labels(coco.read(from_sim_episodes(train[:FINGER_EPISODES], pool, every=9)))
     t = time.perf_counter()
     ckpt = fingers.train(chosen, pool, steps=steps, batch=16, seed=0, threads=torch.get_num_threads())
     ckpt["train_metrics"] = fingers.evaluate(ckpt, chosen, pool)
