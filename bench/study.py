@@ -237,6 +237,10 @@ def arms(task: str) -> dict[str, dict]:
     }
     # the same trained twice as long (resumed from the 8000-step run when its folder is copied over)
     out["spatial-grip3-100-home-16k"] = {**out["spatial-grip3-100-home"], "steps": 16_000}
+    # the same predicting the next 10 poses (1 s at 10 Hz) and acting on their temporal ensemble (ACT,
+    # Zhao et al. 2023, whose chunks were what made its fine grasps work): stack's policy hovers over
+    # the small object or closes a median 5 cm beside it, step by step unsure where it is going
+    out["spatial-grip3-chunk-100-home"] = {**out["spatial-grip3-100-home"], "chunk": 10}
     # the same seeing 96-pixel frames, not 64 (the crop's span scaled with them): at 64 the 4.3 cm
     # spool between the fingers is about 6 pixels wide, and stack's grasps miss by about that much
     # (sessions 21-22); 2.25 times the pixels, so about that many times the training time
@@ -408,12 +412,13 @@ GOLDEN = (5**0.5 - 1) / 2  # each demo's frame at another point of its demonstra
 DETECTOR_WAIT_S = 3600.0  # how long a later shard waits for the first shard's detector (500 steps: ~7 min)
 
 
-def spread_labels(labels: list, budget: int = FINGER_LABELS) -> list:
-    """``budget`` of the labelled frames, one per demonstration while demonstrations last (the
-    labelling queue's round robin), demo k's taken at the fraction k · 0.618… mod 1 of its frames."""
-    by_demo: dict[str, list] = {}
-    for lab in labels:  # file names are <demo>_<frame>.jpg (workers.fingers.sim_labels)
-        by_demo.setdefault(lab.file_name.rsplit("_", 1)[0], []).append(lab)
+def spread_labels(names: list[str], budget: int = FINGER_LABELS) -> list[str]:
+    """``budget`` of the frames ``names`` (``<demo>_<frame>.jpg``, workers.fingers.sim_labels), one per
+    demonstration while demonstrations last (the labelling queue's round robin), demo k's taken at
+    the fraction k · 0.618… mod 1 of its frames."""
+    by_demo: dict[str, list[str]] = {}
+    for name in names:
+        by_demo.setdefault(name.rsplit("_", 1)[0], []).append(name)
     orders = []  # each demo's frames, its own first, the rest spread by the same rule
     for k, frames in enumerate(by_demo.values()):
         first = int((k * GOLDEN % 1) * len(frames))
@@ -444,7 +449,7 @@ def stage_detector(
     from core import coco
     from workers.fingers import train as fingers
     from workers.fingers.detector import save
-    from workers.fingers.sim_labels import from_sim_episodes
+    from workers.fingers.sim_labels import frame_names, from_sim_episodes
 
     name = task if look == "studio" else f"{task}-{look}"
     path = out / "fingers" / f"{name}.pt"
@@ -460,7 +465,9 @@ def stage_detector(
     if summary.exists() or (path.exists() and not wait):
         return path
     pool = out / "fingers" / f"{name}-labels"
-    chosen = spread_labels(coco.read(from_sim_episodes(train[:FINGER_EPISODES], pool, every=9)))
+    names = spread_labels(frame_names(train[:FINGER_EPISODES], every=9))
+    written = {lab.file_name: lab for lab in coco.read(from_sim_episodes(train[:FINGER_EPISODES], pool, 9, set(names)))}
+    chosen = [written[n] for n in names]  # only the chosen frames are written, in the queue's order
     t = time.perf_counter()
     ckpt = fingers.train(chosen, pool, steps=steps, batch=16, seed=0, threads=torch.get_num_threads())
     ckpt["train_metrics"] = fingers.evaluate(ckpt, chosen, pool)

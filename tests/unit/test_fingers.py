@@ -15,7 +15,7 @@ from sim.record import EpisodeConfig, record_episode
 from tests.helpers import ROOT
 from workers.fingers.detector import save
 from workers.fingers.gripper import calibrate, states
-from workers.fingers.sim_labels import from_sim_episodes
+from workers.fingers.sim_labels import frame_names, from_sim_episodes
 from workers.fingers.train import evaluate, train
 
 
@@ -84,6 +84,21 @@ def test_detector_beats_the_bar_on_held_out_frames(detector):
     assert m["pck5"] >= max(0.7, baseline + 0.3), (m, baseline)
     assert m["mean_error_px"] < 6.0, m
     assert m["gripper_accuracy"] >= 0.9, m
+
+
+@pytest.mark.slow
+def test_only_the_chosen_frames_are_written(detector, tmp_path):
+    """The study picks its 155 labelled frames by name before any is written (bench.study
+    spread_labels), so only those reach the disk: the names match what would be written, and the
+    chosen frames' labels are the same as when every frame is written."""
+    _ckpt, root, _labels, test, ep = detector
+    names = frame_names([ep], every=3)
+    assert names == [lab.file_name for lab in test]
+    chosen = set(names[1::7])
+    few = coco.read(from_sim_episodes([ep], tmp_path / "few", every=3, only=chosen))
+    assert {lab.file_name for lab in few} == chosen
+    assert sorted(p.name for p in (tmp_path / "few").glob("*.jpg")) == sorted(chosen)
+    assert few == [lab for lab in test if lab.file_name in chosen]
 
 
 @pytest.mark.slow

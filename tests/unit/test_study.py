@@ -168,15 +168,12 @@ def test_the_labels_per_demo_picture_is_drawn_from_the_pipeline_summary(tmp_path
 
 def test_the_detectors_labelled_frames_spread_one_per_demo_as_the_labelling_queue_spreads_them():
     from bench.study import spread_labels
-    from core.coco import FingerLabel
 
-    labels = [
-        FingerLabel(f"stack_{600_000 + d}_{k:05d}.jpg", 240, 240, [], k % 2) for d in range(20) for k in range(0, 45, 9)
-    ]
+    labels = [f"stack_{600_000 + d}_{k:05d}.jpg" for d in range(20) for k in range(0, 45, 9)]
     few = spread_labels(labels, budget=10)
-    assert len({lab.file_name.rsplit("_", 1)[0] for lab in few}) == 10  # ten demos, one frame each
-    assert len({lab.file_name.rsplit("_", 1)[1] for lab in few}) > 1  # not all at one point of their demo
+    assert len({name.rsplit("_", 1)[0] for name in few}) == 10  # ten demos, one frame each
+    assert len({name.rsplit("_", 1)[1] for name in few}) > 1  # not all at one point of their demo
     more = spread_labels(labels, budget=30)
-    per_demo = [sum(lab.file_name.startswith(f"stack_{600_000 + d}_") for lab in more) for d in range(20)]
-    assert len(set(map(id, more))) == 30 and sorted(set(per_demo)) == [1, 2]
-    assert spread_labels(labels, budget=500) and len(spread_labels(labels, budget=500)) == len(labels)
+    per_demo = [sum(name.startswith(f"stack_{600_000 + d}_") for name in more) for d in range(20)]
+    assert len(set(more)) == 30 and sorted(set(per_demo)) == [1, 2]
+    assert sorted(spread_labels(labels, budget=500)) == sorted(labels)
