@@ -241,6 +241,21 @@ def arms(task: str) -> dict[str, dict]:
     # Zhao et al. 2023, whose chunks were what made its fine grasps work): stack's policy hovers over
     # the small object or closes a median 5 cm beside it, step by step unsure where it is going
     out["spatial-grip3-chunk-100-home"] = {**out["spatial-grip3-100-home"], "chunk": 10}
+    # the same at the paper's count of demonstrations, 1 000 home-room ones, twice as long (about the
+    # passes over each demonstration that 300 get in 8 000 steps): stack's aim may want data first
+    out["spatial-grip3-100-home1k-16k"] = {**out["spatial-grip3-100-home"], "demos": 1000, "steps": 16_000}
+    # stack's three-frame arm in the lived-in rooms, on the simulator's labels and on the pipeline's,
+    # reviewed and not (as push's spatial-aug-100-lived arms): what the pipeline's labels cost stack
+    out["spatial-grip3-100-lived"] = {
+        **out["spatial-grip3-100-home"],
+        "snapshot": "ground_truth-lived-in",
+        "look": "lived-in",
+    }
+    for kind in ("", "-unreviewed"):
+        out[f"spatial-grip3-100-lived-pipeline{kind}"] = {
+            **out["spatial-grip3-100-lived"],
+            "snapshot": f"pipeline-lived-in{kind}",
+        }
     # the same seeing 96-pixel frames, not 64 (the crop's span scaled with them): at 64 the 4.3 cm
     # spool between the fingers is about 6 pixels wide, and stack's grasps miss by about that much
     # (sessions 21-22); 2.25 times the pixels, so about that many times the training time

@@ -374,3 +374,14 @@ def test_cli_records_with_a_progress_bar(tmp_path):
         timeout=60,
     )
     assert bad.returncode == 2 and "WIDTHxHEIGHT" in bad.stderr
+
+
+def test_the_grabber_lifts_a_centred_grasp_and_drops_one_beside_the_object():
+    """bench/grasp_tolerance.py's grasp: the stack demonstrator's, put off the object's centre. At
+    the centre the lift holds the small object; 7 cm to its side the fingers close on nothing."""
+    from bench.grasp_tolerance import FIRST_SEED, offset_grasp
+
+    for seed in (FIRST_SEED, FIRST_SEED + 1):
+        assert offset_grasp(seed, "heldout", "across", 0.0)[1], seed
+        assert not offset_grasp(seed, "heldout", "across", 0.07)[1], seed
+        assert not offset_grasp(seed, "heldout", "heading", -0.07)[1], seed
