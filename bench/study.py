@@ -244,6 +244,8 @@ def arms(task: str) -> dict[str, dict]:
     # the same at the paper's count of demonstrations, 1 000 home-room ones, twice as long (about the
     # passes over each demonstration that 300 get in 8 000 steps): stack's aim may want data first
     out["spatial-grip3-100-home1k-16k"] = {**out["spatial-grip3-100-home"], "demos": 1000, "steps": 16_000}
+    # its moving average of the weights, as the stack arms' averages above
+    out["spatial-grip3-100-home1k-16k-ema"] = averaged(out, "spatial-grip3-100-home1k-16k")
     # stack's three-frame arm in the lived-in rooms, on the simulator's labels and on the pipeline's,
     # reviewed and not (as push's spatial-aug-100-lived arms): what the pipeline's labels cost stack
     out["spatial-grip3-100-lived"] = {
