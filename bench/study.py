@@ -241,6 +241,10 @@ def arms(task: str) -> dict[str, dict]:
     # Zhao et al. 2023, whose chunks were what made its fine grasps work): stack's policy hovers over
     # the small object or closes a median 5 cm beside it, step by step unsure where it is going
     out["spatial-grip3-chunk-100-home"] = {**out["spatial-grip3-100-home"], "chunk": 10}
+    # the same on demonstrations whose grasps come in along the camera's line of sight, not from
+    # straight above (sim.demonstrators.APPROACHES): from above, the tool's shaft hides the small
+    # object for most of the descent, so no demonstration shows where it is while the hand aims
+    out["spatial-grip3-sighted-100-home"] = {**out["spatial-grip3-100-home"], "snapshot": "ground_truth-home-sighted"}
     # the same at the paper's count of demonstrations, 1 000 home-room ones, twice as long (about the
     # passes over each demonstration that 300 get in 8 000 steps): stack's aim may want data first
     out["spatial-grip3-100-home1k-16k"] = {**out["spatial-grip3-100-home"], "demos": 1000, "steps": 16_000}
@@ -364,23 +368,29 @@ def stage_record(
     slips: float = 0.0,
     look: str = "studio",
     shard: tuple[int, int] = (0, 1),
+    approach: str = "above",
 ) -> list[Path]:
     """``n`` scripted demonstrations (cached); ``slips`` > 0: the same seeds and scenes, recorded by
     demonstrators who sometimes slip off course and correct it (sim.demonstrators); ``look``
-    "home" or "lived-in": the same again in rooms with those surfaces (sim.scene.LOOKS). ``shard``
-    (i, k): this process records every k-th from the i-th, and returns those already recorded."""
+    "home" or "lived-in": the same again in rooms with those surfaces (sim.scene.LOOKS);
+    ``approach`` "sighted": stack's grasps approached along the camera's line of sight
+    (sim.demonstrators.APPROACHES). ``shard`` (i, k): this process records every k-th from the
+    i-th, and returns those already recorded."""
     from tqdm import tqdm
 
     from sim.record import EpisodeConfig
 
     folders = []
     where = split + ("-slips" if slips else "") + ("" if look == "studio" else f"-{look}")
+    where += "" if approach == "above" else f"-{approach}"
     for i in tqdm(range(n), desc=f"record {where}", unit="demo"):
         seed = RECORD_SEED[split] + i
         folder = out / "episodes" / where / f"{task}_{seed:06d}"
         if i % shard[1] != shard[0] and not (folder / "meta.json").exists():
             continue  # another process's, not recorded yet
-        config = EpisodeConfig(task=task, seed=seed, split=split, width=size[0], height=size[1], slips=slips, look=look)
+        config = EpisodeConfig(
+            task=task, seed=seed, split=split, width=size[0], height=size[1], slips=slips, look=look, approach=approach
+        )
         if recorded(config, folder)["success"]:  # a failed scripted demonstration is no demonstration
             folders.append(folder)
     return folders
@@ -1639,10 +1649,12 @@ def plot_data_curve(out: Path, task: str, driver: str, path: Path) -> Path | Non
     return save_figure(fig, path)
 
 
-def recording(snapshot: str) -> tuple[str, float]:
-    """A ground-truth snapshot's recordings, ``ground_truth[-<look>][-slips]``: their look and slips."""
-    rest = snapshot.removeprefix("ground_truth").removeprefix("-")
-    return rest.removesuffix("slips").removesuffix("-") or "studio", SLIPS if rest.endswith("slips") else 0.0
+def recording(snapshot: str) -> tuple[str, float, str]:
+    """A ground-truth snapshot's recordings, ``ground_truth[-<look>][-slips][-sighted]``: their look,
+    slips and stack's grasp approach (sim.demonstrators.APPROACHES)."""
+    words = snapshot.removeprefix("ground_truth").removeprefix("-").split("-")
+    look = "-".join(w for w in words if w not in ("slips", "sighted")) or "studio"
+    return look, SLIPS if "slips" in words else 0.0, "sighted" if "sighted" in words else "above"
 
 
 def main() -> None:
@@ -1736,6 +1748,7 @@ def main() -> None:
     # the studio rooms' demonstrations: every snapshot but the home one starts from them
     # the other looks' ground-truth snapshots: "ground_truth-<look>", with "-slips" for slipping demonstrators
     elsewhere = {f"ground_truth-{look}{slips}" for look in LOOKS if look != "studio" for slips in ("", "-slips")}
+    elsewhere |= {f"ground_truth-{look}-sighted" for look in LOOKS if look != "studio"}  # stack's grasps in sight
     # the pipeline's snapshots in other looks: their labels come from that look's recordings
     # (--pipeline-demos alone: the studio's)
     piped = {pipeline_look(w) for w in wanted if w.startswith("pipeline")} or (
@@ -1747,9 +1760,13 @@ def main() -> None:
     shard = args.shard
     if args.record_only:  # what the chosen arms need, in every look they need, this process's share
         for key in sorted({k if k.startswith("ground_truth") else "ground_truth" for k in wanted - elsewhere_piped}):
-            look, slips = recording(key)
-            stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look, shard=shard)
-            stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look, shard=shard)
+            look, slips, approach = recording(key)
+            stage_record(
+                args.task, args.offline_heldout, "heldout", args.out, size, look=look, shard=shard, approach=approach
+            )
+            stage_record(
+                args.task, args.demos, "train", args.out, size, slips=slips, look=look, shard=shard, approach=approach
+            )
         for look in sorted(piped):  # and the aberrant demonstrations the review must catch
             stage_aberrant(args.task, aberrant_count(args), args.out, size, look, shard)
         return
@@ -1767,9 +1784,9 @@ def main() -> None:
         )
     recordings = {"ground_truth": (train_eps, heldout_eps)}
     for key in sorted(wanted & elsewhere):  # the offline metrics meet the same look
-        look, slips = recording(key)
-        heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look)
-        demos = stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look)
+        look, slips, approach = recording(key)
+        heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look, approach=approach)
+        demos = stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look, approach=approach)
         recordings[key] = (demos, heldout)
         snapshots[key] = stage_snapshot(args.task, demos, heldout, args.out, key)
     for look in sorted(piped):

@@ -24,6 +24,7 @@ from core.evaluation import DOWN_M, MILESTONE
 from sim.hand import Frame, Hand, ToolPose
 from sim.scene import TABLE_TOP, TARGET_RADIUS
 from sim.tasks import MOVED_OBJECT
+from sim.tool import tool_orientation
 from sim.world import World
 
 # Below this TCP height the finger ends would scrape the table.
@@ -39,6 +40,16 @@ class Plan:
     swing_at_s: float | None = None  # an aberrant careless fast swing
     slips: float = 0.0  # chance that a move starts with a slip off course, then corrected
     slip_rng: np.random.Generator | None = None  # its own stream: slips leave every other draw unchanged
+    approach: str = "above"  # stack's grasp: from straight above, or "sighted" (APPROACHES)
+
+
+# Where stack's demonstrator starts its last move onto the small object: 10 cm straight above its
+# grasp point ("above"), or back up the camera's line of sight to 10 cm above it ("sighted"), the
+# way one points a grabber at a thing and pushes it in. From above, the tool's shaft hides the
+# object for most of the descent (the camera looks down past the shaft at the fingers); along the
+# line of sight it stays in view between the fingers all the way in.
+APPROACHES = ("above", "sighted")
+APPROACH_HEIGHT_M = 0.1
 
 
 def start_pose(rng: np.random.Generator) -> ToolPose:
@@ -246,6 +257,13 @@ class StackScript(Script):
     def _base_top(self) -> float:
         return float(self.world.object_position(0)[2] + self.world.object_half_height(0))
 
+    def _approach_from(self, grasp: np.ndarray, yaw: float) -> np.ndarray:
+        """Where the last move onto the grasp point ``grasp`` starts (``Plan.approach``)."""
+        if self.plan.approach == "sighted":
+            axis = tool_orientation(yaw, self.pitch)[:, 2]  # the optical axis: forward and down
+            return grasp - axis * (APPROACH_HEIGHT_M / np.sin(self.pitch))
+        return grasp + np.array([0.0, 0.0, APPROACH_HEIGHT_M])
+
     def task(self) -> Iterator[Frame]:
         # heights as the objects stand now: the policy may have knocked the small one onto a side
         top_h = self.world.object_half_height(1)
@@ -261,7 +279,8 @@ class StackScript(Script):
             # the grasp height above what it rests on: the table, or the large object a policy left it on
             support = rested_at if rested_at > TABLE_TOP + 0.01 else TABLE_TOP
             grasp_z = support + max(top_h, MIN_TCP_HEIGHT)
-            above = ToolPose(np.array([o[0], o[1], grasp_z + 0.1]) + miss, yaw, self.pitch, self.hand.pose.roll)
+            grasp = np.array([o[0], o[1], grasp_z]) + miss
+            above = ToolPose(self._approach_from(grasp, yaw), yaw, self.pitch, self.hand.pose.roll)
             if self.hand.gripper_closed:
                 yield from self.grip(False)
             # taking over beside the object at grasping height: close in on it from here, not from above
@@ -270,7 +289,7 @@ class StackScript(Script):
             if not (attempt == 0 and beside):
                 yield from self.move(above)
                 yield from self.human_pause()
-            yield from self.move(above.moved(tcp=np.array([o[0], o[1], grasp_z]) + miss, roll=0.0), speed=0.1)
+            yield from self.move(above.moved(tcp=grasp, roll=0.0), speed=0.1)
             yield from self.grip(True)
             yield from self.move(self.hand.pose.moved(tcp=np.array([*self.hand.pose.tcp[:2], lift_z])), speed=0.15)
             if self._held(rested_at):

@@ -16,7 +16,7 @@ import av
 import numpy as np
 
 from core.trajectory import Trajectory, write_tum
-from sim.demonstrators import SCRIPTS, SUCCESS, Plan, start_pose
+from sim.demonstrators import APPROACHES, SCRIPTS, SUCCESS, Plan, start_pose
 from sim.hand import Hand
 from sim.tasks import task_scene
 from sim.textures import png_bytes
@@ -39,6 +39,7 @@ class EpisodeConfig:
     samples: int = 2  # MSAA samples when rendering
     slips: float = 0.0  # chance that a demonstrator's move starts with a slip it corrects (sim.demonstrators)
     look: str = "studio"  # the room's surfaces (sim.scene.LOOKS)
+    approach: str = "above"  # stack's grasp approach (sim.demonstrators.APPROACHES)
 
 
 @dataclass
@@ -93,11 +94,13 @@ class VideoWriter:
 def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
     if cfg.aberrant is not None and cfg.aberrant not in ABERRATIONS:
         raise ValueError(f"aberrant must be one of {ABERRATIONS} or None, not {cfg.aberrant!r}")
+    if cfg.approach not in APPROACHES:
+        raise ValueError(f"approach must be one of {APPROACHES}, not {cfg.approach!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rs = random_streams(cfg.seed)
     spec = task_scene(rs["scene"], cfg.task, cfg.split, textureless=cfg.aberrant == "textureless", look=cfg.look)
-    plan = Plan(regrasp=bool(rs["plan"].random() < 0.2), slips=cfg.slips, slip_rng=rs["slips"])
+    plan = Plan(regrasp=bool(rs["plan"].random() < 0.2), slips=cfg.slips, slip_rng=rs["slips"], approach=cfg.approach)
     ab = rs["aberration"]
     covered = dropped = range(0)
     if cfg.aberrant == "gave_up":
@@ -207,6 +210,7 @@ def capture(
         "success": success,
         "aberrant": cfg.aberrant,
         "slips": cfg.slips,
+        "approach": cfg.approach,
         "look": cfg.look,
         **(extra or {}),
         "tool": {

@@ -385,3 +385,48 @@ def test_the_grabber_lifts_a_centred_grasp_and_drops_one_beside_the_object():
         assert offset_grasp(seed, "heldout", "across", 0.0)[1], seed
         assert not offset_grasp(seed, "heldout", "across", 0.07)[1], seed
         assert not offset_grasp(seed, "heldout", "heading", -0.07)[1], seed
+
+
+def test_a_grasp_approached_along_the_line_of_sight_keeps_the_object_in_view(tmp_path):
+    """Stack's demonstrator from straight above: the tool's shaft hides the small object's top
+    through most of the last move; along the camera's line of sight (``approach="sighted"``) the
+    camera sees it all the way in (the first thing its ray there meets is the object), and the
+    demonstration still succeeds."""
+    from sim.demonstrators import MIN_TCP_HEIGHT, Plan, StackScript
+    from sim.env import random_streams
+    from sim.hand import Hand
+    from sim.tasks import task_scene
+    from sim.tool import camera_centre_for_tcp, tool_orientation
+    from sim.world import World
+
+    for seed in (700_000, 700_002):
+        rs = random_streams(seed)
+        world = World(task_scene(rs["scene"], "stack", "heldout"), width=160, height=120, fps=30, samples=1)
+        try:
+            world.settle(5)
+            hidden = {}
+            for approach in ("above", "sighted"):
+                script = StackScript(world, Hand(rs["hand"], 30, sim_start(rs)), rs["script"], Plan(approach=approach))
+                o, yaw = world.object_position(1), script._grasp_yaw(1, script.top)
+                grasp = np.array([o[0], o[1], TABLE_TOP + max(world.object_half_height(1), MIN_TCP_HEIGHT)])
+                start, R = script._approach_from(grasp, yaw), tool_orientation(yaw, script.pitch)
+                hidden[approach] = []
+                top = o + np.array([0.0, 0.0, world.object_half_height(1)])
+                for f in (1.0, 0.75, 0.5, 0.25):  # along the last move, its start first
+                    c = camera_centre_for_tcp(R, grasp + f * (start - grasp))
+                    world.set_tool_pose(R, c)
+                    hidden[approach].append(world._first_hit_body(c, top) != world.model.body("obj1").id)
+            assert sum(hidden["above"]) >= 2 and not any(hidden["sighted"]), (seed, hidden)
+        finally:
+            world.close()
+    r = record_episode(EpisodeConfig(task="stack", seed=5, width=96, height=72, approach="sighted"), tmp_path / "ep")
+    meta = json.loads((tmp_path / "ep" / "meta.json").read_text())
+    assert r.success and meta["approach"] == "sighted", meta["objects"]
+    with pytest.raises(ValueError, match="approach"):
+        record_episode(EpisodeConfig(task="stack", seed=5, approach="sideways"), tmp_path / "bad")
+
+
+def sim_start(rs):
+    from sim.demonstrators import start_pose
+
+    return start_pose(rs["hand"])

@@ -66,6 +66,29 @@ def test_a_pipeline_arm_in_the_lived_in_rooms_records_that_look_and_its_aberrant
     assert aberrant["look"] == "lived-in" and aberrant["aberrant"]
 
 
+def test_a_stack_arm_on_sighted_grasps_records_them_in_folders_of_their_own(tmp_path):
+    sys.path.insert(0, str(STUDY.parent.parent))
+    from bench.study import arms, recording
+
+    assert recording("ground_truth") == ("studio", 0.0, "above")
+    assert recording("ground_truth-lived-in")[0] == "lived-in"
+    assert recording("ground_truth-home-sighted") == ("home", 0.0, "sighted")
+    assert recording("ground_truth-home-slips")[1] > 0 and recording("ground_truth-home-slips")[2] == "above"
+    snapshot = arms("stack")["spatial-grip3-sighted-100-home"]["snapshot"]
+    run = subprocess.run(
+        [sys.executable, str(STUDY), "--task", "stack", "--record-only", "--arms", "spatial-grip3-sighted-100-home"]
+        + ["--demos", "1", "--offline-heldout", "1", "--resolution", "96x72", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    metas = {p.parent.parent.name: json.loads(p.read_text()) for p in (tmp_path / "episodes").glob("*/*/meta.json")}
+    assert sorted(metas) == ["heldout-home-sighted", "train-home-sighted"], snapshot
+    assert all(m["approach"] == "sighted" and m["look"] == "home" for m in metas.values())
+
+
 def test_the_pipeline_snapshots_keys_name_their_look_and_mapper():
     sys.path.insert(0, str(STUDY.parent.parent))
     from bench.study import arms, pipeline_key, pipeline_look, pipeline_mapper
