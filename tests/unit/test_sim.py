@@ -392,7 +392,7 @@ def test_a_grasp_approached_along_the_line_of_sight_keeps_the_object_in_view(tmp
     through most of the last move; along the camera's line of sight (``approach="sighted"``) the
     camera sees it all the way in (the first thing its ray there meets is the object), and the
     demonstration still succeeds."""
-    from sim.demonstrators import MIN_TCP_HEIGHT, Plan, StackScript
+    from sim.demonstrators import MIN_TCP_HEIGHT, Plan, StackScript, start_pose
     from sim.env import random_streams
     from sim.hand import Hand
     from sim.tasks import task_scene
@@ -406,7 +406,8 @@ def test_a_grasp_approached_along_the_line_of_sight_keeps_the_object_in_view(tmp
             world.settle(5)
             hidden = {}
             for approach in ("above", "sighted"):
-                script = StackScript(world, Hand(rs["hand"], 30, sim_start(rs)), rs["script"], Plan(approach=approach))
+                hand = Hand(rs["hand"], 30, start_pose(rs["hand"]))
+                script = StackScript(world, hand, rs["script"], Plan(approach=approach))
                 o, yaw = world.object_position(1), script._grasp_yaw(1, script.top)
                 grasp = np.array([o[0], o[1], TABLE_TOP + max(world.object_half_height(1), MIN_TCP_HEIGHT)])
                 start, R = script._approach_from(grasp, yaw), tool_orientation(yaw, script.pitch)
@@ -424,9 +425,3 @@ def test_a_grasp_approached_along_the_line_of_sight_keeps_the_object_in_view(tmp
     assert r.success and meta["approach"] == "sighted", meta["objects"]
     with pytest.raises(ValueError, match="approach"):
         record_episode(EpisodeConfig(task="stack", seed=5, approach="sideways"), tmp_path / "bad")
-
-
-def sim_start(rs):
-    from sim.demonstrators import start_pose
-
-    return start_pose(rs["hand"])
