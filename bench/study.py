@@ -245,11 +245,27 @@ def arms(task: str) -> dict[str, dict]:
     # straight above (sim.demonstrators.APPROACHES): from above, the tool's shaft hides the small
     # object for most of the descent, so no demonstration shows where it is while the hand aims
     out["spatial-grip3-sighted-100-home"] = {**out["spatial-grip3-100-home"], "snapshot": "ground_truth-home-sighted"}
+    # the same on sighted demonstrations whose moves sometimes slip 2–5 cm sideways and are corrected,
+    # the slips not imitated (DART): on sighted grasps the policy comes down onto the object but
+    # closes a median 4.4 cm beside it across the heading, and no sighted demonstration shows a
+    # sideways correction with the object in view (from above, the DART arm's never could: the
+    # shaft hid the object)
+    out["spatial-grip3-sighted-dart-100-home"] = {
+        **out["spatial-grip3-100-home"],
+        "snapshot": "ground_truth-home-slips-sighted",
+    }
     # the same at the paper's count of demonstrations, 1 000 home-room ones, twice as long (about the
     # passes over each demonstration that 300 get in 8 000 steps): stack's aim may want data first
     out["spatial-grip3-100-home1k-16k"] = {**out["spatial-grip3-100-home"], "demos": 1000, "steps": 16_000}
     # its moving average of the weights, as the stack arms' averages above
     out["spatial-grip3-100-home1k-16k-ema"] = averaged(out, "spatial-grip3-100-home1k-16k")
+    # sighted grasps at that count and length, and their average (the two moves that shifted stack's
+    # closes toward the object, together)
+    out["spatial-grip3-sighted-100-home1k-16k"] = {
+        **out["spatial-grip3-100-home1k-16k"],
+        "snapshot": "ground_truth-home-sighted",
+    }
+    out["spatial-grip3-sighted-100-home1k-16k-ema"] = averaged(out, "spatial-grip3-sighted-100-home1k-16k")
     # stack's three-frame arm in the lived-in rooms, on the simulator's labels and on the pipeline's,
     # reviewed and not (as push's spatial-aug-100-lived arms): what the pipeline's labels cost stack
     out["spatial-grip3-100-lived"] = {
@@ -1747,8 +1763,14 @@ def main() -> None:
     wanted = {arms(args.task)[a].get("snapshot", "ground_truth") for a in chosen}
     # the studio rooms' demonstrations: every snapshot but the home one starts from them
     # the other looks' ground-truth snapshots: "ground_truth-<look>", with "-slips" for slipping demonstrators
-    elsewhere = {f"ground_truth-{look}{slips}" for look in LOOKS if look != "studio" for slips in ("", "-slips")}
-    elsewhere |= {f"ground_truth-{look}-sighted" for look in LOOKS if look != "studio"}  # stack's grasps in sight
+    # and "-sighted" for stack's grasps in sight
+    elsewhere = {
+        f"ground_truth-{look}{slips}{sighted}"
+        for look in LOOKS
+        if look != "studio"
+        for slips in ("", "-slips")
+        for sighted in ("", "-sighted")
+    }
     # the pipeline's snapshots in other looks: their labels come from that look's recordings
     # (--pipeline-demos alone: the studio's)
     piped = {pipeline_look(w) for w in wanted if w.startswith("pipeline")} or (
