@@ -259,6 +259,12 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-grip3-100-home1k-16k"] = {**out["spatial-grip3-100-home"], "demos": 1000, "steps": 16_000}
     # its moving average of the weights, as the stack arms' averages above
     out["spatial-grip3-100-home1k-16k-ema"] = averaged(out, "spatial-grip3-100-home1k-16k")
+    # the same on demonstrations whose grasps slide in along the table from 8–16 cm short of the
+    # object, at its height (approach "low"): stack's closed loops spend a median 100 of 250 steps
+    # pressing the workspace floor, short of the object (the sighted DART arm: 44 of 50 episodes
+    # over 30 such steps), a state no demonstration showed, where the policy takes "down at the
+    # table" for "at the grasp" and stops
+    out["spatial-grip3-low-100-home"] = {**out["spatial-grip3-100-home"], "snapshot": "ground_truth-home-low"}
     # sighted grasps at that count and length, and their average (the two moves that shifted stack's
     # closes toward the object, together)
     out["spatial-grip3-sighted-100-home1k-16k"] = {
@@ -1666,11 +1672,14 @@ def plot_data_curve(out: Path, task: str, driver: str, path: Path) -> Path | Non
 
 
 def recording(snapshot: str) -> tuple[str, float, str]:
-    """A ground-truth snapshot's recordings, ``ground_truth[-<look>][-slips][-sighted]``: their look,
+    """A ground-truth snapshot's recordings, ``ground_truth[-<look>][-slips][-<approach>]``: their look,
     slips and stack's grasp approach (sim.demonstrators.APPROACHES)."""
+    from sim.demonstrators import APPROACHES
+
     words = snapshot.removeprefix("ground_truth").removeprefix("-").split("-")
-    look = "-".join(w for w in words if w not in ("slips", "sighted")) or "studio"
-    return look, SLIPS if "slips" in words else 0.0, "sighted" if "sighted" in words else "above"
+    look = "-".join(w for w in words if w != "slips" and w not in APPROACHES) or "studio"
+    approach = next((w for w in words if w in APPROACHES), "above")
+    return look, SLIPS if "slips" in words else 0.0, approach
 
 
 def main() -> None:
@@ -1763,13 +1772,13 @@ def main() -> None:
     wanted = {arms(args.task)[a].get("snapshot", "ground_truth") for a in chosen}
     # the studio rooms' demonstrations: every snapshot but the home one starts from them
     # the other looks' ground-truth snapshots: "ground_truth-<look>", with "-slips" for slipping demonstrators
-    # and "-sighted" for stack's grasps in sight
+    # and "-sighted" or "-low" for stack's grasps approached that way (sim.demonstrators.APPROACHES)
     elsewhere = {
         f"ground_truth-{look}{slips}{sighted}"
         for look in LOOKS
         if look != "studio"
         for slips in ("", "-slips")
-        for sighted in ("", "-sighted")
+        for sighted in ("", "-sighted", "-low")
     }
     # the pipeline's snapshots in other looks: their labels come from that look's recordings
     # (--pipeline-demos alone: the studio's)

@@ -40,7 +40,7 @@ class Plan:
     swing_at_s: float | None = None  # an aberrant careless fast swing
     slips: float = 0.0  # chance that a move starts with a slip off course, then corrected
     slip_rng: np.random.Generator | None = None  # its own stream: slips leave every other draw unchanged
-    approach: str = "above"  # stack's grasp: from straight above, or "sighted" (APPROACHES)
+    approach: str = "above"  # stack's grasp: from straight above, "sighted" or "low" (APPROACHES)
 
 
 # Where stack's demonstrator starts its last move onto the small object: 10 cm straight above its
@@ -48,8 +48,13 @@ class Plan:
 # way one points a grabber at a thing and pushes it in. From above, the tool's shaft hides the
 # object for most of the descent (the camera looks down past the shaft at the fingers); along the
 # line of sight it stays in view between the fingers all the way in.
-APPROACHES = ("above", "sighted")
+# Or ("low") at the grasp's own height, 8–16 cm short of it along the heading, sliding the open
+# fingers in along the table, the way one gets a grabber round a thing on the floor: it shows the
+# tool down at the table and the object still ahead, the state stack's policies end in when they
+# come down short of the object and press the table there, never having seen it.
+APPROACHES = ("above", "sighted", "low")
 APPROACH_HEIGHT_M = 0.1
+LOW_APPROACH_M = (0.08, 0.16)
 
 
 def start_pose(rng: np.random.Generator) -> ToolPose:
@@ -262,6 +267,9 @@ class StackScript(Script):
         if self.plan.approach == "sighted":
             axis = tool_orientation(yaw, self.pitch)[:, 2]  # the optical axis: forward and down
             return grasp - axis * (APPROACH_HEIGHT_M / np.sin(self.pitch))
+        if self.plan.approach == "low":
+            heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+            return grasp - heading * self.rng.uniform(*LOW_APPROACH_M)
         return grasp + np.array([0.0, 0.0, APPROACH_HEIGHT_M])
 
     def task(self) -> Iterator[Frame]:

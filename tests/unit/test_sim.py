@@ -389,10 +389,11 @@ def test_the_grabber_lifts_a_centred_grasp_and_drops_one_beside_the_object():
 
 def test_a_grasp_approached_along_the_line_of_sight_keeps_the_object_in_view(tmp_path):
     """Stack's demonstrator from straight above: the tool's shaft hides the small object's top
-    through most of the last move; along the camera's line of sight (``approach="sighted"``) the
-    camera sees it all the way in (the first thing its ray there meets is the object), and the
-    demonstration still succeeds."""
-    from sim.demonstrators import MIN_TCP_HEIGHT, Plan, StackScript, start_pose
+    through most of the last move; along the camera's line of sight (``approach="sighted"``) and
+    sliding in along the table (``"low"``, from the grasp's own height 8–16 cm short of it along
+    the heading) the camera sees it all the way in (the first thing its ray there meets is the
+    object), and the demonstrations still succeed."""
+    from sim.demonstrators import LOW_APPROACH_M, MIN_TCP_HEIGHT, Plan, StackScript, start_pose
     from sim.env import random_streams
     from sim.hand import Hand
     from sim.tasks import task_scene
@@ -405,23 +406,30 @@ def test_a_grasp_approached_along_the_line_of_sight_keeps_the_object_in_view(tmp
         try:
             world.settle(5)
             hidden = {}
-            for approach in ("above", "sighted"):
+            for approach in ("above", "sighted", "low"):
                 hand = Hand(rs["hand"], 30, start_pose(rs["hand"]))
                 script = StackScript(world, hand, rs["script"], Plan(approach=approach))
                 o, yaw = world.object_position(1), script._grasp_yaw(1, script.top)
                 grasp = np.array([o[0], o[1], TABLE_TOP + max(world.object_half_height(1), MIN_TCP_HEIGHT)])
                 start, R = script._approach_from(grasp, yaw), tool_orientation(yaw, script.pitch)
+                if approach == "low":  # at the grasp's height, short of it along the heading
+                    short = grasp - start
+                    assert short[2] == 0 and LOW_APPROACH_M[0] <= np.linalg.norm(short) <= LOW_APPROACH_M[1]
+                    assert np.degrees(np.arccos(short[:2] @ [np.cos(yaw), np.sin(yaw)] / np.linalg.norm(short))) < 1
                 hidden[approach] = []
                 top = o + np.array([0.0, 0.0, world.object_half_height(1)])
                 for f in (1.0, 0.75, 0.5, 0.25):  # along the last move, its start first
                     c = camera_centre_for_tcp(R, grasp + f * (start - grasp))
                     world.set_tool_pose(R, c)
                     hidden[approach].append(world._first_hit_body(c, top) != world.model.body("obj1").id)
-            assert sum(hidden["above"]) >= 2 and not any(hidden["sighted"]), (seed, hidden)
+            assert sum(hidden["above"]) >= 2 and not any(hidden["sighted"] + hidden["low"]), (seed, hidden)
         finally:
             world.close()
-    r = record_episode(EpisodeConfig(task="stack", seed=5, width=96, height=72, approach="sighted"), tmp_path / "ep")
-    meta = json.loads((tmp_path / "ep" / "meta.json").read_text())
-    assert r.success and meta["approach"] == "sighted", meta["objects"]
+    for approach in ("sighted", "low"):
+        r = record_episode(
+            EpisodeConfig(task="stack", seed=5, width=96, height=72, approach=approach), tmp_path / approach
+        )
+        meta = json.loads((tmp_path / approach / "meta.json").read_text())
+        assert r.success and meta["approach"] == approach, meta["objects"]
     with pytest.raises(ValueError, match="approach"):
         record_episode(EpisodeConfig(task="stack", seed=5, approach="sideways"), tmp_path / "bad")

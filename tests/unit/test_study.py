@@ -71,6 +71,7 @@ def test_a_pipeline_arm_in_the_lived_in_rooms_records_that_look_and_its_aberrant
     [
         ("spatial-grip3-sighted-100-home", "train-home-sighted", False),
         ("spatial-grip3-sighted-dart-100-home", "train-slips-home-sighted", True),
+        ("spatial-grip3-low-100-home", "train-home-low", False),
     ],
 )
 def test_a_stack_arm_on_sighted_grasps_records_them_in_folders_of_their_own(tmp_path, arm, train_folder, slipping):
@@ -81,6 +82,7 @@ def test_a_stack_arm_on_sighted_grasps_records_them_in_folders_of_their_own(tmp_
     assert recording("ground_truth-lived-in")[0] == "lived-in"
     assert recording("ground_truth-home-sighted") == ("home", 0.0, "sighted")
     assert recording("ground_truth-home-slips")[1] > 0 and recording("ground_truth-home-slips")[2] == "above"
+    assert recording("ground_truth-home-slips-low") == ("home", recording("ground_truth-home-slips")[1], "low")
     snapshot = arms("stack")[arm]["snapshot"]
     run = subprocess.run(
         [sys.executable, str(STUDY), "--task", "stack", "--record-only", "--arms", arm]
@@ -92,10 +94,12 @@ def test_a_stack_arm_on_sighted_grasps_records_them_in_folders_of_their_own(tmp_
     )
     assert run.returncode == 0, run.stderr[-2000:]
     metas = {p.parent.parent.name: json.loads(p.read_text()) for p in (tmp_path / "episodes").glob("*/*/meta.json")}
-    assert sorted(metas) == ["heldout-home-sighted", train_folder], snapshot
-    assert all(m["approach"] == "sighted" and m["look"] == "home" for m in metas.values())
+    approach = recording(snapshot)[2]
+    heldout = f"heldout-home-{approach}"
+    assert sorted(metas) == [heldout, train_folder], snapshot
+    assert all(m["approach"] == approach and m["look"] == "home" for m in metas.values())
     # the held-out demonstrations never slip: the offline metrics meet the plain ones
-    assert metas["heldout-home-sighted"]["slips"] == 0 and (metas[train_folder]["slips"] > 0) == slipping
+    assert metas[heldout]["slips"] == 0 and (metas[train_folder]["slips"] > 0) == slipping
 
 
 def test_the_pipeline_snapshots_keys_name_their_look_and_mapper():
