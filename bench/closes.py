@@ -7,8 +7,10 @@ and how far across the table from its side, with the object where the scene put 
 (``sim.tasks.task_scene`` from the seed: an object the tool knocked before the close is read where
 it stood). Then a summary: closes at the object (within ``NEAR_M`` across, no higher than
 ``DOWN_M`` above its top), beside it at its height, and high above; the misses at its height split
-along the camera's heading; and the episodes that end with the tool climbed away, over
-``CLIMBED_M`` above the table.
+along the camera's heading; the episodes that end with the tool climbed away, over
+``CLIMBED_M`` above the table; and the steps the tool spent pressing the table (held up by the
+safety layer's workspace, its centre point under ``PRESSING_M`` above the table) and how far from
+the object it pressed.
 
     .venv/bin/python bench/closes.py bench-results/study/arms/stack/spatial-grip3-100-home/episodes
 
@@ -35,11 +37,16 @@ from sim.tasks import task_scene  # noqa: E402
 from sim.tool import TCP  # noqa: E402
 
 
+def small_object(episode: Path, split: str, seed: int | None):
+    """The scene's small object (of scene ``seed``, else the episode folder's name) where it stood."""
+    spec = task_scene(random_streams(int(episode.name) if seed is None else seed)["scene"], "stack", split)
+    return spec.objects[1]
+
+
 def closes(episode: Path, split: str = "heldout", seed: int | None = None) -> list[dict]:
     """Each close in one episode (of scene ``seed``, else the folder's name): its step, the tool's
     height above the small object's top and its gap to the object's side across the table (metres)."""
-    spec = task_scene(random_streams(int(episode.name) if seed is None else seed)["scene"], "stack", split)
-    top = spec.objects[1]
+    top = small_object(episode, split, seed)
     xy, top_z = np.array(top.xy), TABLE_TOP + 2 * top.half_height
     out, was_closed = [], False
     for step in read_steps(episode):
@@ -62,6 +69,25 @@ def closes(episode: Path, split: str = "heldout", seed: int | None = None) -> li
     return out
 
 
+PRESSING_M = 0.06  # a tool centre point this low above the table, held up by the workspace, presses it
+
+
+def pressing(episode: Path, split: str = "heldout", seed: int | None = None) -> list[float]:
+    """The steps of one episode at which the safety layer held the tool up off the table (a
+    ``workspace`` clip with the tool's centre point under ``PRESSING_M`` above it): the tool's gap to
+    the small object's side across the table at each (metres), in step order."""
+    top = small_object(episode, split, seed)
+    out = []
+    for step in read_steps(episode):
+        if "workspace" not in (step.get("clipped") or []):
+            continue
+        R, c = np.array(step["pose"]["R"]), np.array(step["pose"]["c"])
+        tcp = c + R @ TCP
+        if tcp[2] - TABLE_TOP < PRESSING_M:
+            out.append(float(np.linalg.norm(tcp[:2] - np.array(top.xy))) - top.footprint_radius)
+    return out
+
+
 def heading_split(R: np.ndarray, miss_xy: np.ndarray) -> tuple[float, float]:
     """The tool-to-object offset across the table (``miss_xy``, m) split along the camera's heading
     (its optical axis, OpenCV z, laid flat on the table): how far the object is *ahead* of the tool
@@ -75,6 +101,7 @@ def heading_split(R: np.ndarray, miss_xy: np.ndarray) -> tuple[float, float]:
     return float(np.dot(miss_xy, forward)), float(np.dot(miss_xy, right))
 
 
+LONG_PRESS = 30  # an episode pressing the table this many control steps (3 s at 10 Hz) is stuck there
 CLIMBED_M = 0.35  # an episode that ends with the tool's centre this high above the table climbed away
 
 
@@ -137,9 +164,10 @@ def main() -> None:
     print(
         f"| episodes | closing episodes | closes | {' | '.join(WHERE)} | gap at its height (median) "
         "| object ahead / to the right, at its height (median, median of absolute) "
-        f"| ended > {CLIMBED_M * 100:.0f} cm up (never closed) |"
+        f"| ended > {CLIMBED_M * 100:.0f} cm up (never closed) "
+        f"| steps pressing the table: median per episode / episodes with {LONG_PRESS}+ / gap there (median) |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for folder in args.episodes:
         eps = sorted(p for p in folder.iterdir() if (p / STEPS).exists())
         found = {p.name: closes(p, args.split) for p in eps}
@@ -151,10 +179,15 @@ def main() -> None:
         median = f"{np.median(low) * 100:.1f} cm" if low else "—"
         high = [e for e in map(end_height, eps) if e[0] > CLIMBED_M]
         split = " / ".join(median_signed_and_size([c[k] for c in at_height]) for k in ("ahead_m", "aside_m"))
+        pressed = [pressing(p, args.split) for p in eps]
+        gaps = [g for gs in pressed for g in gs]
+        press = f"{np.median([len(g) for g in pressed]):.0f} / {sum(len(g) >= LONG_PRESS for g in pressed)} / " + (
+            f"{np.median(gaps) * 100:.1f} cm" if gaps else "—"
+        )
         print(
             f"| {folder.parent.name} ({len(eps)}) | {sum(bool(cs) for cs in found.values())} | {len(every)} | "
             + " | ".join(str(kinds.count(w)) for w in WHERE)
-            + f" | {median} | {split} | {len(high)} ({sum(not ever for _, ever in high)}) |"
+            + f" | {median} | {split} | {len(high)} ({sum(not ever for _, ever in high)}) | {press} |"
         )
     if args.plot:
         plot(drawn, args.plot)

@@ -63,7 +63,7 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
         assert m["to_target_m"] < TARGET_RADIUS < m["start_to_target_m"]
     else:  # came down to the small object, carried it above the large object's top and put it down on it
         assert m["closest_low_gap_m"] < NEAR_M
-        from bench.closes import CLIMBED_M, closes, end_height, plot, where
+        from bench.closes import CLIMBED_M, closes, end_height, plot, pressing, where
 
         # the demonstration's one grasp, read back from the steps as where the gripper closed
         found = closes(tmp_path / "ep", split="train", seed=seed)
@@ -75,6 +75,7 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
         plot({"oracle": found}, tmp_path / "closes.png")
         assert (tmp_path / "closes.png").read_bytes()[:4] == b"\x89PNG"
         assert m["clearance_m"] > 0 and m["to_base_m"] < m["base_radius_m"]
+        assert pressing(tmp_path / "ep", split="train", seed=seed) == []  # it never pressed the table
     assert robot.frames == 3 * result.steps  # each 10 Hz step lasted its period: three 30 Hz frames
     assert result.summary["clipped_steps"] == 0
     steps = read_steps(tmp_path / "ep")
@@ -161,6 +162,28 @@ def test_a_stalling_policy_is_lengthened_to_the_least_step(robots, tmp_path):
     assert np.allclose(paths[0.5][1:], 0.005, atol=1e-6)  # lengthened to 0.5 × 1 cm (after the accel cap)
     with pytest.raises(ValueError, match="min_step_norm"):
         EpisodeSpec(min_step_norm=2.0)
+
+
+def test_a_tool_driven_into_the_table_is_read_back_as_pressing_it(robots, tmp_path):
+    from bench.closes import PRESSING_M, pressing, small_object
+    from sim.scene import TABLE_TOP
+    from sim.tool import TCP
+
+    robot = robots("sim", "stack")
+    robot.arm("test")
+    # along the camera's optical axis, forward and down, 1 cm a step: the table within about 3 s
+    dive = [0.0, 0.0, 1.0, 1, 0, 0, 0, 1, 0, 0]
+    spec = EpisodeSpec(seed=12, split="train", max_steps=60, record_video=False)
+    result = run_episode(robot, ConstantPolicy(dive, task="stack", step_m=0.01), spec, tmp_path / "ep")
+    pressed = pressing(tmp_path / "ep", split="train", seed=12)
+    steps = read_steps(tmp_path / "ep")
+    first = next(i for i, s in enumerate(steps) if "workspace" in (s["clipped"] or []))
+    assert 10 <= len(pressed) <= result.summary["clipped_steps"] and len(pressed) <= len(steps) - first
+    # read where the tool was: its gap to the small object's side across the table, at the last step
+    R, c = np.array(steps[-1]["pose"]["R"]), np.array(steps[-1]["pose"]["c"])
+    tcp, top = c + R @ TCP, small_object(tmp_path / "ep", "train", 12)
+    assert tcp[2] - TABLE_TOP < PRESSING_M
+    assert pressed[-1] == pytest.approx(np.linalg.norm(tcp[:2] - np.array(top.xy)) - top.footprint_radius)
 
 
 def test_gripper_hysteresis():
