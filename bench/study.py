@@ -265,6 +265,9 @@ def arms(task: str) -> dict[str, dict]:
     # over 30 such steps), a state no demonstration showed, where the policy takes "down at the
     # table" for "at the grasp" and stops
     out["spatial-grip3-low-100-home"] = {**out["spatial-grip3-100-home"], "snapshot": "ground_truth-home-low"}
+    # low grasps at the paper's count, twice as long, and their average
+    out["spatial-grip3-low-100-home1k-16k"] = {**out["spatial-grip3-low-100-home"], "demos": 1000, "steps": 16_000}
+    out["spatial-grip3-low-100-home1k-16k-ema"] = averaged(out, "spatial-grip3-low-100-home1k-16k")
     # sighted grasps at that count and length, and their average (the two moves that shifted stack's
     # closes toward the object, together)
     out["spatial-grip3-sighted-100-home1k-16k"] = {
