@@ -265,6 +265,15 @@ def arms(task: str) -> dict[str, dict]:
     # over 30 such steps), a state no demonstration showed, where the policy takes "down at the
     # table" for "at the grasp" and stops
     out["spatial-grip3-low-100-home"] = {**out["spatial-grip3-100-home"], "snapshot": "ground_truth-home-low"}
+    # the same trained from another seed (one recipe's spread), and with the mirror added to its
+    # augmentations (image and action mirrored together, policy.augment's flip; never tried in a
+    # study arm): stack's low and sighted-DART arms grasped in none of the 18 held-out scenes whose
+    # small object starts right of the camera's heading, against 5 and 4 of the 32 left of it
+    out["spatial-grip3-low-100-home-seed1"] = {**out["spatial-grip3-low-100-home"], "seed": 1}
+    out["spatial-grip3-low-flip-100-home"] = {
+        **out["spatial-grip3-low-100-home"],
+        "augmentations": ["rotate", "jitter", "flip"],
+    }
     # low grasps at the paper's count, twice as long, and their average
     out["spatial-grip3-low-100-home1k-16k"] = {**out["spatial-grip3-low-100-home"], "demos": 1000, "steps": 16_000}
     out["spatial-grip3-low-100-home1k-16k-ema"] = averaged(out, "spatial-grip3-low-100-home1k-16k")
