@@ -10,7 +10,8 @@ it stood). Then a summary: closes at the object (within ``NEAR_M`` across, no hi
 along the camera's heading; the episodes that end with the tool climbed away, over
 ``CLIMBED_M`` above the table; and the steps the tool spent pressing the table (held up by the
 safety layer's workspace, its centre point under ``PRESSING_M`` above the table) and how far from
-the object it pressed.
+the object it pressed. Last, the grasps split by which side of the camera's heading the small
+object stood at the start (``start_bearing``).
 
     .venv/bin/python bench/closes.py bench-results/study/arms/stack/spatial-grip3-100-home/episodes
 
@@ -20,6 +21,7 @@ the object it pressed.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -86,6 +88,20 @@ def pressing(episode: Path, split: str = "heldout", seed: int | None = None) -> 
         if tcp[2] - TABLE_TOP < PRESSING_M:
             out.append(float(np.linalg.norm(tcp[:2] - np.array(top.xy))) - top.footprint_radius)
     return out
+
+
+def start_bearing(episode: Path, split: str = "heldout", seed: int | None = None) -> float:
+    """Where the small object stood from the tool at the episode's first step: its bearing off the
+    camera's heading across the table (degrees; positive: to the camera's right)."""
+    top, first = small_object(episode, split, seed), read_steps(episode)[0]
+    R, c = np.array(first["pose"]["R"]), np.array(first["pose"]["c"])
+    ahead, right = heading_split(R, np.array(top.xy) - (c + R @ TCP)[:2])
+    return float(np.degrees(np.arctan2(right, ahead)))
+
+
+def grasped(episode: Path) -> bool:
+    """Whether the episode's small object rose off the table (its summary's milestone)."""
+    return bool(json.loads((episode / "summary.json").read_text())["milestones"].get("grasped"))
 
 
 def heading_split(R: np.ndarray, miss_xy: np.ndarray) -> tuple[float, float]:
@@ -189,6 +205,13 @@ def main() -> None:
             + " | ".join(str(kinds.count(w)) for w in WHERE)
             + f" | {median} | {split} | {len(high)} ({sum(not ever for _, ever in high)}) | {press} |"
         )
+    print("\n| episodes | grasped: the object starting left of the heading | right of it |")
+    print("| --- | --- | --- |")
+    for folder in args.episodes:
+        eps = sorted(p for p in folder.iterdir() if (p / STEPS).exists() and (p / "summary.json").exists())
+        sides = [(start_bearing(p, args.split) > 0, grasped(p)) for p in eps]
+        counts = [f"{sum(g for r, g in sides if r == right)}/{sum(r == right for r, _ in sides)}" for right in (0, 1)]
+        print(f"| {folder.parent.name} ({len(eps)}) | {counts[0]} | {counts[1]} |")
     if args.plot:
         plot(drawn, args.plot)
         print(f"picture: {args.plot}")

@@ -165,7 +165,7 @@ def test_a_stalling_policy_is_lengthened_to_the_least_step(robots, tmp_path):
 
 
 def test_a_tool_driven_into_the_table_is_read_back_as_pressing_it(robots, tmp_path):
-    from bench.closes import PRESSING_M, pressing, small_object
+    from bench.closes import PRESSING_M, grasped, pressing, small_object, start_bearing
     from sim.scene import TABLE_TOP
     from sim.tool import TCP
 
@@ -184,6 +184,12 @@ def test_a_tool_driven_into_the_table_is_read_back_as_pressing_it(robots, tmp_pa
     tcp, top = c + R @ TCP, small_object(tmp_path / "ep", "train", 12)
     assert tcp[2] - TABLE_TOP < PRESSING_M
     assert pressed[-1] == pytest.approx(np.linalg.norm(tcp[:2] - np.array(top.xy)) - top.footprint_radius)
+    # the object's bearing at the start: to the right where its centre shows right of the image's middle
+    R0, c0 = np.array(steps[0]["pose"]["R"]), np.array(steps[0]["pose"]["c"])
+    seen = R0.T @ (np.array([*top.xy, TABLE_TOP + top.half_height]) - c0)  # camera frame: x right, z ahead
+    bearing = start_bearing(tmp_path / "ep", "train", 12)
+    assert seen[2] > 0 and np.sign(bearing) == np.sign(seen[0]) and abs(bearing) < 60
+    assert not grasped(tmp_path / "ep")
 
 
 def test_gripper_hysteresis():
