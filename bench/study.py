@@ -274,6 +274,9 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-grip3-low-100-home"],
         "augmentations": ["rotate", "jitter", "flip"],
     }
+    # their moving averages of the weights (closed loop only: the averages were kept while training)
+    for name in ("spatial-grip3-low-100-home", "spatial-grip3-low-100-home-seed1"):
+        out[f"{name}-ema"] = averaged(out, name)
     # low grasps at the paper's count, twice as long, and their average
     out["spatial-grip3-low-100-home1k-16k"] = {**out["spatial-grip3-low-100-home"], "demos": 1000, "steps": 16_000}
     out["spatial-grip3-low-100-home1k-16k-ema"] = averaged(out, "spatial-grip3-low-100-home1k-16k")
