@@ -260,10 +260,10 @@ def arms(task: str) -> dict[str, dict]:
     # its moving average of the weights, as the stack arms' averages above
     out["spatial-grip3-100-home1k-16k-ema"] = averaged(out, "spatial-grip3-100-home1k-16k")
     # the same on demonstrations whose grasps slide in along the table from 8–16 cm short of the
-    # object, at its height (approach "low"): stack's closed loops spend a median 100 of 250 steps
-    # pressing the workspace floor, short of the object (the sighted DART arm: 44 of 50 episodes
-    # over 30 such steps), a state no demonstration showed, where the policy takes "down at the
-    # table" for "at the grasp" and stops
+    # object, at its height (approach "low"): stack's closed loops press the table short of the
+    # object (the sighted DART arm: a median 103 of 250 steps, 40 of 50 episodes over 30 such
+    # steps, 19 cm from it; bench/closes.py), a state no demonstration showed, where the policy
+    # takes "down at the table" for "at the grasp" and stops
     out["spatial-grip3-low-100-home"] = {**out["spatial-grip3-100-home"], "snapshot": "ground_truth-home-low"}
     # the same trained from another seed (one recipe's spread), and with the mirror added to its
     # augmentations (image and action mirrored together, policy.augment's flip; never tried in a
@@ -1789,11 +1789,11 @@ def main() -> None:
     # the other looks' ground-truth snapshots: "ground_truth-<look>", with "-slips" for slipping demonstrators
     # and "-sighted" or "-low" for stack's grasps approached that way (sim.demonstrators.APPROACHES)
     elsewhere = {
-        f"ground_truth-{look}{slips}{sighted}"
+        f"ground_truth-{look}{slips}{way}"
         for look in LOOKS
         if look != "studio"
         for slips in ("", "-slips")
-        for sighted in ("", "-sighted", "-low")
+        for way in ("", "-sighted", "-low")
     }
     # the pipeline's snapshots in other looks: their labels come from that look's recordings
     # (--pipeline-demos alone: the studio's)
