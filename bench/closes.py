@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 
 from core.action import GRIPPER  # noqa: E402
 from core.evaluation import DOWN_M  # noqa: E402
-from robot.recording import STEPS, read_steps  # noqa: E402
+from robot.recording import STEPS, SUMMARY, read_steps  # noqa: E402
 from sim.env import random_streams  # noqa: E402
 from sim.scene import TABLE_TOP  # noqa: E402
 from sim.takeover import NEAR_M  # noqa: E402
@@ -45,6 +45,12 @@ def small_object(episode: Path, split: str, seed: int | None):
     return spec.objects[1]
 
 
+def tool_at(step: dict) -> tuple[np.ndarray, np.ndarray]:
+    """A recorded step's camera rotation and the tool centre point in the world."""
+    R, c = np.array(step["pose"]["R"]), np.array(step["pose"]["c"])
+    return R, c + R @ TCP
+
+
 def closes(episode: Path, split: str = "heldout", seed: int | None = None) -> list[dict]:
     """Each close in one episode (of scene ``seed``, else the folder's name): its step, the tool's
     height above the small object's top and its gap to the object's side across the table (metres)."""
@@ -54,8 +60,7 @@ def closes(episode: Path, split: str = "heldout", seed: int | None = None) -> li
     for step in read_steps(episode):
         closed = step["sent"][GRIPPER] > 0.5
         if closed and not was_closed:
-            R, c = np.array(step["pose"]["R"]), np.array(step["pose"]["c"])
-            tcp = c + R @ TCP
+            R, tcp = tool_at(step)
             gap = float(np.linalg.norm(tcp[:2] - xy)) - top.footprint_radius
             ahead, aside = heading_split(R, xy - tcp[:2])
             out.append(
@@ -83,8 +88,7 @@ def pressing(episode: Path, split: str = "heldout", seed: int | None = None) -> 
     for step in read_steps(episode):
         if "workspace" not in (step.get("clipped") or []):
             continue
-        R, c = np.array(step["pose"]["R"]), np.array(step["pose"]["c"])
-        tcp = c + R @ TCP
+        tcp = tool_at(step)[1]
         if tcp[2] - TABLE_TOP < PRESSING_M:
             out.append(float(np.linalg.norm(tcp[:2] - np.array(top.xy))) - top.footprint_radius)
     return out
@@ -93,15 +97,14 @@ def pressing(episode: Path, split: str = "heldout", seed: int | None = None) -> 
 def start_bearing(episode: Path, split: str = "heldout", seed: int | None = None) -> float:
     """Where the small object stood from the tool at the episode's first step: its bearing off the
     camera's heading across the table (degrees; positive: to the camera's right)."""
-    top, first = small_object(episode, split, seed), read_steps(episode)[0]
-    R, c = np.array(first["pose"]["R"]), np.array(first["pose"]["c"])
-    ahead, right = heading_split(R, np.array(top.xy) - (c + R @ TCP)[:2])
+    R, tcp = tool_at(read_steps(episode)[0])
+    ahead, right = heading_split(R, np.array(small_object(episode, split, seed).xy) - tcp[:2])
     return float(np.degrees(np.arctan2(right, ahead)))
 
 
 def grasped(episode: Path) -> bool:
     """Whether the episode's small object rose off the table (its summary's milestone)."""
-    return bool(json.loads((episode / "summary.json").read_text())["milestones"].get("grasped"))
+    return bool(json.loads((episode / SUMMARY).read_text())["milestones"].get("grasped"))
 
 
 def heading_split(R: np.ndarray, miss_xy: np.ndarray) -> tuple[float, float]:
@@ -125,8 +128,7 @@ def end_height(episode: Path) -> tuple[float, bool]:
     """The tool centre point's height above the table at the episode's last step (m), and whether
     the gripper was ever closed in it."""
     steps = read_steps(episode)
-    R, c = np.array(steps[-1]["pose"]["R"]), np.array(steps[-1]["pose"]["c"])
-    return float((c + R @ TCP)[2] - TABLE_TOP), any(s["sent"][GRIPPER] > 0.5 for s in steps)
+    return float(tool_at(steps[-1])[1][2] - TABLE_TOP), any(s["sent"][GRIPPER] > 0.5 for s in steps)
 
 
 WHERE = ("at the object", "beside it, at its height", "high above it")
@@ -184,6 +186,7 @@ def main() -> None:
         f"| steps pressing the table: median per episode / episodes with {LONG_PRESS}+ / gap there (median) |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    sides = {}
     for folder in args.episodes:
         eps = sorted(p for p in folder.iterdir() if (p / STEPS).exists())
         found = {p.name: closes(p, args.split) for p in eps}
@@ -205,13 +208,15 @@ def main() -> None:
             + " | ".join(str(kinds.count(w)) for w in WHERE)
             + f" | {median} | {split} | {len(high)} ({sum(not ever for _, ever in high)}) | {press} |"
         )
+        judged = [p for p in eps if (p / SUMMARY).exists()]
+        sides[f"{folder.parent.name} ({len(judged)})"] = [
+            (start_bearing(p, args.split) > 0, grasped(p)) for p in judged
+        ]
     print("\n| episodes | grasped: the object starting left of the heading | right of it |")
     print("| --- | --- | --- |")
-    for folder in args.episodes:
-        eps = sorted(p for p in folder.iterdir() if (p / STEPS).exists() and (p / "summary.json").exists())
-        sides = [(start_bearing(p, args.split) > 0, grasped(p)) for p in eps]
-        counts = [f"{sum(g for r, g in sides if r == right)}/{sum(r == right for r, _ in sides)}" for right in (0, 1)]
-        print(f"| {folder.parent.name} ({len(eps)}) | {counts[0]} | {counts[1]} |")
+    for name, found in sides.items():
+        counts = [f"{sum(g for r, g in found if r == right)}/{sum(r == right for r, _ in found)}" for right in (0, 1)]
+        print(f"| {name} | {counts[0]} | {counts[1]} |")
     if args.plot:
         plot(drawn, args.plot)
         print(f"picture: {args.plot}")
