@@ -8,6 +8,8 @@ desktop and phone width, with no page errors; a demonstrator gets 403 on both.""
 
 from __future__ import annotations
 
+import time
+
 import httpx
 import pytest
 
@@ -89,6 +91,13 @@ def test_an_admin_builds_a_dataset_trains_on_it_and_accepts_the_policy_from_the_
     page.fill("#train input[name=steps]", "0")
     page.click("#train-send")
     page.wait_for_selector("#train-status:has-text('steps must be a whole number')")
+    # the window changing size redraws the samples and leaves the form's answer alone
+    size = page.viewport_size
+    page.set_viewport_size({"width": size["width"] - 120, "height": size["height"]})
+    time.sleep(0.6)  # past the page's 200 ms resize debounce
+    samples_drawn(page)
+    assert "steps must be a whole number" in page.inner_text("#train-status")
+    page.set_viewport_size(size)
     for name, value in TINY.items():
         page.fill(f"#train input[name={name}]", value)
     assert page.is_checked("#train input[value=crop]") and page.is_checked("#train input[value=jitter]")

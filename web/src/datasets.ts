@@ -13,6 +13,9 @@ let datasets: Dataset[] = [];
 let selected: number | null = Number(new URLSearchParams(location.search).get("id")) || null;
 const jobs = new Map<number, Job>();
 let shownDetail = "";  // the dataset id and status the detail panel was drawn for
+let formFor: number | null = null;  // the dataset the training form was last reset for
+let drawn: { c: HTMLCanvasElement; s: Sample }[] = [];  // the samples on show, redrawn when the window resizes
+let unit = 0.05;  // their common arrow scale
 
 const names = (v: FormDataEntryValue | null) => String(v ?? "").split(",").map((s) => s.trim()).filter(Boolean);
 
@@ -153,10 +156,15 @@ async function renderDetail(): Promise<void> {
     : [el("p", { class: d.status === "failed" ? "bad" : "muted" },
       d.status === "failed" ? `The build failed: ${d.error ?? "no reason given"}` : "Building: counts and samples appear when it is ready.")]));
   $("samples").replaceChildren();
-  // the paper's best augmentations for this task, as a starting point
-  for (const cb of document.querySelectorAll<HTMLInputElement>("#train input[name=aug]"))
-    cb.checked = (PAPER_BEST[d.task] ?? []).includes(cb.value);
-  $("train-status").textContent = "";
+  drawn = [];
+  // a newly chosen dataset resets the training form: the paper's best augmentations for its task, as a
+  // starting point, and no earlier answer; the same dataset turning ready keeps what the admin did there
+  if (formFor !== d.id) {
+    formFor = d.id;
+    for (const cb of document.querySelectorAll<HTMLInputElement>("#train input[name=aug]"))
+      cb.checked = (PAPER_BEST[d.task] ?? []).includes(cb.value);
+    $("train-status").textContent = "";
+  }
   if (!ready) return;
   try {
     const r = await api<{ samples: Sample[] }>(`/datasets/${d.id}/samples?n=6`);
@@ -167,7 +175,8 @@ async function renderDetail(): Promise<void> {
     });
     $("samples").replaceChildren(...figs.map((f) => f.fig));
     // one scale for all: the largest image-plane step shown is drawn at 40 % of the frame
-    const unit = Math.max(0.05, ...r.samples.map((s) => Math.hypot(s.action[0], s.action[1])));
+    unit = Math.max(0.05, ...r.samples.map((s) => Math.hypot(s.action[0], s.action[1])));
+    drawn = figs;
     await Promise.all(figs.map((f) => drawSample(f.c, f.s, unit)));
   } catch (e) {
     $("samples").replaceChildren(el("p", { class: "bad" }, `No samples: ${(e as Error).message}`));
@@ -239,7 +248,8 @@ async function main(): Promise<void> {
   let resized = 0;
   window.addEventListener("resize", () => {
     clearTimeout(resized);
-    resized = window.setTimeout(() => { shownDetail = ""; renderDetail(); }, 200);
+    // only the canvases follow the window: the form and its last answer stay as they are
+    resized = window.setTimeout(() => { for (const f of drawn) drawSample(f.c, f.s, unit).catch(() => null); }, 200);
   });
   suggestions();
   try {
