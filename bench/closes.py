@@ -9,7 +9,7 @@ it stood). Then a summary: closes at the object (within ``NEAR_M`` across, no hi
 ``DOWN_M`` above its top), beside it at its height, and high above; the misses at its height split
 along the camera's heading; the episodes that end with the tool climbed away, over
 ``CLIMBED_M`` above the table; and the steps the tool spent pressing the table (held up by the
-safety layer's workspace, its centre point under ``PRESSING_M`` above the table) and how far from
+safety layer's workspace, its centre point under ``sim.takeover.PRESSING_M`` above the table) and how far from
 the object it pressed. Last, the grasps split by which side of the camera's heading the small
 object stood at the start (``start_bearing``).
 
@@ -34,7 +34,7 @@ from core.evaluation import DOWN_M  # noqa: E402
 from robot.recording import STEPS, SUMMARY, read_steps  # noqa: E402
 from sim.env import random_streams  # noqa: E402
 from sim.scene import TABLE_TOP  # noqa: E402
-from sim.takeover import NEAR_M  # noqa: E402
+from sim.takeover import NEAR_M, presses_table  # noqa: E402
 from sim.tasks import task_scene  # noqa: E402
 from sim.tool import TCP  # noqa: E402
 
@@ -76,22 +76,16 @@ def closes(episode: Path, split: str = "heldout", seed: int | None = None) -> li
     return out
 
 
-PRESSING_M = 0.06  # a tool centre point this low above the table, held up by the workspace, presses it
-
-
 def pressing(episode: Path, split: str = "heldout", seed: int | None = None) -> list[float]:
-    """The steps of one episode at which the safety layer held the tool up off the table (a
-    ``workspace`` clip with the tool's centre point under ``PRESSING_M`` above it): the tool's gap to
-    the small object's side across the table at each (metres), in step order."""
+    """The steps of one episode at which the safety layer held the tool up off the table
+    (``sim.takeover.presses_table``): the tool's gap to the small object's side across the table at
+    each (metres), in step order."""
     top = small_object(episode, split, seed)
-    out = []
-    for step in read_steps(episode):
-        if "workspace" not in (step.get("clipped") or []):
-            continue
-        tcp = tool_at(step)[1]
-        if tcp[2] - TABLE_TOP < PRESSING_M:
-            out.append(float(np.linalg.norm(tcp[:2] - np.array(top.xy))) - top.footprint_radius)
-    return out
+    return [
+        float(np.linalg.norm(tool_at(step)[1][:2] - np.array(top.xy))) - top.footprint_radius
+        for step in read_steps(episode)
+        if presses_table(step)
+    ]
 
 
 def start_bearing(episode: Path, split: str = "heldout", seed: int | None = None) -> float:

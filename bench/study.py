@@ -277,6 +277,17 @@ def arms(task: str) -> dict[str, dict]:
     # their moving averages of the weights (closed loop only: the averages were kept while training)
     for name in ("spatial-grip3-low-100-home", "spatial-grip3-low-100-home-seed1"):
         out[f"{name}-ema"] = averaged(out, name)
+    # DAgger from where the low arm's closed loop fails: the demonstrator takes over a few steps
+    # (0–30, from the seed) after the tool was first driven into the table (sim.takeover.presses_table),
+    # or at step 200 of 250 where it never was, and slides the open fingers in along the table from
+    # there (its grasps approached "low", as the arm's demonstrations): the one state the low arm's
+    # 35 of 50 held-out episodes pressed in for 30 steps or more, 12–22 cm short of the object
+    out["spatial-grip3-low-dagger-press-100-home"] = {
+        **out["spatial-grip3-low-100-home"],
+        "takeover_of": "spatial-grip3-low-100-home",
+        "takeover_when": "pressing",
+    }
+    out["spatial-grip3-low-dagger-press-100-home-ema"] = averaged(out, "spatial-grip3-low-dagger-press-100-home")
     # low grasps at the paper's count, twice as long, and their average
     out["spatial-grip3-low-100-home1k-16k"] = {**out["spatial-grip3-low-100-home"], "demos": 1000, "steps": 16_000}
     out["spatial-grip3-low-100-home1k-16k-ema"] = averaged(out, "spatial-grip3-low-100-home1k-16k")
@@ -1139,7 +1150,7 @@ def takeover_step(seed: int, max_steps: int) -> int:
 # "near": the same from the first step the tool was at the object (sim.takeover.tool_at_object),
 # where stack's grasp is decided, whether or not the fingers then closed on it
 TAKEOVER_DELAY = 30
-TAKEOVER_WHEN = ("step", "reached", "near")
+TAKEOVER_WHEN = ("step", "reached", "near", "pressing")
 
 
 def takeover_rounds(task: str, name: str) -> list[tuple[str, str]]:
@@ -1173,17 +1184,18 @@ def takeover_snapshot_tag(task: str, name: str, demos: int) -> str:
 
 
 def takeover_after_milestone(robot, task: str, seed: int, max_steps: int, stop, when: str = "reached"):
-    """``run_episode``'s ``on_step`` for takeovers "reached" and "near": sets ``stop`` once the
-    policy has met ``task``'s milestone (push: reached the object; stack: grasped it), or with
-    ``when`` "near" once the tool was at the object (``sim.takeover.tool_at_object``), and then
-    driven ``TAKEOVER_DELAY``-at-most more steps, or after ``TAKEOVER_LAST · max_steps`` steps
-    without it. Judged from privileged state by a tracker of its own (the episode's is not shared),
-    first read after the policy's first step."""
+    """``run_episode``'s ``on_step`` for takeovers "reached", "near" and "pressing": sets ``stop``
+    once the policy has met ``task``'s milestone (push: reached the object; stack: grasped it), or
+    with ``when`` "near" once the tool was at the object (``sim.takeover.tool_at_object``), or with
+    "pressing" once the tool was driven into the table (``sim.takeover.presses_table``, read from
+    the step's record), and then driven ``TAKEOVER_DELAY``-at-most more steps, or after
+    ``TAKEOVER_LAST · max_steps`` steps without it. The milestones are judged from privileged state
+    by a tracker of its own (the episode's is not shared), first read after the policy's first step."""
     from sim.demonstrators import Milestones
-    from sim.takeover import tool_at_object
+    from sim.takeover import presses_table, tool_at_object
 
-    if when not in ("reached", "near"):
-        raise ValueError(f"when must be reached or near, not {when!r}")
+    if when not in ("reached", "near", "pressing"):
+        raise ValueError(f"when must be reached, near or pressing, not {when!r}")
     tracker = Milestones(task) if when == "reached" else None
     delay = int(np.random.default_rng([seed, 18]).integers(0, TAKEOVER_DELAY + 1))
     deadline = [int(TAKEOVER_LAST * max_steps)]
@@ -1195,7 +1207,7 @@ def takeover_after_milestone(robot, task: str, seed: int, max_steps: int, stop, 
         return tracker.first_step is not None
 
     def on_step(record: dict) -> None:
-        if robot.on_sim_thread(lambda: met(robot.env.world)):
+        if presses_table(record) if when == "pressing" else robot.on_sim_thread(lambda: met(robot.env.world)):
             deadline[0] = min(deadline[0], record["step"] + 1 + delay)
         if record["step"] + 1 >= deadline[0]:
             stop.set()
@@ -1215,6 +1227,7 @@ def stage_takeover(
     step_length_m: float | None = None,
     shard: tuple[int, int] = (0, 1),
     when: str = "step",
+    approach: str = "above",
 ) -> list[Path]:
     """DAgger's states (``sim.takeover``), cached: in each of the first ``n`` training scenes the
     policy in ``base`` drives the sim robot — in this process, through the safety layer and the
@@ -1222,7 +1235,8 @@ def stage_takeover(
     least step — for :func:`takeover_step` steps (``when`` "step") or until a few steps after it
     met the task's milestone or came to the object (``when`` "reached" or "near":
     :func:`takeover_after_milestone`; folder ``takeover-<when>-<base>``), and then the scene's demonstrator takes over
-    from wherever the tool is and its correction is recorded as a demonstration. Scenes the policy
+    from wherever the tool is and its correction is recorded as a demonstration (stack's grasps
+    approached as ``approach`` says, the way the base arm's demonstrations were). Scenes the policy
     finished on its own before then, and corrections that failed, are left out (``skipped.json``
     says why). ``shard`` as :func:`stage_record`'s."""
     import tempfile
@@ -1274,7 +1288,9 @@ def stage_takeover(
                     folder.mkdir(parents=True, exist_ok=True)
                     skipped.write_text(json.dumps({"why": "the policy succeeded", "steps": result.steps}))
                     continue
-                cfg = EpisodeConfig(task=task, seed=seed, split="train", width=size[0], height=size[1], look=look)
+                cfg = EpisodeConfig(
+                    task=task, seed=seed, split="train", width=size[0], height=size[1], look=look, approach=approach
+                )
                 at_takeover = robot.on_sim_thread(partial(scene_state, robot.env.world))
                 recorded_ = robot.on_sim_thread(
                     partial(record_takeover, robot.env.world, cfg, folder, after_steps=result.steps, by=base.name)
@@ -1870,6 +1886,7 @@ def main() -> None:
                     length,
                     shard,
                     when,
+                    recording(key)[2],
                 )
             stamps[f"{name}_takeover_s"] = time.perf_counter() - t
             if args.takeover_only:

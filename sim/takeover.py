@@ -87,6 +87,26 @@ def tool_at_object(world: World, task: str) -> bool:
     return gap <= NEAR_M and down
 
 
+PRESSING_M = 0.06  # a tool centre point this low above the table, held up by the workspace, presses it
+HELD_UP_M = 0.005  # and the safety layer took this much or more off the step it was asked for
+
+
+def presses_table(step: dict) -> bool:
+    """Whether a closed loop's step (``robot.control``'s record: observed ``pose``, the asked
+    ``action``, the ``sent`` one and the safety layer's ``clipped``) drove the tool into the table:
+    the workspace clipped the command by ``HELD_UP_M`` or more and the tool's centre point was under
+    ``PRESSING_M`` above the table. (A demonstration replayed is lifted a millimetre or two at its
+    grasp, where its fingertips brush the workspace's floor: that is not pressing.) Stack's policies
+    end there short of the object, the floor holding them up while each step asks to go on down."""
+    from sim.scene import TABLE_TOP
+
+    if "workspace" not in (step.get("clipped") or []) or "sent" not in step:
+        return False
+    held_up = np.linalg.norm(np.asarray(step["action"][:3], dtype=float) - np.asarray(step["sent"][:3], dtype=float))
+    R, c = np.asarray(step["pose"]["R"], dtype=float), np.asarray(step["pose"]["c"], dtype=float)
+    return bool(held_up >= HELD_UP_M and (c + R @ TCP)[2] - TABLE_TOP < PRESSING_M)
+
+
 TIPPED_DEG = 30.0  # leaning this far from upright, an object has been knocked over
 OFF_TABLE_M = -0.05  # its centre this far below where it would stand: it fell off the table
 
@@ -137,8 +157,9 @@ def record_takeover(
     """Film the demonstrator of ``cfg.seed`` finishing the task from the world's present state.
 
     ``world`` must be the scene of ``cfg`` (task, seed, split, look) at ``cfg``'s frame rate and
-    size; it stays open. ``after_steps``, ``by`` (who had been driving) and the scene as the
-    demonstrator found it (:func:`scene_state`, ``at_start``) go into the meta's ``takeover``.
+    size; it stays open; stack's grasps are approached as ``cfg.approach`` says. ``after_steps``,
+    ``by`` (who had been driving) and the scene as the demonstrator found it (:func:`scene_state`,
+    ``at_start``) go into the meta's ``takeover``.
     """
     if len(world.spec.objects) != (1 if cfg.task == "push" else 2):
         raise ValueError(f"the world is not a {cfg.task} scene")
@@ -154,6 +175,7 @@ def record_takeover(
     start_pose(rs["hand"])  # the demonstration's start drawn and put aside: the same person's pace and tremor
     hand = Hand(rs["hand"], cfg.fps, tool_pose_of(*world.tool_pose()))
     hand.gripper_closed = bool(world.gripper_closed)
-    script = SCRIPTS[cfg.task](world, hand, rs["script"], Plan())
+    # the grasp approached the way the demonstrations it joins were (``cfg.approach``)
+    script = SCRIPTS[cfg.task](world, hand, rs["script"], Plan(approach=cfg.approach))
     takeover = {"after_steps": int(after_steps), "by": by, "at_start": scene_state(world)}
     return capture(world, script, cfg, out, extra={"takeover": takeover})

@@ -34,8 +34,12 @@ T = TypeVar("T")
 
 # how far above the table top the tool's lowest point (a fingertip corner) must stay: not into
 # the table. The demonstrators' commanded poses clear it by 2.4 mm or more; the measured tool, which
-# sags a little against what it pushes or grips, by 0.1 mm or more (20 push, 2 stack demos)
-FINGER_CLEARANCE_M = 0.0
+# sags a little against what it pushes or grips, by 0.1 mm or more (20 push, 2 stack demos), so a
+# demonstration replayed is lifted by under a millimetre at a few of its grasp's steps. At no
+# clearance a policy that drove on into the table dragged its fingertips along it: the soft contact
+# let them sink 3–4 cm and the tool pivoted about them, 30° steeper than commanded within 20 steps
+# (welded to the hand, it kept only the hand's position), a state no rigid arm would reach.
+FINGER_CLEARANCE_M = 0.00202
 
 
 def sim_safety_limits(**overrides) -> SafetyLimits:

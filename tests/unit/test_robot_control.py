@@ -12,6 +12,7 @@ from core.action import ACTION_LAYOUT
 from core.evaluation import MILESTONE, NEAR_M, failure_mode
 from robot.control import EpisodeSpec, GripperHysteresis, run_episode, step_length, to_action
 from robot.drivers import make_robot
+from robot.drivers.sim import FINGER_CLEARANCE_M
 from robot.policies import ConstantPolicy, PolicyMismatch, ReplayPolicy
 from robot.recording import read_steps
 from sim.record import EpisodeConfig, record_episode
@@ -77,8 +78,12 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
         assert m["clearance_m"] > 0 and m["to_base_m"] < m["base_radius_m"]
         assert pressing(tmp_path / "ep", split="train", seed=seed) == []  # it never pressed the table
     assert robot.frames == 3 * result.steps  # each 10 Hz step lasted its period: three 30 Hz frames
-    assert result.summary["clipped_steps"] == 0
     steps = read_steps(tmp_path / "ep")
+    # never clipped, but for a millimetre or two off a grasp's steps where the replayed fingertips
+    # (measured, sagging against the grip) come nearer the table than the floor's clearance
+    lifted = [np.linalg.norm(np.subtract(s["action"][:3], s["sent"][:3])) for s in steps if s["clipped"]]
+    assert all(s["clipped"] in ([], ["workspace"]) for s in steps)
+    assert len(lifted) <= 0.1 * len(steps) and all(h < FINGER_CLEARANCE_M for h in lifted), lifted
     assert np.allclose(steps[0]["sent"][:3], np.array(steps[0]["predicted"][:3]) * policy.scale)
 
 
@@ -165,8 +170,9 @@ def test_a_stalling_policy_is_lengthened_to_the_least_step(robots, tmp_path):
 
 
 def test_a_tool_driven_into_the_table_is_read_back_as_pressing_it(robots, tmp_path):
-    from bench.closes import PRESSING_M, grasped, pressing, small_object, start_bearing
+    from bench.closes import grasped, pressing, small_object, start_bearing
     from sim.scene import TABLE_TOP
+    from sim.takeover import PRESSING_M, presses_table
     from sim.tool import TCP
 
     robot = robots("sim", "stack")
@@ -178,6 +184,20 @@ def test_a_tool_driven_into_the_table_is_read_back_as_pressing_it(robots, tmp_pa
     pressed = pressing(tmp_path / "ep", split="train", seed=12)
     steps = read_steps(tmp_path / "ep")
     first = next(i for i, s in enumerate(steps) if "workspace" in (s["clipped"] or []))
+    assert [i for i, s in enumerate(steps) if presses_table(s)][0] >= first
+    # held up by the floor, the tool keeps the orientation it was commanded and its fingers stay out
+    # of the table (at no clearance the fingertips dragged on it and the tool pivoted 30° about them)
+    from robot.safety import GRABBER_FINGER_CORNERS
+
+    for s in steps[1:]:
+        R, c, R_cmd = (
+            np.array(s["pose"]["R"]),
+            np.array(s["pose"]["c"]),
+            np.array(steps[s["step"] - 1]["commanded"]["R"]),
+        )
+        off = np.degrees(np.arccos(np.clip((np.trace(R_cmd.T @ R) - 1) / 2, -1.0, 1.0)))
+        lowest = min((c + R @ np.array(p))[2] for p in GRABBER_FINGER_CORNERS)
+        assert off < 2.0 and lowest > TABLE_TOP - 0.001, (s["step"], off, lowest - TABLE_TOP)
     assert 10 <= len(pressed) <= result.summary["clipped_steps"] and len(pressed) <= len(steps) - first
     # read where the tool was: its gap to the small object's side across the table, at the last step
     R, c = np.array(steps[-1]["pose"]["R"]), np.array(steps[-1]["pose"]["c"])

@@ -191,6 +191,52 @@ def test_the_study_takes_over_a_few_steps_after_the_tool_came_to_the_small_objec
     assert came.outcome == "operator_stop" and 5 <= came.steps <= 5 + TAKEOVER_DELAY < never.steps
 
 
+def test_the_study_takes_over_from_a_tool_pressing_the_table_and_slides_in_along_it(tmp_path):
+    """The trigger "pressing": a few steps after a policy first drives the tool into the table (the
+    safety layer's floor holding it up), never for one that stays clear of it; the correction from
+    there, its grasp approached "low" as the demonstrations it joins, slides in at the table's height
+    up to the close, where one approached from above climbs first."""
+    import threading
+    from functools import partial
+
+    from bench.study import TAKEOVER_DELAY, TAKEOVER_LAST, takeover_after_milestone
+    from robot.recording import read_steps
+    from sim.takeover import presses_table
+
+    robot = SimRobot(SimConfig(task="stack", width=SIZE[0], height=SIZE[1]))
+    with robot:
+        never = _stopped_after(robot, tmp_path, "never", 50, task="stack", when="pressing")
+        paths, dives = {}, []
+        for approach in ("low", "above"):  # the closed loop is deterministic: the same dive each time
+            robot.reset_fault("test")
+            robot.arm("test")
+            stop = threading.Event()
+            trigger = takeover_after_milestone(robot, "stack", SEED, 100, stop, "pressing")
+            dive = np.array([0.0, 0.0, 1.0, 1, 0, 0, 0, 1, 0, 0.0])  # along the line of sight, into the table
+            spec = EpisodeSpec(task="stack", seed=SEED, split="train", max_steps=100, record_video=False)
+            policy = ConstantPolicy(dive, task="stack", step_m=0.01)
+            dived = run_episode(robot, policy, spec, tmp_path / f"dive-{approach}", stop=stop, on_step=trigger)
+            first = next(s["step"] for s in read_steps(tmp_path / f"dive-{approach}") if presses_table(s))
+            dives.append((first, dived.outcome, dived.steps))
+            cfg = EpisodeConfig(
+                task="stack", seed=SEED, split="train", width=SIZE[0], height=SIZE[1], approach=approach
+            )
+            out = tmp_path / approach
+            take = partial(record_takeover, robot.env.world, cfg, out, after_steps=dived.steps)
+            rec = robot.on_sim_thread(take)
+            meta = json.loads((out / "meta.json").read_text())
+            closed = next(f["index"] for f in meta["frames"] if f["gripper"])
+            paths[approach] = (rec.success, _tcp_path(out)[: closed + 1])
+    assert never.outcome == "operator_stop" and never.steps == int(TAKEOVER_LAST * 50)
+    assert dives[0] == dives[1]
+    first, outcome, steps = dives[0]
+    assert outcome == "operator_stop" and first + 1 <= steps <= first + 1 + TAKEOVER_DELAY < 100
+    (low_ok, low), (_, above) = paths["low"], paths["above"]
+    assert low_ok and low[0, 2] - TABLE_TOP < 0.06
+    # low: never more than a few centimetres above where it started, down at the table; above: 10 cm over the object
+    assert low[:, 2].max() < low[0, 2] + 0.03 and above[:, 2].max() > low[:, 2].max() + 0.05
+
+
 def test_the_tool_is_at_the_object_beside_it_at_grasping_height_not_above_or_away():
     from core.evaluation import DOWN_M
     from sim.takeover import NEAR_M, tool_at_object
