@@ -53,9 +53,13 @@ def sim_videos(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def processed_episode(sim_videos, tmp_path_factory):
-    """The pipeline's workspace for one simulated push episode, run once per session."""
+    """The pipeline's workspace for one simulated push episode, run once per session, on one thread:
+    the same reconstruction every run (several threads' vary with the machine's load; a clean clip's
+    median rotation error went from 0.5° alone to 1.1° beside a training run)."""
     from workers.pipeline.offline import run_offline
+    from workers.pipeline.options import PipelineOptions
 
     ws = tmp_path_factory.mktemp("processed") / "push"
-    run_offline(sim_videos["push"] / "video.mp4", ws, mask=sim_videos["push"] / "tool_mask.png")
+    mask = sim_videos["push"] / "tool_mask.png"
+    run_offline(sim_videos["push"] / "video.mp4", ws, PipelineOptions(threads=1), mask=mask)
     return ws

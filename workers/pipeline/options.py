@@ -26,12 +26,17 @@ class PipelineOptions:
     # SIFT on frames upsampled ×2 first (COLMAP's default): about 3× the reconstruction time for finer
     # trajectories on small frames; off by default (docs/benchmarks.md has both)
     upsample: bool = False
+    # COLMAP's threads (-1: every core). A run is repeatable only single-threaded: with several
+    # threads the mapper's results vary with the threads' timing, more so on a loaded machine
+    threads: int = -1
 
     def __post_init__(self) -> None:
         if self.mapper not in MAPPERS:
             raise ValueError(f"mapper must be one of {', '.join(MAPPERS)}, not {self.mapper!r}")
         if not self.frames_fps > 0:
             raise ValueError(f"frames_fps must be positive, not {self.frames_fps}")
+        if self.threads == 0 or self.threads < -1:
+            raise ValueError(f"threads must be -1 (every core) or a positive count, not {self.threads}")
 
     @classmethod
     def from_settings(cls, settings: Any) -> PipelineOptions:

@@ -146,6 +146,7 @@ def reconstruct(ctx: StageContext) -> dict:
         mask_path=_mask_for(ctx),
         max_num_features=ctx.options.max_num_features,
         first_octave=-1 if ctx.options.upsample else 0,
+        num_threads=ctx.options.threads,
     )
     if ctx.inputs.intrinsics is not None:
         # A calibration from the printed board is held fixed: its corners, seen at many tilts and
