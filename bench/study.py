@@ -1015,10 +1015,18 @@ def _tcp_floor() -> dict:
     return sim_safety_limits(workspace_lo=lo, tool_points=()).to_dict()
 
 
-# the closed loop's workspace floor: "fingers", the sim driver's own (no tool point into the table);
-# "tcp-25mm", the one before session 10 (the TCP alone, 25 mm above the table: the fingertips
-# pressed into it), for comparison
-FLOORS = {"fingers": None, "tcp-25mm": _tcp_floor}
+def _table_top_floor() -> dict:
+    from robot.drivers.sim import sim_safety_limits
+    from sim.scene import TABLE_HALF, TABLE_TOP
+
+    return sim_safety_limits(workspace_lo=(-TABLE_HALF[0], -TABLE_HALF[1] - 0.1, TABLE_TOP)).to_dict()
+
+
+# the closed loop's workspace floor: "fingers", the sim driver's own (no tool point into the table,
+# 2 mm clear of it); "tcp-25mm", the one before session 10 (the TCP alone, 25 mm above the table:
+# the fingertips pressed into it); "fingers-0mm", the one of sessions 10–27 (the fingertips down to
+# the table top itself: driven on into it they dragged and the tool pivoted), for comparison
+FLOORS = {"fingers": None, "tcp-25mm": _tcp_floor, "fingers-0mm": _table_top_floor}
 
 
 def condition(driver: str, floor: str = "fingers", least_step: str = "none") -> str:

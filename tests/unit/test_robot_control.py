@@ -189,15 +189,11 @@ def test_a_tool_driven_into_the_table_is_read_back_as_pressing_it(robots, tmp_pa
     # of the table (at no clearance the fingertips dragged on it and the tool pivoted 30° about them)
     from robot.safety import GRABBER_FINGER_CORNERS
 
-    for s in steps[1:]:
-        R, c, R_cmd = (
-            np.array(s["pose"]["R"]),
-            np.array(s["pose"]["c"]),
-            np.array(steps[s["step"] - 1]["commanded"]["R"]),
-        )
-        off = np.degrees(np.arccos(np.clip((np.trace(R_cmd.T @ R) - 1) / 2, -1.0, 1.0)))
+    assert _most_off_command_deg(steps) < 2.0
+    for s in steps:
+        R, c = np.array(s["pose"]["R"]), np.array(s["pose"]["c"])
         lowest = min((c + R @ np.array(p))[2] for p in GRABBER_FINGER_CORNERS)
-        assert off < 2.0 and lowest > TABLE_TOP - 0.001, (s["step"], off, lowest - TABLE_TOP)
+        assert lowest > TABLE_TOP - 0.001, (s["step"], lowest - TABLE_TOP)
     assert 10 <= len(pressed) <= result.summary["clipped_steps"] and len(pressed) <= len(steps) - first
     # read where the tool was: its gap to the small object's side across the table, at the last step
     R, c = np.array(steps[-1]["pose"]["R"]), np.array(steps[-1]["pose"]["c"])
@@ -210,6 +206,29 @@ def test_a_tool_driven_into_the_table_is_read_back_as_pressing_it(robots, tmp_pa
     bearing = start_bearing(tmp_path / "ep", "train", 12)
     assert seen[2] > 0 and np.sign(bearing) == np.sign(seen[0]) and abs(bearing) < 60
     assert not grasped(tmp_path / "ep")
+
+
+def _most_off_command_deg(steps) -> float:
+    """The largest angle between the tool's observed orientation and the one commanded a step before."""
+    off = 0.0
+    for s in steps[1:]:
+        R, R_cmd = np.array(s["pose"]["R"]), np.array(steps[s["step"] - 1]["commanded"]["R"])
+        off = max(off, float(np.degrees(np.arccos(np.clip((np.trace(R_cmd.T @ R) - 1) / 2, -1.0, 1.0)))))
+    return off
+
+
+def test_at_the_old_floor_a_tool_driven_into_the_table_pivots_off_its_command(tmp_path):
+    """The study's ``--floor fingers-0mm`` (sessions 10–27: the fingertips allowed down to the table
+    top itself) reproduces what the 2 mm floor ends: the same dive pivots the tool far off its command."""
+    from bench.study import FLOORS
+
+    robot = make_robot("sim", {"task": "stack", "width": 64, "height": 48, "safety": FLOORS["fingers-0mm"]()})
+    with robot:
+        robot.arm("test")
+        dive = [0.0, 0.0, 1.0, 1, 0, 0, 0, 1, 0, 0]
+        spec = EpisodeSpec(seed=12, split="train", max_steps=60, record_video=False)
+        run_episode(robot, ConstantPolicy(dive, task="stack", step_m=0.01), spec, tmp_path / "ep")
+    assert _most_off_command_deg(read_steps(tmp_path / "ep")) > 10.0
 
 
 def test_gripper_hysteresis():
