@@ -39,7 +39,7 @@ T = TypeVar("T")
 # clearance a policy that drove on into the table dragged its fingertips along it: the soft contact
 # let them sink 3–4 cm and the tool pivoted about them, 30° steeper than commanded within 20 steps
 # (welded to the hand, it kept only the hand's position), a state no rigid arm would reach.
-FINGER_CLEARANCE_M = 0.00202
+FINGER_CLEARANCE_M = 0.002
 
 
 def sim_safety_limits(**overrides) -> SafetyLimits:
