@@ -1017,9 +1017,8 @@ def _tcp_floor() -> dict:
 
 def _table_top_floor() -> dict:
     from robot.drivers.sim import sim_safety_limits
-    from sim.scene import TABLE_HALF, TABLE_TOP
 
-    return sim_safety_limits(workspace_lo=(-TABLE_HALF[0], -TABLE_HALF[1] - 0.1, TABLE_TOP)).to_dict()
+    return sim_safety_limits(finger_clearance_m=0.0).to_dict()
 
 
 # the closed loop's workspace floor: "fingers", the sim driver's own (no tool point into the table,
@@ -1214,8 +1213,13 @@ def takeover_after_milestone(robot, task: str, seed: int, max_steps: int, stop, 
         tracker.update(world)
         return tracker.first_step is not None
 
+    def came(record: dict) -> bool:
+        if when == "pressing":  # read from the step's record, not the world
+            return presses_table(record)
+        return robot.on_sim_thread(lambda: met(robot.env.world))
+
     def on_step(record: dict) -> None:
-        if presses_table(record) if when == "pressing" else robot.on_sim_thread(lambda: met(robot.env.world)):
+        if came(record):
             deadline[0] = min(deadline[0], record["step"] + 1 + delay)
         if record["step"] + 1 >= deadline[0]:
             stop.set()

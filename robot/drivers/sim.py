@@ -42,10 +42,11 @@ T = TypeVar("T")
 FINGER_CLEARANCE_M = 0.002
 
 
-def sim_safety_limits(**overrides) -> SafetyLimits:
-    """The simulated table's workspace: over the table, the fingers never into it, not too high."""
+def sim_safety_limits(finger_clearance_m: float = FINGER_CLEARANCE_M, **overrides) -> SafetyLimits:
+    """The simulated table's workspace: over the table, the fingers never into it (at least
+    ``finger_clearance_m`` above it), not too high."""
     base = dict(
-        workspace_lo=(-TABLE_HALF[0], -TABLE_HALF[1] - 0.1, TABLE_TOP + FINGER_CLEARANCE_M),
+        workspace_lo=(-TABLE_HALF[0], -TABLE_HALF[1] - 0.1, TABLE_TOP + finger_clearance_m),
         workspace_hi=(TABLE_HALF[0], TABLE_HALF[1], TABLE_TOP + 0.45),
         tcp=tuple(float(v) for v in TCP),
     )

@@ -210,11 +210,12 @@ def test_a_tool_driven_into_the_table_is_read_back_as_pressing_it(robots, tmp_pa
 
 def _most_off_command_deg(steps) -> float:
     """The largest angle between the tool's observed orientation and the one commanded a step before."""
-    off = 0.0
-    for s in steps[1:]:
-        R, R_cmd = np.array(s["pose"]["R"]), np.array(steps[s["step"] - 1]["commanded"]["R"])
-        off = max(off, float(np.degrees(np.arccos(np.clip((np.trace(R_cmd.T @ R) - 1) / 2, -1.0, 1.0)))))
-    return off
+    from core.geometry import rotation_angle
+
+    return max(
+        np.degrees(rotation_angle(np.array(steps[s["step"] - 1]["commanded"]["R"]).T @ np.array(s["pose"]["R"])))
+        for s in steps[1:]
+    )
 
 
 def test_at_the_old_floor_a_tool_driven_into_the_table_pivots_off_its_command(tmp_path):
