@@ -214,6 +214,13 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-dagger-reached-100-home"],
         "takeover_of": "spatial-dagger-reached-100-home",
     }
+    # and a third round from the second's policy (three rounds' corrections and the demonstrations)
+    out["spatial-dagger-reached3-100-home"] = {
+        **out["spatial-dagger-reached-100-home"],
+        "takeover_of": "spatial-dagger-reached2-100-home",
+    }
+    for rounds in ("2", "3"):
+        out[f"spatial-dagger-reached{rounds}-100-home-ema"] = averaged(out, f"spatial-dagger-reached{rounds}-100-home")
     # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
     # derived from them above (other looks, other recipes) are not points of it
     for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
@@ -1411,10 +1418,29 @@ def rate(k: int, n: int) -> str:
     return f"{k}/{n} = {100 * k / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
 
 
+def moved_kind(task: str, seed: int, look: str = "studio", split: str = "heldout") -> str:
+    """The kind of object the task moves in episode ``seed`` (push: the pushed one; stack: the small
+    one), as ``sim.env.GrabberEnv.reset`` draws the scene: held-out kinds are where a policy generalises."""
+    from sim.record import random_streams
+    from sim.tasks import MOVED_OBJECT, task_scene
+
+    return task_scene(random_streams(seed)["scene"], task, split, look=look).objects[MOVED_OBJECT[task]].kind
+
+
+def success_by_kind(task: str, episodes: list[dict], look: str = "studio") -> dict[str, tuple[int, int]]:
+    """Successes and episodes per moved object's kind (:func:`moved_kind`), kinds in name order."""
+    counts: dict[str, list[int]] = {}
+    for e in episodes:
+        k = counts.setdefault(moved_kind(task, e["seed"], look), [0, 0])
+        k[0] += bool(e["success"])
+        k[1] += 1
+    return {kind: (k[0], k[1]) for kind, k in sorted(counts.items())}
+
+
 def report(out: Path, task: str, driver: str = "sim") -> None:
     """The paper's table for ``task``: partial and full success (Wilson 95 %) beside offline BC-MSE."""
     partial = MILESTONE[task]
-    rows, failures = [], []
+    rows, failures, by_kind = [], [], {}
     for name in arms(task):
         folder = arm_dir(out, task, name)
         offline = json.loads((folder / "offline.json").read_text()) if (folder / "offline.json").exists() else None
@@ -1443,6 +1469,7 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
         ends = ", ".join(f"{o} {c}" for o, c in sorted(outcomes.items()))
         modes = [failure_mode(task, e["success"], e, e.get("max_steps", 150)) for e in episodes]
         if episodes:
+            by_kind[name] = success_by_kind(task, episodes, arms(task)[name].get("look", "studio"))
             failures.append(
                 f"| {name} | " + " | ".join(str(modes.count(m)) for m in (*FAILURE_MODES[task], "success")) + " |"
             )
@@ -1464,6 +1491,13 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
     print("| arm | " + " | ".join((*FAILURE_MODES[task], "success")) + " |")
     print("| --- |" + " --- |" * (len(FAILURE_MODES[task]) + 1))
     print("\n".join(failures))
+    kinds = sorted({k for counts in by_kind.values() for k in counts})
+    if kinds:
+        print(f"\n### {task} on `{driver}`: success by the held-out kind of the object moved\n")
+        print("| arm | " + " | ".join(kinds) + " |\n| --- |" + " --- |" * len(kinds))
+        for name, counts in by_kind.items():
+            cells = (f"{counts[k][0]}/{counts[k][1]}" if k in counts else "—" for k in kinds)
+            print(f"| {name} | " + " | ".join(cells) + " |")
     pipeline_report(out, task)
 
 

@@ -213,3 +213,30 @@ def test_the_detectors_labelled_frames_spread_one_per_demo_as_the_labelling_queu
     per_demo = [sum(name.startswith(f"stack_{600_000 + d}_") for name in more) for d in range(20)]
     assert len(set(more)) == 30 and sorted(set(per_demo)) == [1, 2]
     assert sorted(spread_labels(labels, budget=500)) == sorted(labels)
+
+
+def test_the_report_reads_each_episodes_object_kind_as_the_simulator_draws_it():
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    sys.path.insert(0, str(STUDY.parent.parent))
+    from bench.study import moved_kind, success_by_kind
+    from sim.env import GrabberEnv
+    from sim.tasks import MOVED_OBJECT
+
+    seeds = [700_000 + i for i in range(6)]
+    for task in ("push", "stack"):
+        env = GrabberEnv(task, width=64, height=48, look="home")
+        try:
+            drawn = []
+            for seed in seeds:
+                env.reset(seed=seed, split="heldout")
+                drawn.append(env.world.spec.objects[MOVED_OBJECT[task]].kind)
+        finally:
+            env.close()
+        assert [moved_kind(task, s, "home") for s in seeds] == drawn
+        # the look draws its rooms from the same stream, so another look may draw other kinds
+        episodes = [{"seed": s, "success": i % 2 == 0} for i, s in enumerate(seeds)]
+        counts = success_by_kind(task, episodes, "home")
+        assert sum(n for _, n in counts.values()) == len(seeds)
+        for kind, (won, n) in counts.items():
+            assert won == sum(e["success"] for e, k in zip(episodes, drawn, strict=True) if k == kind)
+            assert n == drawn.count(kind)
