@@ -63,7 +63,11 @@ def test_the_demonstrator_finishes_a_push_the_robot_took_off_course(tmp_path):
     assert np.linalg.norm(tr.c[0] - GrabberEnv.default_start(SEED)[1]) > 0.03
     # in a snapshot it stands beside the seed's own demonstration, under its own id
     ep = from_sim_episode(out)
-    assert ep.id == "takeover-takeover" and ep.labels["takeover"]["after_steps"] == 8
+    assert ep.id == "takeover-takeover-constant" and ep.labels["takeover"]["after_steps"] == 8
+    # another round's correction in the same scene, from another policy, gets another id
+    meta["takeover"]["by"] = "constant-round2"
+    (out / "meta.json").write_text(json.dumps(meta))
+    assert from_sim_episode(out).id == "takeover-takeover-constant-round2"
 
 
 def _pose_at(tcp, yaw, pitch):

@@ -147,8 +147,10 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
     truth = np.concatenate([acts.dx, acts.rot6d, grip[1:, None]], axis=1).astype(np.float32)
     objects = [o["kind"] for o in meta.get("objects", []) if o.get("role") in ("object", "top", "base")]
     # a demonstrator's correction from where a policy had taken the tool (sim.takeover), beside the
-    # same seed's demonstration
-    name = folder.name + ("-takeover" if meta.get("takeover") else "")
+    # same seed's demonstration and the other rounds' corrections there (each named by the policy
+    # that drove: DAgger's rounds take over in the same scenes)
+    takeover = meta.get("takeover")
+    name = folder.name + ("" if not takeover else "-takeover" + (f"-{takeover['by']}" if takeover.get("by") else ""))
     common = {
         "scene": f"room{meta['room']}",
         "objects": objects,
