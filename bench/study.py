@@ -26,6 +26,7 @@ aberrant demos slipped through the review and how many good ones it lost).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -1418,9 +1419,11 @@ def rate(k: int, n: int) -> str:
     return f"{k}/{n} = {100 * k / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
 
 
+@functools.cache
 def moved_kind(task: str, seed: int, look: str = "studio", split: str = "heldout") -> str:
     """The kind of object the task moves in episode ``seed`` (push: the pushed one; stack: the small
-    one), as ``sim.env.GrabberEnv.reset`` draws the scene: held-out kinds are where a policy generalises."""
+    one), as ``sim.env.GrabberEnv.reset`` draws the scene: held-out kinds are where a policy
+    generalises. Cached: every arm of a report runs the same seed list."""
     from sim.record import random_streams
     from sim.tasks import MOVED_OBJECT, task_scene
 

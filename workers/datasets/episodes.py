@@ -149,8 +149,9 @@ def from_sim_episode(folder: Path, *, frames_fps: float = 10.0, workspace: Path 
     # a demonstrator's correction from where a policy had taken the tool (sim.takeover), beside the
     # same seed's demonstration and the other rounds' corrections there (each named by the policy
     # that drove: DAgger's rounds take over in the same scenes)
-    takeover = meta.get("takeover")
-    name = folder.name + ("" if not takeover else "-takeover" + (f"-{takeover['by']}" if takeover.get("by") else ""))
+    name = folder.name
+    if meta.get("takeover"):
+        name += "-takeover" + (f"-{meta['takeover']['by']}" if meta["takeover"].get("by") else "")
     common = {
         "scene": f"room{meta['room']}",
         "objects": objects,
