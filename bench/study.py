@@ -222,6 +222,18 @@ def arms(task: str) -> dict[str, dict]:
     }
     for rounds in ("2", "3"):
         out[f"spatial-dagger-reached{rounds}-100-home-ema"] = averaged(out, f"spatial-dagger-reached{rounds}-100-home")
+    # round 3's data trained from another seed (one training is one draw of the spread), and the
+    # two trainings acting as one (the same snapshot, so the same normalisation)
+    out["spatial-dagger-reached3-100-home-seed1"] = {**out["spatial-dagger-reached3-100-home"], "seed": 1}
+    out["spatial-ens2-dagger-reached3-100-home"] = {
+        **out["spatial-dagger-reached3-100-home"],
+        "ensemble_of": ["spatial-dagger-reached3-100-home", "spatial-dagger-reached3-100-home-seed1"],
+    }
+    # the random zoom added (policy.augment: objects up to 13 % smaller or 18 % larger), the generic
+    # cure for held-out objects smaller than any trained on (the dice): on the demonstrations alone,
+    # and on round 3's data
+    for name in ("spatial-aug-100-home", "spatial-dagger-reached3-100-home"):
+        out[f"{name}-zoom"] = {**out[name], "augmentations": [*best, "zoom"]}
     # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
     # derived from them above (other looks, other recipes) are not points of it
     for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):

@@ -6,7 +6,10 @@ the augmentations, the splitting protocol's fields. The API checks a job's param
 from __future__ import annotations
 
 MODELS = ("paper", "resnet18", "spatial", "knn")
-AUGMENTATIONS = ("crop", "jitter", "rotate", "cutout", "flip")
+AUGMENTATIONS = ("crop", "jitter", "rotate", "cutout", "flip")  # the paper's: its grids, and the default
+# beyond the paper's set: a job may name them, no study grid or default includes them
+EXTRA_AUGMENTATIONS = ("zoom",)
+KNOWN_AUGMENTATIONS = AUGMENTATIONS + EXTRA_AUGMENTATIONS
 # The paper's best per task (Young et al., CoRL 2020): crop + jitter for push, rotation + jitter for stack
 PAPER_BEST_AUGMENTATIONS = {"push": ("crop", "jitter"), "stack": ("rotate", "jitter")}
 SPLITS = ("train", "val", "test")
@@ -18,12 +21,13 @@ class TrainingParamsError(ValueError):
 
 
 def check_augmentations(names: list[str] | tuple[str, ...]) -> list[str]:
-    unknown = [n for n in names if n not in AUGMENTATIONS]
+    unknown = [n for n in names if n not in KNOWN_AUGMENTATIONS]
     if unknown:
         raise TrainingParamsError(
-            f"unknown augmentation {', '.join(map(repr, unknown))}: choose from {', '.join(AUGMENTATIONS)} (or none)"
+            f"unknown augmentation {', '.join(map(repr, unknown))}: "
+            f"choose from {', '.join(KNOWN_AUGMENTATIONS)} (or none)"
         )
-    return [n for n in AUGMENTATIONS if n in names]
+    return [n for n in KNOWN_AUGMENTATIONS if n in names]
 
 
 def check_model(name: str) -> str:

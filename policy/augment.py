@@ -11,6 +11,13 @@ Names (each a flag in the training config, in the paper's set):
   with it: ``dx' = F dx``, ``dR' = F dR F``, ``F = diag(−1, 1, 1)`` (:func:`flip_actions`; an
   action chunk's future poses are mirrored the same way).
 
+Beyond the paper's set (``core.training.EXTRA_AUGMENTATIONS``: never in a study's grid or a default):
+
+- ``zoom``: the window's side scaled by a factor in [1 − 0.15, 1 + 0.15] before it is resampled to
+  ``crop × crop`` (objects look up to 13 % smaller or 18 % larger, labels kept, as for the
+  rotation); the window's centre is drawn as the crop's is, kept inside the frame where the window
+  fits (a window wider than the frame is centred, its edge pixels repeated).
+
 Images may stack several steps' frames along the channels (``(B, 3h, …)``: a policy with
 ``history``): each sample's frames then get the same draw — one crop, one angle, one mirror, the same
 jitter factors and the same box — so the frames differ only as the steps did.
@@ -36,12 +43,13 @@ import torch
 import torch.nn.functional as F
 
 from core.action import ACTION_DIM
-from core.training import AUGMENTATIONS
+from core.training import KNOWN_AUGMENTATIONS
 from policy.chunk import POSE_DIM, flip_signs
 
-NAMES = AUGMENTATIONS  # core.training: the names the API checks a job against
+NAMES = KNOWN_AUGMENTATIONS  # core.training: the names the API checks a job against
 JITTER = 0.2
 MAX_ROTATION_DEG = 5.0
+ZOOM = 0.15
 CUTOUT_PX = (10, 60)
 
 
@@ -92,9 +100,12 @@ class Augment:
             offsets = torch.floor(torch.rand(b, 2, generator=generator) * (span + 1)).clamp_(max=span)
         else:
             offsets = torch.full((b, 2), float(span // 2))
-        if "rotate" in self.names:
-            angles = (draw(b) * 2 - 1) * math.radians(MAX_ROTATION_DEG)
-            images = _rotated_crop(_as_float(images), offsets.to(dev), angles, self.crop)
+        if "rotate" in self.names or "zoom" in self.names:
+            angles = (draw(b) * 2 - 1) * math.radians(MAX_ROTATION_DEG) if "rotate" in self.names else torch.zeros(b)
+            scales = 1 + (draw(b) * 2 - 1) * ZOOM if "zoom" in self.names else torch.ones(b)
+            centres = _window_centres(offsets.to(dev), scales.to(dev), images.shape[-1], self.crop)
+            padding = "border" if "zoom" in self.names else "zeros"
+            images = _warped_crop(_as_float(images), centres, angles.to(dev), scales.to(dev), self.crop, padding)
         else:
             # crop first: the rest then touches 224² pixels, and uint8 ones until here
             images = _as_float(_crop(images, offsets.long().tolist(), self.crop))
@@ -125,18 +136,31 @@ def _crop(images: torch.Tensor, offsets: list[list[int]], crop: int) -> torch.Te
     return out
 
 
-def _rotated_crop(images: torch.Tensor, offsets: torch.Tensor, angles: torch.Tensor, crop: int) -> torch.Tensor:
-    """Crop and rotation in one resampling: output pixel centres map onto input pixel centres
-    exactly when the angle is 0 (``align_corners=False``)."""
+def _window_centres(offsets: torch.Tensor, scales: torch.Tensor, size: int, crop: int) -> torch.Tensor:
+    """Each window's centre in pixels ``(B, 2)``: the crop's offsets ``(B, 2)`` read as a fraction of
+    their span, laid over the span a window of side ``crop · scale`` has in the frame (the crop's own
+    centres at scale 1; the frame's centre for a window wider than it)."""
+    span = size - crop
+    u = offsets / span if span > 0 else torch.full_like(offsets, 0.5)
+    side = (crop * scales).view(-1, 1)
+    return side / 2 + u * (size - side).clamp(min=0) + (size - side).clamp(max=0) / 2
+
+
+def _warped_crop(
+    images: torch.Tensor, centres: torch.Tensor, angles: torch.Tensor, scales: torch.Tensor, crop: int, padding: str
+) -> torch.Tensor:
+    """Crop, rotation and zoom in one resampling: the window of side ``crop · scale`` about
+    ``centres`` (pixels), turned by ``angles``; output pixel centres map onto input pixel centres
+    exactly at angle 0 and scale 1 (``align_corners=False``)."""
     size = images.shape[-1]
-    k = crop / size
+    k = crop * scales / size
     cos, sin = torch.cos(angles), torch.sin(angles)
-    centre = (2 * (offsets + crop / 2) / size) - 1  # the window's centre, normalised
+    centre = 2 * centres / size - 1  # normalised
     theta = torch.stack(
         [torch.stack([k * cos, -k * sin, centre[:, 0]], 1), torch.stack([k * sin, k * cos, centre[:, 1]], 1)], 1
     )
     grid = F.affine_grid(theta.to(images.dtype), [images.shape[0], images.shape[1], crop, crop], align_corners=False)
-    return F.grid_sample(images, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    return F.grid_sample(images, grid, mode="bilinear", padding_mode=padding, align_corners=False)
 
 
 def _jitter_(images: torch.Tensor, factors: torch.Tensor) -> None:

@@ -19,7 +19,7 @@ import json
 import click
 
 from core.training import AUGMENTATIONS as NAMES
-from core.training import IDLE_STEPS, MODELS
+from core.training import EXTRA_AUGMENTATIONS, IDLE_STEPS, MODELS
 
 # torch and the training code load inside the commands: `demoat --help` stays light
 
@@ -60,7 +60,8 @@ def cli() -> None:
     "--augment",
     default="paper",
     show_default=True,
-    help=f"comma-separated from {', '.join(NAMES)}; 'paper' for all, 'none' for none",
+    help=f"comma-separated from {', '.join(NAMES + EXTRA_AUGMENTATIONS)}; 'paper' for all the paper's "
+    f"({', '.join(NAMES)}), 'none' for none",
 )
 @click.option("--steps", type=int, default=10_000, show_default=True)
 @click.option("--batch-size", type=int, default=16, show_default=True)

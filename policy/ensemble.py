@@ -5,12 +5,16 @@ Trainings of one recipe on one dataset differ in closed loop far more than their
 actions at run time is the classic cure for that variance. Each step, every member sees the frame
 (with its own history and action-chunk ensemble, as it would alone). The ensemble then acts on:
 
-- the mean translation (the members must share one normalisation, so their units agree);
+- the mean translation, in metres: each member's translation is scaled by its own step length
+  (``median_metric_step_m / median_step_norm``) and the mean expressed in the first member's units,
+  so members trained on different datasets (DAgger's rounds, each with its own corrections) act as
+  one; the ensemble's config keeps the first member's normalisation;
 - the mean of the 6D rotations, made orthonormal again (Gram–Schmidt, as one policy's are);
 - the mean probability that the gripper is closed.
 
-Members must agree on the task, the action layout and the translation's normalisation (median
-normalised and metric step); anything else is refused with :class:`EnsembleMismatch`.
+Members must agree on the task and the action layout; a member whose normalisation has no metric
+step (labels of unknown scale) must share the others' normalisation exactly, since its units cannot
+be related to theirs. Anything else is refused with :class:`EnsembleMismatch`.
 
 Example::
 
@@ -30,11 +34,11 @@ import numpy as np
 from core.action import MAX_ENSEMBLE_MEMBERS
 from policy.runtime import LoadedPolicy, combine_actions, load_policy
 
-SHARED = ("median_step_norm", "median_metric_step_m")  # the translation's units: the members' must agree
+SHARED = ("median_step_norm", "median_metric_step_m")  # the translation's normalisation (the first member's is kept)
 
 
 class EnsembleMismatch(ValueError):
-    """Members that cannot act as one (another task, action layout or translation normalisation)."""
+    """Members that cannot act as one (another task or action layout, or translations of unrelatable units)."""
 
 
 def _check_count(n: int) -> None:
@@ -58,14 +62,23 @@ class EnsemblePolicy:
                         f"members disagree on {key}: {first.get(key)!r} ({first.get('path')}) and "
                         f"{c.get(key)!r} ({c.get('path')})"
                     )
-            for key in SHARED:
-                a, b = first.get(key), c.get(key)
-                if (a is None) != (b is None) or (a is not None and not math.isclose(a, b, rel_tol=1e-6)):
-                    raise EnsembleMismatch(
-                        f"members disagree on {key} ({a} and {b}): their translations are in different "
-                        "units; train them on the same dataset"
-                    )
         self.members = list(members)
+        # each member's translation into the first member's units (1 where they share one normalisation)
+        units = [_unit(m.config) for m in self.members]
+        if all(u is not None for u in units):
+            scales = [u / units[0] for u in units]
+        else:
+            for m in self.members[1:]:
+                for key in SHARED:
+                    a, b = first.get(key), m.config.get(key)
+                    if (a is None) != (b is None) or (a is not None and not math.isclose(a, b, rel_tol=1e-6)):
+                        raise EnsembleMismatch(
+                            f"members disagree on {key} ({a} and {b}) and not every one has a metric step "
+                            "(median_metric_step_m), so their translations cannot be put in one unit; "
+                            "train them on the same dataset or on labels of known scale"
+                        )
+            scales = [1.0] * len(self.members)
+        self.scales = np.array(scales, dtype=np.float32)
         self.history = max(m.history for m in self.members)
         self.config = {
             **{k: first.get(k) for k in ("task", "action_layout", "action_dim", *SHARED)},
@@ -78,17 +91,29 @@ class EnsemblePolicy:
             "snapshot_hash": first.get("snapshot_hash"),
         }
 
+    def _combined(self, actions: np.ndarray) -> np.ndarray:
+        """``(K, …, 10)``: the members' actions → their combination, translations in one unit."""
+        actions = np.array(actions, dtype=np.float32)
+        actions[..., :3] *= self.scales.reshape((-1,) + (1,) * (actions.ndim - 1))
+        return combine_actions(actions)
+
     def predict(self, image_rgb_uint8: np.ndarray) -> np.ndarray:
         """One RGB uint8 frame → the members' combined action ``(10,)``."""
-        return combine_actions(np.stack([m.predict(image_rgb_uint8) for m in self.members]))
+        return self._combined(np.stack([m.predict(image_rgb_uint8) for m in self.members]))
 
     def predict_batch(self, images: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
         """Each frame's combined action ``(B, 10)`` (with history: one episode's consecutive steps)."""
-        return combine_actions(np.stack([m.predict_batch(images) for m in self.members]))
+        return self._combined(np.stack([m.predict_batch(images) for m in self.members]))
 
     def reset(self) -> None:
         for m in self.members:
             m.reset()
+
+
+def _unit(config: dict) -> float | None:
+    """A member's step length per normalised unit of translation (metres), or None without a metric step."""
+    metric, norm = config.get("median_metric_step_m"), config.get("median_step_norm")
+    return float(metric) / float(norm) if metric and norm else None
 
 
 def load_ensemble(

@@ -101,6 +101,8 @@ def test_an_admin_builds_a_dataset_trains_on_it_and_accepts_the_policy_from_the_
     for name, value in TINY.items():
         page.fill(f"#train input[name={name}]", value)
     assert page.is_checked("#train input[value=crop]") and page.is_checked("#train input[value=jitter]")
+    assert not page.is_checked("#train input[value=zoom]")  # beyond the paper's set: only when asked for
+    page.check("#train input[value=zoom]")
     page.click("#train-input summary")  # the policy sees this and the last step's frames; idle steps teach the gripper
     page.select_option("#train select[name=history]", "2")
     page.select_option("#train select[name=idle]", "gripper")
@@ -108,7 +110,7 @@ def test_an_admin_builds_a_dataset_trains_on_it_and_accepts_the_policy_from_the_
     page.wait_for_selector("#train-follow")
     job_id = int(page.get_attribute("#train-follow", "href").split("job=")[1])
     job = httpx.get(f"{live_server}/api/jobs/{job_id}", headers=admin.headers).json()
-    assert job["params"]["steps"] == 8 and job["params"]["augmentations"] == ["crop", "jitter"]
+    assert job["params"]["steps"] == 8 and job["params"]["augmentations"] == ["crop", "jitter", "zoom"]
     assert job["params"]["preprocess"] == {"size": 240, "crop": 224, "history": 2}
     assert job["params"]["idle_steps"] == "gripper" and job["params"]["min_step_norm"] == 0.05
 

@@ -122,3 +122,29 @@ def test_rotation_turns_each_sample_by_its_own_angle_within_five_degrees():
     tilt = torch.rad2deg(torch.atan((col_top - col_bottom) / (203 - 20)))
     assert tilt.abs().max() <= 5.2 and tilt.std() > 1.0  # per sample, within ±5°
     assert (tilt > 0).any() and (tilt < 0).any()
+
+
+def test_zoom_scales_each_sample_within_fifteen_percent_and_keeps_the_labels():
+    x = torch.zeros(32, 3, 240, 240)
+    x[..., 100:140, 100:140] = 1.0  # a 40-px square at the frame's centre
+    a = torch.from_numpy(random_actions(32)).float()
+    out, out_a = Augment(["zoom"])(x, a, torch.Generator().manual_seed(4))
+    assert out.shape == (32, 3, 224, 224)
+    side = out[:, 0].sum((1, 2)).sqrt()  # the square's side in the output, from its area
+    assert (side >= 40 / 1.15 - 0.5).all() and (side <= 40 / 0.85 + 0.5).all()
+    assert (side < 38).any() and (side > 42).any() and side.std() > 1.5  # smaller and larger, per sample
+    torch.testing.assert_close(out_a, a)
+    # the square stays centred: zoom alone moves no window off the frame's centre
+    rows = torch.arange(224, dtype=torch.float32)
+    col = (out[:, 0].sum(1) * rows).sum(1) / out[:, 0].sum((1, 2))
+    assert (col - 111.5).abs().max() < 0.5
+
+
+def test_zoom_with_the_crop_keeps_the_window_in_the_frame_and_its_edge_unpadded():
+    x = torch.full((64, 3, 240, 240), 0.5)
+    out, _ = Augment(["crop", "zoom"])(x, torch.zeros(64, 10), torch.Generator().manual_seed(7))
+    torch.testing.assert_close(out, torch.full_like(out, 0.5))  # no black border where a window overhangs
+    ramp = torch.arange(240, dtype=torch.float32).view(1, 1, 1, 240).expand(64, 3, 240, 240) / 240
+    out, _ = Augment(["crop", "zoom"])(ramp, torch.zeros(64, 10), torch.Generator().manual_seed(7))
+    left = out[:, 0, 112, 0] * 240  # the window's left edge, in the frame's columns
+    assert left.min() >= -0.5 and left.std() > 2  # inside the frame, and drawn per sample

@@ -22,6 +22,7 @@ def folders(tmp_path_factory):
         "h2": checkpoint(root / "h2", 2, history=2),
         "stack": checkpoint(root / "stack", 3, task="stack"),
         "other-norm": checkpoint(root / "other", 4, norm={"median_step_norm": 0.4, "median_metric_step_m": 0.006}),
+        "no-metric": checkpoint(root / "no-metric", 5, norm={"median_step_norm": 0.4}),
     }
 
 
@@ -74,9 +75,25 @@ def test_members_of_other_histories_step_by_step_as_offline(folders, synthetic_s
     np.testing.assert_allclose(policy.predict(images[0]), offline[0], atol=1e-5)
 
 
+def test_members_of_other_normalisations_average_their_steps_in_metres(folders):
+    # a: 0.006 m per 0.5 normalised (0.012 m per unit); other-norm: 0.006 m per 0.4 (0.015 m per unit)
+    images = frames(5, seed=1)
+    a, o = load_policy(folders["a"]).predict_batch(images), load_policy(folders["other-norm"]).predict_batch(images)
+    both = load_ensemble([folders["a"], folders["other-norm"]], task="push")
+    got = both.predict_batch(images)
+    metres = (a[:, :3] * 0.012 + o[:, :3] * 0.015) / 2
+    np.testing.assert_allclose(got[:, :3] * 0.012, metres, atol=1e-7)  # in the first member's units
+    assert not np.allclose(got[:, :3], (a[:, :3] + o[:, :3]) / 2, atol=1e-4)  # not the plain mean
+    assert both.config["median_step_norm"] == 0.5 and both.config["median_metric_step_m"] == 0.006
+    np.testing.assert_allclose(both.predict(images[0]), got[0], atol=1e-6)  # step by step alike
+    # the other way round: the first member's units again
+    swapped = load_ensemble([folders["other-norm"], folders["a"]]).predict_batch(images)
+    np.testing.assert_allclose(swapped[:, :3] * 0.015, metres, atol=1e-7)
+
+
 def test_members_that_cannot_act_as_one_are_refused(folders):
-    with pytest.raises(EnsembleMismatch, match="median_step_norm"):
-        load_ensemble([folders["a"], folders["other-norm"]])
+    with pytest.raises(EnsembleMismatch, match="median_step_norm.*metric step"):
+        load_ensemble([folders["a"], folders["no-metric"]])  # its units cannot be related to a's
     with pytest.raises(EnsembleMismatch, match="task"):
         load_ensemble([folders["a"], folders["stack"]])
     with pytest.raises(ValueError, match="stack"):  # the episode's task refuses the member itself
@@ -94,7 +111,7 @@ def test_an_ensemble_runs_through_the_controller_and_bad_ones_are_refused(folder
             ({"kind": "ensemble", "members": []}, "members"),
             ({"kind": "ensemble", "members": [members[0], {"kind": "replay", "path": "x"}]}, "checkpoints"),
             ({"kind": "ensemble", "members": [members[0], {"path": str(folders["stack"])}]}, "stack"),
-            ({"kind": "ensemble", "members": [members[0], {"path": str(folders["other-norm"])}]}, "median_step_norm"),
+            ({"kind": "ensemble", "members": [members[0], {"path": str(folders["no-metric"])}]}, "median_step_norm"),
             ({"kind": "ensemble", "members": [members[0], {"path": "/nowhere"}]}, "does not exist"),
             # counted before anything is fetched: these URLs would fail to download
             (
