@@ -1452,10 +1452,47 @@ def success_by_kind(task: str, episodes: list[dict], look: str = "studio") -> di
     return {kind: (k[0], k[1]) for kind, k in sorted(counts.items())}
 
 
+SHORT_OR_OFF = FAILURE_MODES["push"][3]  # core.evaluation's "pushed it short of the target or off line"
+
+
+def line_misses(episodes: list[dict]) -> dict | None:
+    """Push's episodes that failed :data:`SHORT_OR_OFF`, split by where the object ended against the
+    line from where it stood to the target (``sim.demonstrators.Milestones``' ``along_line_m`` and
+    ``across_line_m``): *off line* — further than the target's radius off the line, so no push along
+    it could have ended in the circle; *short* — near enough the line but not yet at the circle;
+    *past* — pushed beyond it. With the medians of the line still ahead of the object and of its
+    distance off the line (metres). None where no such episode records them (older records)."""
+    from sim.scene import TARGET_RADIUS
+
+    misses = [
+        e
+        for e in episodes
+        if "along_line_m" in e and failure_mode("push", e["success"], e, e.get("max_steps", 150)) == SHORT_OR_OFF
+    ]
+    if not misses:
+        return None
+    out = {"off line": 0, "short": 0, "past": 0}
+    ahead, off = [], []
+    for e in misses:
+        left, across = e["start_to_target_m"] - e["along_line_m"], abs(e["across_line_m"])
+        ahead.append(left)
+        off.append(across)
+        if across > TARGET_RADIUS:
+            out["off line"] += 1
+        else:
+            out["short" if left > 0 else "past"] += 1
+    return {
+        **out,
+        "episodes": len(misses),
+        "median_ahead_m": float(np.median(ahead)),
+        "median_off_m": float(np.median(off)),
+    }
+
+
 def report(out: Path, task: str, driver: str = "sim") -> None:
     """The paper's table for ``task``: partial and full success (Wilson 95 %) beside offline BC-MSE."""
     partial = MILESTONE[task]
-    rows, failures, by_kind = [], [], {}
+    rows, failures, by_kind, lines = [], [], {}, {}
     for name in arms(task):
         folder = arm_dir(out, task, name)
         offline = json.loads((folder / "offline.json").read_text()) if (folder / "offline.json").exists() else None
@@ -1485,6 +1522,8 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
         modes = [failure_mode(task, e["success"], e, e.get("max_steps", 150)) for e in episodes]
         if episodes:
             by_kind[name] = success_by_kind(task, episodes, arms(task)[name].get("look", "studio"))
+            if task == "push" and (split := line_misses(episodes)):
+                lines[name] = split
             failures.append(
                 f"| {name} | " + " | ".join(str(modes.count(m)) for m in (*FAILURE_MODES[task], "success")) + " |"
             )
@@ -1513,6 +1552,17 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
         for name, counts in by_kind.items():
             cells = (f"{counts[k][0]}/{counts[k][1]}" if k in counts else "—" for k in kinds)
             print(f"| {name} | " + " | ".join(cells) + " |")
+    if lines:
+        print(f"\n### {task} on `{driver}`: {SHORT_OR_OFF}, against the line from the object's start to the target\n")
+        print(
+            "| arm | episodes | off line (over the target's radius) | short | past the target "
+            "| median line ahead cm | median off the line cm |\n| --- | --- | --- | --- | --- | --- | --- |"
+        )
+        for name, m in lines.items():
+            print(
+                f"| {name} | {m['episodes']} | {m['off line']} | {m['short']} | {m['past']} "
+                f"| {100 * m['median_ahead_m']:.1f} | {100 * m['median_off_m']:.1f} |"
+            )
     pipeline_report(out, task)
 
 

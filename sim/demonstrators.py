@@ -358,9 +358,10 @@ class Milestones:
     what tells one failure from another (``core.evaluation.failure_mode``): how near the tool's
     centre point came to the object's side (across the table; on stack also while it was down at
     the small object, no higher than ``core.evaluation.DOWN_M`` above its top), when the milestone was first met,
-    and where the object ended — push: its distance to the target at the start and now; stack: how
-    high above the large object's top it was carried and how far it ends from the large object's
-    centre."""
+    and where the object ended — push: its distance to the target at the start and now, and how far
+    it has come along the line from where it stood to the target (``along_line_m``) and off it
+    (``across_line_m``, signed: positive to the line's left seen from above); stack: how high above
+    the large object's top it was carried and how far it ends from the large object's centre."""
 
     def __init__(self, task: str) -> None:
         self.task = task
@@ -388,6 +389,12 @@ class Milestones:
             self.closest = min(self.closest, gap)
             if self.task == "stack" and down:
                 self.closest_low = min(self.closest_low, gap)
+        if self.task == "push":  # the object's way so far, along the line from its start to the target and off it
+            line = np.array(world.spec.target) - self.start[:2]
+            u = line / max(float(np.linalg.norm(line)), 1e-9)
+            moved = p[:2] - self.start[:2]
+            self.last["along_line_m"] = round(float(u @ moved), 4)
+            self.last["across_line_m"] = round(float(u[0] * moved[1] - u[1] * moved[0]), 4)
         self.moved = max(self.moved, float(np.linalg.norm(p[:2] - self.start[:2])))
         self.lifted = max(self.lifted, float(p[2] - self.start[2]))
         if self.task == "stack":

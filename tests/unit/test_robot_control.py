@@ -3,6 +3,7 @@ reproduces their success through safety and the drivers; step length, gripper hy
 streaming with late actions dropped, and the episode record."""
 
 import json
+import math
 import time
 
 import numpy as np
@@ -62,6 +63,11 @@ def test_the_oracle_reproduces_each_demonstration_at_10_hz(demos, robots, task, 
     assert m["closest_gap_m"] < NEAR_M  # the tool's centre came to the object
     if task == "push":  # the object ended nearer the target than it started, inside the circle
         assert m["to_target_m"] < TARGET_RADIUS < m["start_to_target_m"]
+        # its way along the start–target line and off it: what is left of the line and the offset
+        # make up its distance to the target
+        left = m["start_to_target_m"] - m["along_line_m"]
+        assert math.hypot(left, m["across_line_m"]) == pytest.approx(m["to_target_m"], abs=2e-4)
+        assert m["along_line_m"] > m["start_to_target_m"] - TARGET_RADIUS and abs(m["across_line_m"]) < TARGET_RADIUS
     else:  # came down to the small object, carried it above the large object's top and put it down on it
         assert m["closest_low_gap_m"] < NEAR_M
         from bench.closes import CLIMBED_M, closes, end_height, plot, pressing, where
@@ -130,6 +136,7 @@ def test_the_episode_record(demos, robots, tmp_path):
     m = summary["milestones"]
     assert m["reached"] is False and m["object_moved_m"] < 0.01 and m["reached_at_step"] is None
     assert m["to_target_m"] == m["start_to_target_m"] > TARGET_RADIUS  # nothing moved it
+    assert abs(m["along_line_m"]) < 0.01 and abs(m["across_line_m"]) < 0.01
     assert failure_mode("push", False, m, 8) == (
         "never near the object" if m["closest_gap_m"] > NEAR_M else "passed beside the object"
     )

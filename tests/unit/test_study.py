@@ -240,3 +240,37 @@ def test_the_report_reads_each_episodes_object_kind_as_the_simulator_draws_it():
         for kind, (won, n) in counts.items():
             assert won == sum(e["success"] for e, k in zip(episodes, drawn, strict=True) if k == kind)
             assert n == drawn.count(kind)
+
+
+def test_the_report_splits_pushes_short_of_the_target_from_those_off_its_line():
+    import math
+
+    sys.path.insert(0, str(STUDY.parent.parent))
+    from bench.study import line_misses
+
+    def episode(along, across, success=False):
+        start = 0.2  # the object stood 20 cm from the target
+        return {
+            "success": success,
+            "reached": True,
+            "closest_gap_m": 0.0,
+            "start_to_target_m": start,
+            "to_target_m": math.hypot(start - along, across),
+            "along_line_m": along,
+            "across_line_m": across,
+        }
+
+    episodes = [
+        episode(0.19, -0.08),  # 8 cm off the line: off line, though level with the target
+        episode(0.10, 0.01),  # half way along the line: short
+        episode(0.04, 0.0),  # short
+        episode(0.30, 0.02),  # beyond the circle on the line: past
+        episode(0.2, 0.0, success=True),  # a success is no miss
+        episode(-0.05, 0.0),  # pushed away from the target: another failure mode
+        {"success": False, "reached": True, "closest_gap_m": 0.0, "start_to_target_m": 0.2, "to_target_m": 0.1},
+    ]
+    got = line_misses(episodes)
+    assert (got["episodes"], got["off line"], got["short"], got["past"]) == (4, 1, 2, 1)
+    assert got["median_ahead_m"] == pytest.approx((0.01 + 0.10) / 2)  # of 0.01, 0.10, 0.16, -0.10
+    assert got["median_off_m"] == pytest.approx((0.01 + 0.02) / 2)  # of 0.08, 0.01, 0, 0.02
+    assert line_misses(episodes[4:]) is None  # no miss of that kind recorded with its line
