@@ -229,6 +229,12 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-dagger-reached3-100-home"],
         "ensemble_of": ["spatial-dagger-reached3-100-home", "spatial-dagger-reached3-100-home-seed1"],
     }
+    # DAgger's last two rounds acting as one: different snapshots, their steps averaged in metres
+    # (policy.ensemble); round 3 first, so the ensemble speaks in its units and runs on its snapshot
+    out["spatial-ens-dagger-reached23-100-home"] = {
+        **out["spatial-dagger-reached3-100-home"],
+        "ensemble_of": ["spatial-dagger-reached3-100-home", "spatial-dagger-reached2-100-home"],
+    }
     # the random zoom added (policy.augment: objects up to 13 % smaller or 18 % larger), the generic
     # cure for held-out objects smaller than any trained on (the dice): on the demonstrations alone,
     # and on round 3's data
