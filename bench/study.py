@@ -240,6 +240,10 @@ def arms(task: str) -> dict[str, dict]:
     # and on round 3's data
     for name in ("spatial-aug-100-home", "spatial-dagger-reached3-100-home"):
         out[f"{name}-zoom"] = {**out[name], "augmentations": [*best, "zoom"]}
+    # the demonstrations' lift and retreat after the push not imitated (bench.study.after_push): the
+    # closed loop ends when the object is in the circle, so no policy needs to lift away; the short
+    # pushes of session 30 lifted off before the object was there
+    out["spatial-aug-100-home-noretreat"] = {**out["spatial-aug-100-home"], "retreat": "unimitated"}
     # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
     # derived from them above (other looks, other recipes) are not points of it
     for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
@@ -653,6 +657,26 @@ def after_release(gripper: np.ndarray) -> list[int]:
     return list(range(int(released[-1]) + 2, len(closed))) if len(released) else []
 
 
+PUSH_HEIGHT_BAND_M = 0.01  # push: the tool's centre point this near its lowest is at pushing height
+
+
+def after_push(folder: Path, steps: int) -> list[int]:
+    """A push demonstration's steps (of ``steps``, at the snapshot's 10 Hz sampling) from the last
+    frame at pushing height on (the tool's centre point within ``PUSH_HEIGHT_BAND_M`` of its lowest,
+    from the recording's ground-truth poses): the lift and retreat once the object is in the circle.
+    Empty when the demonstration ends at pushing height."""
+    from core.trajectory import read_tum
+    from sim.tool import TCP
+    from workers.datasets.episodes import sample_every
+
+    meta = json.loads((folder / "meta.json").read_text())
+    gt = read_tum(folder / "groundtruth.txt")
+    index = np.arange(0, len(gt.c), sample_every(meta["fps"], 10.0))[: steps + 1]
+    z = (gt.c[index] + gt.R[index] @ TCP)[:, 2]
+    last = int(np.flatnonzero(z <= z.min() + PUSH_HEIGHT_BAND_M)[-1])
+    return list(range(last, steps))
+
+
 def stage_snapshot(
     task: str,
     train: list[Path],
@@ -664,9 +688,10 @@ def stage_snapshot(
 ) -> Path:
     """A snapshot of ``train`` (held-out demos as "test"); ``labels`` "pipeline…": the pipeline's
     labels from ``workspaces`` (demo name → workspace), the ground truth beside them. ``retreat``
-    False: the training demos' steps after their last release are not imitated (their frames seen,
-    the gripper's state learnt, the motion not: a closed loop ends at the stack's success, so no
-    policy needs to climb away from it)."""
+    False: the training demos' steps after their last release (stack) or from their last frame at
+    pushing height (push, :func:`after_push`) are not imitated (their frames seen, the gripper's
+    state learnt, the motion not: a closed loop ends at the task's success, so no policy needs to
+    climb away from it)."""
     from tqdm import tqdm
 
     from policy.snapshot import SnapshotError, assign_splits, write_snapshot
@@ -690,7 +715,8 @@ def stage_snapshot(
         if labels == "ground_truth-slips":  # session 7's arm: the slips imitated as recorded
             ep.unimitated = []
         if not retreat and f not in heldout:
-            ep.unimitated = sorted(set(ep.unimitated) | set(after_release(ep.actions[:, GRIPPER])))
+            away = after_push(f, len(ep.actions)) if task == "push" else after_release(ep.actions[:, GRIPPER])
+            ep.unimitated = sorted(set(ep.unimitated) | set(away))
         eps.append(ep)
     assign_splits(eps, val_fraction=0.1, seed=0)
     for ep in eps:

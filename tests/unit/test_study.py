@@ -147,6 +147,29 @@ def test_a_stack_snapshot_without_the_retreat_leaves_its_climb_unimitated(tmp_pa
     assert all(not e.unimitated for e in whole.episodes) and not test.unimitated  # held out: scored as recorded
 
 
+def test_a_push_snapshot_without_the_retreat_leaves_the_lift_after_the_push_unimitated(tmp_path):
+    sys.path.insert(0, str(STUDY.parent.parent))
+    from bench.study import PUSH_HEIGHT_BAND_M, after_push, stage_record, stage_snapshot
+    from core.trajectory import read_tum
+    from policy.snapshot import load_snapshot
+    from sim.tool import TCP
+
+    (demo,) = stage_record("push", 1, "train", tmp_path, (96, 72))
+    (held,) = stage_record("push", 1, "heldout", tmp_path, (96, 72))
+    cut = load_snapshot(stage_snapshot("push", [demo], [held], tmp_path, retreat=False))
+    train = {e.split != "test": e for e in cut.episodes}[True]
+    test = {e.split != "test": e for e in cut.episodes}[False]
+    away = after_push(demo, train.steps)
+    assert len(away) >= 5 and set(train.unimitated) == set(away) and away[-1] == train.steps - 1
+    assert not test.unimitated  # held out: scored as recorded
+    # the steps left out start at the last frame at pushing height and climb from there
+    gt = read_tum(demo / "groundtruth.txt")
+    z = (gt.c + gt.R @ TCP)[:, 2][::3][: train.steps + 1]
+    assert z[away[0]] <= z.min() + PUSH_HEIGHT_BAND_M < z[away[0] + 1]
+    assert (z[away[0] + 1 :] > z.min() + PUSH_HEIGHT_BAND_M).all() and z[-1] > z.min() + 0.08
+    assert json.loads((demo / "meta.json").read_text())["success"]  # the push was done before the lift
+
+
 def test_a_later_shard_stops_with_a_clear_message_when_the_first_shard_never_writes_the_detector(tmp_path):
     # shard 0 trains the finger detector and the others wait for it; if shard 0 died they must not wait for ever
     sys.path.insert(0, str(STUDY.parent.parent))
