@@ -242,7 +242,7 @@ def arms(task: str) -> dict[str, dict]:
         out[f"{name}-zoom"] = {**out[name], "augmentations": [*best, "zoom"]}
     # the demonstrations' lift and retreat after the push not imitated (bench.study.after_push): the
     # closed loop ends when the object is in the circle, so no policy needs to lift away; the short
-    # pushes of session 30 lifted off before the object was there
+    # pushes of session 30 lifted off before the object was there (it made 6/50, the base 21)
     out["spatial-aug-100-home-noretreat"] = {**out["spatial-aug-100-home"], "retreat": "unimitated"}
     # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
     # derived from them above (other looks, other recipes) are not points of it
