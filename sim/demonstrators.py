@@ -367,6 +367,7 @@ class Milestones:
         self.task = task
         self.index = MOVED_OBJECT[task]
         self.start: np.ndarray | None = None
+        self.line: np.ndarray | None = None  # push: the unit direction from the object's start to the target
         self.moved = 0.0
         self.lifted = 0.0
         self.closest = float("inf")
@@ -383,6 +384,8 @@ class Milestones:
             self.start = p.copy()
             if self.task == "push":
                 self.last["start_to_target_m"] = self.last["to_target_m"]
+                line = np.array(world.spec.target) - self.start[:2]
+                self.line = line / max(float(np.linalg.norm(line)), 1e-9)
         else:
             self.steps += 1
             gap, down = tool_beside(world, self.index)
@@ -390,9 +393,7 @@ class Milestones:
             if self.task == "stack" and down:
                 self.closest_low = min(self.closest_low, gap)
         if self.task == "push":  # the object's way so far, along the line from its start to the target and off it
-            line = np.array(world.spec.target) - self.start[:2]
-            u = line / max(float(np.linalg.norm(line)), 1e-9)
-            moved = p[:2] - self.start[:2]
+            u, moved = self.line, p[:2] - self.start[:2]
             self.last["along_line_m"] = round(float(u @ moved), 4)
             self.last["across_line_m"] = round(float(u[0] * moved[1] - u[1] * moved[0]), 4)
         self.moved = max(self.moved, float(np.linalg.norm(p[:2] - self.start[:2])))
