@@ -244,6 +244,18 @@ def arms(task: str) -> dict[str, dict]:
     # closed loop ends when the object is in the circle, so no policy needs to lift away; the short
     # pushes of session 30 lifted off before the object was there (it made 6/50, the base 21)
     out["spatial-aug-100-home-noretreat"] = {**out["spatial-aug-100-home"], "retreat": "unimitated"}
+    # DAgger taken over where the short pushes go wrong: a few steps after the tool, having reached
+    # the object, lifts off it (takeover "lifted"), so the corrections start from the very states
+    # the policy leaves the object in; round 1 from the base arm, round 2 from round 1's policy
+    out["spatial-dagger-lifted-100-home"] = {
+        **out["spatial-aug-100-home"],
+        "takeover_of": "spatial-aug-100-home",
+        "takeover_when": "lifted",
+    }
+    out["spatial-dagger-lifted2-100-home"] = {
+        **out["spatial-dagger-lifted-100-home"],
+        "takeover_of": "spatial-dagger-lifted-100-home",
+    }
     # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
     # derived from them above (other looks, other recipes) are not points of it
     for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
@@ -1207,9 +1219,13 @@ def takeover_step(seed: int, max_steps: int) -> int:
 # takeovers "reached": the demonstrator takes over up to TAKEOVER_DELAY steps (drawn from the seed)
 # after the policy met the task's milestone, or at TAKEOVER_LAST of the closed loop if it has not;
 # "near": the same from the first step the tool was at the object (sim.takeover.tool_at_object),
-# where stack's grasp is decided, whether or not the fingers then closed on it
+# where stack's grasp is decided, whether or not the fingers then closed on it; push's "lifted":
+# up to LIFT_DELAY steps after the tool, having reached the object, first rose LIFT_OFF_M above the
+# lowest it had been since (the short pushes' failure: the tool leaves the object mid-push and never
+# comes back down behind it), or at TAKEOVER_LAST of the closed loop if it never did
 TAKEOVER_DELAY = 30
-TAKEOVER_WHEN = ("step", "reached", "near", "pressing")
+LIFT_OFF_M, LIFT_DELAY = 0.02, 3
+TAKEOVER_WHEN = ("step", "reached", "near", "pressing", "lifted")
 
 
 def takeover_rounds(task: str, name: str) -> list[tuple[str, str]]:
@@ -1243,27 +1259,37 @@ def takeover_snapshot_tag(task: str, name: str, demos: int) -> str:
 
 
 def takeover_after_milestone(robot, task: str, seed: int, max_steps: int, stop, when: str = "reached"):
-    """``run_episode``'s ``on_step`` for takeovers "reached", "near" and "pressing": sets ``stop``
-    once the policy has met ``task``'s milestone (push: reached the object; stack: grasped it), or
-    with ``when`` "near" once the tool was at the object (``sim.takeover.tool_at_object``), or with
-    "pressing" once the tool was driven into the table (``sim.takeover.presses_table``, read from
-    the step's record), and then driven ``TAKEOVER_DELAY``-at-most more steps, or after
+    """``run_episode``'s ``on_step`` for takeovers "reached", "near", "pressing" and "lifted": sets
+    ``stop`` once the policy has met ``task``'s milestone (push: reached the object; stack: grasped
+    it), or with ``when`` "near" once the tool was at the object (``sim.takeover.tool_at_object``),
+    or with "pressing" once the tool was driven into the table (``sim.takeover.presses_table``, read
+    from the step's record), and then driven ``TAKEOVER_DELAY``-at-most more steps; with "lifted"
+    (push only) once the tool, after reaching the object, rose ``LIFT_OFF_M`` above the lowest its
+    centre point had been since, and ``LIFT_DELAY``-at-most more steps; or after
     ``TAKEOVER_LAST · max_steps`` steps without it. The milestones are judged from privileged state
     by a tracker of its own (the episode's is not shared), first read after the policy's first step."""
     from sim.demonstrators import Milestones
     from sim.takeover import presses_table, tool_at_object
 
-    if when not in ("reached", "near", "pressing"):
-        raise ValueError(f"when must be reached, near or pressing, not {when!r}")
-    tracker = Milestones(task) if when == "reached" else None
-    delay = int(np.random.default_rng([seed, 18]).integers(0, TAKEOVER_DELAY + 1))
+    if when not in ("reached", "near", "pressing", "lifted"):
+        raise ValueError(f"when must be reached, near, pressing or lifted, not {when!r}")
+    if when == "lifted" and task != "push":
+        raise ValueError('the takeover "lifted" is push\'s: a stack tool lifts the object it holds')
+    tracker = Milestones(task) if when in ("reached", "lifted") else None
+    most = LIFT_DELAY if when == "lifted" else TAKEOVER_DELAY
+    delay = int(np.random.default_rng([seed, 18]).integers(0, most + 1))
     deadline = [int(TAKEOVER_LAST * max_steps)]
+    lowest = [float("inf")]  # "lifted": the tool centre point's lowest height since it reached the object
 
     def met(world) -> bool:
         if tracker is None:
             return tool_at_object(world, task)
         tracker.update(world)
-        return tracker.first_step is not None
+        if tracker.first_step is None or when == "reached":
+            return tracker.first_step is not None
+        z = float(world.tcp()[2])
+        lowest[0] = min(lowest[0], z)
+        return z >= lowest[0] + LIFT_OFF_M
 
     def came(record: dict) -> bool:
         if when == "pressing":  # read from the step's record, not the world

@@ -182,6 +182,45 @@ def test_the_study_takes_over_a_few_steps_after_the_policy_reached_the_object(tm
     assert bumped.outcome == "operator_stop" and 5 <= bumped.steps <= 5 + TAKEOVER_DELAY < never.steps
 
 
+def test_the_study_takes_over_a_few_steps_after_the_tool_lifted_off_the_object_it_reached(tmp_path):
+    """The trigger "lifted": the tool, having reached the object, rises ``LIFT_OFF_M`` — not when
+    it reached it and stays at its height, and never on stack."""
+    import threading
+
+    from bench.study import LIFT_DELAY, LIFT_OFF_M, TAKEOVER_LAST, takeover_after_milestone
+    from robot.recording import read_steps
+
+    robot = SimRobot(SimConfig(task="push", width=SIZE[0], height=SIZE[1]))
+    with robot:
+        never = _stopped_after(robot, tmp_path, "never", 50, when="lifted")
+        rising = _stopped_after(robot, tmp_path, "rising", 50, bump_at=4, when="lifted")
+        robot.reset_fault("test")
+        robot.arm("test")
+        stop = threading.Event()
+        trigger = takeover_after_milestone(robot, "push", SEED, 50, stop, "lifted")
+        still = np.array([0.0, 0.0, 0.0, 1, 0, 0, 0, 1, 0, 0.0])  # the tool holds where it is
+
+        def on_step(record):
+            if record["step"] == 4:
+                w = robot.env.world
+                w.data.qpos[w.model.joint("obj0_free").qposadr[0]] += 0.03  # reached: the object moved
+                __import__("mujoco").mj_forward(w.model, w.data)
+            trigger(record)
+
+        spec = EpisodeSpec(task="push", seed=SEED, split="train", max_steps=50, record_video=False)
+        held = run_episode(
+            robot, ConstantPolicy(still, task="push", step_m=0.005), spec, tmp_path / "held", stop=stop, on_step=on_step
+        )
+    assert never.steps == held.steps == int(TAKEOVER_LAST * 50)
+    # backwards from the camera is up: stopped within LIFT_DELAY steps of the step whose record
+    # shows the tool's centre point LIFT_OFF_M above where it was when the object had moved
+    z = [(np.asarray(r["pose"]["c"]) + np.asarray(r["pose"]["R"]) @ TCP)[2] for r in read_steps(tmp_path / "rising")]
+    lift = next(i for i in range(5, len(z)) if z[i] >= min(z[4 : i + 1]) + LIFT_OFF_M)
+    assert rising.outcome == "operator_stop" and lift + 1 <= rising.steps <= lift + 1 + LIFT_DELAY < never.steps
+    with pytest.raises(ValueError, match="push's"):
+        takeover_after_milestone(None, "stack", SEED, 50, threading.Event(), "lifted")
+
+
 def test_the_study_takes_over_a_few_steps_after_the_tool_came_to_the_small_object(tmp_path):
     from bench.study import TAKEOVER_DELAY, TAKEOVER_LAST
 
