@@ -1323,8 +1323,8 @@ def stage_takeover(
     policy in ``base`` drives the sim robot — in this process, through the safety layer and the
     control loop the closed loop uses (``robot.control.run_episode``), with its step length and
     least step — for :func:`takeover_step` steps (``when`` "step") or until a few steps after it
-    met the task's milestone or came to the object (``when`` "reached" or "near":
-    :func:`takeover_after_milestone`; folder ``takeover-<when>-<base>``), and then the scene's demonstrator takes over
+    met the task's milestone, came to the object, pressed the table or lifted off the object (``when``
+    "reached", "near", "pressing" or "lifted": :func:`takeover_after_milestone`; folder ``takeover-<when>-<base>``), and then the scene's demonstrator takes over
     from wherever the tool is and its correction is recorded as a demonstration (stack's grasps
     approached as ``approach`` says, the way the base arm's demonstrations were). Scenes the policy
     finished on its own before then, and corrections that failed, are left out (``skipped.json``
