@@ -87,6 +87,8 @@ def check_train_params(params: dict) -> dict:
     for k, (lo, hi) in limits.items():
         if k in out and (not isinstance(out[k], int) or isinstance(out[k], bool) or not lo <= out[k] <= hi):
             raise TrainingParamsError(f"{k} must be a whole number from {lo} to {hi}")
+    if "model_params" in out:
+        out["model_params"] = check_model_params(out["model"], out["model_params"])
     if "fraction" in out and not (isinstance(out["fraction"], int | float) and 0 < out["fraction"] <= 1):
         raise TrainingParamsError("fraction must be above 0 and at most 1 (of the training split)")
     if "min_step_norm" in out and not (isinstance(out["min_step_norm"], int | float) and 0 <= out["min_step_norm"] < 1):
@@ -103,6 +105,24 @@ def check_train_params(params: dict) -> dict:
     if out.get("label_source", "pipeline") not in ("pipeline", "ground_truth"):
         raise TrainingParamsError("label_source must be pipeline or ground_truth")
     return out
+
+
+MAX_MIXTURE = 16  # the most Gaussians a mixture head may have (policy.models.heads)
+
+
+def check_model_params(model: str, params) -> dict:
+    """The model's own settings (each model checks its own when built); here what the API can tell
+    without torch: a mapping, and ``mixture`` — the translation as a mixture of that many Gaussians
+    (1: a regression head) — a whole number from 1 to ``MAX_MIXTURE`` on a trained model."""
+    if not isinstance(params, dict):
+        raise TrainingParamsError('model_params must be a mapping, e.g. {"width": 32}')
+    if "mixture" in params:
+        m = params["mixture"]
+        if not isinstance(m, int) or isinstance(m, bool) or not 1 <= m <= MAX_MIXTURE:
+            raise TrainingParamsError(f"model_params mixture must be a whole number from 1 to {MAX_MIXTURE}")
+        if model == "knn":
+            raise TrainingParamsError("model_params mixture: the knn model averages its neighbours, it has no head")
+    return dict(params)
 
 
 def check_preprocess(pre) -> dict:

@@ -13,7 +13,11 @@
   authors' code defaulted it to 0, so their rotation head never learnt);
 - the gripper term is the binary cross-entropy of the logit for g(t+1);
 - with action chunks (:mod:`policy.chunk`: targets wider than the action, a ``future`` prediction),
-  the chunk term is L1 + L2 of the future translations plus the MSE of their 6-D rotations.
+  the chunk term is L1 + L2 of the future translations plus the MSE of their 6-D rotations;
+- with a mixture head (``mixture_means`` in the prediction: :mod:`policy.models.heads`) the
+  translation is learnt from the mixture's negative log-likelihood (:func:`mixture_nll`, weight
+  ``mixture``) in place of L1, L2 and the direction, which are still reported, of its mode: a loss on
+  the mode alone would pull every view's modes together again.
 
 Example::
 
@@ -27,6 +31,7 @@ Example::
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields
 
 import torch
@@ -43,6 +48,7 @@ class LossWeights:
     rotation: float = 1.0
     gripper: float = 1.0
     chunk: float = 1.0  # the future poses of an action chunk (no effect without one)
+    mixture: float = 1.0  # a mixture head's negative log-likelihood (no effect without one)
     min_norm: float = 1e-3  # recorded translations shorter than this have no direction
 
     def to_config(self) -> dict:
@@ -62,6 +68,21 @@ def direction_angle(pred: torch.Tensor, target: torch.Tensor, eps: float = 1e-8)
     cos = (pred * target).sum(-1) / (pred.norm(dim=-1) * target.norm(dim=-1) + eps)
     # arccos' slope is infinite at ±1: clamp so a perfect prediction has a finite (zero) gradient
     return torch.arccos(cos.clamp(-1 + 1e-6, 1 - 1e-6))
+
+
+def mixture_nll(pred: dict[str, torch.Tensor], t: torch.Tensor) -> torch.Tensor:
+    """Per-row negative log-likelihood of translations ``t (B, 3)`` under the predicted mixture of
+    diagonal Gaussians (``mixture_logits``, ``mixture_means``, ``mixture_scales``).
+
+    >>> one = {"mixture_logits": torch.zeros(1, 1), "mixture_means": torch.zeros(1, 1, 3),
+    ...        "mixture_scales": torch.ones(1, 1, 3)}
+    >>> round(float(mixture_nll(one, torch.zeros(1, 3))[0]), 4)  # 3/2 · log 2π
+    2.7568
+    """
+    means, scales = pred["mixture_means"], pred["mixture_scales"]
+    z = (t.unsqueeze(1) - means) / scales
+    log_n = (-0.5 * z**2 - scales.log() - 0.5 * math.log(2 * math.pi)).sum(-1)  # (B, M)
+    return -torch.logsumexp(F.log_softmax(pred["mixture_logits"], 1) + log_n, 1)
 
 
 def bc_loss(
@@ -106,5 +127,9 @@ def bc_loss(
             + mean_of(F.mse_loss, pt, ft)
             + mean_of(F.mse_loss, pred["future"][..., 3:], future[..., 3:])
         )
-    total = sum(getattr(weights, name) * value for name, value in parts.items())
+    unweighted = set()
+    if "mixture_means" in pred:  # the mixture's likelihood teaches the translation; L1, L2, direction only reported
+        parts["mixture"] = mixture_nll(pred, t).mean() if len(t) else t.new_zeros(())
+        unweighted = {"l1", "l2", "direction"}
+    total = sum(getattr(weights, name) * value for name, value in parts.items() if name not in unweighted)
     return total, parts

@@ -3,9 +3,11 @@
 Every model maps a normalised ``(B, 3h, crop, crop)`` batch (h = 1, or the steps of a policy's
 ``history``: :mod:`policy.preprocess`) to ``{"translation": (B, 3),
 "rotation": (B, 6), "gripper_logit": (B,)}`` (and ``"future": (B, K − 1, 9)`` when built with
-``chunk = K > 1``: :mod:`policy.chunk`); ``trainable`` says whether gradient steps apply
-(the kNN baseline is fitted instead). ``params`` are the constructor's keyword arguments, saved in
-the checkpoint's config so the same model can be rebuilt without pickle.
+``chunk = K > 1``: :mod:`policy.chunk`; and the mixture's ``mixture_logits``, ``mixture_means``
+and ``mixture_scales`` when built with ``mixture = M > 1``: :mod:`policy.models.heads`);
+``trainable`` says whether gradient steps apply (the kNN baseline is fitted instead). ``params``
+are the constructor's keyword arguments, saved in the checkpoint's config so the same model can be
+rebuilt without pickle.
 
 Example::
 
@@ -42,5 +44,7 @@ def build_model(name: str, params: dict | None = None) -> nn.Module:
         model = MODELS[name](**(params or {}))
     except TypeError as exc:
         raise ModelError(f"model {name!r} does not take these parameters {params}: {exc}") from exc
+    except ValueError as exc:  # a parameter the model takes, out of its range
+        raise ModelError(f"model {name!r}: {exc}") from exc
     model.trainable = getattr(MODELS[name], "trainable", True)
     return model

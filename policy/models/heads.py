@@ -6,6 +6,14 @@ the gripper has its own classifier on the encoder's features, giving a logit for
 ``chunk = K > 1`` (:mod:`policy.chunk`) the latent and translation also give ``future``: the poses
 2 … K steps ahead, ``(B, K − 1, 9)``.
 
+With ``mixture = M > 1`` the translation is a mixture of M Gaussians (robomimic's BC-GMM, Mandlekar
+et al. 2021): ``mixture_logits (B, M)``, ``mixture_means (B, M, 3)`` and ``mixture_scales (B, M, 3)``
+(diagonal standard deviations, softplus + ``MIN_SCALE``), trained on their negative log-likelihood
+(:func:`policy.loss.mixture_nll`). Where the demonstrations go two ways from one view — push on, or
+lift away because the object is home — a regression head learns their mean, a step half up and half
+on; the mixture keeps both. ``translation`` is then the mean of the most probable component (the
+mode, deterministic as the controller needs), and the rotation and future poses read it detached.
+
 Example::
 
     >>> import torch
@@ -19,18 +27,26 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from core.training import MAX_MIXTURE
 from policy.chunk import POSE_DIM, target_width
+
+MIN_SCALE = 1e-3  # the mixture's least standard deviation (normalised translation units)
 
 
 class ActionHeads(nn.Module):
-    def __init__(self, in_features: int, hidden: int = 512, latent: int = 256, chunk: int = 1) -> None:
+    def __init__(
+        self, in_features: int, hidden: int = 512, latent: int = 256, chunk: int = 1, mixture: int = 1
+    ) -> None:
         super().__init__()
         target_width(chunk)  # refuses a chunk below 1
-        self.chunk = chunk
+        if not 1 <= int(mixture) <= MAX_MIXTURE:
+            raise ValueError(f"mixture {mixture}: use 1 (a regression head) to {MAX_MIXTURE} Gaussians")
+        self.chunk, self.mixture = chunk, int(mixture)
         self.trunk = nn.Sequential(
             nn.Linear(in_features, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, latent), nn.ReLU(inplace=True)
         )
-        self.translation = nn.Linear(latent, 3)
+        # one component: the translation itself; M: M logits, M means and M scales
+        self.translation = nn.Linear(latent, 3 if self.mixture == 1 else 7 * self.mixture)
         self.rotation = nn.Sequential(nn.Linear(latent + 3, latent), nn.ReLU(inplace=True), nn.Linear(latent, 6))
         self.gripper = nn.Sequential(nn.Linear(in_features, latent), nn.ReLU(inplace=True), nn.Linear(latent, 1))
         # start the rotation at the identity's 6D [1,0,0,0,1,0]: demonstrations turn little per step
@@ -47,9 +63,9 @@ class ActionHeads(nn.Module):
 
     def forward(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
         z = self.trunk(features)
-        t = self.translation(z)
-        zt = torch.cat([z, t], 1)
-        out = {
+        out, t = self._translation(self.translation(z))
+        zt = torch.cat([z, t if self.mixture == 1 else t.detach()], 1)
+        out |= {
             "translation": t,
             "rotation": self.rotation(zt),
             "gripper_logit": self.gripper(features).squeeze(1),
@@ -57,3 +73,17 @@ class ActionHeads(nn.Module):
         if self.chunk > 1:
             out["future"] = self.future(zt).view(-1, self.chunk - 1, POSE_DIM)
         return out
+
+    def _translation(self, raw: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        """The translation head's output read as the translation, or as the mixture and its mode."""
+        if self.mixture == 1:
+            return {}, raw
+        m = self.mixture
+        logits, means, scales = raw[:, :m], raw[:, m : 4 * m].view(-1, m, 3), raw[:, 4 * m :].view(-1, m, 3)
+        mixture = {
+            "mixture_logits": logits,
+            "mixture_means": means,
+            "mixture_scales": nn.functional.softplus(scales) + MIN_SCALE,
+        }
+        mode = means[torch.arange(len(raw)), logits.argmax(1)]
+        return mixture, mode

@@ -45,13 +45,13 @@ class PaperNet(nn.Module):
     """``input_size`` is the crop side (224); the first FC layer's width follows from it. ``history``:
     the steps whose frames come stacked in (policy.preprocess; the paper's net sees one)."""
 
-    def __init__(self, input_size: int = 224, chunk: int = 1, history: int = 1) -> None:
+    def __init__(self, input_size: int = 224, chunk: int = 1, history: int = 1, mixture: int = 1) -> None:
         super().__init__()
         self.features = alexnet_features(3 * history)
         self.conv = nn.Sequential(nn.Conv2d(256, 256, kernel_size=3, padding=1), nn.ReLU(inplace=True))
         with torch.no_grad():
             n = self.conv(self.features(torch.zeros(1, 3 * history, input_size, input_size))).numel()
-        self.heads = ActionHeads(n, chunk=chunk)
+        self.heads = ActionHeads(n, chunk=chunk, mixture=mixture)
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         return self.heads(torch.flatten(self.conv(self.features(x)), 1))

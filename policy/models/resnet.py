@@ -66,7 +66,13 @@ class ResNetPolicy(nn.Module):
     steps whose frames come stacked in (policy.preprocess)."""
 
     def __init__(
-        self, input_size: int = 224, width: int = 64, keypoints: int = 32, chunk: int = 1, history: int = 1
+        self,
+        input_size: int = 224,
+        width: int = 64,
+        keypoints: int = 32,
+        chunk: int = 1,
+        history: int = 1,
+        mixture: int = 1,
     ) -> None:
         super().__init__()
         self.stem = nn.Sequential(
@@ -82,7 +88,7 @@ class ResNetPolicy(nn.Module):
             cin = cout
         self.blocks = nn.Sequential(*blocks)
         self.pool = SpatialSoftmax(cin, keypoints)
-        self.heads = ActionHeads(2 * keypoints, chunk=chunk)
+        self.heads = ActionHeads(2 * keypoints, chunk=chunk, mixture=mixture)
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         return self.heads(self.pool(self.blocks(self.stem(x))))

@@ -36,7 +36,13 @@ class SpatialPolicy(nn.Module):
     the steps whose frames come stacked in (policy.preprocess)."""
 
     def __init__(
-        self, input_size: int = 88, width: int = 32, keypoints: int = 32, chunk: int = 1, history: int = 1
+        self,
+        input_size: int = 88,
+        width: int = 32,
+        keypoints: int = 32,
+        chunk: int = 1,
+        history: int = 1,
+        mixture: int = 1,
     ) -> None:
         super().__init__()  # input_size: any works (the keypoints are read on a quarter-size map)
         self.encoder = nn.Sequential(
@@ -47,7 +53,7 @@ class SpatialPolicy(nn.Module):
             conv(4 * width, 4 * width, 3, 1),
         )
         self.pool = SpatialSoftmax(4 * width, keypoints)
-        self.heads = ActionHeads(2 * keypoints + 4 * width, chunk=chunk)
+        self.heads = ActionHeads(2 * keypoints + 4 * width, chunk=chunk, mixture=mixture)
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         f = self.encoder(x)
