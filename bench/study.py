@@ -256,6 +256,13 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-dagger-lifted-100-home"],
         "takeover_of": "spatial-dagger-lifted-100-home",
     }
+    # the translation as a mixture of five Gaussians (policy.models.heads), acting on its mode: where
+    # one view is left both ways (push on; lift away, the object home) a regression head learns the
+    # mean, a step half up — the short pushes' slow lift-off; on the demonstrations alone and on
+    # the lifted round's data
+    for name in ("spatial-aug-100-home", "spatial-dagger-lifted-100-home"):
+        gmm = name.replace("spatial-", "spatial-gmm5-", 1)
+        out[gmm] = {**out[name], "model_params": {**out[name]["model_params"], "mixture": 5}}
     # the home recipe's trainings at 300 demos on the data curve too; marked last, so that the arms
     # derived from them above (other looks, other recipes) are not points of it
     for name in ("spatial-aug-100-home-16k", "spatial-aug-100-home-16k-seed1", "spatial-aug-100-home-16k-seed2"):
