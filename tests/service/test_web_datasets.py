@@ -106,6 +106,7 @@ def test_an_admin_builds_a_dataset_trains_on_it_and_accepts_the_policy_from_the_
     page.click("#train-input summary")  # the policy sees this and the last step's frames; idle steps teach the gripper
     page.select_option("#train select[name=history]", "2")
     page.select_option("#train select[name=idle]", "gripper")
+    page.select_option("#train select[name=mixture]", "5")  # the translation as a mixture of Gaussians
     page.click("#train-send")
     page.wait_for_selector("#train-follow")
     job_id = int(page.get_attribute("#train-follow", "href").split("job=")[1])
@@ -113,6 +114,7 @@ def test_an_admin_builds_a_dataset_trains_on_it_and_accepts_the_policy_from_the_
     assert job["params"]["steps"] == 8 and job["params"]["augmentations"] == ["crop", "jitter", "zoom"]
     assert job["params"]["preprocess"] == {"size": 240, "crop": 224, "history": 2}
     assert job["params"]["idle_steps"] == "gripper" and job["params"]["min_step_norm"] == 0.05
+    assert job["params"]["model_params"] == {"mixture": 5}
 
     page.click("#train-follow")
     page.wait_for_url(f"{live_server}/policies.html?job={job_id}")
@@ -129,9 +131,9 @@ def test_an_admin_builds_a_dataset_trains_on_it_and_accepts_the_policy_from_the_
     assert f"{bc:.4g}"[:4] in row.locator("td.bc").inner_text()
     detail = page.locator("#detail[data-policy='1']")
     detail.wait_for()
-    assert p["config"]["model_params"]["history"] == 2
+    assert p["config"]["model_params"]["history"] == 2 and p["config"]["model_params"]["mixture"] == 5
     meta = page.inner_text("#detail-meta")
-    assert "sees 2 steps' frames" in meta and "8 steps" in meta and "input 224 px" in meta, meta
+    assert "mixture of 5 Gaussians" in meta and "sees 2 steps' frames" in meta and "8 steps" in meta and "input 224 px" in meta, meta
     assert "BC-MSE" in page.inner_text("#metrics") and "gripper F1" in page.inner_text("#metrics")
     points(page, "#policy-curves", 8)
     page.wait_for_selector("#pred-frame[data-frame='0']")

@@ -186,14 +186,16 @@ async function renderDetail(): Promise<void> {
 // IDLE_STEP: the normalised step below which a step counts as idle (bench/study.py's arms use it too)
 const IDLE_STEP = 0.05;
 
-// the form's input choices as train_policy parameters (core/training.py: preprocess, min_step_norm, idle_steps);
-// the defaults are left out, so a job that keeps them reads as before these choices existed
+// the form's input choices as train_policy parameters (core/training.py: preprocess, min_step_norm, idle_steps,
+// model_params' mixture); the defaults are left out, so a job that keeps them reads as before these choices existed
 function inputParams(f: FormData): Record<string, unknown> {
   const [size, crop] = String(f.get("input") ?? "240/224").split("/").map(Number);
   const history = Number(f.get("history") ?? 1), idle = String(f.get("idle") ?? "keep");
+  const mixture = Number(f.get("mixture") ?? 1);
   const out: Record<string, unknown> = {};
   if (history > 1 || size !== 240 || crop !== 224) out.preprocess = { size, crop, ...(history > 1 ? { history } : {}) };
   if (idle !== "keep") Object.assign(out, { min_step_norm: IDLE_STEP, idle_steps: idle });
+  if (mixture > 1) out.model_params = { mixture };
   return out;
 }
 

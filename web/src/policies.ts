@@ -281,10 +281,11 @@ function showMeta(p: Policy): void {
   const t = (c.training ?? {}) as Record<string, unknown>, pre = (c.preprocess ?? {}) as Record<string, unknown>;
   const augs = Array.isArray(c.augmentations) ? (c.augmentations.length ? c.augmentations.join(", ") : "none") : "—";
   const history = Number(pre.history ?? 1);
+  const mixture = Number(((c.model_params ?? {}) as Record<string, unknown>).mixture ?? 1);
   $("detail-title").textContent = `Policy v${p.version} · ${p.model} · ${p.task}`;
   $("detail-meta").textContent = [p.status + (p.in_use ? " (in use)" : ""), p.dataset_id != null ? dsName(p.dataset_id) : "",
     `augmentations: ${augs}`, pre.crop != null ? `input ${pre.crop} px` : "", history > 1 ? `sees ${history} steps' frames` : "",
-    t.steps != null ? `${t.steps} steps` : "", t.batch_size != null ? `batch ${t.batch_size}` : "",
+    mixture > 1 ? `translation: a mixture of ${mixture} Gaussians` : "", t.steps != null ? `${t.steps} steps` : "", t.batch_size != null ? `batch ${t.batch_size}` : "",
     t.lr != null ? `lr ${t.lr}` : "", t.seed != null ? `seed ${t.seed}` : "", p.job_id != null ? `job #${p.job_id}` : "",
     p.archive_sha256 ? `archive sha256 ${p.archive_sha256.slice(0, 12)}…` : ""].filter(Boolean).join(" · ");
 }
