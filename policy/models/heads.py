@@ -39,9 +39,11 @@ class ActionHeads(nn.Module):
     ) -> None:
         super().__init__()
         target_width(chunk)  # refuses a chunk below 1
-        if not 1 <= int(mixture) <= MAX_MIXTURE:
-            raise ValueError(f"mixture {mixture}: use 1 (a regression head) to {MAX_MIXTURE} Gaussians")
-        self.chunk, self.mixture = chunk, int(mixture)
+        if not isinstance(mixture, int) or isinstance(mixture, bool) or not 1 <= mixture <= MAX_MIXTURE:
+            raise ValueError(
+                f"mixture {mixture!r}: use a whole number, 1 (a regression head) to {MAX_MIXTURE} Gaussians"
+            )
+        self.chunk, self.mixture = chunk, mixture
         self.trunk = nn.Sequential(
             nn.Linear(in_features, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, latent), nn.ReLU(inplace=True)
         )

@@ -93,7 +93,7 @@ def test_a_mixture_policy_trains_saves_and_acts_on_its_mode(synthetic_snapshot, 
 
 def test_bad_mixtures_are_refused():
     assert "mixture_means" not in build_model("spatial", {"width": 8, "mixture": 1})(torch.zeros(1, 3, 64, 64))
-    for bad in (0, 17):
+    for bad in (0, 17, 2.5):
         with pytest.raises(ModelError, match="mixture"):
             build_model("spatial", {"width": 8, "mixture": bad})
     with pytest.raises(ModelError, match="parameters"):
