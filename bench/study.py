@@ -141,6 +141,16 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-aug-100-home"],
         "ensemble_of": [*out["spatial-ens2-100-home-16k-at-8k"]["ensemble_of"], "spatial-aug-100-home-seed3"],
     }
+    # three trainings of the home recipe from seeds 0, 1 and 3, two and three acting as one (session
+    # 31: one training made 30/50 where the same recipe had made 21 and 22)
+    out["spatial-ens2-100-home-seed01"] = {
+        **out["spatial-aug-100-home"],
+        "ensemble_of": ["spatial-aug-100-home", "spatial-aug-100-home-seed1"],
+    }
+    out["spatial-ens3-100-home-seed013"] = {
+        **out["spatial-aug-100-home"],
+        "ensemble_of": ["spatial-aug-100-home", "spatial-aug-100-home-seed1", "spatial-aug-100-home-seed3"],
+    }
     # all four of those checkpoints as one: two trainings, each at 8 000 and 16 000 steps
     out["spatial-ens4-100-home-16k"] = {
         **out["spatial-aug-100-home"],
@@ -255,6 +265,12 @@ def arms(task: str) -> dict[str, dict]:
     out["spatial-dagger-lifted2-100-home"] = {
         **out["spatial-dagger-lifted-100-home"],
         "takeover_of": "spatial-dagger-lifted-100-home",
+    }
+    # the lifted round and its base acting as one (different snapshots: their steps averaged in
+    # metres; the lifted round first, so the ensemble speaks in its units and runs on its snapshot)
+    out["spatial-ens-dagger-lifted-100-home"] = {
+        **out["spatial-dagger-lifted-100-home"],
+        "ensemble_of": ["spatial-dagger-lifted-100-home", "spatial-aug-100-home"],
     }
     # the translation as a mixture of five Gaussians (policy.models.heads), acting on its mode: where
     # one view is left both ways (push on; lift away, the object home) a regression head learns the
@@ -1331,8 +1347,9 @@ def stage_takeover(
     control loop the closed loop uses (``robot.control.run_episode``), with its step length and
     least step — for :func:`takeover_step` steps (``when`` "step") or until a few steps after it
     met the task's milestone, came to the object, pressed the table or lifted off the object (``when``
-    "reached", "near", "pressing" or "lifted": :func:`takeover_after_milestone`; folder ``takeover-<when>-<base>``), and then the scene's demonstrator takes over
-    from wherever the tool is and its correction is recorded as a demonstration (stack's grasps
+    "reached", "near", "pressing" or "lifted": :func:`takeover_after_milestone`; folder
+    ``takeover-<when>-<base>``), and then the scene's demonstrator takes over from wherever the
+    tool is and its correction is recorded as a demonstration (stack's grasps
     approached as ``approach`` says, the way the base arm's demonstrations were). Scenes the policy
     finished on its own before then, and corrections that failed, are left out (``skipped.json``
     says why). ``shard`` as :func:`stage_record`'s."""
