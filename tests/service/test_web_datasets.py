@@ -133,7 +133,8 @@ def test_an_admin_builds_a_dataset_trains_on_it_and_accepts_the_policy_from_the_
     detail.wait_for()
     assert p["config"]["model_params"]["history"] == 2 and p["config"]["model_params"]["mixture"] == 5
     meta = page.inner_text("#detail-meta")
-    assert "mixture of 5 Gaussians" in meta and "sees 2 steps' frames" in meta and "8 steps" in meta and "input 224 px" in meta, meta
+    assert "mixture of 5 Gaussians" in meta, meta
+    assert "sees 2 steps' frames" in meta and "8 steps" in meta and "input 224 px" in meta, meta
     assert "BC-MSE" in page.inner_text("#metrics") and "gripper F1" in page.inner_text("#metrics")
     points(page, "#policy-curves", 8)
     page.wait_for_selector("#pred-frame[data-frame='0']")
