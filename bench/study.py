@@ -1294,7 +1294,7 @@ def takeover_after_milestone(robot, task: str, seed: int, max_steps: int, stop, 
     from sim.demonstrators import Milestones
     from sim.takeover import presses_table, tool_at_object
 
-    if when not in ("reached", "near", "pressing", "lifted"):
+    if when not in TAKEOVER_WHEN[1:]:  # every trigger but a fixed step
         raise ValueError(f"when must be reached, near, pressing or lifted, not {when!r}")
     if when == "lifted" and task != "push":
         raise ValueError('the takeover "lifted" is push\'s: a stack tool lifts the object it holds')

@@ -131,10 +131,11 @@ def test_the_world_must_match_the_config(tmp_path):
         env.close()
 
 
-def _stopped_after(robot, tmp_path, name, max_steps, bump_at=None, task="push", when="reached"):
-    """Steps a policy that drives away from the scene runs under the study's takeover trigger
-    ``when``; ``bump_at``: after that step push's object is shifted 3 cm across the table, as if the
-    tool had hit it, or on stack the tool is taken to the small object's side at grasping height."""
+def _stopped_after(robot, tmp_path, name, max_steps, bump_at=None, task="push", when="reached", still=False):
+    """Steps a policy that drives away from the scene (``still``: holds where it is) runs under the
+    study's takeover trigger ``when``; ``bump_at``: after that step push's object is shifted 3 cm
+    across the table, as if the tool had hit it, or on stack the tool is taken to the small object's
+    side at grasping height."""
     import threading
 
     import mujoco
@@ -162,7 +163,7 @@ def _stopped_after(robot, tmp_path, name, max_steps, bump_at=None, task="push", 
 
     robot.reset_fault("test")
     robot.arm("test")
-    away = np.array([0.0, 0.0, -0.5, 1, 0, 0, 0, 1, 0, 0.0])  # backwards, away from the scene
+    away = np.array([0.0, 0.0, 0.0 if still else -0.5, 1, 0, 0, 0, 1, 0, 0.0])  # backwards, away from the scene
     spec = EpisodeSpec(task=task, seed=SEED, split="train", max_steps=max_steps, record_video=False)
     policy = ConstantPolicy(away, task=task, step_m=0.005)
     result = run_episode(robot, policy, spec, tmp_path / name, stop=stop, on_step=on_step)
@@ -194,23 +195,7 @@ def test_the_study_takes_over_a_few_steps_after_the_tool_lifted_off_the_object_i
     with robot:
         never = _stopped_after(robot, tmp_path, "never", 50, when="lifted")
         rising = _stopped_after(robot, tmp_path, "rising", 50, bump_at=4, when="lifted")
-        robot.reset_fault("test")
-        robot.arm("test")
-        stop = threading.Event()
-        trigger = takeover_after_milestone(robot, "push", SEED, 50, stop, "lifted")
-        still = np.array([0.0, 0.0, 0.0, 1, 0, 0, 0, 1, 0, 0.0])  # the tool holds where it is
-
-        def on_step(record):
-            if record["step"] == 4:
-                w = robot.env.world
-                w.data.qpos[w.model.joint("obj0_free").qposadr[0]] += 0.03  # reached: the object moved
-                __import__("mujoco").mj_forward(w.model, w.data)
-            trigger(record)
-
-        spec = EpisodeSpec(task="push", seed=SEED, split="train", max_steps=50, record_video=False)
-        held = run_episode(
-            robot, ConstantPolicy(still, task="push", step_m=0.005), spec, tmp_path / "held", stop=stop, on_step=on_step
-        )
+        held = _stopped_after(robot, tmp_path, "held", 50, bump_at=4, when="lifted", still=True)  # reached, stays down
     assert never.steps == held.steps == int(TAKEOVER_LAST * 50)
     # backwards from the camera is up: stopped within LIFT_DELAY steps of the step whose record
     # shows the tool's centre point LIFT_OFF_M above where it was when the object had moved
