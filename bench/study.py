@@ -272,6 +272,13 @@ def arms(task: str) -> dict[str, dict]:
         **out["spatial-dagger-lifted-100-home"],
         "ensemble_of": ["spatial-dagger-lifted-100-home", "spatial-aug-100-home"],
     }
+    # push's demonstrations slid in one steered stroke (sim.demonstrators.STROKES "glide") instead of
+    # stop-and-go legs re-aimed by lifting off: in every arm of sessions 29–31 the reached-and-failed
+    # pushes lifted off the object, and in the legs' demonstrations a drift off the line is followed
+    # by a lift; in the glide's by a steer back. Three training seeds, the recipe's spread being 17–30
+    for seed in (0, 1, 3):
+        name = "spatial-aug-100-home-glide" + ("" if seed == 0 else f"-seed{seed}")
+        out[name] = {**out["spatial-aug-100-home"], "snapshot": "ground_truth-home-glide", "seed": seed}
     # the translation as a mixture of five Gaussians (policy.models.heads), acting on its mode: where
     # one view is left both ways (push on; lift away, the object home) a regression head learns the
     # mean, a step half up — the short pushes' slow lift-off; on the demonstrations alone and on
@@ -482,12 +489,14 @@ def stage_record(
     look: str = "studio",
     shard: tuple[int, int] = (0, 1),
     approach: str = "above",
+    stroke: str = "legs",
 ) -> list[Path]:
     """``n`` scripted demonstrations (cached); ``slips`` > 0: the same seeds and scenes, recorded by
     demonstrators who sometimes slip off course and correct it (sim.demonstrators); ``look``
     "home" or "lived-in": the same again in rooms with those surfaces (sim.scene.LOOKS);
     ``approach`` "sighted": stack's grasps approached along the camera's line of sight
-    (sim.demonstrators.APPROACHES). ``shard`` (i, k): this process records every k-th from the
+    (sim.demonstrators.APPROACHES); ``stroke`` "glide": push's object slid in one steered stroke
+    (sim.demonstrators.STROKES). ``shard`` (i, k): this process records every k-th from the
     i-th, and returns those already recorded."""
     from tqdm import tqdm
 
@@ -495,14 +504,22 @@ def stage_record(
 
     folders = []
     where = split + ("-slips" if slips else "") + ("" if look == "studio" else f"-{look}")
-    where += "" if approach == "above" else f"-{approach}"
+    where += ("" if approach == "above" else f"-{approach}") + ("" if stroke == "legs" else f"-{stroke}")
     for i in tqdm(range(n), desc=f"record {where}", unit="demo"):
         seed = RECORD_SEED[split] + i
         folder = out / "episodes" / where / f"{task}_{seed:06d}"
         if i % shard[1] != shard[0] and not (folder / "meta.json").exists():
             continue  # another process's, not recorded yet
         config = EpisodeConfig(
-            task=task, seed=seed, split=split, width=size[0], height=size[1], slips=slips, look=look, approach=approach
+            task=task,
+            seed=seed,
+            split=split,
+            width=size[0],
+            height=size[1],
+            slips=slips,
+            look=look,
+            approach=approach,
+            stroke=stroke,
         )
         if recorded(config, folder)["success"]:  # a failed scripted demonstration is no demonstration
             folders.append(folder)
@@ -1341,6 +1358,7 @@ def stage_takeover(
     shard: tuple[int, int] = (0, 1),
     when: str = "step",
     approach: str = "above",
+    stroke: str = "legs",
 ) -> list[Path]:
     """DAgger's states (``sim.takeover``), cached: in each of the first ``n`` training scenes the
     policy in ``base`` drives the sim robot — in this process, through the safety layer and the
@@ -1350,7 +1368,8 @@ def stage_takeover(
     "reached", "near", "pressing" or "lifted": :func:`takeover_after_milestone`; folder
     ``takeover-<when>-<base>``), and then the scene's demonstrator takes over from wherever the
     tool is and its correction is recorded as a demonstration (stack's grasps
-    approached as ``approach`` says, the way the base arm's demonstrations were). Scenes the policy
+    approached as ``approach`` says and push's stroke as ``stroke``, the way the base arm's
+    demonstrations were). Scenes the policy
     finished on its own before then, and corrections that failed, are left out (``skipped.json``
     says why). ``shard`` as :func:`stage_record`'s."""
     import tempfile
@@ -1403,7 +1422,14 @@ def stage_takeover(
                     skipped.write_text(json.dumps({"why": "the policy succeeded", "steps": result.steps}))
                     continue
                 cfg = EpisodeConfig(
-                    task=task, seed=seed, split="train", width=size[0], height=size[1], look=look, approach=approach
+                    task=task,
+                    seed=seed,
+                    split="train",
+                    width=size[0],
+                    height=size[1],
+                    look=look,
+                    approach=approach,
+                    stroke=stroke,
                 )
                 at_takeover = robot.on_sim_thread(partial(scene_state, robot.env.world))
                 recorded_ = robot.on_sim_thread(
@@ -1895,15 +1921,23 @@ def plot_data_curve(out: Path, task: str, driver: str, path: Path) -> Path | Non
     return save_figure(fig, path)
 
 
-def recording(snapshot: str) -> tuple[str, float, str]:
-    """A ground-truth snapshot's recordings, ``ground_truth[-<look>][-slips][-<approach>]``: their look,
-    slips and stack's grasp approach (sim.demonstrators.APPROACHES)."""
-    from sim.demonstrators import APPROACHES
+def recording(snapshot: str) -> tuple[str, float, dict]:
+    """A ground-truth snapshot's recordings, ``ground_truth[-<look>][-slips][-<approach>][-<stroke>]``:
+    their look, slips, and the demonstrator's style — stack's grasp approach
+    (sim.demonstrators.APPROACHES) and push's stroke (STROKES) — as ``stage_record``'s keywords.
+
+    >>> recording("ground_truth-home-glide")
+    ('home', 0.0, {'approach': 'above', 'stroke': 'glide'})
+    """
+    from sim.demonstrators import APPROACHES, STROKES
 
     words = snapshot.removeprefix("ground_truth").removeprefix("-").split("-")
-    look = "-".join(w for w in words if w != "slips" and w not in APPROACHES) or "studio"
-    approach = next((w for w in words if w in APPROACHES), "above")
-    return look, SLIPS if "slips" in words else 0.0, approach
+    look = "-".join(w for w in words if w != "slips" and w not in APPROACHES + STROKES) or "studio"
+    style = {
+        "approach": next((w for w in words if w in APPROACHES), "above"),
+        "stroke": next((w for w in words if w in STROKES), "legs"),
+    }
+    return look, SLIPS if "slips" in words else 0.0, style
 
 
 def main() -> None:
@@ -1996,13 +2030,14 @@ def main() -> None:
     wanted = {arms(args.task)[a].get("snapshot", "ground_truth") for a in chosen}
     # the studio rooms' demonstrations: every snapshot but the home one starts from them
     # the other looks' ground-truth snapshots: "ground_truth-<look>", with "-slips" for slipping demonstrators
-    # and "-sighted" or "-low" for stack's grasps approached that way (sim.demonstrators.APPROACHES)
+    # and "-sighted" or "-low" for stack's grasps approached that way (sim.demonstrators.APPROACHES),
+    # "-glide" for push's objects slid in one stroke (STROKES)
     elsewhere = {
         f"ground_truth-{look}{slips}{way}"
         for look in LOOKS
         if look != "studio"
         for slips in ("", "-slips")
-        for way in ("", "-sighted", "-low")
+        for way in ("", "-sighted", "-low", "-glide")
     }
     # the pipeline's snapshots in other looks: their labels come from that look's recordings
     # (--pipeline-demos alone: the studio's)
@@ -2015,13 +2050,9 @@ def main() -> None:
     shard = args.shard
     if args.record_only:  # what the chosen arms need, in every look they need, this process's share
         for key in sorted({k if k.startswith("ground_truth") else "ground_truth" for k in wanted - elsewhere_piped}):
-            look, slips, approach = recording(key)
-            stage_record(
-                args.task, args.offline_heldout, "heldout", args.out, size, look=look, shard=shard, approach=approach
-            )
-            stage_record(
-                args.task, args.demos, "train", args.out, size, slips=slips, look=look, shard=shard, approach=approach
-            )
+            look, slips, style = recording(key)
+            stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look, shard=shard, **style)
+            stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look, shard=shard, **style)
         for look in sorted(piped):  # and the aberrant demonstrations the review must catch
             stage_aberrant(args.task, aberrant_count(args), args.out, size, look, shard)
         return
@@ -2039,9 +2070,9 @@ def main() -> None:
         )
     recordings = {"ground_truth": (train_eps, heldout_eps)}
     for key in sorted(wanted & elsewhere):  # the offline metrics meet the same look
-        look, slips, approach = recording(key)
-        heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look, approach=approach)
-        demos = stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look, approach=approach)
+        look, slips, style = recording(key)
+        heldout = stage_record(args.task, args.offline_heldout, "heldout", args.out, size, look=look, **style)
+        demos = stage_record(args.task, args.demos, "train", args.out, size, slips=slips, look=look, **style)
         recordings[key] = (demos, heldout)
         snapshots[key] = stage_snapshot(args.task, demos, heldout, args.out, key)
     for look in sorted(piped):
@@ -2079,7 +2110,7 @@ def main() -> None:
                     length,
                     shard,
                     when,
-                    recording(key)[2],
+                    **recording(key)[2],
                 )
             stamps[f"{name}_takeover_s"] = time.perf_counter() - t
             if args.takeover_only:

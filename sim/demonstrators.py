@@ -41,6 +41,7 @@ class Plan:
     slips: float = 0.0  # chance that a move starts with a slip off course, then corrected
     slip_rng: np.random.Generator | None = None  # its own stream: slips leave every other draw unchanged
     approach: str = "above"  # stack's grasp: from straight above, "sighted" or "low" (APPROACHES)
+    stroke: str = "legs"  # push's stroke: stop-and-go legs re-aimed by lifting, or one steered "glide" (STROKES)
 
 
 # Where stack's demonstrator starts its last move onto the small object: 10 cm straight above its
@@ -55,6 +56,21 @@ class Plan:
 APPROACHES = ("above", "sighted", "low")
 APPROACH_HEIGHT_M = 0.1
 LOW_APPROACH_M = (0.08, 0.16)
+
+# How push's demonstrator pushes once down behind the object: in "legs" of up to 4.5 cm, each from
+# rest to rest, looking between them and lifting off to come at the object again whenever it has
+# drifted 1.2 cm off the pusher's line or the line 25° off the target; or in one "glide", the way
+# one slides a thing along a table with a stick: moving on without stopping, steering the pusher's
+# path and heading back through the object towards the target as it drifts, and lifting off to
+# come at it again only when the object has got away (GLIDE_LOST_M off the line, or no longer in
+# front of the jaws). Steering keeps the pusher behind the object: the states a policy's imprecise
+# push drifts into are then followed in the demonstrations by the steer back, not by a lift-off.
+STROKES = ("legs", "glide")
+GLIDE_LOST_M = 0.025
+GLIDE_TURN_RAD_S = 1.2  # the most the pusher's heading turns per second while gliding
+GLIDE_RAMP_S = 0.4  # from rest to the stroke's speed
+GLIDE_LEAD_M = 0.02  # how far ahead on the object's line to the target the pusher's path aims
+GLIDE_MAX_S = 12.0
 
 
 def start_pose(rng: np.random.Generator) -> ToolPose:
@@ -198,38 +214,71 @@ class PushScript(Script):
                 )
                 yield from self.human_pause()
                 yield from self.move(ToolPose(np.array([*xy, self.height]), yaw, self.pitch, 0.0), speed=0.12)
-            for _leg in range(12):
-                o = self._object_xy()
-                rem = self.target - o
-                dist = float(np.linalg.norm(rem))
-                if dist < 0.012:
-                    break
-                dn = rem / dist
-                tcp = self.hand.pose.tcp[:2]
-                # how far the object sits off the line the pusher is moving along
-                heading = np.array([np.cos(self.hand.pose.yaw), np.sin(self.hand.pose.yaw)])
-                rel = o - tcp
-                off = abs(float(heading[0] * rel[1] - heading[1] * rel[0]))
-                if off > 0.012 or float(heading @ dn) < np.cos(np.radians(25)):
-                    break  # drifted: lift and come at it again
-                step = min(0.045, dist + 0.002)
-                nyaw = float(np.arctan2(dn[1], dn[0]))
-                # aim the pusher through the object's centre towards the target
-                aim = o - dn * float(np.linalg.norm(o - tcp))
-                goal_xy = aim + dn * step
-                yield from self.move(
-                    ToolPose(np.array([*goal_xy, self.height]), nyaw, self.pitch, 0.0),
-                    speed=self.rng.uniform(0.06, 0.1),
-                    bow=0.0,
-                )
-            else:
-                pass
+            yield from (self._glide() if self.plan.stroke == "glide" else self._legs())
             o = self._object_xy()
             p = self.hand.pose
             back = -np.array([np.cos(p.yaw), np.sin(p.yaw), 0.0]) * 0.03
             yield from self.move(p.moved(tcp=p.tcp + back + np.array([0, 0, 0.05])), speed=0.15)
             if np.linalg.norm(self.target - o) < 0.012:
                 return
+
+    def _legs(self) -> Iterator[Frame]:
+        """Pushes of up to 4.5 cm, each from rest to rest, until the object is home or has drifted
+        off the pusher's line (the caller then lifts off and comes at it again)."""
+        for _leg in range(12):
+            o = self._object_xy()
+            rem = self.target - o
+            dist = float(np.linalg.norm(rem))
+            if dist < 0.012:
+                return
+            dn = rem / dist
+            tcp = self.hand.pose.tcp[:2]
+            # how far the object sits off the line the pusher is moving along
+            heading = np.array([np.cos(self.hand.pose.yaw), np.sin(self.hand.pose.yaw)])
+            rel = o - tcp
+            off = abs(float(heading[0] * rel[1] - heading[1] * rel[0]))
+            if off > 0.012 or float(heading @ dn) < np.cos(np.radians(25)):
+                return  # drifted: lift and come at it again
+            step = min(0.045, dist + 0.002)
+            nyaw = float(np.arctan2(dn[1], dn[0]))
+            # aim the pusher through the object's centre towards the target
+            aim = o - dn * float(np.linalg.norm(o - tcp))
+            goal_xy = aim + dn * step
+            yield from self.move(
+                ToolPose(np.array([*goal_xy, self.height]), nyaw, self.pitch, 0.0),
+                speed=self.rng.uniform(0.06, 0.1),
+                bow=0.0,
+            )
+
+    def _glide(self) -> Iterator[Frame]:
+        """One steered stroke at pushing height, frame by frame, until the object is home (within
+        1.2 cm of the target's centre, slowing down over its last 4 cm) or has got away from the
+        jaws; the caller then lifts off as after the last leg."""
+        speed = self.rng.uniform(0.06, 0.1) * self.hand.speed
+        dt = 1.0 / self.hand.fps
+        for k in range(int(GLIDE_MAX_S * self.hand.fps)):
+            o = self._object_xy()
+            rem = self.target - o
+            dist = float(np.linalg.norm(rem))
+            if dist < 0.012:
+                return
+            p = self.hand.pose
+            heading = np.array([np.cos(p.yaw), np.sin(p.yaw)])
+            rel = o - p.tcp[:2]
+            if abs(float(heading[0] * rel[1] - heading[1] * rel[0])) > GLIDE_LOST_M or not (
+                0 < float(heading @ rel) < self.radius + 0.08
+            ):
+                return  # the object got away: lift and come at it again
+            # head for the point of the object's line to the target that is level with the pusher, a
+            # little beyond it: off that line, the path bends back onto it behind the object, as the
+            # legs' aim does; the jaws turn towards the target's direction at a hand's rate
+            dn = rem / dist
+            way = _unit(o - dn * (float(np.linalg.norm(rel)) - GLIDE_LEAD_M) - p.tcp[:2])
+            v = speed * min(1.0, (k + 1) * dt / GLIDE_RAMP_S) * float(np.clip(dist / 0.04, 0.3, 1.0))
+            turn = (float(np.arctan2(dn[1], dn[0])) - p.yaw + np.pi) % (2 * np.pi) - np.pi
+            yaw = p.yaw + float(np.clip(turn, -GLIDE_TURN_RAD_S * dt, GLIDE_TURN_RAD_S * dt))
+            tcp = np.array([*(p.tcp[:2] + way * v * dt), self.height])
+            yield from self._watch(self.hand.step_to(ToolPose(tcp, yaw, self.pitch, 0.0)))
 
 
 class StackScript(Script):

@@ -126,6 +126,11 @@ class Hand:
             yield self._frame(pose, blur)
         self.pose = goal
 
+    def step_to(self, pose: ToolPose) -> Iterator[Frame]:
+        """One frame at ``pose``: a motion the script steers frame by frame (push's glide)."""
+        self.pose = pose
+        yield self._frame(pose)
+
     def pause(self, seconds: float) -> Iterator[Frame]:
         for _ in range(max(0, int(round(seconds * self.fps)))):
             yield self._frame(self.pose)

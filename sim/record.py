@@ -16,7 +16,7 @@ import av
 import numpy as np
 
 from core.trajectory import Trajectory, write_tum
-from sim.demonstrators import APPROACHES, SCRIPTS, SUCCESS, Plan, start_pose
+from sim.demonstrators import APPROACHES, SCRIPTS, STROKES, SUCCESS, Plan, start_pose
 from sim.hand import Hand
 from sim.tasks import task_scene
 from sim.textures import png_bytes
@@ -40,6 +40,7 @@ class EpisodeConfig:
     slips: float = 0.0  # chance that a demonstrator's move starts with a slip it corrects (sim.demonstrators)
     look: str = "studio"  # the room's surfaces (sim.scene.LOOKS)
     approach: str = "above"  # stack's grasp approach (sim.demonstrators.APPROACHES)
+    stroke: str = "legs"  # push's stroke (sim.demonstrators.STROKES)
 
 
 @dataclass
@@ -96,11 +97,19 @@ def record_episode(cfg: EpisodeConfig, out: Path | str) -> EpisodeResult:
         raise ValueError(f"aberrant must be one of {ABERRATIONS} or None, not {cfg.aberrant!r}")
     if cfg.approach not in APPROACHES:
         raise ValueError(f"approach must be one of {APPROACHES}, not {cfg.approach!r}")
+    if cfg.stroke not in STROKES:
+        raise ValueError(f"stroke must be one of {STROKES}, not {cfg.stroke!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rs = random_streams(cfg.seed)
     spec = task_scene(rs["scene"], cfg.task, cfg.split, textureless=cfg.aberrant == "textureless", look=cfg.look)
-    plan = Plan(regrasp=bool(rs["plan"].random() < 0.2), slips=cfg.slips, slip_rng=rs["slips"], approach=cfg.approach)
+    plan = Plan(
+        regrasp=bool(rs["plan"].random() < 0.2),
+        slips=cfg.slips,
+        slip_rng=rs["slips"],
+        approach=cfg.approach,
+        stroke=cfg.stroke,
+    )
     ab = rs["aberration"]
     covered = dropped = range(0)
     if cfg.aberrant == "gave_up":
@@ -211,6 +220,7 @@ def capture(
         "aberrant": cfg.aberrant,
         "slips": cfg.slips,
         "approach": cfg.approach,
+        "stroke": cfg.stroke,
         "look": cfg.look,
         **(extra or {}),
         "tool": {

@@ -157,9 +157,9 @@ def record_takeover(
     """Film the demonstrator of ``cfg.seed`` finishing the task from the world's present state.
 
     ``world`` must be the scene of ``cfg`` (task, seed, split, look) at ``cfg``'s frame rate and
-    size; it stays open; stack's grasps are approached as ``cfg.approach`` says. ``after_steps``,
-    ``by`` (who had been driving) and the scene as the demonstrator found it (:func:`scene_state`,
-    ``at_start``) go into the meta's ``takeover``.
+    size; it stays open; stack's grasps are approached as ``cfg.approach`` says, push's stroke is
+    ``cfg.stroke``. ``after_steps``, ``by`` (who had been driving) and the scene as the demonstrator
+    found it (:func:`scene_state`, ``at_start``) go into the meta's ``takeover``.
     """
     if len(world.spec.objects) != (1 if cfg.task == "push" else 2):
         raise ValueError(f"the world is not a {cfg.task} scene")
@@ -175,7 +175,7 @@ def record_takeover(
     start_pose(rs["hand"])  # the demonstration's start drawn and put aside: the same person's pace and tremor
     hand = Hand(rs["hand"], cfg.fps, tool_pose_of(*world.tool_pose()))
     hand.gripper_closed = bool(world.gripper_closed)
-    # the grasp approached the way the demonstrations it joins were (``cfg.approach``)
-    script = SCRIPTS[cfg.task](world, hand, rs["script"], Plan(approach=cfg.approach))
+    # the grasp approached and the push stroked the way the demonstrations it joins were
+    script = SCRIPTS[cfg.task](world, hand, rs["script"], Plan(approach=cfg.approach, stroke=cfg.stroke))
     takeover = {"after_steps": int(after_steps), "by": by, "at_start": scene_state(world)}
     return capture(world, script, cfg, out, extra={"takeover": takeover})

@@ -433,3 +433,42 @@ def test_a_grasp_approached_along_the_line_of_sight_keeps_the_object_in_view(tmp
         assert r.success and meta["approach"] == approach, meta["objects"]
     with pytest.raises(ValueError, match="approach"):
         record_episode(EpisodeConfig(task="stack", seed=5, approach="sideways"), tmp_path / "bad")
+
+
+def _push_speeds(folder) -> np.ndarray:
+    """The tool centre point's speed across the table (m/s, over a control step: three frames, which
+    averages the hand's tremor out) while it is down at pushing height, from the first to the last
+    step it moves at half their median speed or more."""
+    from sim.tool import TCP
+
+    tr = read_tum(folder / "groundtruth.txt")
+    tcp = np.array([c + R @ TCP for R, c in zip(tr.R, tr.c, strict=True)])
+    speed = np.linalg.norm(tcp[3:, :2] - tcp[:-3, :2], axis=1) * 10
+    down = np.flatnonzero(tcp[3:, 2] < TABLE_TOP + 0.04)
+    pushing = speed[down[0] : down[-1] + 1]
+    moving = np.flatnonzero(pushing >= 0.5 * np.median(pushing))
+    return pushing[moving[0] : moving[-1] + 1]
+
+
+@pytest.mark.parametrize("seed", [1, 6])
+def test_a_glide_slides_the_object_home_without_stopping_where_legs_stop_between_legs(seed, tmp_path):
+    """Push's two strokes from the same scene and person: both push the object home; the legs come
+    to rest between legs (each a minimum-jerk move from rest to rest), the glide keeps moving at
+    about one speed from the start of the push to its end."""
+    speeds = {}
+    for stroke in ("legs", "glide"):
+        cfg = EpisodeConfig(task="push", seed=seed, width=96, height=72, look="home", stroke=stroke)
+        r = record_episode(cfg, tmp_path / stroke)
+        meta = json.loads((tmp_path / stroke / "meta.json").read_text())
+        assert r.success and meta["stroke"] == stroke
+        speeds[stroke] = _push_speeds(tmp_path / stroke)
+    legs, glide = speeds["legs"], speeds["glide"]
+    assert legs.min() < 0.25 * np.median(legs)  # at rest between two legs
+    assert glide.min() > 0.25 * np.median(glide)  # never at rest until home
+    # the same person's pace: the glide's steady speed inside the legs' range
+    assert legs.min() < np.median(glide) < legs.max()
+
+
+def test_an_unknown_stroke_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="stroke must be one of"):
+        record_episode(EpisodeConfig(task="push", seed=1, width=96, height=72, stroke="shove"), tmp_path / "x")
