@@ -71,6 +71,14 @@ GLIDE_TURN_RAD_S = 1.2  # the most the pusher's heading turns per second while g
 GLIDE_RAMP_S = 0.4  # from rest to the stroke's speed
 GLIDE_LEAD_M = 0.02  # how far ahead on the object's line to the target the pusher's path aims
 GLIDE_MAX_S = 12.0
+# While gliding the hand's height wanders above the pushing height (an Ornstein–Uhlenbeck process
+# folded at it: about GLIDE_WANDER_M on average, relaxing over GLIDE_WANDER_S) and is brought back
+# down: from a pusher a little high, the demonstrations' next step leads on average back down. A
+# policy's push that creeps upwards lets a small object slip under the fingers (session 32's closed
+# loops), and demonstrations held at exactly one height never show the way down (DART's idea,
+# Laskey et al. 2017: noise in the demonstrator's own motion, corrected by its feedback).
+GLIDE_WANDER_M = 0.005
+GLIDE_WANDER_S = 0.5
 
 
 def start_pose(rng: np.random.Generator) -> ToolPose:
@@ -256,6 +264,8 @@ class PushScript(Script):
         jaws; the caller then lifts off as after the last leg."""
         speed = self.rng.uniform(0.06, 0.1) * self.hand.speed
         dt = 1.0 / self.hand.fps
+        wander = 0.0  # the hand's height off the pushing height: wanders up, and is brought back down
+        kick = GLIDE_WANDER_M * np.sqrt(2 / GLIDE_WANDER_S)
         for k in range(int(GLIDE_MAX_S * self.hand.fps)):
             o = self._object_xy()
             rem = self.target - o
@@ -277,7 +287,8 @@ class PushScript(Script):
             v = speed * min(1.0, (k + 1) * dt / GLIDE_RAMP_S) * float(np.clip(dist / 0.04, 0.3, 1.0))
             turn = (float(np.arctan2(dn[1], dn[0])) - p.yaw + np.pi) % (2 * np.pi) - np.pi
             yaw = p.yaw + float(np.clip(turn, -GLIDE_TURN_RAD_S * dt, GLIDE_TURN_RAD_S * dt))
-            tcp = np.array([*(p.tcp[:2] + way * v * dt), self.height])
+            wander = wander * (1 - dt / GLIDE_WANDER_S) + float(self.rng.normal(0.0, kick * np.sqrt(dt)))
+            tcp = np.array([*(p.tcp[:2] + way * v * dt), self.height + abs(wander)])
             yield from self._watch(self.hand.step_to(ToolPose(tcp, yaw, self.pitch, 0.0)))
 
 

@@ -435,16 +435,20 @@ def test_a_grasp_approached_along_the_line_of_sight_keeps_the_object_in_view(tmp
         record_episode(EpisodeConfig(task="stack", seed=5, approach="sideways"), tmp_path / "bad")
 
 
-def _push_speeds(folder) -> np.ndarray:
-    """The tool centre point's speed across the table (m/s, over a control step: three frames, which
-    averages the hand's tremor out) while it is down at pushing height, from the first to the last
-    step it moves at half their median speed or more."""
+def _tcp_path(folder) -> np.ndarray:
     from sim.tool import TCP
 
     tr = read_tum(folder / "groundtruth.txt")
-    tcp = np.array([c + R @ TCP for R, c in zip(tr.R, tr.c, strict=True)])
+    return np.array([c + R @ TCP for R, c in zip(tr.R, tr.c, strict=True)])
+
+
+def _push_speeds(folder) -> np.ndarray:
+    """The tool centre point's speed across the table (m/s, over a control step: three frames, which
+    averages the hand's tremor out) while it is down at pushing height (within 1.5 cm of its lowest),
+    from the first to the last step it moves at half their median speed or more."""
+    tcp = _tcp_path(folder)
     speed = np.linalg.norm(tcp[3:, :2] - tcp[:-3, :2], axis=1) * 10
-    down = np.flatnonzero(tcp[3:, 2] < TABLE_TOP + 0.04)
+    down = np.flatnonzero(tcp[3:, 2] < tcp[:, 2].min() + 0.015)
     pushing = speed[down[0] : down[-1] + 1]
     moving = np.flatnonzero(pushing >= 0.5 * np.median(pushing))
     return pushing[moving[0] : moving[-1] + 1]
@@ -467,6 +471,29 @@ def test_a_glide_slides_the_object_home_without_stopping_where_legs_stop_between
     assert glide.min() > 0.25 * np.median(glide)  # never at rest until home
     # the same person's pace: the glide's steady speed inside the legs' range
     assert legs.min() < np.median(glide) < legs.max()
+
+
+def test_a_glides_height_wanders_up_and_is_brought_back_down(tmp_path, monkeypatch):
+    """The same glide with the hand's height held (``GLIDE_WANDER_M`` 0: the same random draws, so
+    the same tremor and path) and wandering: the wandering one is never lower, is a few millimetres
+    higher on average, and its excess height is brought back: the higher it is, the more the next
+    steps take off it (a negative slope of the change over the next two control steps)."""
+    import sim.demonstrators as demonstrators
+
+    paths = {}
+    for name, wander in (("held", 0.0), ("wandering", demonstrators.GLIDE_WANDER_M)):
+        monkeypatch.setattr(demonstrators, "GLIDE_WANDER_M", wander)
+        cfg = EpisodeConfig(task="push", seed=1, width=96, height=72, look="home", stroke="glide")
+        assert record_episode(cfg, tmp_path / name).success
+        paths[name] = _tcp_path(tmp_path / name)
+    held, wandering = paths["held"], paths["wandering"]
+    down = np.flatnonzero(held[:, 2] < held[:, 2].min() + 0.003)  # the held glide at its pushing height
+    down = down[down < len(wandering)]
+    excess = wandering[down, 2] - held[down, 2]
+    assert excess.min() > -0.0005
+    assert 0.001 < excess.mean() < 0.01 and excess.max() > 0.005
+    later = excess[6:] - excess[:-6]
+    assert np.polyfit(excess[:-6], later, 1)[0] < -0.1
 
 
 def test_an_unknown_stroke_is_refused(tmp_path):
