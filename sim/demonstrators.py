@@ -71,14 +71,17 @@ GLIDE_TURN_RAD_S = 1.2  # the most the pusher's heading turns per second while g
 GLIDE_RAMP_S = 0.4  # from rest to the stroke's speed
 GLIDE_LEAD_M = 0.02  # how far ahead on the object's line to the target the pusher's path aims
 GLIDE_MAX_S = 12.0
-# While gliding the hand's height wanders above the pushing height (an Ornstein–Uhlenbeck process
-# folded at it: about GLIDE_WANDER_M on average, relaxing over GLIDE_WANDER_S) and is brought back
-# down: from a pusher a little high, the demonstrations' next step leads on average back down. A
-# policy's push that creeps upwards lets a small object slip under the fingers (session 32's closed
-# loops), and demonstrations held at exactly one height never show the way down (DART's idea,
-# Laskey et al. 2017: noise in the demonstrator's own motion, corrected by its feedback).
-GLIDE_WANDER_M = 0.005
-GLIDE_WANDER_S = 0.5
+# While gliding the hand sometimes slips (GLIDE_SLIPS_PER_S): 0.5–1.5 cm up or to one side over
+# 0.2–0.4 s, and is brought back — down to the pushing height over about GLIDE_BACK_S, and onto the
+# object's line by the steering. The slip's frames are marked (``Frame.slip``), so training leaves
+# their motion out and imitates the way back (DART's idea, Laskey et al. 2017, as ``Plan.slips``):
+# a policy's push in session 32's closed loops let the object slide out beside the jaws (11 of the
+# 16 reached-and-failed episodes of one training) or crept upwards until a die slipped under the
+# fingers (3), states demonstrations held exactly on course never show the way out of.
+GLIDE_SLIPS_PER_S = 0.5
+GLIDE_SLIP_M = (0.005, 0.015)
+GLIDE_SLIP_S = (0.2, 0.4)
+GLIDE_BACK_S = 0.25
 
 
 def start_pose(rng: np.random.Generator) -> ToolPose:
@@ -264,32 +267,54 @@ class PushScript(Script):
         jaws; the caller then lifts off as after the last leg."""
         speed = self.rng.uniform(0.06, 0.1) * self.hand.speed
         dt = 1.0 / self.hand.fps
-        wander = 0.0  # the hand's height off the pushing height: wanders up, and is brought back down
-        kick = GLIDE_WANDER_M * np.sqrt(2 / GLIDE_WANDER_S)
-        for k in range(int(GLIDE_MAX_S * self.hand.fps)):
-            o = self._object_xy()
-            rem = self.target - o
-            dist = float(np.linalg.norm(rem))
-            if dist < 0.012:
-                return
-            p = self.hand.pose
-            heading = np.array([np.cos(p.yaw), np.sin(p.yaw)])
-            rel = o - p.tcp[:2]
-            if abs(float(heading[0] * rel[1] - heading[1] * rel[0])) > GLIDE_LOST_M or not (
-                0 < float(heading @ rel) < self.radius + 0.08
-            ):
-                return  # the object got away: lift and come at it again
-            # head for the point of the object's line to the target that is level with the pusher, a
-            # little beyond it: off that line, the path bends back onto it behind the object, as the
-            # legs' aim does; the jaws turn towards the target's direction at a hand's rate
-            dn = rem / dist
-            way = _unit(o - dn * (float(np.linalg.norm(rel)) - GLIDE_LEAD_M) - p.tcp[:2])
-            v = speed * min(1.0, (k + 1) * dt / GLIDE_RAMP_S) * float(np.clip(dist / 0.04, 0.3, 1.0))
-            turn = (float(np.arctan2(dn[1], dn[0])) - p.yaw + np.pi) % (2 * np.pi) - np.pi
-            yaw = p.yaw + float(np.clip(turn, -GLIDE_TURN_RAD_S * dt, GLIDE_TURN_RAD_S * dt))
-            wander = wander * (1 - dt / GLIDE_WANDER_S) + float(self.rng.normal(0.0, kick * np.sqrt(dt)))
-            tcp = np.array([*(p.tcp[:2] + way * v * dt), self.height + abs(wander)])
-            yield from self._watch(self.hand.step_to(ToolPose(tcp, yaw, self.pitch, 0.0)))
+        slip_left, slip_step, above = 0, np.zeros(3), 0.0  # a slip under way; the height it left
+        try:
+            for k in range(int(GLIDE_MAX_S * self.hand.fps)):
+                o = self._object_xy()
+                rem = self.target - o
+                dist = float(np.linalg.norm(rem))
+                if dist < 0.012:
+                    return
+                p = self.hand.pose
+                heading = np.array([np.cos(p.yaw), np.sin(p.yaw)])
+                rel = o - p.tcp[:2]
+                if abs(float(heading[0] * rel[1] - heading[1] * rel[0])) > GLIDE_LOST_M or not (
+                    0 < float(heading @ rel) < self.radius + 0.08
+                ):
+                    return  # the object got away: lift and come at it again
+                # head for the point of the object's line to the target that is level with the
+                # pusher, a little beyond it: off that line, the path bends back onto it behind the
+                # object, as the legs' aim does; the jaws turn towards the target's direction at a
+                # hand's rate
+                dn = rem / dist
+                way = _unit(o - dn * (float(np.linalg.norm(rel)) - GLIDE_LEAD_M) - p.tcp[:2])
+                v = speed * min(1.0, (k + 1) * dt / GLIDE_RAMP_S) * float(np.clip(dist / 0.04, 0.3, 1.0))
+                turn = (float(np.arctan2(dn[1], dn[0])) - p.yaw + np.pi) % (2 * np.pi) - np.pi
+                yaw = p.yaw + float(np.clip(turn, -GLIDE_TURN_RAD_S * dt, GLIDE_TURN_RAD_S * dt))
+                if not slip_left and k * dt > GLIDE_RAMP_S and self.rng.random() < GLIDE_SLIPS_PER_S * dt:
+                    slip_left, slip_step = self._glide_slip(heading)
+                self.hand.slipping = slip_left > 0
+                if slip_left:
+                    slip_left -= 1
+                    above += float(slip_step[2])
+                else:  # back down to the pushing height; a slip aside the steering takes back
+                    above *= 1 - dt / GLIDE_BACK_S
+                drift = slip_step[:2] if self.hand.slipping else np.zeros(2)
+                tcp = np.array([*(p.tcp[:2] + way * v * dt + drift), self.height + max(0.0, above)])
+                yield from self._watch(self.hand.step_to(ToolPose(tcp, yaw, self.pitch, 0.0)))
+        finally:
+            self.hand.slipping = False
+
+    def _glide_slip(self, heading: np.ndarray) -> tuple[int, np.ndarray]:
+        """A slip of the hand while gliding: GLIDE_SLIP_M up or to either side over GLIDE_SLIP_S, as
+        a number of frames and the step of each."""
+        n = max(1, int(round(self.rng.uniform(*GLIDE_SLIP_S) * self.hand.fps)))
+        size = self.rng.uniform(*GLIDE_SLIP_M)
+        if self.rng.random() < 0.5:
+            way = np.array([0.0, 0.0, 1.0])
+        else:
+            way = np.array([-heading[1], heading[0], 0.0]) * self.rng.choice([-1.0, 1.0])
+        return n, way * size / n
 
 
 class StackScript(Script):

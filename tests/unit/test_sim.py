@@ -443,11 +443,13 @@ def _tcp_path(folder) -> np.ndarray:
 
 
 def _push_speeds(folder) -> np.ndarray:
-    """The tool centre point's speed across the table (m/s, over a control step: three frames, which
+    """The tool centre point's speed along its heading (m/s, over a control step: three frames, which
     averages the hand's tremor out) while it is down at pushing height (within 1.5 cm of its lowest),
     from the first to the last step it moves at half their median speed or more."""
+    tr = read_tum(folder / "groundtruth.txt")
     tcp = _tcp_path(folder)
-    speed = np.linalg.norm(tcp[3:, :2] - tcp[:-3, :2], axis=1) * 10
+    heading = np.array([R[:2, 2] / np.linalg.norm(R[:2, 2]) for R in tr.R])
+    speed = np.einsum("ij,ij->i", tcp[3:, :2] - tcp[:-3, :2], heading[:-3]) * 10
     down = np.flatnonzero(tcp[3:, 2] < tcp[:, 2].min() + 0.015)
     pushing = speed[down[0] : down[-1] + 1]
     moving = np.flatnonzero(pushing >= 0.5 * np.median(pushing))
@@ -473,27 +475,35 @@ def test_a_glide_slides_the_object_home_without_stopping_where_legs_stop_between
     assert legs.min() < np.median(glide) < legs.max()
 
 
-def test_a_glides_height_wanders_up_and_is_brought_back_down(tmp_path, monkeypatch):
-    """The same glide with the hand's height held (``GLIDE_WANDER_M`` 0: the same random draws, so
-    the same tremor and path) and wandering: the wandering one is never lower, is a few millimetres
-    higher on average, and its excess height is brought back: the higher it is, the more the next
-    steps take off it (a negative slope of the change over the next two control steps)."""
+def test_a_glides_slips_are_marked_and_the_way_back_from_them_is_not(tmp_path, monkeypatch):
+    """While gliding the hand slips up or aside now and then: those frames are marked (training
+    leaves their motion out), each slip starts down at pushing height, and the frames after one
+    upwards, unmarked, take it back down. The height a slip adds is read against the same glide
+    without slips (the same hand, so the same tremor and drift, which move it by millimetres too)."""
     import sim.demonstrators as demonstrators
 
-    paths = {}
-    for name, wander in (("held", 0.0), ("wandering", demonstrators.GLIDE_WANDER_M)):
-        monkeypatch.setattr(demonstrators, "GLIDE_WANDER_M", wander)
-        cfg = EpisodeConfig(task="push", seed=1, width=96, height=72, look="home", stroke="glide")
-        assert record_episode(cfg, tmp_path / name).success
-        paths[name] = _tcp_path(tmp_path / name)
-    held, wandering = paths["held"], paths["wandering"]
-    down = np.flatnonzero(held[:, 2] < held[:, 2].min() + 0.003)  # the held glide at its pushing height
-    down = down[down < len(wandering)]
-    excess = wandering[down, 2] - held[down, 2]
-    assert excess.min() > -0.0005
-    assert 0.001 < excess.mean() < 0.01 and excess.max() > 0.005
-    later = excess[6:] - excess[:-6]
-    assert np.polyfit(excess[:-6], later, 1)[0] < -0.1
+    ups = 0
+    for seed in (1, 3, 5, 7):
+        runs = {}
+        for name, rate in (("held", 0.0), ("slipping", demonstrators.GLIDE_SLIPS_PER_S)):
+            monkeypatch.setattr(demonstrators, "GLIDE_SLIPS_PER_S", rate)
+            cfg = EpisodeConfig(task="push", seed=seed, width=96, height=72, look="home", stroke="glide")
+            assert record_episode(cfg, tmp_path / f"{name}{seed}").success
+            meta = json.loads((tmp_path / f"{name}{seed}" / "meta.json").read_text())
+            runs[name] = np.array([f["slip"] for f in meta["frames"]]), _tcp_path(tmp_path / f"{name}{seed}")[:, 2]
+        (held_marks, held), (marks, z) = runs["held"], runs["slipping"]
+        assert not held_marks.any()
+        starts, ends = np.flatnonzero(marks[1:] & ~marks[:-1]) + 1, np.flatnonzero(marks[:-1] & ~marks[1:]) + 1
+        for start in starts:
+            assert z[start - 1] < z.min() + 0.012  # down at the object, pushing
+        if len(starts):  # the first slip: until it the two glides are the same
+            start, end = starts[0], ends[0]
+            assert np.abs(z[:start] - held[:start]).max() < 1e-6
+            rise = z[end - 1] - held[end - 1]
+            if rise > 0.004 and not marks[end : end + 10].any():  # upwards, and no slip straight after
+                ups += 1
+                assert z[end + 9] - held[end + 9] < 0.5 * rise  # brought back down within 0.3 s
+    assert ups >= 1
 
 
 def test_an_unknown_stroke_is_refused(tmp_path):
