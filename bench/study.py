@@ -1597,10 +1597,29 @@ def line_misses(episodes: list[dict]) -> dict | None:
     }
 
 
+def jaws_left(episodes: list[dict]) -> dict | None:
+    """Push's episodes that reached the object, by outcome (failed, succeeded): how many let it
+    leave the jaws beside them, under the fingers, or never (``sim.demonstrators.Milestones``'
+    ``left_jaws``). None where no episode records it (older records).
+
+    >>> jaws_left([{"success": False, "reached": True, "left_jaws": "beside"},
+    ...            {"success": True, "reached": True, "left_jaws": None}, {"success": False, "reached": False}])
+    {'failed': {'beside': 1, 'under': 0, 'never': 0}, 'succeeded': {'beside': 0, 'under': 0, 'never': 1}}
+    """
+    told = [e for e in episodes if e.get("reached") and "left_jaws" in e]
+    if not told:
+        return None
+    out = {}
+    for outcome, ok in (("failed", False), ("succeeded", True)):
+        left = [e["left_jaws"] for e in told if e["success"] is ok]
+        out[outcome] = {"beside": left.count("beside"), "under": left.count("under"), "never": left.count(None)}
+    return out
+
+
 def report(out: Path, task: str, driver: str = "sim") -> None:
     """The paper's table for ``task``: partial and full success (Wilson 95 %) beside offline BC-MSE."""
     partial = MILESTONE[task]
-    rows, failures, by_kind, lines = [], [], {}, {}
+    rows, failures, by_kind, lines, jaws = [], [], {}, {}, {}
     for name in arms(task):
         folder = arm_dir(out, task, name)
         offline = json.loads((folder / "offline.json").read_text()) if (folder / "offline.json").exists() else None
@@ -1632,6 +1651,8 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
             by_kind[name] = success_by_kind(task, episodes, arms(task)[name].get("look", "studio"))
             if task == "push" and (split := line_misses(episodes)):
                 lines[name] = split
+            if task == "push" and (left := jaws_left(episodes)):
+                jaws[name] = left
             failures.append(
                 f"| {name} | " + " | ".join(str(modes.count(m)) for m in (*FAILURE_MODES[task], "success")) + " |"
             )
@@ -1671,6 +1692,13 @@ def report(out: Path, task: str, driver: str = "sim") -> None:
                 f"| {name} | {m['episodes']} | {m['off line']} | {m['short']} | {m['past']} "
                 f"| {100 * m['median_ahead_m']:.1f} | {100 * m['median_off_m']:.1f} |"
             )
+    if jaws:
+        print(f"\n### {task} on `{driver}`: where the object left the jaws after the tool reached it\n")
+        print("| arm | reached, failed: beside / under / never | reached, succeeded: the same |")
+        print("| --- | --- | --- |")
+        for name, m in jaws.items():
+            cells = (" / ".join(str(m[o][k]) for k in ("beside", "under", "never")) for o in ("failed", "succeeded"))
+            print(f"| {name} | " + " | ".join(cells) + " |")
     pipeline_report(out, task)
 
 

@@ -424,6 +424,10 @@ SCRIPTS = {"push": PushScript, "stack": StackScript}
 SUCCESS = {"push": push_success, "stack": stack_success}
 
 MOVED_M = 0.01  # push: the object moved this far from where it stood, so the tool reached it
+# push, once reached: the object has left the jaws when its centre is no more than JAWS_M ahead of
+# the tool's centre point along the heading (or behind it) and within JAWS_NEAR_M of it — beside
+# the jaws if JAWS_ASIDE_M or more off their line, under the fingers if less
+JAWS_M, JAWS_NEAR_M, JAWS_ASIDE_M = 0.01, 0.08, 0.015
 LIFTED_M = 0.02  # stack: the small object rose this far off the table, so the grasp held
 
 
@@ -445,8 +449,10 @@ class Milestones:
     the small object, no higher than ``core.evaluation.DOWN_M`` above its top), when the milestone was first met,
     and where the object ended — push: its distance to the target at the start and now, and how far
     it has come along the line from where it stood to the target (``along_line_m``) and off it
-    (``across_line_m``, signed: positive to the line's left seen from above); stack: how high above
-    the large object's top it was carried and how far it ends from the large object's centre."""
+    (``across_line_m``, signed: positive to the line's left seen from above), and whether, once
+    reached, it left the jaws and at which step (``left_jaws``: "beside" them or "under" the
+    fingers, ``JAWS_M``; None while it stays in front); stack: how high above the large object's
+    top it was carried and how far it ends from the large object's centre."""
 
     def __init__(self, task: str) -> None:
         self.task = task
@@ -460,6 +466,8 @@ class Milestones:
         self.first_step: int | None = None
         self.steps = 0
         self.last: dict = {}
+        if task == "push":  # where the object left the jaws after the tool reached it (None: it never did)
+            self.last.update(left_jaws=None, left_jaws_at_step=None)
 
     def update(self, world: World) -> dict:
         p = world.object_position(self.index)
@@ -492,7 +500,19 @@ class Milestones:
             self.last["base_radius_m"] = round(float(max(base.size[0], base.size[1])), 4)
         if self.first_step is None and self._met():
             self.first_step = self.steps
+        if self.task == "push" and self.first_step is not None and self.last["left_jaws"] is None:
+            self._watch_jaws(world, p)
         return self.result()
+
+    def _watch_jaws(self, world: World, p: np.ndarray) -> None:
+        """Push, after reaching: whether the object has just left the jaws (``JAWS_M``), and how."""
+        R, _ = world.tool_pose()
+        heading = _unit(np.array([R[0, 2], R[1, 2]]))
+        rel = p[:2] - world.tcp()[:2]
+        if float(heading @ rel) <= JAWS_M and float(np.linalg.norm(rel)) <= JAWS_NEAR_M:
+            aside = abs(float(heading[0] * rel[1] - heading[1] * rel[0]))
+            self.last["left_jaws"] = "beside" if aside >= JAWS_ASIDE_M else "under"
+            self.last["left_jaws_at_step"] = self.steps
 
     def _met(self) -> bool:
         return self.moved >= MOVED_M if self.task == "push" else self.lifted >= LIFTED_M

@@ -477,3 +477,50 @@ def test_the_milestones_tell_a_tool_over_the_object_from_one_down_at_it():
     assert over["closest_low_gap_m"] is None and down["closest_low_gap_m"] < 0.015
     assert failure_mode("stack", False, over, 250) == "over the object, never down to it"
     assert failure_mode("stack", False, down, 250) == "fingers did not hold it"
+
+
+@pytest.mark.parametrize("then", ["push on", "over it", "beside it"])
+def test_the_milestones_tell_where_a_reached_object_left_the_jaws(then):
+    """Push, once the tool has reached the object: pushed on, it stays in front of the jaws; a tool
+    that rises over it and carries on leaves it under the fingers; one that comes down clear of its
+    side and carries on leaves it beside the jaws."""
+    from sim.demonstrators import Milestones
+
+    env = GrabberEnv("push", width=SIZE[0], height=SIZE[1])
+    try:
+        env.reset(seed=SEED, split="train")
+        w = env.world
+        o, target = w.object_position(0)[:2], np.array(w.spec.target)
+        d = (target - o) / np.linalg.norm(target - o)
+        yaw, pitch = float(np.arctan2(d[1], d[0])), np.radians(50)
+        z = TABLE_TOP + MIN_TCP_HEIGHT + 0.003
+        tcp = np.array([*(o - d * (w.spec.objects[0].footprint_radius + 0.03)), z])
+        env.reset(seed=SEED, split="train", start=_pose_at(tcp, yaw, pitch))
+        env.move_to(*env.commanded_pose(), gripper=1, duration_s=0.5)
+        tracker = Milestones("push")
+        result = tracker.update(env.world)
+
+        def go(delta, steps):
+            nonlocal tcp, result
+            for _ in range(steps):
+                tcp = tcp + np.asarray(delta) / steps
+                env.move_to(*_pose_at(tcp, yaw, pitch), gripper=1, duration_s=0.1)
+                result = tracker.update(env.world)
+
+        go([*(d * 0.05), 0.0], 5)  # pushed 5 cm on: reached
+        assert result["reached"] and result["left_jaws"] is None
+        top = env.world.object_position(0)[2] + env.world.object_half_height(0) - TABLE_TOP
+        if then == "push on":
+            go([*(d * 0.04), 0.0], 4)
+        else:
+            go([0.0, 0.0, top + 0.05 - z], 4)  # up, the fingertips well clear of its top
+            if then == "beside it":
+                go([*(np.array([-d[1], d[0]]) * (w.spec.objects[0].footprint_radius + 0.025)), 0.0], 4)
+                go([0.0, 0.0, z - tcp[2]], 4)
+            go([*(d * 0.12), 0.0], 12)
+    finally:
+        env.close()
+    expected = {"push on": None, "over it": "under", "beside it": "beside"}[then]
+    assert result["left_jaws"] == expected
+    if expected:
+        assert result["left_jaws_at_step"] > 5
