@@ -392,3 +392,12 @@ def run_to_end(ctl, request: dict) -> dict:
     view = ctl.start_episode(request)
     ctl.runs[view["id"]].thread.join(timeout=60)
     return ctl.episode(view["id"])
+
+
+def tcp_path(folder: Path) -> np.ndarray:
+    """A recorded episode's tool centre point, frame by frame (world metres), from its ground truth."""
+    from core.trajectory import read_tum
+    from sim.tool import TCP
+
+    tr = read_tum(Path(folder) / "groundtruth.txt")
+    return np.array([c + R @ TCP for R, c in zip(tr.R, tr.c, strict=True)])

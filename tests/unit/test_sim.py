@@ -16,7 +16,7 @@ from sim.env import Action, GrabberEnv
 from sim.objects import KINDS
 from sim.record import ABERRATIONS, EpisodeConfig, record_episode
 from sim.scene import ROOMS, TABLE_TOP, TARGET_RADIUS
-from tests.helpers import ROOT
+from tests.helpers import ROOT, tcp_path
 
 SEED = 11
 
@@ -435,19 +435,12 @@ def test_a_grasp_approached_along_the_line_of_sight_keeps_the_object_in_view(tmp
         record_episode(EpisodeConfig(task="stack", seed=5, approach="sideways"), tmp_path / "bad")
 
 
-def _tcp_path(folder) -> np.ndarray:
-    from sim.tool import TCP
-
-    tr = read_tum(folder / "groundtruth.txt")
-    return np.array([c + R @ TCP for R, c in zip(tr.R, tr.c, strict=True)])
-
-
 def _push_speeds(folder) -> np.ndarray:
     """The tool centre point's speed along its heading (m/s, over a control step: three frames, which
     averages the hand's tremor out) while it is down at pushing height (within 1.5 cm of its lowest),
     from the first to the last step it moves at half their median speed or more."""
     tr = read_tum(folder / "groundtruth.txt")
-    tcp = _tcp_path(folder)
+    tcp = tcp_path(folder)
     heading = np.array([R[:2, 2] / np.linalg.norm(R[:2, 2]) for R in tr.R])
     speed = np.einsum("ij,ij->i", tcp[3:, :2] - tcp[:-3, :2], heading[:-3]) * 10
     down = np.flatnonzero(tcp[3:, 2] < tcp[:, 2].min() + 0.015)
@@ -490,7 +483,7 @@ def test_a_glides_slips_are_marked_and_the_way_back_from_them_is_not(tmp_path, m
             cfg = EpisodeConfig(task="push", seed=seed, width=96, height=72, look="home", stroke="glide")
             assert record_episode(cfg, tmp_path / f"{name}{seed}").success
             meta = json.loads((tmp_path / f"{name}{seed}" / "meta.json").read_text())
-            runs[name] = np.array([f["slip"] for f in meta["frames"]]), _tcp_path(tmp_path / f"{name}{seed}")[:, 2]
+            runs[name] = np.array([f["slip"] for f in meta["frames"]]), tcp_path(tmp_path / f"{name}{seed}")[:, 2]
         (held_marks, held), (marks, z) = runs["held"], runs["slipping"]
         assert not held_marks.any()
         starts, ends = np.flatnonzero(marks[1:] & ~marks[:-1]) + 1, np.flatnonzero(marks[:-1] & ~marks[1:]) + 1

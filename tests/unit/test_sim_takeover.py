@@ -16,15 +16,11 @@ from sim.record import EpisodeConfig
 from sim.scene import TABLE_TOP
 from sim.takeover import record_takeover, tool_pose_of
 from sim.tool import TCP, camera_centre_for_tcp, tool_orientation
+from tests.helpers import tcp_path
 from workers.datasets.episodes import from_sim_episode
 
 SIZE = (96, 72)
 SEED = 11
-
-
-def _tcp_path(folder):
-    tr = read_tum(folder / "groundtruth.txt")
-    return np.array([c + R @ TCP for R, c in zip(tr.R, tr.c, strict=True)])
 
 
 def test_tool_pose_of_inverts_the_hands_pose():
@@ -88,7 +84,7 @@ def test_a_push_in_line_is_carried_on_not_lifted_and_begun_again(tmp_path):
     cfg = EpisodeConfig(task="push", seed=SEED, split="train", width=SIZE[0], height=SIZE[1])
     rec = record_takeover(env.world, cfg, tmp_path / "t", after_steps=1)
     env.close()
-    path = _tcp_path(tmp_path / "t")
+    path = tcp_path(tmp_path / "t")
     assert rec.success
     # the first two seconds: pushing along the table, not up to the approach height 9 cm above it
     assert path[:60, 2].max() < z + 0.01
@@ -112,7 +108,7 @@ def test_a_grasp_beside_the_object_closes_in_from_there(tmp_path):
     env.close()
     meta = json.loads((tmp_path / "t" / "meta.json").read_text())
     closed = next(f["index"] for f in meta["frames"] if f["gripper"])
-    path = _tcp_path(tmp_path / "t")
+    path = tcp_path(tmp_path / "t")
     assert rec.success
     # up to the grasp the tool stayed low: it did not go back 10 cm above the object first
     assert path[: closed + 1, 2].max() < grasp_z + 0.03
@@ -254,7 +250,7 @@ def test_the_study_takes_over_from_a_tool_pressing_the_table_and_slides_in_along
             rec = robot.on_sim_thread(take)
             meta = json.loads((out / "meta.json").read_text())
             closed = next(f["index"] for f in meta["frames"] if f["gripper"])
-            paths[approach] = (rec.success, _tcp_path(out)[: closed + 1])
+            paths[approach] = (rec.success, tcp_path(out)[: closed + 1])
     assert never.outcome == "operator_stop" and never.steps == int(TAKEOVER_LAST * 50)
     assert dives[0] == dives[1]
     first, outcome, steps = dives[0]
@@ -402,7 +398,7 @@ def test_a_small_object_left_on_the_large_one_is_grasped_where_it_rests(closed, 
     cfg = EpisodeConfig(task="stack", seed=seed, split="train", width=SIZE[0], height=SIZE[1])
     rec = record_takeover(w, cfg, tmp_path / "t", after_steps=100)
     env.close()
-    path = _tcp_path(tmp_path / "t")
+    path = tcp_path(tmp_path / "t")
     assert rec.success
     assert path[:, 2].min() > top_of_base  # never down into the large object
 
