@@ -78,11 +78,14 @@ def test_a_stack_arm_on_sighted_grasps_records_them_in_folders_of_their_own(tmp_
     sys.path.insert(0, str(STUDY.parent.parent))
     from bench.study import arms, recording
 
-    assert recording("ground_truth") == ("studio", 0.0, "above")
+    legs = {"approach": "above", "stroke": "legs"}
+    assert recording("ground_truth") == ("studio", 0.0, legs)
     assert recording("ground_truth-lived-in")[0] == "lived-in"
-    assert recording("ground_truth-home-sighted") == ("home", 0.0, "sighted")
-    assert recording("ground_truth-home-slips")[1] > 0 and recording("ground_truth-home-slips")[2] == "above"
-    assert recording("ground_truth-home-slips-low") == ("home", recording("ground_truth-home-slips")[1], "low")
+    assert recording("ground_truth-home-sighted") == ("home", 0.0, {**legs, "approach": "sighted"})
+    slips = recording("ground_truth-home-slips")[1]
+    assert slips > 0 and recording("ground_truth-home-slips")[2] == legs
+    assert recording("ground_truth-home-slips-low") == ("home", slips, {**legs, "approach": "low"})
+    assert recording("ground_truth-home-glide") == ("home", 0.0, {**legs, "stroke": "glide"})
     snapshot = arms("stack")[arm]["snapshot"]
     run = subprocess.run(
         [sys.executable, str(STUDY), "--task", "stack", "--record-only", "--arms", arm]
@@ -94,7 +97,7 @@ def test_a_stack_arm_on_sighted_grasps_records_them_in_folders_of_their_own(tmp_
     )
     assert run.returncode == 0, run.stderr[-2000:]
     metas = {p.parent.parent.name: json.loads(p.read_text()) for p in (tmp_path / "episodes").glob("*/*/meta.json")}
-    approach = recording(snapshot)[2]
+    approach = recording(snapshot)[2]["approach"]
     heldout = f"heldout-home-{approach}"
     assert sorted(metas) == [heldout, train_folder], snapshot
     assert all(m["approach"] == approach and m["look"] == "home" for m in metas.values())
